@@ -1,0 +1,148 @@
+"""Augmented-Lagrangian solve: a torque-limited pendulum swing-up with a
+terminal equality goal and a state inequality (|thetad| <= vmax), from zero
+controls and from an infeasible state guess; vmap over start states/goals;
+non-finite and impossible problems."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+from vlwip_jax import ocp  # noqa: E402
+
+DT, N = 0.05, 60  # 3 s
+TRACES = {"dynamics": 0}
+
+
+def pendulum_ode(s, u, d):
+    """theta = 0 hanging down; thetadd = -(g/l) sin(theta) - b thetad + u."""
+    return jnp.array([s[1], -d["g_l"] * jnp.sin(s[0]) - 0.1 * s[1] + u[0]])
+
+
+def dynamics(s, u, k, d):
+    TRACES["dynamics"] += 1  # Python side effect: counts traces, not calls
+    k1 = pendulum_ode(s, u, d)
+    k2 = pendulum_ode(s + 0.5 * DT * k1, u, d)
+    k3 = pendulum_ode(s + 0.5 * DT * k2, u, d)
+    k4 = pendulum_ode(s + DT * k3, u, d)
+    return s + DT / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def stage_cost(s, u, k, d):
+    return 0.5 * DT * u @ u
+
+
+def terminal_cost(s, d):
+    return 0.0 * s[0]
+
+
+def velocity_limit(s, u, k, d):  # |thetad| <= vmax
+    return jnp.array([s[1] - d["vmax"], -s[1] - d["vmax"]])
+
+
+def goal(s, d):
+    return s - d["goal"]
+
+
+def torque_box(k, d):
+    return -d["umax"] * jnp.ones(1), d["umax"] * jnp.ones(1)
+
+
+PROBLEM = ocp.Problem(dynamics, stage_cost, terminal_cost, horizon=N, state_dim=2,
+                      control_dim=1, stage_ineq=velocity_limit, terminal_eq=goal,
+                      control_bounds=torque_box)
+UMAX, VMAX = 5.0, 4.0  # |u| <= 5 < g/l: a pumping swing-up; the speed limit binds
+
+
+def data(goal_angle=np.pi, umax=UMAX, vmax=VMAX, g_l=9.81):
+    return dict(goal=jnp.array([goal_angle, 0.0]), umax=jnp.asarray(umax),
+                vmax=jnp.asarray(vmax), g_l=jnp.asarray(g_l))
+
+
+U0 = jnp.zeros((N, 1))
+
+
+def check_solution(sol, x0, d, tol=1e-4):
+    assert bool(sol.converged), int(sol.status)
+    assert int(sol.status) == ocp.Status.CONVERGED
+    assert float(sol.max_violation) < tol
+    X, U = np.asarray(sol.states), np.asarray(sol.controls)
+    # independent checks of what the solver claims
+    np.testing.assert_allclose(X, ocp.rollout(dynamics, jnp.asarray(x0), sol.controls, d),
+                               atol=1e-12)
+    assert np.all(np.abs(U) <= float(d["umax"]) + 1e-9)
+    assert np.all(np.abs(X[1:, 1]) <= float(d["vmax"]) + tol)
+    np.testing.assert_allclose(X[-1], d["goal"], atol=tol)
+    assert np.all(np.asarray(sol.multipliers.stage_ineq) >= 0.0)
+    assert int(sol.inner_iterations) >= int(sol.outer_iterations) >= 1
+
+
+def test_swing_up_from_zero_controls():
+    x0, d = jnp.zeros(2), data()
+    sol = ocp.solve(PROBLEM, x0, U0, d)
+    check_solution(sol, x0, d)
+    X, U = np.asarray(sol.states), np.asarray(sol.controls)
+    # both the box and the state inequality are active, and the multipliers
+    # of the speed limit are positive only where it binds
+    assert np.mean(np.isclose(np.abs(U), UMAX, atol=1e-9)) > 0.2
+    assert np.abs(X[:, 1]).max() > VMAX - 1e-4
+    lam = np.asarray(sol.multipliers.stage_ineq)
+    assert lam.max() > 0
+    slack = np.asarray(ocp.constraint_values(PROBLEM, sol.states, sol.controls, d).stage_ineq)
+    assert np.all(lam[slack < -1e-3] == 0.0)
+    np.testing.assert_allclose(sol.cost, 0.5 * DT * np.sum(U**2), rtol=1e-12)
+
+
+def test_infeasible_start_from_state_guess():
+    """A straight-line state guess (dynamically infeasible) through the
+    slack (multiple-shooting-like) start; returned states are a rollout."""
+    x0, d = jnp.zeros(2), data()
+    X_guess = jnp.linspace(x0, d["goal"], N + 1)
+    sol = ocp.solve(PROBLEM, x0, U0, d, X_init=X_guess)
+    check_solution(sol, x0, d)
+    assert sol.multipliers.stage_eq.shape == (N, 0)  # slack rows are internal
+
+
+def test_vmap_over_start_states_and_goals_compiles_once():
+    x0s = jnp.array([[0.0, 0.0], [0.3, 0.0], [-0.2, 0.5]])
+    goals = jnp.array([np.pi, np.pi, -np.pi])
+    base = data()
+
+    def solve_one(x0, goal_angle):
+        return ocp.solve(PROBLEM, x0, U0, dict(base, goal=jnp.array([goal_angle, 0.0])))
+
+    batched = jax.vmap(solve_one)
+    sols = batched(x0s, goals)
+    traces = TRACES["dynamics"]
+    sols2 = batched(x0s + 0.0, goals + 0.0)  # new values, same shapes: no retrace
+    assert TRACES["dynamics"] == traces
+    np.testing.assert_array_equal(sols.controls, sols2.controls)
+    assert np.all(np.asarray(sols.converged))
+    for i in range(3):
+        single = solve_one(x0s[i], goals[i])
+        assert int(single.status) == int(sols.status[i]) == ocp.Status.CONVERGED
+        np.testing.assert_allclose(sols.controls[i], single.controls, atol=1e-6)
+        np.testing.assert_allclose(sols.states[i], single.states, atol=1e-6)
+        np.testing.assert_allclose(sols.cost[i], single.cost, rtol=1e-8)
+    # the -pi goal swings the other way
+    assert float(sols.states[2, -1, 0]) < 0 < float(sols.states[0, -1, 0])
+
+
+def test_non_finite_problem_reports_status():
+    d = data(g_l=np.nan)  # NaN model parameter: the first rollout is NaN
+    sol = ocp.solve(PROBLEM, jnp.zeros(2), U0, d)
+    assert not bool(sol.converged)
+    assert int(sol.status) == ocp.Status.NON_FINITE
+    sol = ocp.solve(PROBLEM, jnp.array([np.nan, 0.0]), U0, data())
+    assert int(sol.status) == ocp.Status.NON_FINITE and not bool(sol.converged)
+
+
+def test_impossible_problem_reports_infeasible():
+    """|u| <= 2 cannot pump the pendulum up in 3 s."""
+    sol = ocp.solve(PROBLEM, jnp.zeros(2), U0, data(umax=2.0))
+    assert not bool(sol.converged)
+    assert int(sol.status) == ocp.Status.INFEASIBLE
+    assert float(sol.max_violation) > 0.1
+    assert np.all(np.abs(np.asarray(sol.controls)) <= 2.0 + 1e-9)
+    assert int(sol.outer_iterations) < ocp.SolverOptions().max_outer_iterations

@@ -1,0 +1,515 @@
+"""Iterative LQR with exact box control limits, as a few pure functions.
+
+Notation (shapes for horizon ``N``, state size ``n``, control size ``m``):
+``X`` (N+1, n) states, ``U`` (N, m) controls, ``k`` the knot index, ``data`` a
+pytree of problem numbers. Dynamics ``f(x, u, k, data) -> (n,)``, stage cost
+``l(x, u, k, data) -> ()``, terminal cost ``l_f(x, data) -> ()``.
+
+One iteration (Tassa, Erez & Todorov, IROS 2012; Tassa, Mansard & Todorov,
+ICRA 2014 for the box):
+
+1. :func:`linearize` the dynamics (``A_k = df/dx``, ``B_k = df/du``, ``jacfwd``
+   vmapped over time) and :func:`quadratize` the cost (``jax.hessian``
+   vmapped over time) along ``(X, U)`` -- iLQR, i.e. no dynamics Hessians;
+2. :func:`backward_pass`: Riccati-like recursion of the value function; at
+   every knot the control step solves the box QP
+   ``min_du 0.5 du^T (Q_uu + rho I) du + Q_u^T du, lower - u_k <= du <= upper - u_k``
+   by projected Newton (:func:`box_qp`, Cholesky of the free block); the
+   feedback gain acts on the free controls only. A failed Cholesky raises the
+   Levenberg-Marquardt regularisation ``rho`` and repeats the pass;
+3. :func:`forward_pass` with a line search on ``alpha``:
+   ``u = clip(u_k + alpha kff_k + K_k (x - x_k), lower, upper)``; the first
+   ``alpha`` whose actual decrease is at least ``armijo`` times the expected
+   decrease ``-(alpha dV_1 + alpha^2 dV_2)`` is accepted and ``rho`` is
+   lowered; if none is, ``rho`` is raised.
+
+Everything runs inside ``jax.jit`` (``lax.while_loop`` over iterations,
+``lax.scan`` over time) and can be ``vmap``-ed over ``x0``, ``U`` and ``data``.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jax.scipy.linalg import cho_solve
+
+from vlwip_jax.ocp.problem import ILQROptions, ILQRSolution, Status
+
+__all__ = [
+    "LinearModel", "QuadraticModel", "BoxQPResult", "BackwardPassResult",
+    "rollout", "trajectory_cost", "linearize", "quadratize", "box_qp",
+    "backward_pass", "forward_pass", "ilqr",
+]
+
+
+class LinearModel(NamedTuple):
+    """Dynamics Jacobians along a trajectory: ``A`` (N, n, n), ``B`` (N, n, m)."""
+
+    A: jax.Array
+    B: jax.Array
+
+
+class QuadraticModel(NamedTuple):
+    """Cost derivatives along a trajectory.
+
+    Stage terms ``lx`` (N, n), ``lu`` (N, m), ``lxx`` (N, n, n), ``luu``
+    (N, m, m), ``lux`` (N, m, n); terminal ``vx`` (n,), ``vxx`` (n, n).
+    """
+
+    lx: jax.Array
+    lu: jax.Array
+    lxx: jax.Array
+    luu: jax.Array
+    lux: jax.Array
+    vx: jax.Array
+    vxx: jax.Array
+
+
+class BoxQPResult(NamedTuple):
+    """Solution of a box QP: ``x`` (m,), ``free`` (m,) bool (not clamped at the
+    solution), ``chol`` (m, m) lower Cholesky factor of the Hessian's free block
+    (identity on clamped rows/columns), ``ok`` () bool (factorisation succeeded)."""
+
+    x: jax.Array
+    free: jax.Array
+    chol: jax.Array
+    ok: jax.Array
+
+
+class BackwardPassResult(NamedTuple):
+    """``K`` (N, m, n) gains, ``kff`` (N, m) feed-forward steps, expected-decrease
+    terms ``dv1 = sum kff^T Q_u`` and ``dv2 = sum kff^T Q_uu kff / 2`` (the model
+    predicts ``dJ(alpha) = alpha dv1 + alpha^2 dv2``), ``ok`` () bool and
+    ``hess_scale`` () = mean ``|diag Q_uu|`` (the curvature scale the
+    regularisation is compared with)."""
+
+    K: jax.Array
+    kff: jax.Array
+    dv1: jax.Array
+    dv2: jax.Array
+    ok: jax.Array
+    hess_scale: jax.Array
+
+
+def _knots(U: jax.Array) -> jax.Array:
+    return jnp.arange(U.shape[0], dtype=jnp.int32)
+
+
+def rollout(dynamics: Callable, x0: jax.Array, U: jax.Array, data) -> jax.Array:
+    """States ``X`` (N+1, n) from ``x0`` (n,) under open-loop ``U`` (N, m)."""
+
+    def step(x, inp):
+        u, k = inp
+        x_next = dynamics(x, u, k, data)
+        return x_next, x_next
+
+    _, xs = lax.scan(step, x0, (U, _knots(U)))
+    return jnp.concatenate([x0[None], xs])
+
+
+def trajectory_cost(stage_cost: Callable, terminal_cost: Callable, X: jax.Array,
+                    U: jax.Array, data) -> jax.Array:
+    """``sum_k l(x_k, u_k, k, data) + l_f(x_N, data)``, a scalar."""
+    stage = jax.vmap(stage_cost, in_axes=(0, 0, 0, None))(X[:-1], U, _knots(U), data)
+    return jnp.sum(stage) + terminal_cost(X[-1], data)
+
+
+def linearize(dynamics: Callable, X: jax.Array, U: jax.Array, data) -> LinearModel:
+    """Jacobians ``A_k = df/dx``, ``B_k = df/du`` at ``(x_k, u_k)``, ``k < N``."""
+    jac = jax.jacfwd(dynamics, argnums=(0, 1))
+    A, B = jax.vmap(jac, in_axes=(0, 0, 0, None))(X[:-1], U, _knots(U), data)
+    return LinearModel(A, B)
+
+
+def quadratize(stage_cost: Callable, terminal_cost: Callable, X: jax.Array,
+               U: jax.Array, data) -> QuadraticModel:
+    """Exact gradients and Hessians of the costs (``jax.hessian``, vmapped)."""
+
+    def stage(x, u, k):
+        lx, lu = jax.grad(stage_cost, argnums=(0, 1))(x, u, k, data)
+        (lxx, _), (lux, luu) = jax.hessian(stage_cost, argnums=(0, 1))(x, u, k, data)
+        return lx, lu, lxx, luu, lux
+
+    lx, lu, lxx, luu, lux = jax.vmap(stage)(X[:-1], U, _knots(U))
+    vx = jax.grad(terminal_cost)(X[-1], data)
+    vxx = jax.hessian(terminal_cost)(X[-1], data)
+    return QuadraticModel(lx, lu, lxx, luu, lux, vx, vxx)
+
+
+def box_qp(H: jax.Array, g: jax.Array, lower: jax.Array, upper: jax.Array,
+           x_init: jax.Array, max_iterations: int = 30, min_grad: float = 1e-12,
+           min_rel_improve: float = 1e-14) -> BoxQPResult:
+    """``min_x 0.5 x^T H x + g^T x`` s.t. ``lower <= x <= upper`` (all (m,)).
+
+    Projected Newton (Tassa et al. 2014, Alg. 3; Bertsekas 1982): at each
+    iterate the clamped set is the bounds where the gradient pushes outward
+    (and every component with ``lower == upper``); a Newton step on the free
+    block (Cholesky) is followed by an Armijo search along the projected arc.
+    Exact once the active set is identified (finitely many iterations for a
+    positive-definite ``H``). ``ok`` is False if the free block of ``H`` is
+    not positive definite. Bounds may be infinite.
+    """
+    m = g.shape[0]
+    eye = jnp.eye(m, dtype=H.dtype)
+    fixed = lower >= upper
+    steps = 0.6 ** jnp.arange(40, dtype=H.dtype)
+
+    def value(x):
+        return x @ g + 0.5 * x @ (H @ x)
+
+    def clamped_set(x):
+        grad = g + H @ x
+        clamped = fixed | ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
+        return clamped, grad
+
+    def factor(free):
+        Hf = jnp.where(free[:, None] & free[None, :], H, eye)
+        L = jnp.linalg.cholesky(Hf)
+        return L, jnp.all(jnp.isfinite(L))
+
+    def body(state):
+        x, v, it, _, stop_next, _, _, _ = state
+        clamped, grad = clamped_set(x)
+        free = ~clamped
+        L, chol_ok = factor(free)
+        rhs = jnp.where(free, g + H @ jnp.where(clamped, x, 0.0), 0.0)
+        x_free = -cho_solve((L, True), rhs)
+        search = jnp.where(free, x_free - x, 0.0)
+        sdotg = search @ grad
+        gnorm = jnp.linalg.norm(jnp.where(free, grad, 0.0))
+        # Stop *before* moving, so that the factor always belongs to the final x.
+        stop = (stop_next | jnp.all(clamped) | (gnorm < min_grad) | ~(sdotg < 0)
+                | ~chol_ok | (it >= max_iterations - 1))
+        cand = jnp.clip(x[None] + steps[:, None] * search[None], lower, upper)
+        vals = jax.vmap(value)(cand)
+        good = (vals - v) <= 0.1 * steps * sdotg
+        any_good = jnp.any(good)
+        idx = jnp.argmax(good)
+        take = ~stop & any_good
+        x_new = jnp.where(take, cand[idx], x)
+        v_new = jnp.where(take, vals[idx], v)
+        small = (v - v_new) <= min_rel_improve * jnp.abs(v_new)
+        return x_new, v_new, it + 1, stop, ~any_good | small, free, L, chol_ok
+
+    def cond(state):
+        return ~state[3]
+
+    x0 = jnp.clip(x_init, lower, upper)
+    init = (x0, value(x0), 0, False, False, jnp.ones(m, bool), eye, jnp.asarray(False))
+    x, _, _, _, _, free, L, ok = lax.while_loop(cond, body, tie(init, g))
+    return BoxQPResult(x, free, L, ok)
+
+
+def _unconstrained_qp(H, g):
+    L = jnp.linalg.cholesky(H)
+    ok = jnp.all(jnp.isfinite(L))
+    return BoxQPResult(-cho_solve((L, True), g), jnp.ones(g.shape, bool), L, ok)
+
+
+def backward_pass(lin: LinearModel, quad: QuadraticModel, U: jax.Array,
+                  lower: Optional[jax.Array], upper: Optional[jax.Array],
+                  reg: jax.Array, k_warm: jax.Array,
+                  options: ILQROptions = ILQROptions()) -> BackwardPassResult:
+    """Value-function recursion from ``V_N = l_f`` backwards.
+
+    ``Q_x = l_x + A^T V_x``, ``Q_u = l_u + B^T V_x``, ``Q_xx = l_xx + A^T V_xx A``,
+    ``Q_uu = l_uu + B^T V_xx B``, ``Q_ux = l_ux + B^T V_xx A``; the step
+    ``kff_k`` solves the box QP with Hessian ``Q_uu + reg I`` (warm-started
+    from ``k_warm`` (N, m)), bounds ``lower - u_k``, ``upper - u_k`` (``None``:
+    unbounded, plain Cholesky); ``K_k = -(Q_uu + reg I)_ff^-1 Q_ux,f`` on the
+    free rows, 0 on the clamped ones. ``ok`` is False if any Cholesky failed.
+    """
+    n = quad.vx.shape[0]
+    m = U.shape[1]
+    eye_m = jnp.eye(m, dtype=quad.vxx.dtype)
+    bounded = lower is not None
+    if not bounded:
+        lower = upper = U  # placeholders, unused
+
+    def step(carry, inp):
+        vx, vxx, ok = carry
+        A, B, lx, lu, lxx, luu, lux, u, lo, hi, kw = inp
+        qx = lx + A.T @ vx
+        qu = lu + B.T @ vx
+        qxx = lxx + A.T @ vxx @ A
+        quu = luu + B.T @ vxx @ B
+        qux = lux + B.T @ vxx @ A
+        quu = 0.5 * (quu + quu.T)
+        h = quu + reg * eye_m
+        if bounded:
+            qp = box_qp(h, qu, lo - u, hi - u, kw, options.qp_max_iterations,
+                        options.qp_min_grad, options.qp_min_rel_improve)
+        else:
+            qp = _unconstrained_qp(h, qu)
+        kff = qp.x
+        K = -cho_solve((qp.chol, True), jnp.where(qp.free[:, None], qux, 0.0))
+        K = jnp.where(qp.free[:, None], K, 0.0)
+        vx_new = qx + K.T @ quu @ kff + K.T @ qu + qux.T @ kff
+        vxx_new = qxx + K.T @ quu @ K + K.T @ qux + qux.T @ K
+        vxx_new = 0.5 * (vxx_new + vxx_new.T)
+        dv1 = kff @ qu
+        dv2 = 0.5 * kff @ quu @ kff
+        return (vx_new, vxx_new, ok & qp.ok), (K, kff, dv1, dv2, jnp.mean(jnp.abs(jnp.diag(quu))))
+
+    inputs = (lin.A, lin.B, quad.lx, quad.lu, quad.lxx, quad.luu, quad.lux, U,
+              lower, upper, k_warm)
+    (_, _, ok), (K, kff, dv1, dv2, scale) = lax.scan(
+        step, (quad.vx, quad.vxx, jnp.asarray(True)), inputs, reverse=True)
+    del n
+    return BackwardPassResult(K, kff, jnp.sum(dv1), jnp.sum(dv2), ok, jnp.mean(scale))
+
+
+def forward_pass(dynamics: Callable, x0: jax.Array, X: jax.Array, U: jax.Array,
+                 K: jax.Array, kff: jax.Array, alpha, lower: Optional[jax.Array],
+                 upper: Optional[jax.Array], data) -> tuple[jax.Array, jax.Array]:
+    """Closed-loop rollout ``u = clip(u_k + alpha kff_k + K_k (x - x_k))``.
+
+    Returns the new ``(X (N+1, n), U (N, m))``; ``U`` is inside the box."""
+    bounded = lower is not None
+    if not bounded:
+        lower = upper = U
+
+    def step(x, inp):
+        xr, ur, Kk, kk, lo, hi, k = inp
+        u = ur + alpha * kk + Kk @ (x - xr)
+        if bounded:
+            u = jnp.clip(u, lo, hi)
+        x_next = dynamics(x, u, k, data)
+        return x_next, (x_next, u)
+
+    _, (xs, us) = lax.scan(step, x0, (X[:-1], U, K, kff, lower, upper, _knots(U)))
+    return jnp.concatenate([x0[None], xs]), us
+
+
+def tie(tree, ref):
+    """``tree`` unchanged in value, but every leaf made to depend on ``ref``.
+
+    Under ``vmap`` a ``while_loop`` whose initial carry is partly unbatched
+    is re-batched until the carry's batched-ness is stable, and every
+    re-batching re-batches the nested loops inside: with five nested loops
+    that multiplies the lowering time. Starting every carry leaf batched
+    whenever ``ref`` is avoids it (a no-op outside ``vmap``)."""
+    ref = jnp.asarray(ref)
+    false = jnp.isnan(jnp.sum(ref)) & False
+
+    def f(x):
+        x = jnp.asarray(x)
+        if x.dtype == jnp.bool_:
+            return x | false
+        return x + false.astype(x.dtype)
+
+    return jax.tree_util.tree_map(f, tree)
+
+
+def _all_finite(tree) -> jax.Array:
+    leaves = jax.tree_util.tree_leaves(tree)
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+
+
+class _State(NamedTuple):
+    X: jax.Array
+    U: jax.Array
+    J: jax.Array
+    lin: LinearModel
+    quad: QuadraticModel
+    K: jax.Array
+    kff: jax.Array
+    reg: jax.Array
+    delta: jax.Array
+    it: jax.Array
+    fresh: jax.Array  # lin/quad belong to (X, U)
+    done: jax.Array
+    status: jax.Array
+
+
+def _increase(reg, delta, o: ILQROptions):
+    delta = jnp.maximum(o.reg_factor, delta * o.reg_factor)
+    return jnp.maximum(o.reg_min, reg * delta), delta
+
+
+def _decrease(reg, delta, o: ILQROptions):
+    delta = jnp.minimum(1.0 / o.reg_factor, delta / o.reg_factor)
+    reg = reg * delta
+    return jnp.where(reg > o.reg_min, reg, 0.0), delta
+
+
+def _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
+          options: ILQROptions, quadratize_fn=None, reg=None,
+          max_iterations=None, cost_tol=None, step_tol=None) -> ILQRSolution:
+    """Un-jitted core of :func:`ilqr` (for use inside other jitted solvers);
+    ``max_iterations``, ``cost_tol`` and ``step_tol`` (traced) override ``options``."""
+    o = options
+    max_it = o.max_iterations if max_iterations is None else max_iterations
+    cost_tol = o.cost_tol if cost_tol is None else cost_tol
+    step_tol = o.step_tol if step_tol is None else step_tol
+    dtype = x0.dtype
+    if quadratize_fn is None:
+        quadratize_fn = functools.partial(quadratize, stage_cost, terminal_cost)
+    bounded = lower is not None
+    if bounded:
+        U = jnp.clip(U, lower, upper)
+    N, m = U.shape
+    n = x0.shape[0]
+    alphas = jnp.asarray(o.line_search_steps, dtype)
+
+    def cost_of(X, U):
+        return trajectory_cost(stage_cost, terminal_cost, X, U, data)
+
+    def derivatives(X, U):
+        return linearize(dynamics, X, U, data), quadratize_fn(X, U, data)
+
+    X = rollout(dynamics, x0, U, data)
+    J = cost_of(X, U)
+    z = functools.partial(jnp.zeros, dtype=dtype)  # placeholders; computed in the loop
+    lin = LinearModel(z((N, n, n)), z((N, n, m)))
+    quad = QuadraticModel(z((N, n)), z((N, m)), z((N, n, n)), z((N, m, m)), z((N, m, n)),
+                          z((n,)), z((n, n)))
+    finite = jnp.isfinite(J) & _all_finite(X)
+    reg0 = jnp.asarray(o.reg_init if reg is None else reg, dtype)
+    state = _State(
+        X=X, U=U, J=J, lin=lin, quad=quad,
+        K=jnp.zeros((N, m, n), dtype), kff=jnp.zeros((N, m), dtype),
+        reg=reg0, delta=jnp.asarray(1.0, dtype), it=jnp.asarray(0, jnp.int32),
+        fresh=jnp.asarray(False),
+        done=~finite,
+        status=jnp.where(finite, Status.MAX_ITERATIONS, Status.NON_FINITE).astype(jnp.int32),
+    )
+
+    def regularised_backward(s: _State):
+        """Backward pass, raising ``reg`` until every Cholesky succeeds."""
+        dummy = BackwardPassResult(s.K, s.kff, jnp.zeros((), dtype),
+                                   jnp.zeros((), dtype), jnp.asarray(False),
+                                   jnp.zeros((), dtype))
+
+        def cond(c):
+            reg, _, bp = c
+            return (~bp.ok) & (reg <= o.reg_max)
+
+        def body(c):
+            reg, delta, _ = c
+            bp = backward_pass(s.lin, s.quad, s.U, lower, upper, reg, s.kff, o)
+            reg_up, delta_up = _increase(reg, delta, o)
+            return (jnp.where(bp.ok, reg, reg_up), jnp.where(bp.ok, delta, delta_up), bp)
+
+        return lax.while_loop(cond, body, tie((s.reg, s.delta, dummy), s.J))
+
+    def line_search(s: _State, bp: BackwardPassResult, skip):
+        """First ``alpha`` with sufficient decrease: ``(X, U, J, accepted)``;
+        ``skip`` (traced bool) tries none (sequential variant)."""
+        def trial(alpha):
+            Xn, Un = forward_pass(dynamics, x0, s.X, s.U, bp.K, bp.kff, alpha,
+                                  lower, upper, data)
+            Jn = cost_of(Xn, Un)
+            expected = -(alpha * bp.dv1 + alpha**2 * bp.dv2)
+            ok = (jnp.isfinite(Jn) & _all_finite(Xn) & (expected > 0)
+                  & (s.J - Jn >= o.armijo * expected))
+            return Xn, Un, Jn, ok
+
+        if o.parallel_line_search:
+            Xs, Us, Js, oks = jax.vmap(trial)(alphas)
+            i = jnp.argmax(oks)
+            return Xs[i], Us[i], Js[i], jnp.any(oks)
+
+        def cond(c):
+            i, _, _, _, ok = c
+            return (~ok) & (i < alphas.shape[0])
+
+        def body(c):
+            i = c[0]
+            Xn, Un, Jn, ok = trial(alphas[i])
+            return i + 1, Xn, Un, Jn, ok
+
+        first = jnp.where(skip, alphas.shape[0], 0)
+        _, Xn, Un, Jn, ok = lax.while_loop(
+            cond, body, tie((first, s.X, s.U, s.J, jnp.asarray(False)), s.J))
+        return Xn, Un, Jn, ok
+
+    def body(s: _State) -> _State:
+        lin, quad = lax.cond(s.fresh, lambda: (s.lin, s.quad), lambda: derivatives(s.X, s.U))
+        s = s._replace(lin=lin, quad=quad)
+        finite = _all_finite((lin, quad))
+        reg, delta, bp = regularised_backward(s)
+        tol = cost_tol * (1.0 + jnp.abs(s.J))
+        expected = -(bp.dv1 + bp.dv2)
+        # A large regularisation shrinks step and predicted decrease (~1/reg):
+        # judge stationarity by estimates of the unregularised ones.
+        inflate = 1.0 + reg / (bp.hess_scale + jnp.finfo(dtype).tiny)
+        expected_unreg = inflate * expected
+        small_step = inflate * jnp.max(jnp.abs(bp.kff), initial=0.0) <= step_tol * (
+            1.0 + jnp.max(jnp.abs(s.U), initial=0.0))
+        # Converged: nothing to gain by the model and (almost) no step to take.
+        stationary = finite & bp.ok & (expected_unreg < tol) & small_step
+        Xn, Un, Jn, accepted = line_search(s, bp, stationary | ~bp.ok | ~finite)
+        accepted = accepted & bp.ok & ~stationary & finite
+        small_change = accepted & (s.J - Jn < tol) & small_step
+        # Noise floor: the model predicts a negligible decrease and no step
+        # size achieves even that.
+        floor = finite & bp.ok & ~stationary & ~accepted & (expected_unreg < tol)
+        stationary = stationary | floor
+
+        reg_dn, delta_dn = _decrease(reg, delta, o)
+        reg_up, delta_up = _increase(reg, delta, o)
+        reg_new = jnp.where(accepted, reg_dn, jnp.where(stationary, reg, reg_up))
+        delta_new = jnp.where(accepted, delta_dn, jnp.where(stationary, delta, delta_up))
+        failed = ~stationary & ~accepted & (reg_new > o.reg_max)
+
+        X = jnp.where(accepted, Xn, s.X)
+        U = jnp.where(accepted, Un, s.U)
+        J = jnp.where(accepted, Jn, s.J)
+        it = s.it + 1
+        converged = stationary | small_change
+        status = jnp.select(
+            [~finite, converged, failed, it >= max_it],
+            [Status.NON_FINITE, Status.CONVERGED, Status.LINE_SEARCH_FAILED,
+             Status.MAX_ITERATIONS],
+            Status.MAX_ITERATIONS).astype(jnp.int32)
+        done = ~finite | converged | failed
+        K = jnp.where(bp.ok, bp.K, s.K)
+        kff = jnp.where(bp.ok, bp.kff, s.kff)
+        return _State(X, U, J, lin, quad, K, kff, reg_new, delta_new, it, ~accepted,
+                      done, status)
+
+    def cond(s: _State):
+        return (~s.done) & (s.it < max_it)
+
+    s = lax.while_loop(cond, body, tie(state, J))
+    return ILQRSolution(
+        states=s.X, controls=s.U, gains=s.K, cost=s.J, iterations=s.it,
+        converged=s.status == Status.CONVERGED, status=s.status, reg=s.reg)
+
+
+@functools.partial(jax.jit, static_argnames=(
+    "dynamics", "stage_cost", "terminal_cost", "options", "quadratize_fn"))
+def ilqr(dynamics: Callable, stage_cost: Callable, terminal_cost: Callable,
+         x0: jax.Array, U: jax.Array, data=None, lower: Optional[jax.Array] = None,
+         upper: Optional[jax.Array] = None, *, options: ILQROptions = ILQROptions(),
+         quadratize_fn: Optional[Callable] = None, reg=None) -> ILQRSolution:
+    """Box-constrained iLQR from the open-loop guess ``U`` (N, m).
+
+    Args:
+      dynamics: ``f(x, u, k, data) -> (n,)`` (static, hashed by identity).
+      stage_cost: ``l(x, u, k, data) -> ()`` (static).
+      terminal_cost: ``l_f(x, data) -> ()`` (static).
+      x0: start state (n,).
+      U: initial controls (N, m); clipped into the box.
+      data: pytree of problem numbers passed to every function.
+      lower, upper: box limits (N, m) or ``None`` (both ``None``: unbounded).
+      options: :class:`ILQROptions` (static).
+      quadratize_fn: optional ``(X, U, data) -> QuadraticModel`` replacing the
+        exact :func:`quadratize` (e.g. Gauss-Newton terms; static).
+      reg: initial regularisation (traced), default ``options.reg_init``.
+
+    Returns:
+      :class:`ILQRSolution`; ``status`` per :class:`Status`.
+    """
+    if (lower is None) != (upper is None):
+        raise ValueError("give both lower and upper, or neither")
+    if lower is not None:
+        lower = jnp.broadcast_to(jnp.asarray(lower, x0.dtype), U.shape)
+        upper = jnp.broadcast_to(jnp.asarray(upper, x0.dtype), U.shape)
+    return _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper,
+                 options=options, quadratize_fn=quadratize_fn, reg=reg)
