@@ -92,7 +92,8 @@ def main():
         f"Command: `{cmd}`  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}, "
         f"jax {jax.__version__} on {jax.default_backend()}; closed loop (PD), {args.steps} steps "
-        f"of 1 ms per trajectory, median of {args.repeats} runs after compilation.\n",
+        f"of 1 ms per trajectory, median of {args.repeats} runs after compilation;\n"
+        "steps/s = batch x steps / run time.\n",
         "| terrain | batch | compile [s] | run [s] | steps/s |",
         "| --- | ---: | ---: | ---: | ---: |",
     ]

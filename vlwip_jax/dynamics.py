@@ -34,7 +34,8 @@ __all__ = [
     "selection_matrix", "contact_jacobian", "body_position", "body_velocity",
     "center_of_mass", "center_of_mass_velocity", "kinetic_energy",
     "potential_energy", "total_energy", "bias_forces", "flight_dynamics",
-    "ground_dynamics", "GroundSolution", "contact_step", "ContactStep",
+    "ground_dynamics", "GroundSolution", "flight_ode", "ground_ode",
+    "touchdown_impact", "contact_step", "ContactStep",
     "split_state",
 ]
 
@@ -181,6 +182,35 @@ def ground_dynamics(
     kkt = jnp.block([[M, -J.T], [J, jnp.zeros((2, 2), M.dtype)]])
     sol = jnp.linalg.solve(kkt, jnp.concatenate([rhs, jnp.zeros(2, rhs.dtype)]))
     return GroundSolution(qdd=sol[:NQ], lam=sol[NQ:])
+
+
+def flight_ode(params: VLWIPParams, state: jax.Array, u: jax.Array) -> jax.Array:
+    """State derivative ``d[q, qd]/dt`` (10,) in flight."""
+    q, qd = split_state(state)
+    return jnp.concatenate([qd, flight_dynamics(params, q, qd, u)])
+
+
+def ground_ode(params: VLWIPParams, state: jax.Array, u: jax.Array) -> jax.Array:
+    """State derivative ``d[q, qd]/dt`` (10,) on rigid flat ground. ``J_c qdd = 0``
+    makes ``z``, ``zd`` and ``xd - R_w phid`` linear invariants, which RK4 keeps
+    exactly (up to round-off)."""
+    q, qd = split_state(state)
+    return jnp.concatenate([qd, ground_dynamics(params, q, qd, u).qdd])
+
+
+def touchdown_impact(params: VLWIPParams, state: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Plastic, non-slipping touchdown on flat ground.
+
+    ``qd+ = qd- + M^-1 J^T P`` with the impulse ``P = -(J M^-1 J^T)^-1 J qd-``
+    [N s] (world frame ``[P_x, P_z]``), which removes the wheel's vertical
+    speed and its slip (``J qd+ = 0``); positions are unchanged.
+    Returns ``(state+ (10,), P (2,))``."""
+    q, qd = split_state(state)
+    M = mass_matrix(params, q)
+    J = contact_jacobian(params, q)
+    Minv_JT = jnp.linalg.solve(M, J.T)
+    P = -jnp.linalg.solve(J @ Minv_JT, J @ qd)
+    return jnp.concatenate([q, qd + Minv_JT @ P]), P
 
 
 class ContactStep(NamedTuple):

@@ -92,20 +92,6 @@ def clip_controls(params: VLWIPParams, u: jax.Array) -> jax.Array:
     return jnp.clip(u, -limit, limit)
 
 
-def _flight_rhs(params):
-    def f(state, u):
-        q, qd = dynamics.split_state(state)
-        return jnp.concatenate([qd, dynamics.flight_dynamics(params, q, qd, u)])
-    return f
-
-
-def _ground_rhs(params):
-    def f(state, u):
-        q, qd = dynamics.split_state(state)
-        return jnp.concatenate([qd, dynamics.ground_dynamics(params, q, qd, u).qdd])
-    return f
-
-
 def step(params, terrain, state, u, config: SimConfig, contact_params=None):
     """One physics step of ``config.dt``; returns ``(state, wheel_force,
     support_force, wheel_gap)``. ``u`` is applied as given (clip it first)."""
@@ -116,12 +102,12 @@ def step(params, terrain, state, u, config: SimConfig, contact_params=None):
         new = jnp.concatenate([out.q, out.qd])
         return new, out.wheel_force, out.support_force, out.wheel_gap
     if config.model == "flight":
-        new = rk4_step(_flight_rhs(params), state, u, config.dt)
+        new = rk4_step(functools.partial(dynamics.flight_ode, params), state, u, config.dt)
         return new, zero2, zero2, new[1] - params.R_w
     # Rigid ground: report the contact force at the start of the step.
     q, qd = dynamics.split_state(state)
     lam = dynamics.ground_dynamics(params, q, qd, u).lam
-    new = rk4_step(_ground_rhs(params), state, u, config.dt)
+    new = rk4_step(functools.partial(dynamics.ground_ode, params), state, u, config.dt)
     return new, lam, zero2, jnp.zeros((), state.dtype)
 
 

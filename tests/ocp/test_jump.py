@@ -1,0 +1,119 @@
+"""T3 (jump over a gap) and T2 (swing-up) problem builders: structure,
+phase switching, impact and support force (cheap; no full solve).
+
+Full solves of T3 and T2 from the naive guess do not converge yet (see the
+builders' report); they are not part of the test suite."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+from vlwip_jax import dynamics, ocp  # noqa: E402
+from vlwip_jax.ocp import checks, tasks  # noqa: E402
+from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax.tasks import JumpTask, SwingUpTask  # noqa: E402
+
+
+def test_jump_data_timing_is_data():
+    p, task = default_params(), JumpTask()
+    d = tasks.jump_data(p, task)
+    np.testing.assert_allclose(d.durations, [0.92, 0.46, 0.92])
+    dts = tasks.jump_interval_dts(d, task)
+    assert dts.shape == (100,)
+    np.testing.assert_allclose(jnp.sum(dts), task.horizon)
+    d2 = tasks.jump_data(p, task, durations=[1.0, 0.3, 1.2])
+    dts2 = np.asarray(tasks.jump_interval_dts(d2, task))
+    np.testing.assert_allclose(dts2[[0, 39, 40, 59, 60, 99]],
+                               [0.025, 0.025, 0.015, 0.015, 0.03, 0.03])
+    labels = tasks.jump_phase_labels(task)
+    assert labels.tolist() == [0] * 40 + [1] * 20 + [2] * 40
+    assert not np.isfinite(float(d.td_speed_max))
+    assert float(tasks.jump_data(p, task, touchdown_speed_bound=1.5).td_speed_max) == 1.5
+    # the durations are differentiable inputs of the dynamics
+    prob = tasks.jump_problem()
+    s = jnp.asarray(task.start_state(p)).at[5].set(1.0).at[7].set(1.0 / p.R_w)
+    u = jnp.array([1.0, 60.0])
+    def x_next(dur):
+        return prob.dynamics(s, u, jnp.int32(45), d._replace(durations=dur))[0]
+
+    g = np.asarray(jax.grad(x_next)(d.durations))
+    assert g[0] == 0.0 and g[2] == 0.0  # a flight interval depends on T_flight only
+    e = jnp.array([0.0, 1e-6, 0.0])
+    fd = (x_next(d.durations + e) - x_next(d.durations - e)) / 2e-6
+    np.testing.assert_allclose(g[1], fd, rtol=1e-6)
+    assert abs(g[1] - 1.0 / 20) < 0.01  # ~ xd / N_flight
+
+
+def test_jump_dynamics_per_phase_and_impact():
+    p, task = default_params(), JumpTask()
+    prob, d = tasks.jump_problem(), tasks.jump_data(p, task)
+    dts = np.asarray(tasks.jump_interval_dts(d, task))
+    u = jnp.array([0.7, 70.0])
+    ground = jnp.array([0.4, p.R_w, 0.4 / p.R_w, 0.45, 0.1, 0.8, 0.0, 0.8 / p.R_w, 0.2, -0.3])
+    air = jnp.array([1.4, 0.25, 3.0, 0.5, -0.1, 1.2, -1.0, 6.0, -0.2, 0.4])
+    for k, s, fl, imp in [(10, ground, False, False), (40, ground, True, False),
+                          (50, air, True, False), (60, air, False, True),
+                          (70, ground, False, False)]:
+        nxt = prob.dynamics(s, u, jnp.int32(k), d)
+        ref = checks.integrate_interval(p, s, u, dts[k], fl, imp, substeps=1)
+        np.testing.assert_allclose(nxt, ref, atol=1e-12, err_msg=str(k))
+    # ground invariants z = R_w, zd = 0, xd = R_w phid are exact under RK4
+    nxt = prob.dynamics(ground, u, jnp.int32(10), d)
+    assert abs(float(nxt[1] - p.R_w)) < 1e-14 and abs(float(nxt[6])) < 1e-12
+    assert abs(float(nxt[5] - p.R_w * nxt[7])) < 1e-12
+    # touchdown: the impact makes the post-impact state a ground state
+    s_plus, P = dynamics.touchdown_impact(p, air)
+    np.testing.assert_allclose(dynamics.contact_jacobian(p, air[:5]) @ s_plus[5:], 0.0,
+                               atol=1e-12)
+
+
+def test_jump_constraint_rows_switch_by_phase():
+    p, task = default_params(), JumpTask()
+    prob, d = tasks.jump_problem(), tasks.jump_data(p, task)
+    s0, U, X = tasks.jump_initial_guess(p, task, states=True)
+    assert s0.shape == (10,) and U.shape == (100, 2) and X.shape == (101, 10)
+    np.testing.assert_allclose(U, np.tile([0.0, p.m_b * p.g], (100, 1)))
+    vals = ocp.constraint_values(prob, X, U, d)
+    c, h = np.asarray(vals.stage_ineq), np.asarray(vals.stage_eq)
+    assert c.shape == (100, 15) and h.shape == (100, 1)
+    assert np.all(h[np.arange(100) != 60] == 0.0)  # z = R_w only at the touchdown knot
+    flight = (np.arange(100) >= 40) & (np.arange(100) < 60)
+    assert np.all(c[flight, 8:11] == -1.0)  # no contact rows in flight
+    assert np.all(c[np.arange(100) != 60, 11:] == -1.0)  # impulse rows at touchdown only
+    assert np.all(c[41:60, 2:4] != -1.0) and np.all(c[:41, 2] == -1.0)
+    assert np.all(c[1:41, 0] <= 0.0) and np.all(c[41:, 0] == -1.0)  # x <= g- before takeoff
+    assert np.all(c[60:, 1] <= 0.0) and np.all(c[:60, 1] == -1.0)  # x >= g+ after touchdown
+    # the guess: ballistic wheel arc in flight, rest at the goal
+    assert np.all(X[41:60, 1] > p.R_w) and abs(float(X[60, 1] - p.R_w)) < 1e-12
+    np.testing.assert_allclose(X[-1, [0, 4, 5, 8, 9]], [task.x_goal, 0, 0, 0, 0])
+    d_on = tasks.jump_data(p, task, touchdown_speed_bound=0.5)
+    c_on = np.asarray(ocp.constraint_values(prob, X, U, d_on).stage_ineq)
+    np.testing.assert_allclose(c_on[60, 14], -X[60, 6] - 0.5)
+
+
+def test_swingup_support_force_holds_the_lying_body():
+    p, task = default_params(), SwingUpTask()
+    prob, d = tasks.swingup_problem(), tasks.swingup_data(p, task)
+    y0, V = tasks.swingup_initial_guess(p, task)
+    np.testing.assert_allclose(y0, [0, 0.5, -np.pi / 2, 3.0, 0, 0])
+    assert V.shape == (100, 3)
+    k0 = jnp.int32(0)
+    # without support gravity pulls theta below -pi/2 in the first step ...
+    free = prob.dynamics(y0, V[0], k0, d)
+    assert float(free[2]) < -np.pi / 2 - 1e-3
+    # ... the body's weight on the support (l s = m_b g l at theta = -pi/2) holds it
+    v = V[0].at[2].set(float(p.m_b * p.g))
+    held = tasks.swingup_ode(p, y0, v)
+    assert abs(float(held[5])) < 1e-12  # no pitch acceleration
+    # with s = 0 the dynamics are T1's ground dynamics
+    np.testing.assert_allclose(tasks.swingup_ode(p, y0, V[0]), tasks.ground_ode(p, y0, V[0, :2]),
+                               atol=1e-12)
+    # complementarity row: zero at theta = -pi/2, positive (violated) above it
+    c = prob.stage_ineq(y0, v, k0, d)
+    assert c.shape == (8,) and abs(float(c[-1])) < 1e-12
+    c1 = prob.stage_ineq(y0.at[2].add(0.1), v, jnp.int32(1), d)
+    assert float(c1[-1]) > 0.0
+    lo, hi = prob.control_bounds(k0, d)
+    assert float(lo[2]) == 0.0 and float(hi[2]) > 0.0

@@ -1,0 +1,73 @@
+"""T1 (drive 1 m upright and stop) on the rigid-ground VL-WIP."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+from vlwip_jax import dynamics, ocp  # noqa: E402
+from vlwip_jax.ocp import tasks  # noqa: E402
+from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax.sim.rollout import SimConfig, step  # noqa: E402
+from vlwip_jax.tasks import DriveTask  # noqa: E402
+from vlwip_jax.terrain import Flat  # noqa: E402
+
+
+def test_reduced_ground_state_roundtrip_and_ode():
+    p = default_params()
+    y = jnp.array([0.3, 0.4, 0.2, 0.5, -0.1, 0.7])
+    full = tasks.lift_ground_state(p, y)
+    np.testing.assert_array_equal(tasks.reduce_ground_state(full), y)
+    assert float(full[1]) == p.R_w and float(full[6]) == 0.0
+    np.testing.assert_allclose(full[7] * p.R_w, full[5])  # no slip
+    u = jnp.array([1.5, 40.0])
+
+    @jax.jit
+    def evaluate(y, u):
+        q, qd = dynamics.split_state(tasks.lift_ground_state(p, y))
+        return (dynamics.ground_dynamics(p, q, qd, u), tasks.ground_ode(p, y, u),
+                tasks.ground_force(p, y, u))
+
+    ref, yd, lam = evaluate(y, u)
+    np.testing.assert_allclose(yd[:3], y[3:])
+    np.testing.assert_allclose(yd[3:], ref.qdd[jnp.array([0, 3, 4])], rtol=1e-12)
+    assert abs(float(ref.qdd[1])) < 1e-12  # the ground holds z
+    np.testing.assert_allclose(lam, ref.lam)
+
+
+@pytest.mark.slow
+def test_drive_task_converges_from_held_leg_force():
+    """From u = [0, m_b g] held: converged, all limits, contact and goal met;
+    the reduced trajectory equals the full 10-state ground model's rollout."""
+    task, p = DriveTask(), default_params()
+    problem, data = tasks.drive_problem(task.intervals), tasks.drive_data(p, task)
+    y0, U0 = tasks.drive_initial_guess(p, task)
+    sol = ocp.solve(problem, y0, U0, data)
+    assert bool(sol.converged), int(sol.status)
+    assert float(sol.max_violation) < 1e-4
+    Y, U = np.asarray(sol.states), np.asarray(sol.controls)
+    tol = 1e-4
+    np.testing.assert_allclose(Y[-1, [0, 2, 3, 4, 5]], [task.x_goal, 0, 0, 0, 0], atol=tol)
+    assert np.all(np.abs(U[:, 0]) <= p.tau_max + 1e-9)
+    assert np.all(np.abs(U[:, 1]) <= p.f_max + 1e-9)
+    assert np.all((Y[:, 1] >= p.l_min - tol) & (Y[:, 1] <= p.l_max + tol))
+    assert np.all((Y[:, 2] >= p.theta_min - tol) & (Y[:, 2] <= p.theta_max + tol))
+    # contact: unilateral and inside the friction cone, by the model itself
+    full = tasks.lift_ground_state(p, sol.states)
+    lam = jax.vmap(lambda s, u: dynamics.ground_dynamics(p, s[:5], s[5:], u).lam)(
+        full[:-1], sol.controls)
+    lam = np.asarray(lam)
+    assert np.all(lam[:, 1] >= -tol * p.m_t * p.g)
+    assert np.all(np.abs(lam[:, 0]) <= p.mu * lam[:, 1] + tol * p.m_t * p.g)
+    # the cost is the paper's minimum-energy cost
+    W = np.diag([1 / 10.0**2, 1 / 200.0**2])
+    dt = task.horizon / task.intervals
+    np.testing.assert_allclose(sol.cost, dt * np.einsum("ki,ij,kj->", U, W, U), rtol=1e-12)
+    # The RK4 step on the reduced state is the simulator's RK4 step on the
+    # full 10-state ground model (compared step by step: over 3 s the
+    # open-loop-unstable pendulum amplifies roundoff by ~1e8).
+    config = SimConfig(dt=dt, substeps=1, model="ground")
+    nxt = jax.vmap(lambda s, u: step(p, Flat(), s, u, config)[0])(full[:-1], sol.controls)
+    np.testing.assert_allclose(nxt, full[1:], atol=1e-12)

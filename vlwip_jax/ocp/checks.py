@@ -1,0 +1,201 @@
+"""Independent checks of a planned trajectory of the VL-WIP.
+
+Given a plan -- knots ``states`` (N+1, 10) ``[q, qd]``, ``controls`` (N, 2),
+a contact mode per interval and the step ``dts`` (N,) -- :func:`check_plan`
+re-derives what the plan claims from the model alone (``vlwip_jax.dynamics``),
+not from the planner's transcription:
+
+* ``defect_max``: every interval re-integrated from its start knot with a fine
+  classical RK4 (``substeps`` per interval, the plan's control held) of the
+  interval's dynamics (ground KKT or flight), applying the plastic impact
+  ``qd+ = (I - M^-1 J^T (J M^-1 J^T)^-1 J) qd-`` first on the touchdown
+  interval (the first ground interval after a flight); max-abs difference to
+  the next knot. It measures the plan's own discretisation error (one RK4
+  step per interval) plus any transcription error;
+* bounds (controls, ``l``, ``theta`` on knots ``1..N``, ``R_w <= z <= z_max``
+  on flight knots), the goal on the last knot;
+* flight: the net external force implied by the CoM's velocity change,
+  ``m_t (v_c,k+1 - v_c,k) / dt + m_t g e_z`` (zero when ``lambda = 0``), and the
+  CoM's deviation from the ballistic parabola through its takeoff position
+  and velocity (``com_flight_error``);
+* ground: ``lambda_z >= 0`` and ``|lambda_x| <= mu lambda_z`` at every ground
+  interval's start (after the impact at touchdown), ``z = R_w``, ``zd = 0``,
+  ``xd = R_w phid`` on ground knots, and the wheel outside the gap
+  (``x <= g-`` or ``x >= g+``) on ground knots.
+
+All entries are plain floats (NumPy), "violations" are ``>= 0``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Optional, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax import dynamics as _dyn
+from vlwip_jax.params import VLWIPParams
+from vlwip_jax.sim.integrators import rk4_step
+
+__all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
+           "touchdown_intervals"]
+
+
+def _ode(params, s, u, flight):
+    return jnp.where(flight, _dyn.flight_ode(params, s, u), _dyn.ground_ode(params, s, u))
+
+
+@jax.jit
+def _integrate(params, s, u, dt, flight, impact, substeps_arr):
+    substeps = substeps_arr.shape[0]
+    s = jnp.where(impact, _dyn.touchdown_impact(params, s)[0], s)
+    h = dt / substeps
+    ode = lambda s_, u_: _ode(params, s_, u_, flight)
+
+    def step(s, _):
+        return rk4_step(ode, s, u, h), None
+
+    return jax.lax.scan(step, s, None, length=substeps)[0]
+
+
+def integrate_interval(params: VLWIPParams, s, u, dt, flight: bool, impact: bool,
+                       substeps: int = 50) -> jax.Array:
+    """``s`` (10,) after ``dt`` under ``u`` held: fine RK4 (``substeps``) of the
+    flight or ground dynamics, after the plastic impact if ``impact``."""
+    return _integrate(params, jnp.asarray(s), jnp.asarray(u), jnp.asarray(dt),
+                      jnp.asarray(flight), jnp.asarray(impact), jnp.zeros(substeps))
+
+
+def touchdown_intervals(flight: np.ndarray) -> np.ndarray:
+    """(N,) bool: ground intervals that directly follow a flight interval."""
+    flight = np.asarray(flight, bool)
+    prev = np.concatenate([[False], flight[:-1]])
+    return ~flight & prev
+
+
+def com_flight_error(params: VLWIPParams, states, flight, dts) -> float:
+    """Max CoM deviation [m] over the knots of each flight segment (takeoff
+    knot to last flight knot) from the parabola ``x0 + v0x t``,
+    ``z0 + v0z t - g t^2 / 2`` through the CoM's takeoff position and velocity."""
+    states = np.asarray(states)
+    flight = np.asarray(flight, bool)
+    dts = np.asarray(dts, float)
+    g = float(params.g)
+    com = jax.vmap(lambda s: _dyn.center_of_mass(params, s[:5]))(jnp.asarray(states))
+    vcom = jax.vmap(lambda s: _dyn.center_of_mass_velocity(params, s[:5], s[5:]))(
+        jnp.asarray(states))
+    com, vcom = np.asarray(com), np.asarray(vcom)
+    worst = 0.0
+    k, N = 0, len(flight)
+    while k < N:
+        if not flight[k]:
+            k += 1
+            continue
+        k0 = k
+        while k < N and flight[k]:
+            k += 1
+        idx = np.arange(k0, k + 1)  # knots k0 (takeoff) .. k (last flight knot)
+        t = np.concatenate([[0.0], np.cumsum(dts[k0:k])])
+        para = com[k0] + vcom[k0] * t[:, None] + np.outer(t**2, [0.0, -0.5 * g])
+        worst = max(worst, float(np.max(np.abs(com[idx] - para))))
+    return worst
+
+
+class PlanCheck(NamedTuple):
+    """Results of :func:`check_plan` (floats; violations are ``>= 0``)."""
+
+    defect_max: float  # max |fine re-integration - next knot| over intervals and states
+    defects: np.ndarray  # (N,) per interval
+    control_violation: float  # box [N m, N]
+    limit_violation: float  # l [m] and theta [rad] on knots 1..N
+    z_violation: float  # R_w <= z <= z_max on flight knots [m]
+    goal_error: float  # max |[x - x_goal, theta, xd, zd, ld, thetad]| at knot N
+    flight_force_max: float  # [N], net non-gravity external force in flight
+    com_flight_error: float  # [m]
+    lambda_z_min: float  # [N], over ground intervals
+    friction_violation: float  # [N], max(|lam_x| - mu lam_z)
+    ground_constraint_error: float  # max |z - R_w|, |zd|, |xd - R_w phid| on ground knots
+    gap_violation: float  # [m], wheel inside the gap on a ground knot
+    lam: np.ndarray  # (N, 2) ground force per interval (0 in flight)
+
+
+def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dts, *,
+               x_goal: Optional[float] = None, gap: Optional[tuple[float, float]] = None,
+               z_max: float = np.inf, substeps: int = 50) -> PlanCheck:
+    """Check a plan against the model (see the module docstring).
+
+    Args:
+      params: robot parameters (unbatched).
+      states: (N+1, 10) knots ``[q, qd]``; controls: (N, 2).
+      flight: (N,) bool, True for flight intervals (e.g. ``labels == 1`` of
+        :func:`vlwip_jax.ocp.tasks.jump_phase_labels`).
+      dts: (N,) step of each interval [s].
+      x_goal: goal wheel position (``None``: x not checked at the end).
+      gap: ``(g-, g+)`` or ``None``.
+      z_max: flight height limit of the wheel centre [m].
+      substeps: RK4 substeps of the re-integration.
+    """
+    S = np.asarray(states, float)
+    U = np.asarray(controls, float)
+    flight = np.asarray(flight, bool)
+    dts = np.asarray(dts, float)
+    N = U.shape[0]
+    td = touchdown_intervals(flight)
+    p = params
+    R, mu = float(p.R_w), float(p.mu)
+
+    fine = jax.vmap(lambda s, u, dt, f, i: _integrate(p, s, u, dt, f, i, jnp.zeros(substeps)))(
+        jnp.asarray(S[:-1]), jnp.asarray(U), jnp.asarray(dts), jnp.asarray(flight),
+        jnp.asarray(td))
+    defects = np.max(np.abs(np.asarray(fine) - S[1:]), axis=1)
+
+    ctrl = max(float(np.max(np.abs(U[:, 0]) - float(p.tau_max))),
+               float(np.max(np.abs(U[:, 1]) - float(p.f_max))), 0.0)
+    l, th = S[1:, 3], S[1:, 4]
+    lim = max(float(np.max(p.l_min - l)), float(np.max(l - p.l_max)),
+              float(np.max(p.theta_min - th)), float(np.max(th - p.theta_max)), 0.0)
+
+    # knots: flight knots are the starts of flight intervals after takeoff and
+    # the last flight knot (start of the touchdown interval)
+    fl_knot = np.zeros(N + 1, bool)
+    fl_knot[1:][flight] = True  # knot k+1 ends a flight interval
+    fl_knot[:-1] |= flight & np.concatenate([[False], flight[:-1]])
+    z_fl = S[fl_knot, 1]
+    zv = max(float(np.max(R - z_fl, initial=0.0)), float(np.max(z_fl - z_max, initial=0.0)), 0.0)
+    ground_knot = ~fl_knot
+
+    end = S[-1]
+    goal = [end[4], end[5], end[6], end[8], end[9]]
+    if x_goal is not None:
+        goal.append(end[0] - x_goal)
+    goal_err = float(np.max(np.abs(goal)))
+
+    # flight: net external force from the CoM's velocity change
+    vcom = np.asarray(jax.vmap(lambda s: _dyn.center_of_mass_velocity(p, s[:5], s[5:]))(
+        jnp.asarray(S)))
+    mt, g = float(p.m_t), float(p.g)
+    F = mt * (vcom[1:] - vcom[:-1]) / dts[:, None] + np.array([0.0, mt * g])
+    ffm = float(np.max(np.abs(F[flight]), initial=0.0))
+    com_err = com_flight_error(p, S, flight, dts)
+
+    # ground: contact force at the (post-impact) interval start
+    starts = jnp.where(jnp.asarray(td)[:, None], jax.vmap(lambda s: _dyn.touchdown_impact(p, s)[0])(
+        jnp.asarray(S[:-1])), jnp.asarray(S[:-1]))
+    lam = np.array(jax.vmap(lambda s, u: _dyn.ground_dynamics(p, s[:5], s[5:], u).lam)(
+        starts, jnp.asarray(U)))
+    lam[flight] = 0.0
+    gr = ~flight
+    lz_min = float(np.min(lam[gr, 1], initial=np.inf))
+    fric = max(float(np.max(np.abs(lam[gr, 0]) - mu * lam[gr, 1], initial=0.0)), 0.0)
+    Sg = S[ground_knot]
+    gce = float(np.max(np.abs(np.concatenate(
+        [Sg[:, 1] - R, Sg[:, 6], Sg[:, 5] - R * Sg[:, 7]])), initial=0.0))
+    gapv = 0.0
+    if gap is not None:
+        gm, gp = gap
+        x = S[ground_knot | np.concatenate([td, [False]]), 0]
+        inside = np.minimum(x - gm, gp - x)  # > 0 inside the gap
+        gapv = max(float(np.max(inside, initial=0.0)), 0.0)
+    return PlanCheck(float(np.max(defects)), defects, ctrl, lim, zv, goal_err, ffm, com_err,
+                     lz_min, fric, gce, gapv, lam)
