@@ -22,11 +22,11 @@ def console_script() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "vlwip_jax.cli"]
 
 
-def test_help_exits_0_and_lists_simulate():
+def test_help_exits_0_and_lists_simulate_and_plan():
     result = subprocess.run([*console_script(), "--help"], capture_output=True, text=True,
                             timeout=120)
     assert result.returncode == 0, result.stderr
-    assert "simulate" in result.stdout
+    assert "simulate" in result.stdout and "plan" in result.stdout
 
 
 @pytest.fixture(scope="module")
@@ -86,6 +86,70 @@ def test_drop_ends_with_the_wheel_resting_on_the_ground(drop_run):
 def test_bad_input_exits_2_with_a_message_naming_it(args, named, tmp_path, capsys):
     out = tmp_path / "out"
     status = main(["simulate", *args, "--no-gif", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert named in err and "error" in err
+    assert "Traceback" not in err
+    assert not out.exists()  # failed before writing anything
+
+
+# -- plan ------------------------------------------------------------------------
+
+PLAN_INTERVALS = 50
+
+
+@pytest.fixture(scope="module")
+def drive_plan(tmp_path_factory):
+    """One `plan drive --intervals 50 --no-gif` shared by the tests below."""
+    out = tmp_path_factory.mktemp("plan_drive")
+    status = main(["plan", "drive", "--intervals", str(PLAN_INTERVALS), "--no-gif",
+                   "--out", str(out)])
+    return status, out
+
+
+def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
+    status, out = drive_plan
+    assert status == 0
+    n = PLAN_INTERVALS
+    with np.load(out / "plan.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    assert arrays["t"].shape == (n + 1,)
+    assert arrays["states"].shape == (n + 1, 10)
+    assert arrays["controls"].shape == (n, 2)
+    assert arrays["forces"].shape == (n, 2)
+    assert arrays["phase"].shape == (n,) and np.all(arrays["phase"] == 0)
+    assert arrays["t"][-1] == pytest.approx(3.0)  # DriveTask().horizon
+    x_end = arrays["states"][-1, 0]
+    assert abs(x_end - 1.0) < 1e-3  # DriveTask().x_goal
+    assert np.allclose(arrays["states"][:, 1], P.R_w)  # lifted: the wheel on the ground
+    assert np.all(arrays["forces"][:, 1] > 0)  # the ground pushes
+
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["task"] == "drive"
+    assert summary["converged"] is True and summary["status"] == "CONVERGED"
+    assert summary["max_violation"] < 1e-4
+    assert summary["iterations"]["outer"] >= 1 and summary["iterations"]["inner"] >= 1
+    assert summary["solve_time_s"] > 0 and summary["compile_time_s"] >= 0
+    assert summary["horizon_s"] == pytest.approx(3.0)
+    assert summary["time_optimized"] is False
+    assert summary["defect_max"] < 1e-2 and summary["com_flight_error"] == 0.0
+    assert summary["params"] == P.as_dict()
+
+    with Image.open(out / "plan.png") as png:
+        assert png.format == "PNG" and png.width > 1000
+    assert not (out / "plan.gif").exists()  # --no-gif
+
+
+@pytest.mark.parametrize("args, named", [
+    (["jump", "--gap-start", "1.5", "--gap-end", "1.0"], "1.5"),
+    (["drive", "--horizon", "0"], "0"),
+    (["drive", "--x-goal", "1000"], "1000"),
+    (["swingup", "--x-goal", "1"], "x-goal"),
+    (["fly"], "fly"),
+])
+def test_plan_infeasible_request_exits_2_naming_the_value(args, named, tmp_path, capsys):
+    out = tmp_path / "out"
+    status = main(["plan", *args, "--no-gif", "--out", str(out)])
     err = capsys.readouterr().err
     assert status == 2
     assert named in err and "error" in err

@@ -5,6 +5,24 @@ Commands:
 * ``simulate`` -- closed-loop simulation of a scenario under the paper's PD
   balance controller, written as ``trajectory.npz``, ``summary.json``,
   ``trajectory.png`` and ``animation.gif``.
+* ``plan`` -- trajectory optimisation of a planning task (``drive`` T1,
+  ``swingup`` T2, ``jump`` T3; :mod:`vlwip_jax.ocp.tasks`, solved by
+  :func:`vlwip_jax.ocp.solve`), written as ``plan.npz`` (``t`` (N+1,),
+  ``states`` (N+1, 10) full ``[q, qd]``, ``controls`` (N, 2) ``[tau, f]``,
+  ``forces`` (N, 2) ground force ``[lambda_x, lambda_z]`` per interval (zero
+  in flight), ``phase`` (N,) 0 ground/pre-takeoff, 1 flight, 2
+  post-touchdown, and for ``swingup`` ``support_force`` (N,)),
+  ``summary.json`` (status, cost, violation, iterations, warm solve and
+  compile times, the independent :func:`vlwip_jax.ocp.checks.check_plan`
+  defects), ``plan.png`` and ``plan.gif``. The solve runs twice: the first
+  call compiles and solves, the second (warm) call times the solve alone.
+  Exit 0 if the solve converged; otherwise everything is still written, a
+  one-line message names the status and max violation, and the exit status
+  is 3. Defaults come from :class:`~vlwip_jax.tasks.DriveTask`,
+  :class:`~vlwip_jax.tasks.SwingUpTask` and :class:`~vlwip_jax.tasks.JumpTask`;
+  a request that cannot be feasible (``--gap-end <= --gap-start``, a goal
+  behind the gap or farther than ``mu g T^2 / 4`` -- rest to rest at the
+  friction-limited acceleration ``mu g`` -- from the start) is bad input.
 
 Each command is a pair of functions, ``_add_<name>(subparsers)`` that declares
 its options and ``cmd_<name>(args) -> int`` that runs it, listed in
@@ -12,7 +30,8 @@ its options and ``cmd_<name>(args) -> int`` that runs it, listed in
 Every default number comes from :mod:`vlwip_jax.tasks`,
 :mod:`vlwip_jax.params` or :class:`vlwip_jax.sim.SimConfig`, except the few
 demo constants named below. Computation runs in float64. Bad input ends with a
-one-line message on stderr and exit status 2.
+one-line message on stderr and exit status 2; a plan that did not converge
+ends with exit status 3.
 """
 
 from __future__ import annotations
@@ -24,7 +43,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import numpy as np
@@ -34,7 +53,7 @@ from vlwip_jax import terrain as terrain_lib
 from vlwip_jax.control import pd_control, speed_reference
 from vlwip_jax.params import ParameterError, VLWIPParams
 from vlwip_jax.sim import SimConfig, rollout_policy
-from vlwip_jax.tasks import JumpTask, PDGains, TerrainSweep
+from vlwip_jax.tasks import DriveTask, JumpTask, PDGains, SwingUpTask, TerrainSweep
 from vlwip_jax.terrain import TerrainError
 
 __all__ = ["main", "build_parser", "SCENARIOS", "Scenario", "COMMANDS"]
@@ -48,6 +67,8 @@ DROP_DURATION = 2.0  # s: fall (0.25 s), impact, settle
 DEFAULT_PERLIN_HEIGHT = TerrainSweep().heights[1]  # m: the first non-flat T5 height
 DEFAULT_SEED = 0  # Perlin terrain seed
 DEFAULT_OUT = Path("out/simulate")
+DEFAULT_PLAN_OUT = Path("out/plan")
+EXIT_NOT_CONVERGED = 3  # vlwip plan: the solve did not converge
 
 STATE_NAMES = ("x", "z", "phi", "l", "theta", "xd", "zd", "phid", "ld", "thetad")
 
@@ -203,8 +224,9 @@ def _add_simulate(subparsers) -> None:
     p.set_defaults(func=cmd_simulate)
 
 
-def _add_output_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+def _add_output_options(parser: argparse.ArgumentParser, default_out: Path = DEFAULT_OUT
+                         ) -> None:
+    parser.add_argument("--out", type=Path, default=default_out,
                         help="output folder (default: %(default)s)")
     parser.add_argument("--no-gif", action="store_true", help="skip the animation")
     parser.add_argument("--fps", type=gif_rate, default=30.0,
@@ -291,9 +313,274 @@ def _write_outputs(args, traj, params, terrain, summary) -> None:
         _progress(f"wrote {out / 'animation.gif'} ({time.perf_counter() - start:.1f} s)")
 
 
+# -- plan ------------------------------------------------------------------------
+
+PLAN_TASKS: dict[str, str] = {
+    "drive": "T1: drive to --x-goal upright and stop (reduced ground state)",
+    "swingup": "T2: swing up from lying behind the wheel while driving (support force)",
+    "jump": "T3: jump over the gap [--gap-start, --gap-end] to --x-goal (three phases)",
+}
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def _add_plan(subparsers) -> None:
+    drive, swing, jump = DriveTask(), SwingUpTask(), JumpTask()
+    n_jump = jump.intervals_pre + jump.intervals_flight + jump.intervals_post
+    p = subparsers.add_parser(
+        "plan",
+        help="trajectory optimisation of a planning task (drive, swingup, jump)",
+        description="Plan a task with the augmented-Lagrangian iLQR (vlwip_jax.ocp); write\n"
+        "plan.npz, summary.json, plan.png and plan.gif to --out. Exit 0 if the solve\n"
+        "converged, 3 if not (the outputs are written all the same).",
+        epilog="tasks:\n" + "\n".join(f"  {k:9s}{h}" for k, h in PLAN_TASKS.items()),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("task", choices=list(PLAN_TASKS), help="what to plan")
+    p.add_argument("--horizon", type=positive, default=None,
+                   help=f"horizon T [s] (default: drive {drive.horizon:g}, swingup "
+                   f"{swing.horizon:g}, jump {jump.horizon:g})")
+    p.add_argument("--intervals", type=_positive_int, default=None,
+                   help=f"intervals N (default: drive {drive.intervals}, swingup "
+                   f"{swing.intervals}, jump {n_jump}, split {jump.intervals_pre}:"
+                   f"{jump.intervals_flight}:{jump.intervals_post} pre:flight:post)")
+    p.add_argument("--x-goal", type=finite, default=None,
+                   help=f"goal wheel position [m] (default: drive {drive.x_goal:g}, jump "
+                   f"{jump.x_goal:g}; swingup leaves x free)")
+    p.add_argument("--gap-start", type=finite, default=None,
+                   help=f"jump: wheel-centre x of the gap's near edge [m] "
+                   f"(default: {jump.gap_start:g})")
+    p.add_argument("--gap-end", type=finite, default=None,
+                   help=f"jump: wheel-centre x of the gap's far edge [m] "
+                   f"(default: {jump.gap_end:g})")
+    _add_params_option(p)
+    _add_output_options(p, DEFAULT_PLAN_OUT)
+    p.set_defaults(func=cmd_plan)
+
+
+def _split_intervals(total: int, task: JumpTask) -> tuple[int, int, int]:
+    """``total`` jump intervals in the proportions of ``task``'s counts."""
+    counts = np.array([task.intervals_pre, task.intervals_flight, task.intervals_post], float)
+    n_pre, n_flight = (max(1, int(round(total * c / counts.sum()))) for c in counts[:2])
+    n_post = total - n_pre - n_flight
+    if n_post < 1:
+        raise UsageError(f"--intervals {total} is too few for the three jump phases "
+                         "(at least 3)")
+    return n_pre, n_flight, n_post
+
+
+def _check_reach(x_goal: float, horizon: float, params: VLWIPParams) -> None:
+    """Rest to rest at the friction-limited acceleration ``mu g`` reaches
+    ``mu g T^2 / 4`` at most; a goal beyond that cannot be feasible."""
+    reach = float(params.mu) * float(params.g) * horizon**2 / 4.0
+    if abs(x_goal) > reach:
+        raise UsageError(f"--x-goal {x_goal:g} m is out of reach in --horizon {horizon:g} s: "
+                         f"rest to rest at mu g covers at most {reach:.3g} m")
+
+
+class _Plan(NamedTuple):
+    """One planning task ready to solve, plus what the outputs need."""
+
+    problem: object
+    x0: object
+    U0: object
+    data: object
+    X0: object  # state guess for the infeasible start, or None
+    dts: np.ndarray  # (N,)
+    phase: np.ndarray  # (N,) int
+    x_goal: float | None
+    gap: tuple[float, float] | None
+    z_max: float
+    terrain: object
+    reduced: bool  # states are the reduced ground state (lift them)
+
+
+def _build_plan(args: argparse.Namespace, params: VLWIPParams) -> _Plan:
+    from vlwip_jax.ocp import tasks as ocp_tasks
+
+    name = args.task
+    if name != "jump" and (args.gap_start is not None or args.gap_end is not None):
+        raise UsageError(f"--gap-start/--gap-end apply to the jump task only, not {name}")
+    if name == "drive":
+        task = DriveTask()
+        task = dataclasses.replace(
+            task, x_goal=task.x_goal if args.x_goal is None else args.x_goal,
+            horizon=task.horizon if args.horizon is None else args.horizon,
+            intervals=task.intervals if args.intervals is None else args.intervals)
+        _check_reach(task.x_goal, task.horizon, params)
+        y0, U0 = ocp_tasks.drive_initial_guess(params, task)
+        return _Plan(ocp_tasks.drive_problem(task.intervals), y0, U0,
+                     ocp_tasks.drive_data(params, task), None,
+                     np.full(task.intervals, task.horizon / task.intervals),
+                     np.zeros(task.intervals, np.int64), task.x_goal, None, np.inf,
+                     terrain_lib.flat(), True)
+    if name == "swingup":
+        if args.x_goal is not None:
+            raise UsageError(f"--x-goal {args.x_goal:g}: the swingup task leaves x free")
+        task = SwingUpTask()
+        task = dataclasses.replace(
+            task, horizon=task.horizon if args.horizon is None else args.horizon,
+            intervals=task.intervals if args.intervals is None else args.intervals)
+        y0, U0 = ocp_tasks.swingup_initial_guess(params, task)
+        return _Plan(ocp_tasks.swingup_problem(task.intervals), y0, U0,
+                     ocp_tasks.swingup_data(params, task), None,
+                     np.full(task.intervals, task.horizon / task.intervals),
+                     np.zeros(task.intervals, np.int64), None, None, np.inf,
+                     terrain_lib.flat(), True)
+    task = JumpTask()
+    gap_start = task.gap_start if args.gap_start is None else args.gap_start
+    gap_end = task.gap_end if args.gap_end is None else args.gap_end
+    x_goal = task.x_goal if args.x_goal is None else args.x_goal
+    horizon = task.horizon if args.horizon is None else args.horizon
+    if gap_end <= gap_start:
+        raise UsageError(f"--gap-end {gap_end:g} must exceed --gap-start {gap_start:g}")
+    if gap_start <= 0:
+        raise UsageError(f"--gap-start {gap_start:g} must lie ahead of the start x = 0")
+    if x_goal < gap_end:
+        raise UsageError(f"--x-goal {x_goal:g} lies before the gap's far edge "
+                         f"--gap-end {gap_end:g}")
+    _check_reach(x_goal, horizon, params)
+    if args.intervals is not None:
+        n_pre, n_fl, n_post = _split_intervals(args.intervals, task)
+        task = dataclasses.replace(task, intervals_pre=n_pre, intervals_flight=n_fl,
+                                   intervals_post=n_post)
+    task = dataclasses.replace(task, gap_start=gap_start, gap_end=gap_end, x_goal=x_goal,
+                               horizon=horizon)
+    data = ocp_tasks.jump_data(params, task)
+    s0, U0, X0 = ocp_tasks.jump_initial_guess(params, task, data, states=True)
+    counts = (task.intervals_pre, task.intervals_flight, task.intervals_post)
+    return _Plan(ocp_tasks.jump_problem(counts), s0, U0, data, X0,
+                 np.asarray(ocp_tasks.jump_interval_dts(data, task)),
+                 ocp_tasks.jump_phase_labels(task).astype(np.int64), x_goal,
+                 (gap_start, gap_end), task.z_max,
+                 terrain_lib.pit(gap_start, gap_end, task.pit_depth), False)
+
+
+def _plan_forces(name: str, params: VLWIPParams, plan: _Plan, Y, V, check) -> np.ndarray:
+    """Ground force ``[lambda_x, lambda_z]`` (N, 2) per interval (zero in flight)."""
+    from vlwip_jax.ocp import tasks as ocp_tasks
+
+    if name == "drive":
+        p = plan.data.params
+        return np.asarray(jax.vmap(lambda y, u: ocp_tasks.ground_force(p, y, u))(Y[:-1], V))
+    if name == "swingup":  # the KKT force with the support force acting on the body
+        p = plan.data.params
+        return np.asarray(jax.vmap(lambda y, v: ocp_tasks._swing_force(p, y, v))(Y[:-1], V))
+    return np.asarray(check.lam)  # at the post-impact interval start, 0 in flight
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Run ``vlwip plan``; returns the exit status (0 converged, 3 not)."""
+    from vlwip_jax import ocp
+    from vlwip_jax.ocp import tasks as ocp_tasks
+    from vlwip_jax.ocp.checks import check_plan
+
+    params = _params_from(args)
+    plan = _build_plan(args, params)
+    N = plan.problem.horizon
+    horizon = float(np.sum(plan.dts))
+    goal = "x free" if plan.x_goal is None else f"goal x = {plan.x_goal:g} m"
+    gap = "" if plan.gap is None else f", gap [{plan.gap[0]:g}, {plan.gap[1]:g}] m"
+    _progress(f"plan {args.task}: {N} intervals over {horizon:g} s, {goal}{gap}")
+
+    options = ocp.SolverOptions()
+
+    def run():
+        return jax.block_until_ready(ocp.solve(plan.problem, plan.x0, plan.U0, plan.data,
+                                               X_init=plan.X0, options=options))
+
+    start = time.perf_counter()
+    run()
+    first = time.perf_counter() - start
+    _progress(f"first solve (compilation included) in {first:.2f} s")
+    start = time.perf_counter()
+    sol = run()
+    warm = time.perf_counter() - start
+    status = ocp.Status(int(sol.status)).name
+    converged = bool(sol.converged)
+    _progress(f"warm solve in {warm:.2f} s: {status}, cost {float(sol.cost):.6g}, "
+              f"max violation {float(sol.max_violation):.3g}, "
+              f"{int(sol.outer_iterations)} outer / {int(sol.inner_iterations)} inner iterations")
+
+    Y, V = sol.states, sol.controls
+    states = np.asarray(ocp_tasks.lift_ground_state(plan.data.params, Y) if plan.reduced else Y)
+    controls = np.asarray(V)[:, :2]
+    extra = {"support_force": np.asarray(V)[:, 2]} if V.shape[1] > 2 else {}
+    t = np.concatenate([[0.0], np.cumsum(plan.dts)])
+    check = check_plan(params, states, controls, plan.phase == 1, plan.dts,
+                       x_goal=plan.x_goal, gap=plan.gap, z_max=plan.z_max)
+    forces = _plan_forces(args.task, params, plan, Y, V, check)
+    _progress(f"check_plan: defect max {check.defect_max:.3g}, "
+              f"CoM flight error {check.com_flight_error:.3g} m")
+
+    summary = {
+        "task": args.task,
+        "converged": converged,
+        "status": status,
+        "cost": float(sol.cost),
+        "max_violation": float(sol.max_violation),
+        "iterations": {"outer": int(sol.outer_iterations), "inner": int(sol.inner_iterations)},
+        "solve_time_s": warm,
+        "compile_time_s": max(first - warm, 0.0),
+        "horizon_s": horizon,
+        "intervals": int(N),
+        "time_optimized": False,
+        "x_goal_m": plan.x_goal,
+        "gap_m": None if plan.gap is None else list(plan.gap),
+        "final_state": dict(zip(STATE_NAMES, states[-1].tolist())),
+        "defect_max": check.defect_max,
+        "com_flight_error": check.com_flight_error,
+        "params": params.as_dict(),
+    }
+    _write_plan_outputs(args, params, plan, summary, dict(
+        t=t, states=states, controls=controls, forces=forces, phase=plan.phase, **extra))
+    if not converged:
+        print(f"vlwip plan {args.task}: not converged: status {status}, max violation "
+              f"{float(sol.max_violation):.3g}", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    return 0
+
+
+def _write_plan_outputs(args, params, plan: _Plan, summary: dict, arrays: dict) -> None:
+    """``plan.npz``, ``summary.json``, ``plan.png`` and (unless ``--no-gif``) ``plan.gif``."""
+    from vlwip_jax import viz  # matplotlib: only when drawing
+    from vlwip_jax.sim import Trajectory
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / "plan.npz", **arrays)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    _progress(f"wrote {out / 'plan.npz'} and {out / 'summary.json'}")
+    states, phase = arrays["states"], arrays["phase"]
+    n = phase.shape[0]
+    support = np.zeros((n, 2))
+    if "support_force" in arrays:  # vertical, on the body's second set of wheels
+        support[:, 1] = arrays["support_force"]
+    # height of the wheel above the ground at each flight interval's end (so
+    # that the animation labels the phases), 0 on the ground
+    gap = np.where(phase == 1, np.maximum(states[1:, 1] - float(params.R_w), 0.0), 0.0)
+    traj = Trajectory(arrays["t"], states, arrays["controls"], arrays["forces"], support, gap)
+    title = f"vlwip plan {args.task} ({summary['status']})"
+    viz.plot_trajectory(traj, params, out / "plan.png", title=title, phases=phase)
+    _progress(f"wrote {out / 'plan.png'}")
+    if not args.no_gif:
+        start = time.perf_counter()
+        viz.animate_trajectory(traj, params, plan.terrain, out / "plan.gif", fps=args.fps,
+                               title=title)
+        _progress(f"wrote {out / 'plan.gif'} ({time.perf_counter() - start:.1f} s)")
+
+
 # -- the parser and the entry point -----------------------------------------------
 
-COMMANDS: tuple[Callable, ...] = (_add_simulate,)
+COMMANDS: tuple[Callable, ...] = (_add_simulate, _add_plan)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -318,7 +605,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Returns:
       The exit status: 0 on success, 2 on bad input (with a message on
-      stderr; ``--help`` returns 0). The command runs in float64
+      stderr; ``--help`` returns 0), 3 for a plan that did not converge. The command runs in float64
       (``jax.enable_x64``, scoped to the call, so a caller's JAX configuration
       is left as it was)."""
     parser = build_parser()
