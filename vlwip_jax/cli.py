@@ -473,7 +473,7 @@ def _plan_forces(name: str, params: VLWIPParams, plan: _Plan, Y, V, check) -> np
         return np.asarray(jax.vmap(lambda y, u: ocp_tasks.ground_force(p, y, u))(Y[:-1], V))
     if name == "swingup":  # the KKT force with the support force acting on the body
         p = plan.data.params
-        return np.asarray(jax.vmap(lambda y, v: ocp_tasks._swing_force(p, y, v))(Y[:-1], V))
+        return np.asarray(jax.vmap(lambda y, v: ocp_tasks.swingup_ground_force(p, y, v))(Y[:-1], V))
     return np.asarray(check.lam)  # at the post-impact interval start, 0 in flight
 
 

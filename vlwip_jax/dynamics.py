@@ -167,18 +167,23 @@ class GroundSolution(NamedTuple):
 
 
 def ground_dynamics(
-    params: VLWIPParams, q: jax.Array, qd: jax.Array, u: jax.Array
+    params: VLWIPParams, q: jax.Array, qd: jax.Array, u: jax.Array,
+    generalized_force: jax.Array | None = None,
 ) -> GroundSolution:
     """Forward dynamics on flat ground with the hard constraints ``z = R_w`` and
     no slip (``xd = R_w phid``), i.e. ``J_c qdd = 0`` (``J_c`` is constant).
 
-    Solves the KKT system ``[[M, -J^T], [J, 0]] [qdd; lam] = [S^T u - C qd - G; 0]``.
-    The contact force is returned whatever its sign; the unilateral condition
-    ``lam_z >= 0`` and the friction cone are path constraints for the planner.
+    Solves the KKT system ``[[M, -J^T], [J, 0]] [qdd; lam] = [S^T u - C qd - G
+    + F; 0]``, with ``F`` an optional further generalised force (5,) (e.g. a
+    support under the body). The contact force is returned whatever its sign;
+    the unilateral condition ``lam_z >= 0`` and the friction cone are path
+    constraints for the planner.
     """
     M = mass_matrix(params, q)
     J = contact_jacobian(params, q)
     rhs = selection_matrix(params).T @ u - bias_forces(params, q, qd)
+    if generalized_force is not None:
+        rhs = rhs + generalized_force
     kkt = jnp.block([[M, -J.T], [J, jnp.zeros((2, 2), M.dtype)]])
     sol = jnp.linalg.solve(kkt, jnp.concatenate([rhs, jnp.zeros(2, rhs.dtype)]))
     return GroundSolution(qdd=sol[:NQ], lam=sol[NQ:])

@@ -468,7 +468,7 @@ def jump_initial_guess(params: VLWIPParams | None = None, task: JumpTask = JumpT
 
 
 __all__ += ["SwingUpData", "swingup_problem", "swingup_data", "swingup_initial_guess",
-            "swingup_ode", "SWINGUP_PROBLEMS"]
+            "swingup_ode", "swingup_ground_force", "SWINGUP_PROBLEMS"]
 
 
 class SwingUpData(NamedTuple):
@@ -500,13 +500,7 @@ def _support_gen_force(p, y, s):
 
 def _swing_kkt(p, y, v):
     q, qd = _dyn.split_state(lift_ground_state(p, y))
-    M = _dyn.mass_matrix(p, q)
-    J = _dyn.contact_jacobian(p, q)
-    rhs = (_dyn.selection_matrix(p).T @ v[:2] + _support_gen_force(p, y, v[2])
-           - _dyn.bias_forces(p, q, qd))
-    kkt = jnp.block([[M, -J.T], [J, jnp.zeros((2, 2), M.dtype)]])
-    sol = jnp.linalg.solve(kkt, jnp.concatenate([rhs, jnp.zeros(2, rhs.dtype)]))
-    return sol[:5], sol[5:]
+    return _dyn.ground_dynamics(p, q, qd, v[:2], _support_gen_force(p, y, v[2]))
 
 
 def swingup_ode(params: VLWIPParams, y: jax.Array, v: jax.Array) -> jax.Array:
@@ -521,7 +515,13 @@ def _swing_rk4(params, y, v, dt):
     return rk4_step(functools.partial(swingup_ode, params), y, v, dt)
 
 
-_swing_force = jax.jit(lambda p, y, v: _swing_kkt(p, y, v)[1])
+def swingup_ground_force(params: VLWIPParams, y: jax.Array, v: jax.Array) -> jax.Array:
+    """Ground force on the wheel ``[lambda_x, lambda_z]`` [N] in T2, with the
+    support force ``v[2]`` acting on the body."""
+    return _swing_kkt(params, y, v).lam
+
+
+_swing_force = jax.jit(swingup_ground_force)
 
 
 def _swing_dynamics(y, v, k, d: SwingUpData):
