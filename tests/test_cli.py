@@ -145,6 +145,9 @@ def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
     (["drive", "--horizon", "0"], "0"),
     (["drive", "--x-goal", "1000"], "1000"),
     (["swingup", "--x-goal", "1"], "x-goal"),
+    (["swingup"], "tau_max = 10"),  # T2 is infeasible with the task's numbers
+    (["jump", "--optimize-time", "--x-goal", "1.2"], "1.2"),
+    (["drive", "--optimize-time"], "optimize-time"),
     (["fly"], "fly"),
 ])
 def test_plan_infeasible_request_exits_2_naming_the_value(args, named, tmp_path, capsys):

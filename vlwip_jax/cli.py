@@ -361,6 +361,14 @@ def _add_plan(subparsers) -> None:
     p.add_argument("--gap-end", type=finite, default=None,
                    help=f"jump: wheel-centre x of the gap's far edge [m] "
                    f"(default: {jump.gap_end:g})")
+    p.add_argument("--optimize-time", nargs="?", const="total", default=None,
+                   choices=("total", "phases"),
+                   help="jump: optimise the timing by gradient first (optax, envelope-theorem "
+                   "dJ*/dT): 'total' (the default when given) the total T with the fixed "
+                   f"split within [{jump.horizon_bounds[0]:g}, {jump.horizon_bounds[1]:g}] s, "
+                   "'phases' each phase's duration")
+    p.add_argument("--timing-steps", type=_positive_int, default=25,
+                   help="jump --optimize-time: optimiser steps (default 25)")
     _add_params_option(p)
     _add_output_options(p, DEFAULT_PLAN_OUT)
     p.set_defaults(func=cmd_plan)
@@ -401,6 +409,7 @@ class _Plan(NamedTuple):
     z_max: float
     terrain: object
     reduced: bool  # states are the reduced ground state (lift them)
+    task: object = None  # the task dataclass (jump: interval counts, bounds)
 
 
 def _build_plan(args: argparse.Namespace, params: VLWIPParams) -> _Plan:
@@ -429,6 +438,15 @@ def _build_plan(args: argparse.Namespace, params: VLWIPParams) -> _Plan:
         task = dataclasses.replace(
             task, horizon=task.horizon if args.horizon is None else args.horizon,
             intervals=task.intervals if args.intervals is None else args.intervals)
+        lift = ocp_tasks.swingup_liftoff_acceleration(params, task)
+        if lift <= 0.0:
+            raise UsageError(
+                f"swingup is infeasible with these parameters: lying on its support "
+                f"(theta = {task.theta0:.4g} rad, at rest in pitch) only the motor torque "
+                f"lifts the body, and tau_max = {float(params.tau_max):g} N m is below "
+                f"gravity's m_b g l_min = {float(params.m_b * params.g * params.l_min):.3g} N m "
+                f"(best pitch acceleration {lift:.3g} rad/s^2); raise tau_max (e.g. "
+                f"--param tau_max=15) or lower m_b / l_min")
         y0, U0 = ocp_tasks.swingup_initial_guess(params, task)
         return _Plan(ocp_tasks.swingup_problem(task.intervals), y0, U0,
                      ocp_tasks.swingup_data(params, task), None,
@@ -455,13 +473,13 @@ def _build_plan(args: argparse.Namespace, params: VLWIPParams) -> _Plan:
     task = dataclasses.replace(task, gap_start=gap_start, gap_end=gap_end, x_goal=x_goal,
                                horizon=horizon)
     data = ocp_tasks.jump_data(params, task)
-    s0, U0, X0 = ocp_tasks.jump_initial_guess(params, task, data, states=True)
+    s0, U0 = ocp_tasks.jump_initial_guess(params, task, data)  # the naive guess
     counts = (task.intervals_pre, task.intervals_flight, task.intervals_post)
-    return _Plan(ocp_tasks.jump_problem(counts), s0, U0, data, X0,
+    return _Plan(ocp_tasks.jump_problem(counts), s0, U0, data, None,
                  np.asarray(ocp_tasks.jump_interval_dts(data, task)),
                  ocp_tasks.jump_phase_labels(task).astype(np.int64), x_goal,
                  (gap_start, gap_end), task.z_max,
-                 terrain_lib.pit(gap_start, gap_end, task.pit_depth), False)
+                 terrain_lib.pit(gap_start, gap_end, task.pit_depth), False, task)
 
 
 def _plan_forces(name: str, params: VLWIPParams, plan: _Plan, Y, V, check) -> np.ndarray:
@@ -492,10 +510,21 @@ def cmd_plan(args: argparse.Namespace) -> int:
     _progress(f"plan {args.task}: {N} intervals over {horizon:g} s, {goal}{gap}")
 
     options = ocp.SolverOptions()
+    if args.optimize_time is not None and args.task != "jump":
+        raise UsageError(f"--optimize-time applies to the jump task only, not {args.task}")
+    timing = None
+    if args.optimize_time is not None:
+        plan, timing = _optimize_jump_timing(args, params, plan)
+        horizon = float(np.sum(plan.dts))
+    walk = {}
 
     def run():
+        if args.task == "jump":  # continuation from the naive guess (ocp.tasks.solve_jump)
+            res = jax.block_until_ready(ocp_tasks.solve_jump(plan.data, plan.task))
+            walk.update(solves=int(res.solves), failures=int(res.failures))
+            return res.solution
         return jax.block_until_ready(ocp.solve(plan.problem, plan.x0, plan.U0, plan.data,
-                                               X_init=plan.X0, options=options))
+                                               options=options))
 
     start = time.perf_counter()
     run()
@@ -532,7 +561,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "compile_time_s": max(first - warm, 0.0),
         "horizon_s": horizon,
         "intervals": int(N),
-        "time_optimized": False,
+        "time_optimized": timing is not None,
+        "timing": timing,
+        "continuation": walk or None,
         "x_goal_m": plan.x_goal,
         "gap_m": None if plan.gap is None else list(plan.gap),
         "final_state": dict(zip(STATE_NAMES, states[-1].tolist())),
@@ -547,6 +578,62 @@ def cmd_plan(args: argparse.Namespace) -> int:
               f"{float(sol.max_violation):.3g}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     return 0
+
+
+def _optimize_jump_timing(args, params, plan: _Plan):
+    """``--optimize-time``: gradient descent on the jump's timing; returns the
+    plan at the best converged timing and the history for the summary."""
+    import jax.numpy as jnp
+
+    from vlwip_jax.ocp import tasks as ocp_tasks
+    from vlwip_jax.ocp import timing as ocp_timing
+
+    mode = args.optimize_time
+    _progress(f"optimising the timing ({mode}) from T = {float(np.sum(plan.dts)):.3f} s, "
+              f"{args.timing_steps} steps at most")
+
+    def progress(step, r):
+        _progress(f"  step {step:3d}: T = {r.horizon:.4f} s, durations "
+                  f"[{', '.join(f'{v:.4f}' for v in r.durations)}] s, cost {r.cost:.6g}, "
+                  f"dJ/dD [{', '.join(f'{v:+.4f}' for v in r.gradient)}], "
+                  f"defect {r.defect_max:.2g}, CoM error {r.com_flight_error:.2g} m, "
+                  f"{'converged' if r.converged else 'NOT converged'} ({r.solve_time_s:.1f} s)")
+
+    history, (best,) = ocp_timing.optimize_jump_timing(
+        params, plan.task, mode=mode, steps=args.timing_steps,
+        horizon=float(np.sum(plan.dts)), progress=progress)
+    if best is None:
+        raise UsageError("--optimize-time: no timing visited gave a converged plan")
+    durations = np.asarray(history[best].durations)
+    _progress(f"best timing: T = {durations.sum():.4f} s, durations "
+              f"[{', '.join(f'{v:.4f}' for v in durations)}] s, cost {history[best].cost:.6g}")
+    data = plan.data._replace(durations=jnp.asarray(durations))
+    plan = plan._replace(data=data, dts=np.asarray(ocp_tasks.jump_interval_dts(data, plan.task)))
+    timing = {"mode": mode, "best_index": best,
+              "history": [r._asdict() for r in history]}
+    _plot_timing(args.out, history, best)
+    return plan, timing
+
+
+def _plot_timing(out: Path, history, best) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    T = [r.horizon for r in history]
+    J = [r.cost for r in history]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+    ax[0].plot(T, J, "o-", ms=3)
+    ax[0].plot(T[best], J[best], "r*", ms=10, label=f"best T = {T[best]:.3f} s")
+    ax[0].set(xlabel="T [s]", ylabel="optimal cost J*", title="cost at the visited timings")
+    ax[0].legend()
+    ax[1].plot(range(len(J)), J, "o-", ms=3)
+    ax[1].set(xlabel="optimiser step", ylabel="J*", title="descent")
+    fig.tight_layout()
+    fig.savefig(out / "timing.png", dpi=120)
+    plt.close(fig)
+    _progress(f"wrote {out / 'timing.png'}")
 
 
 def _write_plan_outputs(args, params, plan: _Plan, summary: dict, arrays: dict) -> None:
@@ -578,9 +665,265 @@ def _write_plan_outputs(args, params, plan: _Plan, summary: dict, arrays: dict) 
         _progress(f"wrote {out / 'plan.gif'} ({time.perf_counter() - start:.1f} s)")
 
 
+# -- sweep -----------------------------------------------------------------------
+
+DEFAULT_SWEEP_OUT = "out/sweep-{kind}"
+
+
+def _name_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"expected a comma-separated list of names, got {text!r}")
+    return names
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}")
+    return values
+
+
+def _add_sweep(subparsers) -> None:
+    from vlwip_jax.tasks import NoiseSweep
+
+    noise, rough = NoiseSweep(), TerrainSweep()
+    p = subparsers.add_parser(
+        "sweep",
+        help="robustness sweeps: T4 sensor noise, T5 rough terrain (paper Sec. VI)",
+        description="Closed-loop robustness sweeps in the MuJoCo simulator "
+        "(vlwip_jax.experiments.sweeps): 'noise' (T4: T1 with Gaussian observation noise "
+        f"sigma in {list(noise.sigmas)}) and 'terrain' (T5: drive at {rough.target_speed:g} m/s "
+        f"over Perlin terrain of height H in {list(rough.heights)} m). Writes OUT/results.csv "
+        "(one row per episode), OUT/summary.json (mean, std, n per controller and level; wall "
+        "time, episodes/s, backend) and the figures (PNG). Finished chunks are kept: rerunning "
+        "with the same arguments resumes.",
+    )
+    p.add_argument("kind", choices=("noise", "terrain"), help="which sweep")
+    p.add_argument("--controllers", type=_name_list, default=["pd"], metavar="NAMES",
+                   help="comma-separated controllers: pd, mpc (default: pd)")
+    p.add_argument("--trials", type=int, default=None,
+                   help=f"episodes per level (default: {noise.trials})")
+    p.add_argument("--levels", type=_float_list, default=None, metavar="VALUES",
+                   help="comma-separated sigmas (noise) or heights H [m] (terrain); default: "
+                   "the task's")
+    p.add_argument("--seed", type=int, default=0, help="seed of trial 0; trial j uses seed+j (default: 0)")
+    p.add_argument("--episode", type=positive, default=None,
+                   help=f"episode length [s] (default: {noise.episode:g})")
+    p.add_argument("--physics", choices=("auto", "rollout", "mjx"), default="auto",
+                   help="C MuJoCo via mujoco.rollout, or MJX; auto: rollout on a CPU, mjx on an "
+                   "accelerator")
+    p.add_argument("--chunk-size", type=int, default=None,
+                   help="episodes per chunk (written as it finishes; default: 50)")
+    p.add_argument("--fall-angle", type=positive, default=float(np.degrees(rough.fall_angle)),
+                   metavar="DEG", help="|theta| [deg] that ends an episode (default: "
+                   f"{np.degrees(rough.fall_angle):g})")
+    p.add_argument("--threads", type=int, default=None,
+                   help="mujoco.rollout threads (default: all cores)")
+    p.add_argument("--fresh", action="store_true", help="discard finished chunks in --out")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output folder (default: {DEFAULT_SWEEP_OUT})")
+    _add_params_option(p)
+    p.set_defaults(func=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Run ``vlwip sweep``; returns the exit status (0 done, 2 bad input)."""
+    from vlwip_jax.experiments import sweeps
+
+    params = _params_from(args)
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads must be positive, got {args.threads}")
+    out = args.out if args.out is not None else Path(DEFAULT_SWEEP_OUT.format(kind=args.kind))
+    try:
+        config = sweeps.make_config(
+            args.kind, levels=args.levels, trials=args.trials, seed=args.seed,
+            episode=args.episode, physics=args.physics, chunk_size=args.chunk_size,
+            fall_angle=float(np.radians(args.fall_angle)), params=params)
+        _progress(f"sweep {args.kind}: controllers {','.join(args.controllers)}, levels "
+                  f"{list(config.levels)}, {config.trials} trials, {config.episode:g} s episodes, "
+                  f"physics {config.physics}, out {out}")
+        summary = sweeps.run_sweep(config, args.controllers, out, nthread=args.threads,
+                                   fresh=args.fresh, figures=not args.no_figures)
+    except sweeps.SweepError as err:
+        raise UsageError(str(err)) from None
+    rate = summary["episodes_per_s"]
+    _progress(f"wrote {out / 'results.csv'} and {out / 'summary.json'}: "
+              f"{summary['episodes_run']} episodes in {summary['wall_time_s']:.1f} s"
+              + (f" ({rate:.2f} episodes/s)" if rate else ""))
+    return 0
+
+
+# -- mpc -------------------------------------------------------------------------
+
+DEFAULT_MPC_OUT = Path("out/mpc")
+DEFAULT_MPC_PERIOD = {"mpc": 0.01, "pd": 0.001}  # s: control periods of the two controllers
+EXIT_EPISODE_FAILED = 3  # vlwip mpc: the episode did not reach the goal
+
+
+def _add_mpc(subparsers) -> None:
+    from vlwip_jax.control.mpc import MPC_TASKS, MPCSettings
+    from vlwip_jax.tasks import NoiseSweep
+
+    mpc = MPCSettings()
+    p = subparsers.add_parser(
+        "mpc",
+        help="closed loop in MuJoCo: MPC or the PD baseline on a planning task",
+        description="Run one closed-loop episode of a task (drive: T1; jump: T3 in the pit "
+        "scene, tracking the T3 plan, --controller mpc only; swingup: not available yet) with the MPC (vlwip_jax.control.mpc) or "
+        "the paper's PD tracking the T1 plan, in C MuJoCo or MJX, the simulated robot with "
+        "the box's inertia. Writes OUT/log.npz, OUT/summary.json, OUT/closed_loop.png and "
+        "OUT/closed_loop.gif. Exit 0 if the goal was reached (drive: within 5 cm, upright, "
+        "still; jump: pit cleared, upright, within 10 cm), "
+        "3 if not, 2 on bad input or a task that is not available yet.",
+    )
+    p.add_argument("task", choices=list(MPC_TASKS), help="what to control")
+    p.add_argument("--controller", choices=("mpc", "pd"), default="mpc",
+                   help="controller (default: %(default)s)")
+    p.add_argument("--sim", choices=("mujoco", "mjx"), default="mujoco",
+                   help="simulator: C MuJoCo (Python loop, timed steps) or MJX (one jitted "
+                   "scan) (default: %(default)s)")
+    p.add_argument("--duration", type=positive, default=NoiseSweep().episode,
+                   help="episode length [s] (default: %(default)g)")
+    p.add_argument("--period", type=positive, default=None,
+                   help="control period [s], a multiple of the 1 ms MuJoCo step (default: "
+                   + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_MPC_PERIOD.items()) + ")")
+    p.add_argument("--sigma", type=non_negative, default=0.0,
+                   help="observation noise standard deviation (default: %(default)g)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default: %(default)s)")
+    p.add_argument("--intervals", type=_positive_int, default=mpc.intervals,
+                   help="MPC knots N (default: %(default)s)")
+    p.add_argument("--iterations", type=_positive_int, default=mpc.iterations,
+                   help="MPC iLQR iterations per step (default: %(default)s)")
+    p.add_argument("--horizon-min", type=positive, default=mpc.horizon_min,
+                   help="MPC shortest horizon T_min [s] (default: %(default)g)")
+    p.add_argument("--inertia", choices=("box", "point"), default="box",
+                   help="simulated body's rotational inertia (default: %(default)s)")
+    _add_params_option(p)
+    _add_output_options(p, DEFAULT_MPC_OUT)
+    p.set_defaults(func=cmd_mpc)
+
+
+def cmd_mpc(args: argparse.Namespace) -> int:
+    """Run ``vlwip mpc``; returns the exit status (0 goal reached, 3 not)."""
+    from vlwip_jax.control import pd_tracking_controller
+    from vlwip_jax.control.mpc import MPCSettings, drive_plan, mpc_controller
+    from vlwip_jax.sim import closed_loop, mujoco_model
+
+    if args.task == "jump":
+        return _cmd_mpc_jump(args)
+    if args.task != "drive":
+        raise UsageError(f"MPC for {args.task!r} is not available yet: its planner "
+                         f"(vlwip plan {args.task}) does not converge yet")
+    params = _params_from(args)
+    task = DriveTask()
+    period = DEFAULT_MPC_PERIOD[args.controller] if args.period is None else args.period
+    model = mujoco_model.make_scene(
+        params, "flat", geometry=mujoco_model.RobotGeometry(body_inertia=args.inertia))
+    try:
+        closed_loop.substeps_of(model, period)
+        if args.controller == "mpc":
+            settings = dataclasses.replace(MPCSettings(), intervals=args.intervals,
+                                           iterations=args.iterations,
+                                           horizon_min=args.horizon_min)
+            controller = mpc_controller("drive", params, period=period, settings=settings,
+                                        drive_task=task)
+        else:
+            t, X, U = drive_plan(params, task)
+            controller = pd_tracking_controller(params, t, X, U, period=period)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    run = closed_loop.run_mujoco if args.sim == "mujoco" else closed_loop.run_mjx
+    _progress(f"mpc {args.task}: {args.controller} at {1 / period:g} Hz in {args.sim}, "
+              f"{args.duration:g} s, sigma {args.sigma:g}")
+    start = time.perf_counter()
+    ep = run(controller, model, task.start_state(params), args.duration, sigma=args.sigma,
+             seed=args.seed)
+    wall = time.perf_counter() - start
+    summary = closed_loop.summarize(ep, task.x_goal, args.controller)
+    summary.update(task=args.task, wall_time_s=wall, sigma=args.sigma, seed=args.seed,
+                   inertia=args.inertia, params=params.as_dict())
+    rate = ("" if summary["rate_hz_mean"] is None else
+            f", rate {summary['rate_hz_mean']:.0f} +- {summary['rate_hz_std']:.0f} Hz "
+            f"(p05 {summary['rate_hz_p05']:.0f})")
+    _progress(f"episode in {wall:.1f} s: goal error {summary['goal_error']:.4g}, "
+              f"fallbacks {summary['fallbacks']}{rate}")
+    title = f"vlwip mpc {args.task} --controller {args.controller} --sim {args.sim}"
+    for path in closed_loop.write_outputs(args.out, ep, params, summary, gif=not args.no_gif,
+                                          fps=args.fps, title=title):
+        _progress(f"wrote {path}")
+    if not summary["success"]:
+        print(f"vlwip mpc {args.task}: goal not reached: goal error "
+              f"{summary['goal_error']:.3g}", file=sys.stderr)
+        return EXIT_EPISODE_FAILED
+    return 0
+
+
+def _cmd_mpc_jump(args: argparse.Namespace) -> int:
+    """``vlwip mpc jump``: the T3 plan tracked with its time-varying LQR
+    feedback, phases switched on the simulated touchdown, LQR balancing at
+    ``x_goal`` after the plan (:mod:`vlwip_jax.control.jump`; no replanning)
+    in the pit scene (no floor between g- and g+, ``JumpTask.pit_depth``
+    deep). Exit 0 if the robot cleared the pit and rests upright within
+    10 cm of the goal (:func:`~vlwip_jax.control.jump.jump_metrics`), 3 if not."""
+    from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan
+    from vlwip_jax.sim import closed_loop, mujoco_model
+
+    if args.controller != "mpc":
+        raise UsageError("jump: only --controller mpc (the T3 plan tracker) is available")
+    params = _params_from(args)
+    task = JumpTask()
+    period = DEFAULT_MPC_PERIOD[args.controller] if args.period is None else args.period
+    model = mujoco_model.make_scene(
+        params, "pit", terrain=terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth),
+        geometry=mujoco_model.RobotGeometry(body_inertia=args.inertia))
+    try:
+        closed_loop.substeps_of(model, period)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    _progress("mpc jump: solving the T3 plan (continuation, ~1-3 min) ...")
+    start = time.perf_counter()
+    try:
+        plan = jump_plan(params, task)
+    except RuntimeError as err:
+        print(f"vlwip mpc jump: {err}", file=sys.stderr)
+        return EXIT_NOT_CONVERGED
+    plan_wall = time.perf_counter() - start
+    controller = jump_controller(params, plan, period=period, task=task)
+    run = closed_loop.run_mujoco if args.sim == "mujoco" else closed_loop.run_mjx
+    _progress(f"plan in {plan_wall:.1f} s; tracking at {1 / period:g} Hz in {args.sim}, "
+              f"{args.duration:g} s, sigma {args.sigma:g}")
+    start = time.perf_counter()
+    ep = run(controller, model, task.start_state(params), args.duration, sigma=args.sigma,
+             seed=args.seed)
+    wall = time.perf_counter() - start
+    summary = closed_loop.summarize(ep, task.x_goal, args.controller)
+    metrics = jump_metrics(ep.states, params, task)
+    summary.update(metrics, task=args.task, wall_time_s=wall, plan_wall_time_s=plan_wall,
+                   sigma=args.sigma, seed=args.seed, inertia=args.inertia,
+                   replanning="none (plan tracking with the plan's LQR gains)",
+                   params=params.as_dict())
+    _progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
+              f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
+              f"max |theta| {metrics['max_abs_theta']:.3g} rad")
+    title = f"vlwip mpc jump --controller {args.controller} --sim {args.sim}"
+    for path in closed_loop.write_outputs(args.out, ep, params, summary, gif=not args.no_gif,
+                                          fps=args.fps, title=title):
+        _progress(f"wrote {path}")
+    if not summary["success"]:
+        print(f"vlwip mpc jump: goal not reached: cleared {metrics['cleared']}, x error "
+              f"{metrics['x_error']:.3g} m", file=sys.stderr)
+        return EXIT_EPISODE_FAILED
+    return 0
+
+
 # -- the parser and the entry point -----------------------------------------------
 
-COMMANDS: tuple[Callable, ...] = (_add_simulate, _add_plan)
+COMMANDS: tuple[Callable, ...] = (_add_simulate, _add_plan, _add_sweep, _add_mpc)
 
 
 def build_parser() -> argparse.ArgumentParser:

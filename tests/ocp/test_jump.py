@@ -1,12 +1,13 @@
-"""T3 (jump over a gap) and T2 (swing-up) problem builders: structure,
-phase switching, impact and support force (cheap; no full solve).
-
-Full solves of T3 and T2 from the naive guess do not converge yet (see the
-builders' report); they are not part of the test suite."""
+"""T3 (jump over a gap) and T2 (swing-up): problem structure, phase
+switching, impact and support force; and the T3 solve from the naive guess
+(by continuation), vmapped over gap positions, checked independently of the
+solver (re-integration, the CoM's parabola in flight, contact forces, gap,
+goal)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 
@@ -117,3 +118,108 @@ def test_swingup_support_force_holds_the_lying_body():
     assert float(c1[-1]) > 0.0
     lo, hi = prob.control_bounds(k0, d)
     assert float(lo[2]) == 0.0 and float(hi[2]) > 0.0
+
+
+# --- the T3 solve -----------------------------------------------------------
+
+GAPS = np.array([[1.0, 1.5], [0.8, 1.3], [1.2, 1.7]])  # the task's gap first
+
+
+@pytest.fixture(scope="module")
+def jump_batch():
+    """``solve_jump`` vmapped over three gap positions (one compilation)."""
+    p, task = default_params(), JumpTask()
+    d = tasks.jump_data(p, task)
+    batch = jax.tree_util.tree_map(lambda a: jnp.stack([a] * len(GAPS)), d)
+    batch = batch._replace(gap=jnp.asarray(GAPS))
+    res = _SOLVE_BATCH(batch)
+    return p, task, batch, jax.device_get(res)
+
+
+_SOLVE_BATCH = jax.jit(jax.vmap(tasks.solve_jump))  # one compilation for every batch of 3
+
+
+def _member(tree, i):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a)[i], tree)
+
+
+def test_jump_converges_for_every_gap_position(jump_batch):
+    p, task, batch, res = jump_batch
+    sol = res.solution
+    assert np.all(sol.converged), sol.status
+    assert np.all(sol.status == ocp.Status.CONVERGED)
+    assert np.all(sol.max_violation < 1e-4)
+    np.testing.assert_array_equal(res.reached, 1.0)
+    # the reported violation is that of the target problem
+    for i in range(len(GAPS)):
+        d = _member(batch, i)
+        v = ocp.max_violation(tasks.jump_problem(), sol.states[i], sol.controls[i], d)
+        assert float(v) < 1e-4
+
+
+def test_jump_plan_is_physical(jump_batch):
+    """Independent checks of every member: each interval re-integrated with a
+    fine RK4 (50 substeps); the CoM follows the ballistic parabola in
+    flight; contact forces in the cone; wheel on ground only outside the gap;
+    lands past g+ and rests at x_goal."""
+    p, task, batch, res = jump_batch
+    labels = tasks.jump_phase_labels(task)
+    for i, (gm, gp) in enumerate(GAPS):
+        d = _member(batch, i)
+        S, U = res.solution.states[i], res.solution.controls[i]
+        c = checks.check_plan(p, S, U, labels == 1, np.asarray(tasks.jump_interval_dts(d, task)),
+                              x_goal=task.x_goal, gap=(gm, gp), z_max=task.z_max)
+        assert c.defect_max < 2e-3, c.defect_max  # one RK4 step of 23 ms vs 50
+        assert c.com_flight_error < 1e-4, c.com_flight_error  # m
+        assert c.flight_force_max < 0.05, c.flight_force_max  # N, residual of m_t (a_c + g)
+        assert c.control_violation == 0.0
+        assert c.limit_violation < 1e-4 and c.z_violation < 1e-4
+        assert c.lambda_z_min >= -1e-4 and c.friction_violation < 1e-4
+        assert c.gap_violation == 0.0 and c.ground_constraint_error < 1e-6
+        assert c.goal_error < 1e-4
+        k_to, k_td = task.intervals_pre, task.intervals_pre + task.intervals_flight
+        assert S[k_to, 0] <= gm + 1e-4 and S[k_td, 0] >= gp - 1e-4
+        assert np.all(S[k_to + 1:k_td, 1] > p.R_w)  # airborne in between
+        np.testing.assert_allclose(S[-1, [0, 4, 5, 8, 9]], [task.x_goal, 0, 0, 0, 0],
+                                   atol=1e-4)
+
+
+def test_timing_gradient_matches_finite_differences_of_resolves(jump_batch):
+    """dJ*/dD by the envelope theorem (one reverse pass through the plan's
+    feedback policy) against central differences of full re-solves."""
+    from vlwip_jax.ocp import timing
+
+    p, task, batch, res = jump_batch
+    d = _member(batch, 0)
+    d = jax.tree_util.tree_map(jnp.asarray, d)
+    sol = jax.tree_util.tree_map(jnp.asarray, _member(res.solution, 0))
+    grad = np.asarray(timing.jump_duration_gradient(d, sol))
+    eps = 0.01  # s
+    E = np.vstack([np.eye(3), -np.eye(3)]) * eps
+    costs = []
+    for rows in (E[[0, 1, 2]], E[[3, 4, 5]]):
+        pert = jax.tree_util.tree_map(lambda a: jnp.stack([a] * 3), d)
+        pert = pert._replace(durations=d.durations + jnp.asarray(rows))
+        r = _SOLVE_BATCH(pert)
+        assert np.all(np.asarray(r.solution.converged))
+        costs.append(np.asarray(r.solution.cost))
+    fd = (costs[0] - costs[1]) / (2 * eps)
+    np.testing.assert_allclose(grad, fd, rtol=0.05, atol=1e-3)
+    # along the 40/20/40 split (what the optimiser of T uses): dJ*/dT
+    share = np.array([0.4, 0.2, 0.4])
+    assert abs(grad @ share - fd @ share) < 0.02 * abs(fd @ share) + 1e-3
+
+
+def test_swingup_liftoff_is_impossible_with_the_task_numbers():
+    """At theta = -pi/2 with thetad = 0 the leg is horizontal: the wheel's
+    horizontal acceleration acts along it, only the motor torque lifts the
+    body: thetadd_max = (tau_max - m_b g l) / (m_b l^2), best at l = l_min.
+    With m_b g l_min = 12.26 N m > tau_max = 10 N m T2 cannot start."""
+    p = default_params()
+    for tau_max in (10.0, 15.0):
+        q = p.replace(tau_max=tau_max)
+        lift = tasks.swingup_liftoff_acceleration(q)
+        l = q.l_min
+        expected = (tau_max - q.m_b * q.g * l) / (q.m_b * l * l)
+        assert abs(lift - expected) < 1e-9, (lift, expected)
+    assert tasks.swingup_liftoff_acceleration(p) < 0.0

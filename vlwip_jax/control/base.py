@@ -80,7 +80,8 @@ def pd_tracking_controller(params: VLWIPParams, t_plan: jax.Array, states: jax.A
     """PD tracking a plan (T4): desired state linearly interpolated in the
     plan's knots ``t_plan`` (N+1,) / ``states`` (N+1, 10); feed-forward the
     plan's zero-order-hold ``controls`` (N, 2); after the plan's end the last
-    knot and the last control are held.
+    knot is held with the static feed-forward ``[0, m_b g]`` (upright at
+    rest; the plan's last control is a braking one and would leave an offset).
     """
     t_plan = jnp.asarray(t_plan)
     states = jnp.asarray(states)
@@ -89,8 +90,10 @@ def pd_tracking_controller(params: VLWIPParams, t_plan: jax.Array, states: jax.A
     def step(state, obs, t):
         desired = jax.vmap(lambda c: jnp.interp(t, t_plan, c), in_axes=1)(states)
         k = jnp.clip(jnp.searchsorted(t_plan, t, side="right") - 1, 0, controls.shape[0] - 1)
-        u = pd_control(gains, desired, controls[k], obs)
-        u = jnp.where(jnp.all(jnp.isfinite(u)), u, controls[k])
+        hold = jnp.stack([jnp.zeros_like(params.m_b), params.m_b * params.g]).astype(controls.dtype)
+        ff = jnp.where(t >= t_plan[-1], hold, controls[k])
+        u = pd_control(gains, desired, ff, obs)
+        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
         return state, clip_to_limits(params, u), _ok_info()
 
     return Controller(init=lambda obs0: (), step=step, period=period, name="pd")

@@ -342,6 +342,12 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
         infeasible = (s.capped & all_violated_capped(s.mu)
                       & (max_viol > o.stall_ratio * s.viol))
         capped_next = all_violated_capped(mu)
+        if o.verbose:
+            jax.debug.print(
+                "al outer {o:3d}  cost {c:.6e}  max viol {v:.3e}  inner {i:4d} (status {st})"
+                "  max penalty {mu:.1e}  reg {r:.1e}  phase {ph}",
+                o=s.outer + 1, c=res.cost, v=max_viol, i=res.iterations, st=res.status,
+                mu=_tree_max(mu), r=res.reg, ph=s.phase)
 
         inner_total = s.inner + res.iterations
         non_finite = res.status == Status.NON_FINITE

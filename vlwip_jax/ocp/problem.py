@@ -195,6 +195,9 @@ class SolverOptions(NamedTuple):
       stall_ratio: see ``penalty_scale``.
       slack_weight: weight of ``0.5 * slack_weight * |s|^2`` on the defect
         slacks of an infeasible start (``X_init`` given).
+      verbose: print one line per outer iteration (``jax.debug.print``:
+        iteration, cost, max violation, inner iterations and status, largest
+        penalty, regularisation).
     """
 
     ilqr: ILQROptions = ILQROptions()
@@ -209,6 +212,7 @@ class SolverOptions(NamedTuple):
     multiplier_max: float = 1e8
     stall_ratio: float = 0.25
     slack_weight: float = 1.0
+    verbose: bool = False
 
 
 class ILQRSolution(NamedTuple):

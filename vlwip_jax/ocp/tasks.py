@@ -45,9 +45,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax import lax
 
 from vlwip_jax import dynamics as _dyn
-from vlwip_jax.ocp.problem import Problem
+from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
+                                        solve_continuation)
+from vlwip_jax.ocp.problem import Problem, SolverOptions
 from vlwip_jax.params import VLWIPParams, default_params
 from vlwip_jax.sim.integrators import rk4_step
 from vlwip_jax.tasks import CostWeights, DriveTask, JumpTask, SwingUpTask
@@ -216,7 +219,8 @@ def drive_initial_guess(params: VLWIPParams | None = None, task: DriveTask = Dri
 
 
 __all__ += ["JumpData", "jump_problem", "jump_data", "jump_initial_guess",
-            "jump_phase_labels", "jump_interval_dts", "JUMP_PROBLEMS"]
+            "jump_phase_labels", "jump_interval_dts", "jump_homotopy_start", "solve_jump",
+            "JUMP_PROBLEMS", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION"]
 
 
 class JumpData(NamedTuple):
@@ -269,9 +273,16 @@ def _jump_fns(n_pre: int, n_flight: int, n_post: int):
         return (k >= k_to) & (k < k_td)
 
     def dynamics(s, u, k, d: JumpData):
+        # lax.cond, not jnp.where: in the solver's sequential rollouts ``k`` is
+        # a scalar and only the interval's own mode is evaluated (3x faster);
+        # under vmap (linearisation) it becomes a select, as jnp.where would.
         p, dt = d.params, dt_of(k, d)
-        s_in = jnp.where(k == k_td, _impact(p, s)[0], s)
-        return jnp.where(flight(k), _rk4_flight10(p, s, u, dt), _rk4_ground10(p, s_in, u, dt))
+
+        def ground(s):
+            s_in = lax.cond(k == k_td, lambda s: _impact(p, s)[0], lambda s: s, s)
+            return _rk4_ground10(p, s_in, u, dt)
+
+        return lax.cond(flight(k), lambda s: _rk4_flight10(p, s, u, dt), ground, s)
 
     def stage_cost(s, u, k, d: JumpData):
         return dt_of(k, d) * u @ d.W @ u
@@ -392,6 +403,62 @@ def jump_data(params: VLWIPParams | None = None, task: JumpTask = JumpTask(),
                     td_speed_max=jnp.asarray(bound, dtype))
 
 
+def jump_homotopy_start(data: JumpData, flight_start: float = 0.05) -> JumpData:
+    """The easy end of the jump's homotopy (:mod:`vlwip_jax.ocp.continuation`):
+    the same total time ``T``, a flight of ``flight_start`` [s] (or the
+    target's, if shorter; the difference goes to the ground phases in
+    proportion to their durations) and a gap of zero width at ``g-``. From
+    standing still that is a 2-3 cm hop, which the solver finds from the
+    naive guess; the walk to ``data`` then stretches flight and gap together.
+    """
+    dur = data.durations
+    t_fl = jnp.minimum(jnp.asarray(flight_start, dur.dtype), dur[..., 1])
+    extra = dur[..., 1] - t_fl
+    share = dur[..., 0] / (dur[..., 0] + dur[..., 2])
+    dur0 = jnp.stack([dur[..., 0] + share * extra, t_fl,
+                      dur[..., 2] + (1.0 - share) * extra], axis=-1)
+    gap0 = jnp.stack([data.gap[..., 0], data.gap[..., 0]], axis=-1)
+    return data._replace(durations=dur0, gap=gap0)
+
+
+# Per solve of the walk: a stage that converges takes 50-80 iLQR iterations;
+# one that will not should fail fast (the walk then halves its step).
+JUMP_SOLVER_OPTIONS = SolverOptions(constraint_tol=1e-5, max_outer_iterations=20,
+                                    max_total_iterations=400)
+JUMP_CONTINUATION = ContinuationOptions(initial_step=0.075, max_step=0.1, grow=1.25)
+
+
+def solve_jump(data: JumpData, task: JumpTask = JumpTask(),
+               options: SolverOptions = JUMP_SOLVER_OPTIONS,
+               continuation: ContinuationOptions = JUMP_CONTINUATION,
+               warm: tuple[JumpData, jax.Array] | None = None) -> ContinuationSolution:
+    """Solve T3 on ``data``.
+
+    By default from the naive guess (``u = [0, m_b g]`` held, standing still)
+    by continuation from :func:`jump_homotopy_start` to ``data``
+    (:func:`vlwip_jax.ocp.continuation.solve_continuation`). ``warm =
+    (data_prev, U_prev)``, a converged neighbour (e.g. the previous step of a
+    timing optimisation), walks from it instead. jit/vmap-able over
+    ``data`` (e.g. over gap positions); both variants share one compilation.
+    """
+    p = data.params
+    s0 = _start_state10(p)
+    if warm is None:
+        u = jnp.stack([jnp.zeros_like(p.m_b), p.m_b * p.g])
+        U = jnp.broadcast_to(u, (sum(_jump_intervals(task)), 2))
+        start = jump_homotopy_start(data)
+    else:
+        start, U = warm
+    return solve_continuation(jump_problem(_jump_intervals(task)), s0, U, start, data,
+                              options=options, continuation=continuation)
+
+
+def _start_state10(p: VLWIPParams) -> jax.Array:
+    """Upright at rest at ``x = 0`` (10,), traced from the parameters."""
+    z = jnp.zeros_like(p.R_w)
+    return jnp.stack([z, p.R_w, z, p.l_nominal, z, z, z, z, z, z])
+
+
 def jump_phase_labels(task: JumpTask = JumpTask()) -> np.ndarray:
     """Phase of every interval, (N,) int: 0 pre-takeoff, 1 flight, 2 post-touchdown."""
     n_pre, n_fl, n_post = _jump_intervals(task)
@@ -468,6 +535,7 @@ def jump_initial_guess(params: VLWIPParams | None = None, task: JumpTask = JumpT
 
 
 __all__ += ["SwingUpData", "swingup_problem", "swingup_data", "swingup_initial_guess",
+            "swingup_liftoff_acceleration",
             "swingup_ode", "swingup_ground_force", "SWINGUP_PROBLEMS"]
 
 
@@ -587,6 +655,32 @@ def swingup_problem(intervals: int = SwingUpTask().intervals) -> Problem:
             stage_ineq=_swing_stage_ineq, terminal_ineq=_terminal_ineq,
             terminal_eq=_swing_terminal_eq, control_bounds=_swing_control_bounds)
     return SWINGUP_PROBLEMS[intervals]
+
+
+def swingup_liftoff_acceleration(params: VLWIPParams | None = None,
+                                  task: SwingUpTask = SwingUpTask(), samples: int = 11) -> float:
+    """The largest pitch acceleration ``thetadd`` [rad/s^2] the controls can
+    give the body lying on its support (``theta = theta0``, ``thetad = 0``,
+    support force off), over ``l`` in ``[l_min, l_max]`` (``samples`` values)
+    and the control box (``thetadd`` is affine in ``u``: its corners suffice).
+
+    ``<= 0`` means the body can never lift off: with the leg horizontal the
+    wheel's horizontal acceleration acts along the leg (no pitch torque), so
+    only the motor torque lifts it, against gravity's ``m_b g l``. With the
+    project's numbers ``m_b g l_min = 12.3 N m > tau_max = 10 N m``: T2 as
+    specified is infeasible, whatever the planner.
+    """
+    params = default_params() if params is None else params
+    y = np.asarray(reduce_ground_state(np.asarray(task.start_state(params))), float)
+    corners = [(t, f) for t in (-params.tau_max, params.tau_max)
+               for f in (-params.f_max, params.f_max)]
+    best = -np.inf
+    for l in np.linspace(params.l_min, params.l_max, samples):
+        yl = jnp.asarray(y).at[1].set(l).at[5].set(0.0)
+        for t, f in corners:
+            acc = swingup_ode(params, yl, jnp.array([t, f, 0.0]))[5]
+            best = max(best, float(acc))
+    return best
 
 
 def swingup_data(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpTask(),

@@ -1,0 +1,282 @@
+"""Planner benchmark: AL-iLQR (this package) on T1 and T3, and the same problems
+as direct multiple shooting with CasADi + IPOPT (optional reference extra).
+
+Per task: compile time (first call minus the median solve), median solve time
+over ``--repeats`` calls after compilation, iterations, cost and max violation
+of our solver; IPOPT's median solve time (solver call only; building the NLP
+is reported apart), iterations, cost, max violation and convergence, from the
+naive guess (hold still: ``u = [0, m_b g]``, the start state at every knot);
+the ratio of the solve times. T2 (swing-up) is skipped: infeasible with the
+project's numbers (``vlwip_jax.ocp.tasks.swingup_liftoff_acceleration``).
+
+The max violation of both is the one of ``vlwip_jax.ocp.augmented_lagrangian
+.max_violation`` on the rollout of the controls through our dynamics (our
+``Solution.states`` are such a rollout); for IPOPT, its own NLP infeasibility
+(at its knots, dynamics defects included) is given too.
+
+Writes (replaces) its section between ``<!-- plan:begin -->`` and
+``<!-- plan:end -->`` of ``docs/benchmarks.md``. Without casadi the reference
+columns are skipped with a note.
+
+    python benchmarks/plan.py [--repeats 5] [--tasks drive,jump] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import pathlib
+import platform
+import statistics
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax import lax  # noqa: E402
+
+from vlwip_jax.ocp import augmented_lagrangian as al  # noqa: E402
+from vlwip_jax.ocp import tasks as ot  # noqa: E402
+from vlwip_jax.params import default_params  # noqa: E402
+
+DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+BEGIN, END = "<!-- plan:begin -->", "<!-- plan:end -->"
+
+try:
+    from vlwip_jax.reference import casadi_ocp as co
+except ImportError as exc:  # casadi missing
+    co = None
+    CASADI_ERROR = str(exc)
+
+
+def _load() -> str:
+    return " / ".join(f"{v:.1f}" for v in os.getloadavg())
+
+
+def _cpu_model() -> str:
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    return out, time.perf_counter() - t0
+
+
+def _rollout(problem, x0, U, data):
+    def step(s, uk):
+        u, k = uk
+        s1 = problem.dynamics(s, u, k, data)
+        return s1, s1
+    _, X = lax.scan(step, x0, (U, jnp.arange(U.shape[0], dtype=jnp.int32)))
+    return jnp.concatenate([x0[None], X])
+
+
+_rollout_jit = jax.jit(_rollout, static_argnums=0)
+
+
+def _violation(problem, x0, U, data) -> float:
+    U = jnp.asarray(U)
+    X = _rollout_jit(problem, jnp.asarray(x0), U, data)
+    return float(al.max_violation(problem, X, U, data))
+
+
+def bench_ours(task: str, repeats: int):
+    p = default_params()
+    if task == "drive":
+        prob, d = ot.drive_problem(), ot.drive_data(p)
+        x0, U0 = ot.drive_initial_guess(p)
+
+        def run():
+            return al.solve(prob, x0, U0, d)
+    else:
+        d = ot.jump_data(p)
+        prob = ot.jump_problem()
+        x0, U0 = ot.jump_initial_guess(p)
+
+        def run():
+            return ot.solve_jump(d)
+    out, first = _timed(run)
+    times = []
+    for _ in range(repeats):
+        out, t = _timed(run)
+        times.append(t)
+    med = statistics.median(times)
+    if task == "drive":
+        sol = out
+        iters = f"{int(sol.inner_iterations)} iLQR ({int(sol.outer_iterations)} AL)"
+    else:
+        sol = out.solution
+        iters = (f"{int(out.inner_iterations)} iLQR over {int(out.solves)} solves "
+                 f"({int(out.failures)} failed)")
+    return dict(prob=prob, data=d, x0=x0, U0=U0, compile=first - med, solve=med,
+                times=times, iters=iters, cost=float(sol.cost),
+                viol=float(sol.max_violation), converged=bool(sol.converged),
+                X=np.asarray(sol.states), U=np.asarray(sol.controls))
+
+
+def bench_ipopt(task: str, ours: dict, repeats: int):
+    p = default_params()
+    t0 = time.perf_counter()
+    nlp = co.drive_nlp(p) if task == "drive" else co.jump_nlp(p)
+    build = time.perf_counter() - t0
+    x0 = np.asarray(ours["x0"])
+    X0 = np.tile(x0, (nlp.N + 1, 1))
+    U0 = np.asarray(ours["U0"])
+    res = [nlp.solve(X0, U0) for _ in range(repeats)]
+    r = res[-1]
+    viol = _violation(ours["prob"], x0, r.U, ours["data"])
+    return dict(build=build, solve=statistics.median(x.solve_time for x in res),
+                iters=r.iterations, cost=r.cost, viol=viol, nlp_viol=r.nlp_violation,
+                converged=r.success, status=r.status, X=r.X, U=r.U)
+
+
+def _l_drive(X, dt):
+    l, x = X[:, 1], X[:, 0]
+    kmax = int(np.argmax(l))
+    k10 = int(np.argmax(x > 0.1))
+    return (f"l start {l[0]:.3f}, max {l[kmax]:.3f} at t = {kmax * dt:.2f} s, min {l.min():.3f}, "
+            f"at x = 0.1 m (t = {k10 * dt:.2f} s) {l[k10]:.3f}, end {l[-1]:.3f} m")
+
+
+def _l_jump(X, n_pre=40, n_fl=20):
+    l = X[:, 3]
+    k_to, k_td = n_pre, n_pre + n_fl
+    kmin = int(np.argmin(l[:k_to + 1]))
+    fl = l[k_to:k_td + 1]
+    return (f"l start {l[0]:.3f}, min before takeoff {l[kmin]:.3f} (knot {kmin}), "
+            f"at takeoff {l[k_to]:.3f}, in flight {fl.min():.3f}..{fl.max():.3f}, "
+            f"at landing {l[k_td]:.3f}, end {l[-1]:.3f} m")
+
+
+def _fmt(v, spec):
+    return format(v, spec)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--tasks", default="drive,jump")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    tasks = [t for t in args.tasks.split(",") if t]
+    load_before = _load()
+    rows, lines_l = [], []
+    for task in tasks:
+        print(f"[{task}] ours ...", file=sys.stderr, flush=True)
+        o = bench_ours(task, args.repeats)
+        print(f"[{task}] ours: {o['solve']:.3f} s, cost {o['cost']:.6f}", file=sys.stderr)
+        r = None
+        if co is not None:
+            print(f"[{task}] ipopt ...", file=sys.stderr, flush=True)
+            r = bench_ipopt(task, o, args.repeats)
+            print(f"[{task}] ipopt: {r['solve']:.3f} s, cost {r['cost']:.6f} {r['status']}",
+                  file=sys.stderr)
+        rows.append((task, o, r))
+        if task == "drive":
+            dt = float(o["data"].dt)
+            lines_l.append(f"- T1 ours: {_l_drive(o['X'], dt)}.")
+            if r is not None:
+                lines_l.append(f"- T1 IPOPT: {_l_drive(r['X'], dt)}.")
+        else:
+            lines_l.append(f"- T3 ours: {_l_jump(o['X'])}.")
+            if r is not None:
+                lines_l.append(f"- T3 IPOPT: {_l_jump(r['X'])}.")
+    load_after = _load()
+
+    name = {"drive": "T1 drive (N = 50, T = 3 s)",
+            "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)"}
+    head = ("| task | ours compile [s] | ours solve [s] | ours iterations | ours cost "
+            "| ours max viol. |")
+    sep = "| --- | ---: | ---: | --- | ---: | ---: |"
+    if co is not None:
+        head += (" IPOPT build [s] | IPOPT solve [s] | IPOPT iterations | IPOPT cost "
+                 "| IPOPT max viol. (rollout / NLP) | IPOPT converged | solve time IPOPT / ours |")
+        sep += " ---: | ---: | ---: | ---: | ---: | --- | ---: |"
+    table = [head, sep]
+    for task, o, r in rows:
+        row = (f"| {name[task]} | {o['compile']:.1f} | {o['solve']:.3f} | {o['iters']} "
+               f"| {o['cost']:.6f} | {o['viol']:.1e} |")
+        if r is not None:
+            row += (f" {r['build']:.1f} | {r['solve']:.3f} | {r['iters']} | {r['cost']:.6f} "
+                    f"| {r['viol']:.1e} / {r['nlp_viol']:.1e} | {r['converged']} ({r['status']}) "
+                    f"| {r['solve'] / o['solve']:.2f} |")
+        table.append(row)
+    table.append("| T2 swing-up | skipped: infeasible with the project's numbers "
+                 f"(max lift-off pitch acceleration "
+                 f"{ot.swingup_liftoff_acceleration():.2f} rad/s^2 <= 0: "
+                 "m_b g l_min = 12.3 N m > tau_max = 10 N m) |" + (" |" * 5)
+                 + (" |" * 7 if co is not None else ""))
+
+    cmd = "python benchmarks/plan.py " + " ".join(sys.argv[1:])
+    today = datetime.date.today().isoformat()
+    if co is not None:
+        import casadi
+        ref_line = (f"Reference: CasADi {casadi.__version__} + IPOPT (MUMPS, exact Hessian, "
+                    "tol 1e-8), direct multiple shooting with the same RK4 step per interval, "
+                    "cost and constraint rows (`vlwip_jax.reference.casadi_ocp`; the model "
+                    "there is written independently and matches ours to 1e-10 per RK4 step, "
+                    "`tests/reference/test_casadi_ocp.py`). Initial guess for IPOPT: the same "
+                    "naive one as ours (u = [0, m_b g], the start state at every knot). "
+                    "IPOPT solve = the solver call only (median of the same repeats); "
+                    "build = constructing the symbolic NLP and its derivatives once.")
+    else:
+        ref_line = (f"Reference columns skipped: casadi is not installed ({CASADI_ERROR}); "
+                    "`pip install vlwip_jax[reference]` adds them.")
+    section = "\n".join([
+        BEGIN,
+        f"## Planner: AL-iLQR vs CasADi + IPOPT ({today}, float64)",
+        "",
+        f"Command: `{cmd.strip()}`  ",
+        f"Machine: {platform.machine()}, nproc {os.cpu_count()}, {_cpu_model()}, "
+        f"jax {jax.__version__} on {jax.default_backend()}; load average (1/5/15 min) "
+        f"{load_before} before / {load_after} after (other processes share the cores).",
+        "",
+        f"Ours: `vlwip_jax.ocp.augmented_lagrangian.solve` (T1, from the naive guess) and "
+        f"`vlwip_jax.ocp.tasks.solve_jump` (T3, continuation from the naive guess), "
+        f"compile = first call minus the median solve, solve = median of {args.repeats} calls "
+        "after compilation. Max violation: `augmented_lagrangian.max_violation` on the "
+        "rollout of the plan's controls (contact rows in units of m_t g).",
+        ref_line,
+        "",
+        *table,
+        "",
+        "Leg length in the plans (paper: T1 extends l before driving; in T3, with the "
+        "paper's optimal T = 2.3 s for its robot, l is retracted before takeoff and "
+        "extended before landing):",
+        "",
+        *lines_l,
+        "",
+        "<!-- plan:notes -->",
+        END,
+    ])
+    print(section)
+    if args.no_write:
+        return
+    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
+    if BEGIN in text and END in text:
+        head_, rest = text.split(BEGIN, 1)
+        old, tail = rest.split(END, 1)
+        notes = old.split("<!-- plan:notes -->", 1)[1] if "<!-- plan:notes -->" in old else ""
+        section = section.replace("<!-- plan:notes -->", "<!-- plan:notes -->" + notes.rstrip("\n")
+                                  if notes.strip() else "<!-- plan:notes -->")
+        text = head_ + section + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    DOC.write_text(text)
+    print(f"wrote {DOC}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""T3 in closed loop (vlwip_jax.control.jump): the converged jump plan tracked
+with its LQR feedback in C MuJoCo's pit scene (no floor between g- = 1.0 and
+g+ = 1.5, 1 m deep), the simulated robot with the real box inertia.
+
+The plan's solve (continuation, 1-3 min on a loaded CPU) dominates; the
+3.5 s episode itself takes ~3 s."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vlwip_jax import terrain
+from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan
+from vlwip_jax.params import default_params
+from vlwip_jax.sim import closed_loop, mujoco_model
+from vlwip_jax.tasks import JumpTask
+
+P = default_params()
+TASK = JumpTask()
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return jump_plan(P, TASK)
+
+
+def _scene(inertia):
+    return mujoco_model.make_scene(
+        P, "pit", terrain=terrain.pit(TASK.gap_start, TASK.gap_end, TASK.pit_depth),
+        geometry=mujoco_model.RobotGeometry(body_inertia=inertia))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("inertia", ["box"])
+def test_jump_clears_the_pit_and_rests_at_the_goal(plan, inertia):
+    c = jump_controller(P, plan, period=0.01, task=TASK)
+    ep = closed_loop.run_mujoco(c, _scene(inertia), TASK.start_state(P), 3.5)
+    m = jump_metrics(ep.states, P, TASK)
+    R = float(P.R_w)
+    print(f"\n{inertia}: {m}, step ms median {1e3 * np.median(ep.step_time):.3f}")
+    # over the gap the wheel never sank below the rim (it flew over the pit)
+    assert m["min_z_over_gap"] >= R - 0.02
+    assert m["airborne_steps"] > 20  # a real flight (plan: 0.46 s)
+    assert ep.states[-1, 0] > TASK.gap_end
+    assert m["x_error"] <= 0.1
+    assert abs(m["final_theta"]) <= 0.3
+    assert m["success"] and m["cleared"]
+    assert not np.any(ep.fallback)
+    assert np.all(np.isfinite(ep.controls))
+    hi = np.array([float(P.tau_max), float(P.f_max)])
+    assert np.all(np.abs(ep.controls) <= hi + 1e-9)
+
+
+@pytest.mark.slow
+def test_touchdown_switch_and_nan_safety(plan):
+    """The post-touchdown part starts at the detected touchdown; a NaN
+    observation gives a finite control, flagged as a fallback."""
+    c = jump_controller(P, plan, period=0.01, task=TASK)
+    step = jax.jit(c.step)
+    R = float(P.R_w)
+    x_td = jnp.asarray(plan.X[60])
+    s = c.init(jnp.asarray(plan.X[0]))
+    s, u, info = step(s, jnp.asarray(plan.X[50]).at[1].set(R + 0.3), 1.2)  # airborne
+    assert bool(s.airborne) and not bool(s.landed)
+    s, u, info = step(s, x_td.at[1].set(R), 1.25)  # lands early
+    assert bool(s.landed) and float(s.t_td) == pytest.approx(1.25)
+    s2, u, info = step(s, jnp.full(10, jnp.nan), 1.3)
+    assert np.all(np.isfinite(np.asarray(u))) and bool(info.fallback)

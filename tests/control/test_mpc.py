@@ -1,0 +1,117 @@
+"""MPC (vlwip_jax.control.mpc) and its real-time iteration (vlwip_jax.ocp.realtime)."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vlwip_jax.control.mpc import MPCSettings, mpc_controller
+from vlwip_jax.ocp import tasks as ocp_tasks
+from vlwip_jax.ocp.ilqr import box_qp
+from vlwip_jax.ocp.realtime import box_qp_enumerate, fast_drive_problem, reduced_ground_dynamics
+from vlwip_jax.params import default_params
+from vlwip_jax.tasks import DriveTask
+
+P = default_params()
+
+
+@pytest.fixture(scope="module")
+def mpc():
+    """The default T1 MPC, its jitted step and its state after init at the start."""
+    c = mpc_controller("drive", P, period=0.01)
+    obs0 = jnp.asarray(DriveTask().start_state(P))
+    return c, jax.jit(c.step), c.init(obs0), obs0
+
+
+def test_closed_form_ground_dynamics_equals_kkt_solve():
+    d = ocp_tasks.drive_data(P)
+    rng = np.random.default_rng(1)
+    fast_fn = jax.jit(reduced_ground_dynamics)
+    ode, force = jax.jit(ocp_tasks.ground_ode), jax.jit(ocp_tasks.ground_force)
+    for _ in range(20):
+        y = jnp.asarray(rng.normal(size=6) * [1, 0.1, 0.7, 2, 1, 3] + [0, 0.5, 0, 0, 0, 0])
+        u = jnp.asarray(rng.normal(size=2) * [10, 100])
+        acc, lam = fast_fn(d.params, y, u)
+        np.testing.assert_allclose(acc, ode(d.params, y, u)[3:], atol=1e-10)
+        np.testing.assert_allclose(lam, force(d.params, y, u), atol=1e-10)
+    # the fast problem's step is T1's step
+    fast, ref = fast_drive_problem(50), ocp_tasks.drive_problem(50)
+    k = jnp.asarray(3, jnp.int32)
+    np.testing.assert_allclose(fast.dynamics(y, u, k, d), ref.dynamics(y, u, k, d), atol=1e-10)
+    np.testing.assert_allclose(fast.stage_ineq(y, u, k, d), ref.stage_ineq(y, u, k, d), atol=1e-10)
+
+
+def test_box_qp_enumeration_equals_projected_newton():
+    rng = np.random.default_rng(2)
+    enum, ref_qp = jax.jit(box_qp_enumerate), jax.jit(box_qp)
+    for _ in range(30):
+        A = rng.normal(size=(2, 2))
+        H = jnp.asarray(A @ A.T + 0.1 * np.eye(2))
+        g = jnp.asarray(rng.normal(size=2) * 3)
+        lo, hi = jnp.asarray([-1.0, -0.5]), jnp.asarray([1.0, 0.7])
+        x, free, ok = enum(H, g, lo, hi)
+        ref = ref_qp(H, g, lo, hi, jnp.zeros(2))
+        assert bool(ok)
+        np.testing.assert_allclose(x, ref.x, atol=1e-8)
+        np.testing.assert_array_equal(free, ref.free)
+    _, _, ok = enum(-H, g, lo, hi)
+    assert not bool(ok)
+
+
+def test_step_applies_plan_and_tracks_perturbation(mpc):
+    c, step, s0, obs0 = mpc
+    state, u, info = step(s0, obs0, 0.0)
+    assert bool(info.converged) and not bool(info.fallback)
+    np.testing.assert_allclose(u, s0.U[0], atol=0.05 * 10)  # near the converged plan's first control
+    # a pitch disturbance forward: the wheel must accelerate forward (tau > plan's)
+    obs = obs0.at[4].set(0.05)
+    _, u_p, info_p = step(s0, obs, 0.0)
+    assert not bool(info_p.fallback)
+    assert float(u_p[0]) > float(u[0]) + 0.1
+    assert np.all(np.abs(np.asarray(u_p)) <= [P.tau_max, P.f_max])
+
+
+def test_nan_observation_falls_back_and_is_counted(mpc):
+    c, step, s0, obs0 = mpc
+    s1, u1, _ = step(s0, obs0, 0.0)
+    bad = obs0.at[4].set(jnp.nan)
+    s2, u2, info = step(s1, bad, c.period)
+    assert bool(info.fallback) and not bool(info.converged)
+    assert np.all(np.isfinite(np.asarray(u2)))
+    assert int(s2.fallbacks) == 1 and int(s2.steps) == 2
+    assert np.all(np.isfinite(np.asarray(s2.X)))
+    # the fallback is the previous plan's control at this time
+    j = int(np.floor(c.period / float(s1.dt) + 1e-9))
+    np.testing.assert_allclose(u2, s1.U[j], atol=1e-12)
+    # recovers on the next good observation
+    _, u3, info3 = step(s2, obs0, 2 * c.period)
+    assert not bool(info3.fallback) and np.all(np.isfinite(np.asarray(u3)))
+
+
+def test_step_is_vmappable(mpc):
+    c, _, s0, obs0 = mpc
+    batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), s0)
+    obs = jnp.stack([obs0, obs0.at[4].set(0.02)])
+    states, u, info = jax.jit(jax.vmap(c.step, in_axes=(0, 0, None)))(batch, obs, 0.0)
+    assert u.shape == (2, 2) and info.fallback.shape == (2,)
+    assert float(u[1, 0]) > float(u[0, 0])
+
+
+def test_bad_input():
+    with pytest.raises(NotImplementedError, match="not available yet"):
+        mpc_controller("jump", P)
+    with pytest.raises(NotImplementedError, match="not available yet"):
+        mpc_controller("swingup", P)
+    with pytest.raises(ValueError, match="task"):
+        mpc_controller("fly", P)
+    with pytest.raises(ValueError, match="period"):
+        mpc_controller("drive", P, period=0.0)
+    with pytest.raises(ValueError, match="iterations"):
+        mpc_controller("drive", P, settings=MPCSettings(iterations=0))
+    with pytest.raises(ValueError, match="horizon_min"):
+        mpc_controller("drive", P, settings=dataclasses.replace(MPCSettings(), horizon_min=5.0))
+    c = mpc_controller("drive", P)
+    with pytest.raises(ValueError, match="obs0"):
+        c.init(jnp.zeros(6))

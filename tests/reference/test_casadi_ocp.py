@@ -1,0 +1,72 @@
+"""The CasADi reference model agrees with the JAX model (skipped without casadi)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+ca = pytest.importorskip("casadi")
+
+from vlwip_jax import dynamics as dyn  # noqa: E402
+from vlwip_jax.ocp import tasks as ot  # noqa: E402
+from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax.reference import casadi_ocp as co  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+
+@pytest.fixture(scope="module")
+def fns():
+    return co.step_functions(co.model_from_params(default_params()))
+
+
+def _cases(n, dim, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        s = rng.normal(size=dim) * 0.5
+        u = np.array([rng.uniform(-10, 10), rng.uniform(-200, 200)])
+        out.append((s, u))
+    return out
+
+
+def test_reduced_ground_rk4_and_force_match(fns):
+    p = default_params()
+    d = ot.drive_data(p)
+    y0, U = ot.drive_initial_guess(p)
+    cases = [(np.asarray(y0), np.asarray(U[0]))] + _cases(5, 6, 0)
+    for y, u in cases:
+        y = y.copy()
+        y[1] = 0.25 + abs(y[1]) % 0.5  # l inside its range
+        ref = np.asarray(ot._rk4(d.params, jnp.asarray(y), jnp.asarray(u), d.dt))
+        got = np.asarray(fns["rk4_reduced"](y, u, float(d.dt))).ravel()
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
+        lam = np.asarray(ot.ground_force(d.params, jnp.asarray(y), jnp.asarray(u)))
+        np.testing.assert_allclose(np.asarray(fns["force_reduced"](y, u)).ravel(), lam,
+                                   rtol=1e-12, atol=1e-9)
+
+
+def test_full_state_steps_and_impact_match(fns):
+    d = ot.jump_data(default_params())
+    p, dt = d.params, 0.023
+    for s, u in _cases(5, 10, 1):
+        s = s.copy()
+        s[3] = 0.25 + abs(s[3]) % 0.5
+        for name, ref_fn in (("rk4_ground10", ot._rk4_ground10), ("rk4_flight10", ot._rk4_flight10)):
+            ref = np.asarray(ref_fn(p, jnp.asarray(s), jnp.asarray(u), dt))
+            got = np.asarray(fns[name](s, u, dt)).ravel()
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
+        sp_ref, P_ref = dyn.touchdown_impact(p, jnp.asarray(s))
+        sp, P = fns["impact"](s)
+        np.testing.assert_allclose(np.asarray(sp).ravel(), np.asarray(sp_ref), atol=1e-10)
+        np.testing.assert_allclose(np.asarray(P).ravel(), np.asarray(P_ref), atol=1e-10)
+
+
+def test_drive_nlp_converges_from_naive_guess():
+    p = default_params()
+    nlp = co.drive_nlp(p)
+    y0, U = ot.drive_initial_guess(p)
+    X0 = np.tile(np.asarray(y0), (nlp.N + 1, 1))
+    r = nlp.solve(X0, np.asarray(U))
+    assert r.success, r.status
+    assert abs(r.cost - 0.1905) < 2e-3

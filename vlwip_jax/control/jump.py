@@ -1,0 +1,216 @@
+"""Closed-loop T3 jump: track the converged jump plan, switch phases on contact.
+
+Controller (a :class:`~vlwip_jax.control.base.Controller`, pure and jittable):
+
+* **Plan**: the converged T3 plan (:func:`vlwip_jax.ocp.tasks.solve_jump`,
+  101 knots ``X``, 100 zero-order-hold controls ``U`` and the time-varying
+  LQR gains ``K`` of the solver's last backward pass) on the template model.
+* **Tracking** with the plan's own feedback policy: at plan time ``tau`` in
+  interval ``k`` (zero-order hold), ``u = U_k + K_k (s - X(tau))``, ``X(tau)``
+  linearly interpolated between the knots, clipped to the actuator limits.
+  The deviation is taken on the template's manifold of the current phase:
+  the wheel angle ``phi`` never enters the dynamics (its deviation is set to
+  0; MuJoCo's ``phi`` drifts from ``x / R_w`` by slip); on the ground
+  ``z = R_w``, ``zd = 0`` and ``phid = xd / R_w`` are the constraint's, so the
+  deviation uses ``dz = dzd = 0`` and ``dphid = dxd / R_w`` (the gains were
+  computed on the 10-state ground model, where other deviations are not
+  physical).
+* **Phase timing by contact, not by clock**: before touchdown ``tau = t``
+  (the take-off is commanded by the plan's clock: the leg push of the last
+  pre-take-off intervals); once the wheel has been seen airborne (``z > R_w +
+  airborne_height``), touchdown is detected when ``z < R_w + contact_height``;
+  from then on ``tau = t_td_plan + (t - t_td_sim)``, i.e. the post-touchdown
+  part of the plan starts when the simulated wheel actually lands. A wheel
+  still airborne at the plan's touchdown time holds the last flight interval
+  (``tau`` frozen just before ``t_td_plan``).
+* **Balancing** after the plan's end: an infinite-horizon discrete LQR on
+  the reduced ground model (:func:`vlwip_jax.ocp.tasks.ground_ode`,
+  ``[x, l, theta, xd, ld, thetad]``, linearised at rest upright at
+  ``x_goal``, discretised with RK4 at the control period) around
+  ``u = [0, m_b g]``.
+
+No replanning: this is a tracking controller with the plan's time-varying
+LQR feedback (the plan's feedback *is* the local solution of the T3 problem
+around the plan), plus the contact-triggered phase switch. Measured numbers
+and what is missing: see ``docs``/the report of the change and
+``tests/control/test_jump_controller.py``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
+from vlwip_jax.params import VLWIPParams, default_params
+from vlwip_jax.tasks import JumpTask
+
+__all__ = ["JumpPlan", "JumpState", "jump_plan", "jump_controller", "balance_gain", "jump_metrics"]
+
+
+class JumpPlan(NamedTuple):
+    """A T3 plan (NumPy or JAX arrays).
+
+    Attributes:
+      t: (N+1,) knot times [s].
+      X: (N+1, 10) knot states ``[q, qd]``.
+      U: (N, 2) controls ``[tau, f]`` (zero-order hold).
+      K: (N, 2, 10) feedback gains.
+      phase: (N,) int, 0 pre-take-off, 1 flight, 2 post-touchdown.
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    K: np.ndarray
+    phase: np.ndarray
+
+
+class JumpState(NamedTuple):
+    """The controller's state: ``airborne`` (() bool, the wheel has been seen
+    in the air), ``landed`` (() bool, touchdown detected), ``t_td`` (() the
+    simulated touchdown time [s], ``inf`` before)."""
+
+    airborne: jax.Array
+    landed: jax.Array
+    t_td: jax.Array
+
+
+def jump_plan(params: VLWIPParams | None = None, task: JumpTask = JumpTask()) -> JumpPlan:
+    """Solve T3 (:func:`vlwip_jax.ocp.tasks.solve_jump`, ~1-2 min the first
+    time) and return the plan; ``RuntimeError`` if it did not converge."""
+    from vlwip_jax.ocp import tasks as ot
+
+    params = default_params() if params is None else params
+    d = ot.jump_data(params, task)
+    res = ot.solve_jump(d, task)
+    sol = res.solution
+    if not bool(sol.converged):
+        raise RuntimeError(f"the T3 plan did not converge (reached s = {float(res.reached):.3g})")
+    dts = np.asarray(ot.jump_interval_dts(d, task))
+    return JumpPlan(t=np.concatenate([[0.0], np.cumsum(dts)]), X=np.asarray(sol.states),
+                    U=np.asarray(sol.controls), K=np.asarray(sol.gains),
+                    phase=np.asarray(ot.jump_phase_labels(task)))
+
+
+def balance_gain(params: VLWIPParams, x_goal: float, period: float,
+                 Q=(10.0, 10.0, 100.0, 1.0, 1.0, 1.0), R=(1.0, 1e-3)) -> np.ndarray:
+    """Discrete infinite-horizon LQR gain (2, 6) on the reduced ground state
+    ``[x, l, theta, xd, ld, thetad]`` at rest upright at ``x_goal``,
+    ``u = u_eq - K (y - y_goal)``."""
+    import scipy.linalg
+
+    from vlwip_jax.ocp import tasks as ot
+    from vlwip_jax.sim.integrators import rk4_step
+
+    dtype = jnp.result_type(float)
+    y0 = jnp.asarray([x_goal, float(params.l_nominal), 0, 0, 0, 0], dtype)
+    u0 = jnp.asarray([0.0, float(params.m_b) * float(params.g)], dtype)
+
+    def f(y, u):
+        return rk4_step(lambda y_, u_: ot.ground_ode(params, y_, u_), y, u, period)
+
+    A = np.asarray(jax.jacfwd(f, 0)(y0, u0))
+    B = np.asarray(jax.jacfwd(f, 1)(y0, u0))
+    Qm, Rm = np.diag(Q), np.diag(R)
+    P = scipy.linalg.solve_discrete_are(A, B, Qm, Rm)
+    return np.linalg.solve(Rm + B.T @ P @ B, B.T @ P @ A)
+
+
+def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = None,
+                    period: float = 0.01, task: JumpTask = JumpTask(),
+                    airborne_height: float = 0.02, contact_height: float = 0.005
+                    ) -> Controller:
+    """The T3 jump controller (see the module docstring).
+
+    Args:
+      params: the planner's robot parameters.
+      plan: a :class:`JumpPlan` (default: :func:`jump_plan`, solved here).
+      period: control period [s].
+      task: the jump task (goal ``x_goal``).
+      airborne_height, contact_height: touchdown detection thresholds on
+        ``z - R_w`` [m].
+    """
+    params = default_params() if params is None else params
+    plan = jump_plan(params, task) if plan is None else plan
+    dtype = jnp.result_type(float)
+    t_k = jnp.asarray(plan.t, dtype)
+    X = jnp.asarray(plan.X, dtype)
+    U = jnp.asarray(plan.U, dtype)
+    K = jnp.asarray(plan.K, dtype)
+    phase = np.asarray(plan.phase)
+    N = U.shape[0]
+    k_td = int(np.argmax(phase == 2))  # first post-touchdown interval = touchdown knot
+    k_to = int(np.argmax(phase == 1))
+    t_td_plan = float(plan.t[k_td])
+    T = float(plan.t[-1])
+    R = float(params.R_w)
+    x_goal = float(task.x_goal)
+    K_bal = jnp.asarray(balance_gain(params, x_goal, period), dtype)
+    y_goal = jnp.asarray([x_goal, float(params.l_nominal), 0, 0, 0, 0], dtype)
+    u_eq = jnp.asarray([0.0, float(params.m_b) * float(params.g)], dtype)
+    red = np.array([0, 3, 4, 5, 8, 9])
+    ground_phase = jnp.asarray(phase != 1)
+
+    def init(obs0):
+        return JumpState(airborne=jnp.asarray(False), landed=jnp.asarray(False),
+                         t_td=jnp.asarray(jnp.inf, dtype))
+
+    def step(state: JumpState, obs, t):
+        obs = jnp.asarray(obs, dtype)
+        t = jnp.asarray(t, dtype)
+        ok = jnp.all(jnp.isfinite(obs))
+        h = obs[1] - R
+        airborne = state.airborne | (ok & (h > airborne_height))
+        touch = airborne & ~state.landed & ok & (h < contact_height)
+        landed = state.landed | touch
+        t_td = jnp.where(touch, t, state.t_td)
+        tau = jnp.where(landed, t_td_plan + (t - t_td),
+                        jnp.where(airborne, jnp.minimum(t, t_td_plan - 1e-9), t))
+        k = jnp.clip(jnp.searchsorted(t_k, tau, side="right") - 1, 0, N - 1)
+        ref = jax.vmap(lambda c: jnp.interp(tau, t_k, c), in_axes=1)(X)
+        e = obs - ref
+        e = e.at[2].set(0.0)
+        on_ground = ground_phase[k]
+        e = jnp.where(on_ground, e.at[1].set(0.0).at[6].set(0.0).at[7].set(e[5] / R), e)
+        e = jnp.where(ok, e, 0.0)
+        u_plan = U[k] + K[k] @ e
+        y = obs[red]
+        u_bal = u_eq - K_bal @ jnp.where(ok, y - y_goal, 0.0)
+        u = jnp.where(tau >= T, u_bal, u_plan)
+        fin = jnp.all(jnp.isfinite(u))
+        u = clip_to_limits(params, jnp.where(fin, u, u_eq))
+        info = StepInfo(converged=jnp.asarray(True), fallback=~(ok & fin),
+                        iterations=jnp.asarray(0, jnp.int32))
+        return JumpState(airborne=airborne, landed=landed, t_td=t_td), u, info
+
+    del k_to
+    return Controller(init=init, step=step, period=float(period), name="jump")
+
+
+def jump_metrics(states, params: VLWIPParams, task: JumpTask = JumpTask()) -> dict:
+    """Outcome of a jump episode from its true states ``(S+1, 10)``.
+
+    * ``min_z_over_gap``: the lowest wheel-centre height while ``g- < x < g+``
+      (``R_w`` or more: the wheel never dropped below the rim into the pit);
+    * ``cleared``: ``min_z_over_gap >= R_w - 0.02`` and the final ``x > g+``;
+    * ``x_error``: ``|x_end - x_goal|``; ``final_theta``; ``max_abs_theta``;
+    * ``success``: cleared, ``x_error <= 0.1`` m and ``|theta_end| <= 0.3`` rad
+      (issue 4: "clears the pit, lands, and comes to rest upright within 10 cm").
+    """
+    s = np.asarray(states, float)
+    R = float(params.R_w)
+    over = (s[:, 0] > task.gap_start) & (s[:, 0] < task.gap_end)
+    min_z = float(s[over, 1].min()) if over.any() else float("nan")
+    final = s[-1]
+    cleared = bool(over.any() and min_z >= R - 0.02 and final[0] > task.gap_end)
+    x_err = float(abs(final[0] - task.x_goal))
+    ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= 0.1 and abs(final[4]) <= 0.3)
+    air = s[:, 1] > R + 0.01
+    return {"success": ok, "cleared": cleared, "min_z_over_gap": min_z, "x_error": x_err,
+            "final_theta": float(final[4]), "max_abs_theta": float(np.max(np.abs(s[:, 4]))),
+            "final_speed": float(abs(final[5])), "airborne_steps": int(air.sum()),
+            "x_goal": float(task.x_goal), "gap": [float(task.gap_start), float(task.gap_end)]}

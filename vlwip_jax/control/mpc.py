@@ -1,0 +1,361 @@
+"""Model predictive control on the template model (paper Sec. III-B, Fig. 2).
+
+At every control step the planner replans from the observed state and the
+first control of the new plan is applied (zero-order hold until the next
+step). The step is one pure function of ``(solver state, observation, t)``,
+jit- and vmap-able (:class:`vlwip_jax.control.base.Controller`).
+
+**T1 drive: shrinking horizon, then balancing.** The plan always has the same
+number of knots ``N`` (static: one compilation) and its goal stays the task's
+goal at the task's end time ``T``: at time ``t`` the horizon is
+``T_h = max(T - t, T_min)`` and the step ``dt = T_h / N``. Until ``T - T_min``
+this *is* the T1 problem re-solved from the current state over the remaining
+time (the paper's "recede the time horizon by the elapsed time"); from then
+on the horizon stops shrinking and recedes at ``T_min``: the goal (``x =
+x_goal``, upright, at rest) is held, i.e. the robot keeps balancing on the
+spot after ``T``. Why not a receding fixed horizon from the start: a fixed
+``T_h`` plans to reach the goal ``T_h`` ahead at every step, so the goal keeps
+running away (the robot arrives later than ``T``, whatever ``T_h``) and a
+short ``T_h`` asks for an aggressive, high-energy start; the shrinking
+horizon reproduces the minimum-energy T1 plan when nothing disturbs it and
+needs no second tuning knob besides ``T_min`` (a too short ``T_min`` makes the
+final balancing stiff, the dt small and the pitch dynamics less damped by the
+plan; 1 s, 20 knots of 50 ms, is the default).
+
+**Real-time iteration.** :meth:`init` solves the full problem to convergence
+from the first observation (:func:`vlwip_jax.ocp.augmented_lagrangian.solve`);
+every :meth:`step` then runs a fixed number of AL-iLQR iterations
+(:func:`vlwip_jax.ocp.realtime.rti_solve`, default 1) warm-started from the
+previous plan shifted to the new knot times -- controls, feedback gains and
+stage multipliers are looked up at the new knot times (zero-order hold),
+states linearly interpolated, the terminal multipliers and all penalties
+carried over -- and one multiplier update. The first rollout of the warm start
+follows the previous plan *with its feedback gains*, so a perturbed
+observation does not make the open-loop rollout of an unstable plan diverge.
+The planner model is T1's (:func:`vlwip_jax.ocp.realtime.fast_drive_problem`:
+the reduced, rigid, no-slip ground model with the body a point mass).
+
+**Fallback.** The fresh control is not applied, and the step counts as a
+fallback (``StepInfo.fallback``, ``MPCState.fallbacks``), when the observation
+is not finite, the RTI result is not finite (or a backward pass was
+ill-posed), or the new plan's largest constraint violation exceeds
+``fallback_violation``. The applied control is then the previous plan's at
+this time, ``u = U(t) + K(t) (y - X(t))`` (without the feedback term if the
+observation is not finite), clipped to the limits, and the previous plan is
+kept (shifted). A NaN is never applied.
+
+``StepInfo.converged``: the fresh plan was accepted and its largest
+constraint violation (terminal goal rows in m, rad, m/s; contact rows as a
+fraction of the weight) is at most ``converged_violation``. With a fixed
+iteration count this is the honest real-time notion of convergence; the
+violation is what one iteration leaves, not a KKT tolerance.
+
+**Measured** (T1, C MuJoCo, box inertia, 5 s at 100 Hz, ``docs/benchmarks.md``,
+one loaded CPU core): 1 iteration per step: 1185 +- 202 Hz (5th percentile
+743 Hz), goal error 2e-4, no fallback, 30 of 500 steps "unconverged" (plan
+violation 1e-2 .. 0.12 for ~0.8 s after the horizon stops shrinking at
+``T - T_min``); 2 iterations: 865 +- 104 Hz, no unconverged step. The paper:
+109 +- 64 Hz. MJX (one jitted scan) reaches the goal the same way (goal
+error 2e-3, ``tests/sim/test_closed_loop.py``). **Not yet robust to
+observation noise**: with T4's Gaussian noise on all ten components the
+closed loop ends in a cascade of fallbacks from sigma = 0.02 (see
+``MPCSettings.multiplier_update``); T4 sweeps of this MPC are not meaningful yet.
+
+``init`` solves from the observed state and, if that solve fails (a noisy
+first observation: the held-control guess falls over), from the task's
+nominal start; the real-time steps then pull the plan to the observed state.
+
+**T2 swing-up and T3 jump** (designed, not available until their planners
+converge, :func:`mpc_controller` raises): the same scheme on
+:func:`vlwip_jax.ocp.tasks.swingup_problem` (shrinking horizon as T1) and
+:func:`vlwip_jax.ocp.tasks.jump_problem` with a constant number of knots
+per phase while the phase durations shrink with the elapsed time (paper:
+"updates the phases and limits of the planner"): before take-off
+``T_pre <- T_pre - elapsed``, in flight the pre-take-off phase has zero
+length and ``T_flight`` shrinks, after touchdown only ``T_post`` shrinks
+down to ``T_min``, and then it keeps balancing as T1 does after ``T``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
+from vlwip_jax.ocp import tasks as ocp_tasks
+from vlwip_jax.ocp.augmented_lagrangian import solve
+from vlwip_jax.ocp.problem import Multipliers, SolverOptions
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, fast_drive_problem, rti_solve
+from vlwip_jax.params import VLWIPParams, default_params
+from vlwip_jax.tasks import CostWeights, DriveTask
+
+__all__ = ["MPCSettings", "MPCState", "mpc_controller", "drive_plan", "MPC_TASKS"]
+
+MPC_TASKS = ("drive", "swingup", "jump")
+
+
+@dataclasses.dataclass(frozen=True)
+class MPCSettings:
+    """Settings of the MPC (static: changing them recompiles).
+
+    Attributes:
+      intervals: knots ``N`` of every plan.
+      horizon_min: ``T_min`` [s], the shortest horizon (balancing after
+        ``T - T_min``).
+      iterations: AL-iLQR iterations per control step (real-time iteration).
+      alphas: line-search step sizes tried in parallel per iteration.
+      fallback_violation: a fresh plan violating a constraint by more than
+        this is not applied (fallback).
+      converged_violation: ``StepInfo.converged`` threshold on the violation.
+      init_options: :class:`SolverOptions` of the full solve in ``init``.
+      multiplier_update: ``"always"`` (one PHR update per step, the default),
+        ``"gated"`` (only when the fresh plan's violation is ``<=
+        converged_violation``) or ``"never"``. Measured on T1 in C MuJoCo, 5 s:
+        no noise -- "always" goal error 2e-4, "gated" 1e-2, "never" 3e-2;
+        observation noise sigma = 0.02 on all ten components -- "always" and
+        "gated" end in a cascade of fallbacks and the robot falls, "never"
+        reaches the goal (error 0.06); sigma = 0.1 -- all three fall. The MPC
+        is not yet robust to T4's noise levels (open problem: one iteration
+        from a noisy state yields plans violating the goal by > 1, and the
+        multiplier updates on those unconverged iterates drift).
+      penalty_min: floor on every row's augmented-Lagrangian penalty after the
+        initial solve (which stops at small penalties, 1-10, once the
+        multipliers carry the constraints). Measured on T1 in MuJoCo: 1 (no
+        floor) is best; 100 doubles the unconverged steps and 1000 makes the
+        single iteration overshoot and the robot fall.
+    """
+
+    intervals: int = 20
+    horizon_min: float = 1.0
+    iterations: int = 1
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    fallback_violation: float = 1.0
+    converged_violation: float = 1e-2
+    init_options: SolverOptions = SolverOptions()
+    penalty_min: float = 1.0
+    multiplier_update: str = "always"
+
+    def validate(self) -> "MPCSettings":
+        if not (isinstance(self.intervals, int) and self.intervals >= 2):
+            raise ValueError(f"intervals must be an int >= 2, got {self.intervals!r}")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if not (np.isfinite(self.horizon_min) and self.horizon_min > 0):
+            raise ValueError(f"horizon_min must be a positive number of seconds, "
+                             f"got {self.horizon_min!r}")
+        if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
+            raise ValueError(f"alphas must be step sizes in (0, 1], got {self.alphas!r}")
+        if self.multiplier_update not in ("always", "gated", "never"):
+            raise ValueError("multiplier_update must be 'always', 'gated' or 'never', got "
+                             f"{self.multiplier_update!r}")
+        if not (self.fallback_violation > 0 and self.converged_violation > 0):
+            raise ValueError("fallback_violation and converged_violation must be positive")
+        return self
+
+
+class MPCState(NamedTuple):
+    """The MPC's state between steps (a pytree; leading batch axes under vmap).
+
+    Attributes:
+      t_plan: () start time of the current plan [s].
+      dt: () its step [s].
+      X: (N+1, 6) plan states (reduced ground state ``[x, l, theta, xd, ld, thetad]``).
+      U: (N, 2) plan controls ``[tau, f]`` [N m, N].
+      K: (N, 2, 6) plan feedback gains.
+      multipliers, penalties: the augmented Lagrangian's, per constraint row.
+      fallbacks: () int32, fallback steps so far.
+      steps: () int32, steps so far.
+      violation: () largest constraint violation of the last fresh plan
+        (accepted or not; 0 after ``init``'s converged solve).
+    """
+
+    t_plan: jax.Array
+    dt: jax.Array
+    X: jax.Array
+    U: jax.Array
+    K: jax.Array
+    multipliers: Multipliers
+    penalties: Multipliers
+    fallbacks: jax.Array
+    steps: jax.Array
+    violation: jax.Array
+
+
+def _shift(state: MPCState, t, dt_new, N: int, u_tail):
+    """The previous plan at the new knot times ``t + k dt_new``: controls,
+    gains and stage multipliers held (zero-order), states interpolated;
+    beyond the old plan's end its final state, its last gain and the control
+    ``u_tail`` (the static equilibrium at the goal: holding the last
+    interval's control, which still decelerates, would drive off the goal)."""
+    dtype = state.X.dtype
+    k = jnp.arange(N + 1, dtype=dtype)
+    s = (t + k * dt_new - state.t_plan) / state.dt  # new knots in old-knot units
+    j_raw = jnp.floor(s[:-1] + 1e-9).astype(jnp.int32)
+    j = jnp.clip(j_raw, 0, N - 1)
+    old_t = jnp.arange(N + 1, dtype=dtype)
+    X = jax.vmap(lambda col: jnp.interp(s, old_t, col), in_axes=1, out_axes=1)(state.X)
+    U = jnp.where((j_raw >= N)[:, None], u_tail, state.U[j])
+    lam = state.multipliers
+    lam = lam._replace(stage_ineq=lam.stage_ineq[j], stage_eq=lam.stage_eq[j])
+    mu = state.penalties
+    mu = mu._replace(stage_ineq=mu.stage_ineq[j], stage_eq=mu.stage_eq[j])
+    return X, U, state.K[j], lam, mu
+
+
+def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
+               settings: MPCSettings, period: float) -> Controller:
+    N = settings.intervals
+    problem = fast_drive_problem(N)
+    T, T_min = float(task.horizon), float(settings.horizon_min)
+    base = ocp_tasks.drive_data(params, task, weights)
+    dtype = base.dt.dtype
+    u_hold = jnp.array([0.0, float(params.m_b) * float(params.g)], dtype)
+    y_nominal = jnp.asarray(ocp_tasks.reduce_ground_state(np.asarray(task.start_state(params))),
+                            dtype)
+
+    def horizon_dt(t):
+        return jnp.maximum(T - t, T_min) / N
+
+    def init(obs0) -> MPCState:
+        obs0 = jnp.asarray(obs0, dtype)
+        if obs0.shape != (10,):
+            raise ValueError(f"obs0 must be the state [q, qd] (10,), got shape {obs0.shape}")
+        y0 = ocp_tasks.reduce_ground_state(obs0)
+        dt0 = horizon_dt(jnp.zeros((), dtype))
+        data0 = base._replace(dt=dt0)
+        U0 = jnp.tile(u_hold, (N, 1))
+        sol_obs = solve(problem, y0, U0, data0, options=settings.init_options)
+        # A noisy first observation (T4: sigma up to 0.4 on every component)
+        # can make the full solve fail (the held-control guess falls over);
+        # then the plan from the task's nominal start is the warm start, and
+        # the real-time steps pull it to the observed state.
+        sol_nom = solve(problem, y_nominal, U0, data0, options=settings.init_options)
+        use_obs = sol_obs.converged | ~sol_nom.converged
+        sol = jax.tree_util.tree_map(lambda a, b: jnp.where(use_obs, a, b), sol_obs, sol_nom)
+        penalties = jax.tree_util.tree_map(
+            lambda m: jnp.maximum(m, settings.penalty_min), sol.penalties)
+        return MPCState(t_plan=jnp.zeros((), dtype), dt=dt0, X=sol.states, U=sol.controls,
+                        K=sol.gains, multipliers=sol.multipliers, penalties=penalties,
+                        fallbacks=jnp.zeros((), jnp.int32), steps=jnp.zeros((), jnp.int32),
+                        violation=sol.max_violation)
+
+    def step(state: MPCState, obs, t):
+        obs = jnp.asarray(obs, dtype)
+        t = jnp.asarray(t, dtype)
+        y = ocp_tasks.reduce_ground_state(obs)
+        obs_ok = jnp.all(jnp.isfinite(y))
+        dt = horizon_dt(t)
+        X_w, U_w, K_w, lam_w, mu_w = _shift(state, t, dt, N, u_hold)
+        y_safe = jnp.where(obs_ok, y, X_w[0])
+        res = rti_solve(problem, y_safe, U_w, lam_w, mu_w, base._replace(dt=dt),
+                        iterations=settings.iterations, alphas=settings.alphas,
+                        X_warm=X_w, K_warm=K_w,
+                        update_multipliers=settings.multiplier_update != "never")
+        u_new = res.controls[0]
+        good = (obs_ok & res.finite & jnp.all(jnp.isfinite(u_new))
+                & (res.max_violation <= settings.fallback_violation))
+        u_fb = U_w[0] + jnp.where(obs_ok, K_w[0] @ (y_safe - X_w[0]), 0.0)
+        u_fb = jnp.where(jnp.all(jnp.isfinite(u_fb)), u_fb, u_hold)
+        u = clip_to_limits(params, jnp.where(good, u_new, u_fb))
+
+        # The fresh plan becomes the next warm start whenever it is finite (it
+        # is a rollout from the current state: better than the stale plan, and
+        # the real-time iteration goes on converging across steps); it is
+        # *applied* only if it is also trusted (``good``).
+        keep = good
+        lam_new = res.multipliers
+        if settings.multiplier_update == "gated":
+            small = res.max_violation <= settings.converged_violation
+            lam_new = jax.tree_util.tree_map(lambda a, b: jnp.where(small, a, b),
+                                             res.multipliers, lam_w)
+
+        def pick(a, b):
+            return jax.tree_util.tree_map(lambda x, y_: jnp.where(keep, x, y_), a, b)
+
+        new = MPCState(
+            t_plan=t, dt=dt,
+            X=pick(res.states, X_w), U=pick(res.controls, U_w),
+            K=pick(res.gains, K_w), multipliers=pick(lam_new, lam_w),
+            penalties=mu_w, fallbacks=state.fallbacks + (~good).astype(jnp.int32),
+            steps=state.steps + 1,
+            violation=jnp.where(jnp.isfinite(res.max_violation), res.max_violation, jnp.inf))
+        info = StepInfo(converged=good & (res.max_violation <= settings.converged_violation),
+                        fallback=~good,
+                        iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32))
+        return new, u, info
+
+    return Controller(init=init, step=step, period=float(period), name="mpc")
+
+
+def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
+                   period: float = 0.01, settings: MPCSettings = MPCSettings(),
+                   drive_task: DriveTask = DriveTask(),
+                   weights: CostWeights = CostWeights()) -> Controller:
+    """The MPC as a :class:`~vlwip_jax.control.base.Controller`.
+
+    Args:
+      task: ``"drive"`` (T1); ``"swingup"``, ``"jump"``: not available until
+        their planners converge (``NotImplementedError``).
+      params: robot parameters of the *planner* (the template model).
+      period: control period [s] (zero-order hold between steps).
+      settings: :class:`MPCSettings`.
+      drive_task: T1's goal ``x_goal`` [m] and end time ``horizon`` ``T`` [s]
+        (its ``intervals`` is not used: ``settings.intervals`` is).
+      weights: cost weights.
+
+    ``controller.init(obs0 (10,))`` solves the full problem (seconds the first
+    time: compilation); ``controller.step(state, obs (10,), t)`` is the
+    real-time step (jit it once, e.g. ``jax.jit(controller.step)``).
+    """
+    if task not in MPC_TASKS:
+        raise ValueError(f"task must be one of {MPC_TASKS}, got {task!r}")
+    if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
+        raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+    settings = settings.validate()
+    if task != "drive":
+        raise NotImplementedError(
+            f"MPC for {task!r} is not available yet: its planner "
+            f"(vlwip_jax.ocp.tasks.{task}_problem) does not converge yet")
+    params = default_params() if params is None else params
+    if settings.horizon_min > drive_task.horizon:
+        raise ValueError(f"horizon_min {settings.horizon_min} s exceeds the task's "
+                         f"horizon {drive_task.horizon} s")
+    return _drive_mpc(params, drive_task, weights, settings, period)
+
+
+def drive_plan(params: VLWIPParams | None = None, task: DriveTask = DriveTask(),
+               weights: CostWeights = CostWeights(), fast: bool = True, hold: bool = True):
+    """The converged T1 plan for the PD baseline (NumPy): ``(t (M+1,) [s],
+    states (M+1, 10) full [q, qd], controls (M, 2))``; raises
+    ``RuntimeError`` if the solve did not converge.
+
+    ``fast``: the closed-form dynamics (same model, same result to rounding).
+    ``hold``: append one interval of length ``dt`` after ``T`` with the goal
+    state and the static equilibrium control ``[0, m_b g]`` (``M = N + 1``),
+    so that :func:`~vlwip_jax.control.base.pd_tracking_controller`, which
+    holds the plan's last knot and *last control* after the plan's end, holds
+    the equilibrium: holding the plan's last interval's torque instead
+    (``tau_{N-1} = 0.53 N m`` for the default T1) is balanced at rest only by
+    the position term, ``Kp_x e(x) = tau_{N-1}``, a 0.42 m offset from the goal.
+    """
+    params = default_params() if params is None else params
+    problem = fast_drive_problem(task.intervals) if fast else ocp_tasks.drive_problem(task.intervals)
+    y0, U0 = ocp_tasks.drive_initial_guess(params, task)
+    data = ocp_tasks.drive_data(params, task, weights)
+    sol = solve(problem, y0, U0, data)
+    if not bool(sol.converged):
+        raise RuntimeError(f"the T1 plan did not converge (status {int(sol.status)})")
+    states = np.asarray(ocp_tasks.lift_ground_state(data.params, sol.states))
+    controls = np.asarray(sol.controls)
+    t = np.linspace(0.0, task.horizon, task.intervals + 1)
+    if hold:
+        dt = task.horizon / task.intervals
+        t = np.append(t, task.horizon + dt)
+        states = np.concatenate([states, states[-1:]])
+        controls = np.concatenate(
+            [controls, [[0.0, float(params.m_b) * float(params.g)]]])
+    return t, states, controls

@@ -1,0 +1,642 @@
+"""The paper's robustness sweeps (Sec. VI), generic over a
+:class:`~vlwip_jax.control.Controller`.
+
+* **T4 sensor noise** (``kind="noise"``, :class:`~vlwip_jax.tasks.NoiseSweep`):
+  T1 (drive to ``x = 1`` m and stop, :class:`~vlwip_jax.tasks.DriveTask`) in
+  closed loop on flat ground for ``NoiseSweep.episode`` = 5 s; at every control
+  step ``N(0, sigma^2 I)`` is added to all ten observed components; levels
+  ``sigma`` in ``NoiseSweep.sigmas``. Metric ``final_error``: the L2 distance
+  between the true final state and the goal ``[x_goal, 0, 0, 0, 0]`` over
+  ``[x, theta, xd, ld, thetad]`` (``NoiseSweep.metric_components``) [mixed SI].
+  The PD tracks the T1 plan (feed-forward and desired states; the plan is
+  solved once and cached as ``plan_t1.npz`` in the output folder).
+* **T5 rough terrain** (``kind="terrain"``, :class:`~vlwip_jax.tasks.TerrainSweep`):
+  drive at ``target_speed`` = 1 m/s over Perlin terrain of height
+  ``H`` in ``TerrainSweep.heights``; the PD has the speed target,
+  ``theta* = 0`` and ``f_des = m_b g``. Metrics: ``mean_abs_thetad``
+  [rad/s] (mean of ``|thetad|`` over the recorded control steps),
+  ``duration`` [s] and ``distance`` [m] (final minus start wheel x).
+
+Both sweeps end an episode early when ``|theta| > TerrainSweep.fall_angle``
+(85 deg): the clock stops and the metrics are those of the state it fell in
+(T4 included: a T4 episode that falls is scored at its fall; the ``terminated``
+column says which). Pass ``fall_angle=math.inf`` to switch it off.
+
+Seeds: trial ``j`` (0-based) of every level uses seed ``seed + j``, for the
+observation noise (``jax.random.key``, folded with the control step) and, in
+T5, for the terrain (``perlin(key(seed + j), H)``). The same seeds for every
+controller and both physics paths (common random numbers: level ``H`` and
+``H'`` see the same terrain shape, scaled).
+
+Simulation: the robot is the MuJoCo model of :mod:`vlwip_jax.sim.mujoco_model`
+with ``RobotGeometry(box_collision=False)`` (the base box does not collide; the
+second set of wheels and the wheels do), 1 ms steps. Physics path
+``"rollout"`` (C MuJoCo, MuJoCo's default solver settings) is the default on a
+CPU, ``"mjx"`` (MJX, Newton solver capped at ``MJX_SOLVER``'s 4 iterations /
+8 line-search iterations, which notes.md found doubles MJX throughput) on an
+accelerator. T5 terrains are heightfields of one elevation (the largest
+level), each episode's profile passed as data.
+
+Chunks, resume, outputs (``out`` folder):
+
+* the trials of one controller, level-major ``(level, trial)``, are cut into
+  chunks of ``chunk_size`` episodes (the last one padded, so every chunk has
+  one compiled shape); each finished chunk is written at once as
+  ``chunks/<controller>-<index>.csv`` (atomically) and ``results.csv`` is
+  rebuilt from all chunk files. A rerun with the same arguments skips the
+  chunks already written (``config.json`` records the arguments; a rerun with
+  other arguments is refused).
+* ``results.csv``: one row per episode: ``controller, level, trial, seed``,
+  the metrics, ``terminated, steps, fallbacks``.
+* ``summary.json``: per controller and level, per metric ``mean, std, n``;
+  and ``wall_time_s`` (this run), ``episodes_run``, ``episodes_per_s``,
+  ``backend``, ``physics``, ``devices``, ``config``.
+* figures: T4 ``fig8_noise.png`` (final error vs sigma, one line per
+  controller, std band); T5 ``fig9_terrain.png`` (a: mean |thetad|, b:
+  duration and distance vs H) and ``fig10_terrains.png`` (example terrains at
+  H = 0.1 and 0.4 m).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax import terrain as terrain_lib
+from vlwip_jax.control.base import Controller, pd_speed_controller, pd_tracking_controller
+from vlwip_jax.params import VLWIPParams
+from vlwip_jax.sim import batched as bt
+from vlwip_jax.sim import mujoco_model as mm
+from vlwip_jax.tasks import DriveTask, NoiseSweep, PDGains, TerrainSweep
+
+__all__ = ["KINDS", "CONTROLLERS", "METRICS", "SWEEP_GEOMETRY", "MJX_SOLVER", "SweepError",
+           "SweepConfig", "make_config", "make_controller", "drive_plan", "scene_for",
+           "episodes_for", "metrics_from", "run_sweep", "summarize", "plot_noise",
+           "plot_terrain", "plot_terrains"]
+
+KINDS = ("noise", "terrain")
+CONTROLLERS = ("pd", "mpc")
+METRICS = {"noise": ("final_error",), "terrain": ("mean_abs_thetad", "duration", "distance")}
+SWEEP_GEOMETRY = mm.RobotGeometry(box_collision=False)
+MJX_SOLVER = mm.SolverSettings(iterations=4, ls_iterations=8)
+ROLLOUT_SOLVER = mm.SolverSettings()
+PD_PERIOD = 1e-3  # s, the PD's control period (every physics step)
+MPC_PERIOD = 1e-2  # s, the MPC's (vlwip_jax.control.mpc's default)
+DEFAULT_CHUNK = 50  # episodes per chunk (C MuJoCo: per-step overhead amortised at ~50)
+EXAMPLE_HEIGHTS = (0.1, 0.4)  # m, Fig. 10
+RESULT_COLUMNS = ("controller", "level", "trial", "seed")
+TRAILING_COLUMNS = ("terminated", "steps", "fallbacks")
+
+
+class SweepError(ValueError):
+    """Bad sweep input (unknown controller or kind, negative trials or levels,
+    an output folder holding another sweep); the message names it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepConfig:
+    """Everything that determines a sweep's results.
+
+    Attributes:
+      kind: ``"noise"`` (T4) or ``"terrain"`` (T5).
+      levels: sigma values [state units] or terrain heights H [m], each >= 0.
+      trials: episodes per level (seeds ``seed .. seed + trials - 1``).
+      seed: first seed.
+      episode: episode length [s].
+      physics: ``"rollout"`` or ``"mjx"``.
+      chunk_size: episodes per chunk.
+      fall_angle: ``|theta|`` [rad] that ends an episode (``inf``: never).
+      params: robot parameters.
+    """
+
+    kind: str
+    levels: tuple[float, ...]
+    trials: int
+    seed: int
+    episode: float
+    physics: str
+    chunk_size: int
+    fall_angle: float
+    params: VLWIPParams
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["levels"] = list(self.levels)
+        d["params"] = self.params.as_dict()
+        d["fall_angle"] = None if math.isinf(self.fall_angle) else self.fall_angle
+        return d
+
+    @property
+    def metrics(self) -> tuple[str, ...]:
+        return METRICS[self.kind]
+
+
+def make_config(kind: str, *, levels: Sequence[float] | None = None, trials: int | None = None,
+                seed: int = 0, episode: float | None = None, physics: str | None = None,
+                chunk_size: int | None = None, fall_angle: float | None = None,
+                params: VLWIPParams | None = None) -> SweepConfig:
+    """A validated :class:`SweepConfig`; ``None`` takes the task's default
+    (:class:`NoiseSweep` / :class:`TerrainSweep`; ``physics`` from
+    :func:`~vlwip_jax.sim.batched.default_physics`)."""
+    if kind not in KINDS:
+        raise SweepError(f"sweep kind must be one of {KINDS}, got {kind!r}")
+    task = NoiseSweep() if kind == "noise" else TerrainSweep()
+    levels = tuple(float(v) for v in (task.sigmas if kind == "noise" else task.heights)
+                   ) if levels is None else tuple(float(v) for v in levels)
+    name = "sigma" if kind == "noise" else "terrain height H"
+    if not levels:
+        raise SweepError("at least one level is needed")
+    if any(not math.isfinite(v) or v < 0 for v in levels):
+        raise SweepError(f"every {name} must be finite and non-negative, got {list(levels)}")
+    if len(set(levels)) != len(levels):
+        raise SweepError(f"levels repeat: {list(levels)}")
+    trials = task.trials if trials is None else trials
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise SweepError(f"trials must be a positive integer, got {trials!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
+        raise SweepError(f"seed must be an integer in [0, 2^31), got {seed!r}")
+    episode = task.episode if episode is None else float(episode)
+    if not (math.isfinite(episode) and episode > 0):
+        raise SweepError(f"episode must be a positive number of seconds, got {episode!r}")
+    physics = bt.default_physics() if physics in (None, "auto") else physics
+    if physics not in bt.PHYSICS:
+        raise SweepError(f"physics must be 'auto' or one of {bt.PHYSICS}, got {physics!r}")
+    chunk_size = DEFAULT_CHUNK if chunk_size is None else chunk_size
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:
+        raise SweepError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    fall_angle = TerrainSweep().fall_angle if fall_angle is None else float(fall_angle)
+    if not fall_angle > 0:
+        raise SweepError(f"fall_angle must be positive (inf: never), got {fall_angle!r}")
+    params = VLWIPParams() if params is None else params
+    return SweepConfig(kind, levels, int(trials), int(seed), episode, physics, int(chunk_size),
+                       fall_angle, params)
+
+
+# -- the T1 plan, the scene, the controllers, the episodes ---------------------------------
+
+def drive_plan(params: VLWIPParams, task: DriveTask = DriveTask(), cache: Path | None = None):
+    """The T1 plan for the PD: ``(t (N+2,) [s], states (N+2, 10), controls (N+1, 2))``,
+    the optimal plan plus one interval of ``dt`` holding the goal state with
+    the static equilibrium control ``[0, m_b g]`` (as
+    ``vlwip_jax.control.mpc.drive_plan(hold=True)``).
+
+    Solved with :func:`vlwip_jax.ocp.augmented_lagrangian.solve` (about a minute,
+    compilation included, on 2 CPU cores) unless ``cache`` (an ``.npz``) holds
+    one for the same ``params`` and ``task``. Raises :class:`SweepError` if the
+    solve does not converge."""
+    key = json.dumps({"params": params.as_dict(), "task": dataclasses.asdict(task)}, sort_keys=True)
+    if cache is not None and Path(cache).exists():
+        z = np.load(cache)
+        if str(z["key"]) == key:
+            return z["t"], z["states"], z["controls"]
+    from vlwip_jax.ocp import augmented_lagrangian as al
+    from vlwip_jax.ocp import tasks as ot
+
+    with jax.enable_x64(True):
+        data = ot.drive_data(params, task)
+        y0, U = ot.drive_initial_guess(params, task)
+        sol = al.solve(ot.drive_problem(task.intervals), y0, U, data)
+        if not bool(sol.converged):
+            raise SweepError(f"the T1 plan did not converge (status {int(sol.status)})")
+        states = np.asarray(ot.lift_ground_state(data.params, sol.states))
+        controls = np.asarray(sol.controls)[:, :2]
+    dt = task.horizon / task.intervals
+    t = np.arange(task.intervals + 2) * dt
+    # hold: one more interval at the goal with the equilibrium control [0, m_b g]
+    # (pd_tracking_controller holds the last knot and the *last control* after
+    # the plan; the plan's last torque would be balanced only by a Kp_x offset)
+    states = np.concatenate([states, states[-1:]])
+    controls = np.concatenate([controls, [[0.0, float(params.m_b) * float(params.g)]]])
+    if cache is not None:
+        Path(cache).parent.mkdir(parents=True, exist_ok=True)
+        np.savez(cache, t=t, states=states, controls=controls, key=key)
+    return t, states, controls
+
+
+def scene_for(config: SweepConfig):
+    """The MuJoCo model of a sweep: flat ground (T4) or a heightfield of
+    elevation ``max(levels)`` (T5; each episode brings its own profile)."""
+    solver = MJX_SOLVER if config.physics == "mjx" else ROLLOUT_SOLVER
+    if config.kind == "noise":
+        return mm.make_scene(config.params, "flat", geometry=SWEEP_GEOMETRY, solver=solver)
+    return mm.make_scene(config.params, "perlin", terrain=terrain_lib.flat(), geometry=SWEEP_GEOMETRY,
+                         solver=solver, elevation=_elevation(config))
+
+
+def _elevation(config: SweepConfig) -> float:
+    return max(max(config.levels), mm.MIN_ELEVATION)
+
+
+def make_controller(name: str, config: SweepConfig, plan=None, period: float = PD_PERIOD,
+                    mpc_period: float = MPC_PERIOD) -> Controller:
+    """The controller ``name`` (``"pd"`` or ``"mpc"``) for a sweep.
+
+    ``"pd"``: T4 :func:`~vlwip_jax.control.pd_tracking_controller` of ``plan``
+    (``(t, states, controls)`` from :func:`drive_plan`); T5
+    :func:`~vlwip_jax.control.pd_speed_controller` at ``TerrainSweep.target_speed``.
+    ``"mpc"``: ``vlwip_jax.control.mpc.sweep_controller(kind, params,
+    period=mpc_period)`` if that module provides it, else for T4
+    ``mpc_controller("drive", params, period=mpc_period)``; otherwise a
+    :class:`SweepError` says it is not available. Periods [s]."""
+    if name not in CONTROLLERS:
+        raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+    p = config.params
+    if name == "pd":
+        if config.kind == "noise":
+            if plan is None:
+                raise SweepError("the T4 PD controller needs the T1 plan")
+            t, states, controls = plan
+            return pd_tracking_controller(p, jnp.asarray(t), jnp.asarray(states), jnp.asarray(controls),
+                                          PDGains(), period=period)
+        return pd_speed_controller(p, TerrainSweep().target_speed, PDGains(), period=period)
+    try:
+        from vlwip_jax.control import mpc as mpc_module
+    except ImportError as err:
+        raise SweepError(f"controller 'mpc' is not available (vlwip_jax.control.mpc: {err}); "
+                         "run --controllers pd") from None
+    factory = getattr(mpc_module, "sweep_controller", None)
+    if factory is not None:
+        return factory(config.kind, p, period=mpc_period)
+    if config.kind == "noise" and hasattr(mpc_module, "mpc_controller"):
+        return mpc_module.mpc_controller("drive", p, period=mpc_period)
+    raise SweepError(f"controller 'mpc' is not available for the {config.kind} sweep: "
+                     "vlwip_jax.control.mpc provides no controller for it yet "
+                     "(sweep_controller(kind, params, period=...)); run --controllers pd")
+
+
+_perlin_batch_cache: dict = {}
+
+
+def _hfields(config: SweepConfig, levels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """Heightfield data (B, nrow * ncol) float32 of T5 terrains ``perlin(key(seed), H)``."""
+    spec, ts = mm.HFieldSpec(), TerrainSweep()
+    key = (spec, ts)
+    if key not in _perlin_batch_cache:
+        def one(seed, height, elevation):
+            t = terrain_lib.perlin(jax.random.key(seed), height, wavelength=ts.wavelength,
+                                   octaves=ts.octaves, persistence=ts.persistence,
+                                   flat_until=ts.flat_until)
+            return mm.hfield_data(t, spec, elevation)
+        _perlin_batch_cache[key] = jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+    with jax.enable_x64(True):
+        out = _perlin_batch_cache[key](jnp.asarray(seeds, jnp.uint32), jnp.asarray(levels, float),
+                                       _elevation(config))
+    return np.asarray(out, np.float32)
+
+
+def example_terrain(config: SweepConfig, height: float, trial: int = 0):
+    """The T5 terrain of ``trial`` at ``height`` [m] (a :class:`~vlwip_jax.terrain.Perlin`)."""
+    ts = TerrainSweep()
+    return terrain_lib.perlin(jax.random.key(config.seed + trial), height, wavelength=ts.wavelength,
+                              octaves=ts.octaves, persistence=ts.persistence, flat_until=ts.flat_until)
+
+
+def episodes_for(config: SweepConfig, level_index: np.ndarray, trial: np.ndarray) -> bt.Episodes:
+    """The :class:`~vlwip_jax.sim.batched.Episodes` of ``(level_index, trial)`` pairs (B,)."""
+    level_index, trial = np.asarray(level_index, int), np.asarray(trial, int)
+    levels = np.asarray(config.levels, float)[level_index]
+    seeds = (config.seed + trial).astype(np.uint32)
+    b = level_index.shape[0]
+    start = DriveTask().start_state(config.params)  # upright at rest (T1; T5 starts the same)
+    state0 = np.tile(start, (b, 1))
+    if config.kind == "noise":
+        return bt.Episodes(state0, seeds, levels, None)
+    return bt.Episodes(state0, seeds, np.zeros(b), _hfields(config, levels, seeds))
+
+
+def metrics_from(config: SweepConfig, outcome: bt.Outcome, state0: np.ndarray,
+                 period: float) -> dict[str, np.ndarray]:
+    """Per-episode metrics (B,) from a batch :class:`~vlwip_jax.sim.batched.Outcome`."""
+    final = np.asarray(outcome.final_state)
+    steps = np.asarray(outcome.steps)
+    if config.kind == "noise":
+        comp = list(NoiseSweep().metric_components)
+        goal = np.zeros(10)
+        goal[0] = DriveTask().x_goal
+        return {"final_error": np.linalg.norm(final[:, comp] - goal[comp], axis=1)}
+    return {
+        "mean_abs_thetad": np.asarray(outcome.sum_abs_thetad) / np.maximum(steps, 1),
+        "duration": steps * period,
+        "distance": final[:, 0] - np.asarray(state0)[:, 0],
+    }
+
+
+# -- running ----------------------------------------------------------------------------
+
+class _Progress:
+    """``sweep <kind> [<ctrl>] done/total episodes, elapsed, ~left`` on stderr,
+    at most every ``interval`` seconds (and at each chunk's end). The time
+    left is estimated from the rate since the first report after the start
+    (so the compilation of the first chunk does not count)."""
+
+    def __init__(self, label: str, total: int, stream=None, interval: float = 2.0):
+        self.label, self.total, self.stream, self.interval = label, total, stream, interval
+        self.start = time.perf_counter()
+        self.last = -math.inf
+        self.ref = None  # (time, done) of the first report with done > 0
+
+    def __call__(self, done: float, force: bool = False) -> None:
+        if self.stream is None:
+            return
+        now = time.perf_counter()
+        if self.ref is None and done > 0:
+            self.ref = (now, done)
+        if not force and now - self.last < self.interval:
+            return
+        self.last = now
+        elapsed = now - self.start
+        left = math.nan
+        if self.ref is not None and done > self.ref[1] and now > self.ref[0]:
+            left = (now - self.ref[0]) / (done - self.ref[1]) * (self.total - done)
+        if done >= self.total:
+            left = 0.0
+        left_s = f"{left:.0f} s" if math.isfinite(left) else "?"
+        print(f"sweep {self.label}: {done:.0f}/{self.total} episodes, {elapsed:.0f} s elapsed, "
+              f"~{left_s} left", file=self.stream, flush=True)
+
+
+def _chunks(config: SweepConfig) -> list[tuple[np.ndarray, np.ndarray]]:
+    li, tr = np.meshgrid(np.arange(len(config.levels)), np.arange(config.trials), indexing="ij")
+    li, tr = li.ravel(), tr.ravel()
+    cs = config.chunk_size
+    return [(li[i:i + cs], tr[i:i + cs]) for i in range(0, li.size, cs)]
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _rows_csv(rows: list[dict], columns: Sequence[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def _columns(config: SweepConfig) -> tuple[str, ...]:
+    return RESULT_COLUMNS + config.metrics + TRAILING_COLUMNS
+
+
+def read_results(out: Path) -> list[dict]:
+    """All rows of the chunk files in ``out/chunks`` (typed), in chunk order."""
+    rows = []
+    for f in sorted((Path(out) / "chunks").glob("*.csv")):
+        with open(f, newline="") as fh:
+            for r in csv.DictReader(fh):
+                rows.append({k: (v if k == "controller" else
+                                 (v == "True") if k == "terminated" else
+                                 int(v) if k in ("trial", "seed", "steps", "fallbacks") else float(v))
+                             for k, v in r.items()})
+    return rows
+
+
+def _check_out(out: Path, config: SweepConfig, fresh: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "chunks").mkdir(exist_ok=True)
+    path = out / "config.json"
+    want = config.to_json()
+    if path.exists() and not fresh:
+        have = json.loads(path.read_text())
+        if have != json.loads(json.dumps(want)):
+            diff = sorted(k for k in set(have) | set(want) if have.get(k) != json.loads(json.dumps(want)).get(k))
+            raise SweepError(f"{out} holds a sweep with other arguments (differ: {', '.join(diff)}); "
+                             "use another --out or --fresh")
+    if fresh:
+        for f in (out / "chunks").glob("*.csv"):
+            f.unlink()
+    _write_atomic(path, json.dumps(want, indent=2) + "\n")
+
+
+def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, *,
+              devices: Sequence | None = None, nthread: int | None = None,
+              progress=sys.stderr, fresh: bool = False, figures: bool = True,
+              on_chunk: Callable[[str, int], None] | None = None) -> dict:
+    """Run (or resume) a sweep; writes the outputs described in the module
+    docstring and returns the summary dict.
+
+    Args:
+      config: from :func:`make_config`.
+      controllers: names (``"pd"``, ``"mpc"``), each run on every episode.
+      out: output folder.
+      devices: JAX devices to shard each chunk's batch across (default: all;
+        a chunk is padded to a multiple of their number).
+      nthread: ``mujoco.rollout`` threads (rollout path; default: all cores).
+      progress: a text stream for the progress line, or ``None``.
+      fresh: discard finished chunks in ``out`` and start over.
+      figures: draw the PNG figures.
+      on_chunk: ``callback(controller, chunk_index)`` after each chunk is
+        written (tests use it to interrupt a sweep).
+    """
+    controllers = list(dict.fromkeys(controllers))
+    if not controllers:
+        raise SweepError("no controllers given")
+    for name in controllers:
+        if name not in CONTROLLERS:
+            raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
+    out = Path(out)
+    _check_out(out, config, fresh)
+    devices = list(jax.devices() if devices is None else devices)
+    sharding = bt.batch_sharding(devices)
+    plan = None
+    if config.kind == "noise":
+        if progress is not None and not (out / "plan_t1.npz").exists():
+            print("sweep noise: solving the T1 plan (about a minute on 2 CPU cores, "
+                  f"cached in {out / 'plan_t1.npz'})", file=progress, flush=True)
+        plan = drive_plan(config.params, cache=out / "plan_t1.npz")
+    ctrls = {name: make_controller(name, config, plan) for name in controllers}  # errors before work
+    model = scene_for(config)
+    chunks = _chunks(config)
+    columns = _columns(config)
+    total = len(chunks) * len(controllers)
+    wall0 = time.perf_counter()
+    ran = 0
+    with jax.enable_x64(True):
+        for name, ctrl in ctrls.items():
+            todo = [i for i in range(len(chunks)) if not (out / "chunks" / f"{name}-{i:05d}.csv").exists()]
+            if not todo:
+                continue
+            n_eps = sum(chunks[i][0].size for i in todo)
+            bar = _Progress(f"{config.kind} [{name}, {config.physics}]", n_eps, progress)
+            loop_cfg = bt.LoopConfig.for_model(model, ctrl, config.episode, config.fall_angle)
+            if config.physics == "mjx":
+                runner, closer = bt.mjx_closed_loop(ctrl, model, loop_cfg, sharding), None
+            else:
+                loop = bt.RolloutLoop(ctrl, model, loop_cfg, nthread=nthread, sharding=sharding)
+                runner, closer = loop.run, loop.close
+            try:
+                done = 0
+                bar(0, force=True)
+                pad_to = config.chunk_size if len(chunks) > 1 else chunks[0][0].size
+                for i in todo:
+                    li, tr = chunks[i]
+                    target = -(-max(li.size, pad_to) // len(devices)) * len(devices)
+                    idx = np.minimum(np.arange(target), li.size - 1)  # pad: repeat the last
+                    eps = episodes_for(config, li[idx], tr[idx])
+                    if config.physics == "mjx":
+                        outcome = runner(eps)
+                    else:
+                        outcome = runner(eps, progress=lambda f, d=done, n=li.size: bar(d + f * n))
+                    outcome = jax.tree.map(lambda a: np.asarray(a)[: li.size], outcome)
+                    m = metrics_from(config, outcome, np.asarray(eps.state0)[: li.size], loop_cfg.period)
+                    rows = []
+                    for j in range(li.size):
+                        row = {"controller": name, "level": config.levels[li[j]], "trial": int(tr[j]),
+                               "seed": int(config.seed + tr[j])}
+                        row.update({k: repr(float(v[j])) for k, v in m.items()})
+                        row.update(terminated=bool(outcome.terminated[j]), steps=int(outcome.steps[j]),
+                                   fallbacks=int(outcome.fallbacks[j]))
+                        rows.append(row)
+                    _write_atomic(out / "chunks" / f"{name}-{i:05d}.csv", _rows_csv(rows, columns))
+                    _write_results(out, config)
+                    done += li.size
+                    ran += li.size
+                    bar(done, force=True)
+                    if on_chunk is not None:
+                        on_chunk(name, i)
+            finally:
+                if closer is not None:
+                    closer()
+    wall = time.perf_counter() - wall0
+    summary = summarize(config, read_results(out))
+    summary.update(
+        wall_time_s=wall, episodes_run=ran, episodes_per_s=ran / wall if ran else None,
+        backend=jax.default_backend(), physics=config.physics, devices=len(devices),
+        nthread=nthread or os.cpu_count(), config=config.to_json(),
+        chunks_total=total,
+    )
+    _write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if figures:
+        if config.kind == "noise":
+            plot_noise(summary, out / "fig8_noise.png")
+        else:
+            plot_terrain(summary, out / "fig9_terrain.png")
+            plot_terrains(config, out / "fig10_terrains.png")
+    return summary
+
+
+def _write_results(out: Path, config: SweepConfig) -> None:
+    rows = read_results(out)
+    _write_atomic(out / "results.csv", _rows_csv(
+        [{k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()} for r in rows],
+        _columns(config)))
+
+
+def summarize(config: SweepConfig, rows: list[dict]) -> dict:
+    """``{"results": {controller: {level: {metric: {mean, std, n}, "terminated": k}}}}``
+    (``std``: population standard deviation, ``ddof = 0``; levels as strings)."""
+    res: dict = {}
+    for r in rows:
+        res.setdefault(r["controller"], {}).setdefault(r["level"], []).append(r)
+    out: dict = {}
+    for ctrl, by_level in res.items():
+        out[ctrl] = {}
+        for level in sorted(by_level):
+            rs = by_level[level]
+            entry = {}
+            for metric in config.metrics:
+                v = np.array([r[metric] for r in rs], float)
+                entry[metric] = {"mean": float(np.mean(v)), "std": float(np.std(v)), "n": int(v.size)}
+            entry["terminated"] = int(sum(r["terminated"] for r in rs))
+            out[ctrl][repr(float(level))] = entry
+    return {"kind": config.kind, "metrics": list(config.metrics), "results": out}
+
+
+# -- figures ------------------------------------------------------------------------------
+
+_LABELS = {"final_error": "final state error (L2)", "mean_abs_thetad": r"mean $|\dot\theta|$ [rad/s]",
+           "duration": "episode duration [s]", "distance": "distance travelled [m]"}
+
+
+def _series(summary: dict, ctrl: str, metric: str):
+    levels = sorted(summary["results"][ctrl], key=float)
+    x = np.array([float(v) for v in levels])
+    m = np.array([summary["results"][ctrl][v][metric]["mean"] for v in levels])
+    s = np.array([summary["results"][ctrl][v][metric]["std"] for v in levels])
+    return x, m, s
+
+
+def _line(ax, summary, metric, xlabel):
+    for ctrl in summary["results"]:
+        x, m, s = _series(summary, ctrl, metric)
+        line, = ax.plot(x, m, "o-", label=ctrl)
+        ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.2)
+        ax.errorbar(x, m, yerr=s, fmt="none", ecolor=line.get_color(), capsize=3)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(_LABELS[metric])
+    ax.grid(alpha=0.3)
+    ax.legend()
+
+
+def plot_noise(summary: dict, path: Path) -> None:
+    """Paper Fig. 8: final error vs sigma (mean, std band and bars), one line per controller."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    _line(ax, summary, "final_error", r"observation noise $\sigma$")
+    ax.set_title("T4: sensor-noise robustness")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_terrain(summary: dict, path: Path) -> None:
+    """Paper Fig. 9: (a) mean |thetad| and (b) duration and distance vs H."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+    for ax, metric, tag in zip(axes, ("mean_abs_thetad", "duration", "distance"), "abc"):
+        _line(ax, summary, metric, "terrain height H [m]")
+        ax.set_title(f"({tag})")
+    fig.suptitle("T5: rough terrain")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_terrains(config: SweepConfig, path: Path, heights: Sequence[float] = EXAMPLE_HEIGHTS,
+                  trial: int = 0) -> None:
+    """Paper Fig. 10: the T5 terrain of ``trial`` at each of ``heights`` [m],
+    with the wheel (radius ``R_w``) at its start for scale."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    xs = np.linspace(-0.5, 6.0, 1301)
+    fig, axes = plt.subplots(len(heights), 1, figsize=(9, 1.3 * len(heights) + 0.6), sharex=True)
+    axes = np.atleast_1d(axes)
+    r = float(config.params.R_w)
+    with jax.enable_x64(True):
+        for ax, h in zip(axes, heights):
+            t = example_terrain(config, h, trial)
+            z = np.asarray(t.height(jnp.asarray(xs)))
+            ax.fill_between(xs, z, -0.1, color="0.6")
+            ax.plot(xs, z, color="0.2", lw=1)
+            ax.add_patch(plt.Circle((0.0, r), r, fill=False, color="C0"))
+            ax.set_aspect("equal")
+            ax.set_ylim(-0.1, max(h, 0.1) + 2 * r + 0.05)
+            ax.set_ylabel("z [m]")
+            ax.set_title(f"H = {h:g} m, seed {config.seed + trial}", fontsize=9)
+    axes[-1].set_xlabel("x [m]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

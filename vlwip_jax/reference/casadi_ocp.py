@@ -1,0 +1,341 @@
+"""T1 and T3 as direct multiple-shooting NLPs in CasADi, solved by IPOPT.
+
+The paper's method (direct transcription, CasADi) with an open solver, as a
+reference for the AL-iLQR planner of :mod:`vlwip_jax.ocp`. The equations of
+motion are written here again in CasADi symbols, from the paper's appendix
+(independently of :mod:`vlwip_jax.dynamics`; ``tests/reference`` checks they
+agree to round-off):
+
+* ``q = [x, z, phi, l, theta]``, the body a point mass ``m_b`` at
+  ``(x + l sin theta, z + l cos theta)``, the wheel ``m_w`` with inertia
+  ``I_w`` about its axle; ``M(q) qdd + C(q, qd) qd + G(q) = S^T u + J_c^T lam``,
+  ``S^T u = [0, 0, tau, f, -tau]``, ``J_c = [[1, 0, -R_w, 0, 0], [0, 1, 0, 0, 0]]``.
+* Ground (rolling without slip, ``J_c qdd = 0``): by projection onto the
+  admissible motions ``qd = P rd``, ``r = [x, l, theta]`` (``P^T J_c^T = 0``),
+  ``(P^T M P) rdd = P^T (S^T u - C qd - G)``, ``qdd = P rdd``, and the
+  contact force from the first two rows of ``M qdd - (S^T u - C qd - G)``.
+* Flight: ``M qdd = S^T u - C qd - G``.
+* Touchdown: plastic, non-slipping impact ``qd+ = qd- + M^-1 J^T P``,
+  ``P = -(J M^-1 J^T)^-1 J qd-``.
+
+Transcription: one classical RK4 step per interval (zero-order-hold
+controls), the state at every knot a decision variable (multiple shooting),
+the same cost ``sum dt u^T W u`` and constraint rows as the problems of
+:mod:`vlwip_jax.ocp.tasks` (contact rows scaled by ``1 / (m_t g)``).
+
+Needs ``casadi`` (the ``reference`` extra). Inputs and outputs are NumPy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Model", "model_from_params", "DriveNLP", "JumpNLP", "IpoptResult",
+           "drive_nlp", "jump_nlp"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """Robot numbers (floats) and the CasADi functions of the VL-WIP."""
+
+    m_b: float
+    m_w: float
+    R_w: float
+    I_w: float
+    g: float
+    mu: float
+    l_min: float
+    l_max: float
+    l_nominal: float
+    theta_min: float
+    theta_max: float
+    tau_max: float
+    f_max: float
+
+    @property
+    def m_t(self) -> float:
+        return self.m_b + self.m_w
+
+    # -- matrices of the appendix (SX) ------------------------------------------
+
+    def M(self, q):
+        l, th = q[3], q[4]
+        s, c = ca.sin(th), ca.cos(th)
+        mb, mt = self.m_b, self.m_t
+        return ca.vertcat(
+            ca.horzcat(mt, 0, 0, mb * s, mb * l * c),
+            ca.horzcat(0, mt, 0, mb * c, -mb * l * s),
+            ca.horzcat(0, 0, self.I_w, 0, 0),
+            ca.horzcat(mb * s, mb * c, 0, mb, 0),
+            ca.horzcat(mb * l * c, -mb * l * s, 0, 0, mb * l**2))
+
+    def Cqd(self, q, qd):
+        """``C(q, qd) qd``: derived from the Lagrangian (Christoffel symbols)."""
+        l, th = q[3], q[4]
+        ld, thd = qd[3], qd[4]
+        s, c = ca.sin(th), ca.cos(th)
+        mb = self.m_b
+        return ca.vertcat(2 * mb * c * ld * thd - mb * l * s * thd**2,
+                          -2 * mb * s * ld * thd - mb * l * c * thd**2,
+                          0,
+                          -mb * l * thd**2,
+                          2 * mb * l * ld * thd)
+
+    def G(self, q):
+        l, th = q[3], q[4]
+        return ca.vertcat(0, self.g * self.m_t, 0, self.g * self.m_b * ca.cos(th),
+                          -self.g * self.m_b * l * ca.sin(th))
+
+    def STu(self, u):
+        return ca.vertcat(0, 0, u[0], u[1], -u[0])
+
+    def J(self):
+        return ca.DM([[1, 0, -self.R_w, 0, 0], [0, 1, 0, 0, 0]])
+
+    def P(self):
+        """Admissible motions on the ground, ``qd = P [xd, ld, thetad]``."""
+        return ca.DM([[1, 0, 0], [0, 0, 0], [1 / self.R_w, 0, 0], [0, 1, 0], [0, 0, 1]])
+
+    # -- dynamics ---------------------------------------------------------------
+
+    def rhs(self, q, qd, u):
+        return self.STu(u) - self.Cqd(q, qd) - self.G(q)
+
+    def ground(self, q, qd, u):
+        """``(qdd (5,), lam (2,))`` on rigid flat ground, no slip."""
+        P = self.P()
+        M, f = self.M(q), self.rhs(q, qd, u)
+        rdd = ca.solve(P.T @ M @ P, P.T @ f)
+        qdd = P @ rdd
+        res = M @ qdd - f  # = J^T lam = [lam_x, lam_z, -R lam_x, 0, 0]
+        return qdd, res[:2]
+
+    def flight(self, q, qd, u):
+        return ca.solve(self.M(q), self.rhs(q, qd, u))
+
+    def impact(self, s):
+        q, qd = s[:5], s[5:]
+        M, J = self.M(q), self.J()
+        MiJT = ca.solve(M, J.T)
+        Pimp = -ca.solve(J @ MiJT, J @ qd)
+        return ca.vertcat(q, qd + MiJT @ Pimp), Pimp
+
+    # reduced ground state y = [x, l, theta, xd, ld, thetad]
+    def lift(self, y):
+        x, l, th, xd, ld, thd = (y[i] for i in range(6))
+        return ca.vertcat(x, self.R_w, x / self.R_w, l, th), \
+            ca.vertcat(xd, 0, xd / self.R_w, ld, thd)
+
+    def ground_ode_reduced(self, y, u):
+        q, qd = self.lift(y)
+        qdd, _ = self.ground(q, qd, u)
+        return ca.vertcat(y[3:], qdd[0], qdd[3], qdd[4])
+
+    def ground_force_reduced(self, y, u):
+        q, qd = self.lift(y)
+        return self.ground(q, qd, u)[1]
+
+    def ground_ode10(self, s, u):
+        return ca.vertcat(s[5:], self.ground(s[:5], s[5:], u)[0])
+
+    def flight_ode10(self, s, u):
+        return ca.vertcat(s[5:], self.flight(s[:5], s[5:], u))
+
+    def cone(self, lam):
+        """``lam_z >= 0``, ``|lam_x| <= mu lam_z`` as ``<= 0`` rows / (m_t g)."""
+        sc = 1.0 / (self.m_t * self.g)
+        return sc * ca.vertcat(-lam[1], lam[0] - self.mu * lam[1], -lam[0] - self.mu * lam[1])
+
+    def limits(self, l, th):
+        return ca.vertcat(self.l_min - l, l - self.l_max, self.theta_min - th, th - self.theta_max)
+
+
+def rk4(f, s, u, dt):
+    k1 = f(s, u)
+    k2 = f(s + 0.5 * dt * k1, u)
+    k3 = f(s + 0.5 * dt * k2, u)
+    k4 = f(s + dt * k3, u)
+    return s + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def model_from_params(params) -> Model:
+    """A :class:`Model` from any object with the fields of ``VLWIPParams``."""
+    names = [f.name for f in dataclasses.fields(Model)]
+    return Model(**{n: float(np.asarray(getattr(params, n))) for n in names})
+
+
+def step_functions(model: Model) -> dict[str, ca.Function]:
+    """CasADi functions of one RK4 step (and forces), for checks:
+    ``rk4_reduced(y, u, dt)``, ``force_reduced(y, u)``, ``rk4_ground10(s, u, dt)``,
+    ``rk4_flight10(s, u, dt)``, ``impact(s) -> (s+, P)``."""
+    y, s = ca.SX.sym("y", 6), ca.SX.sym("s", 10)
+    u, dt = ca.SX.sym("u", 2), ca.SX.sym("dt")
+    sp, P = model.impact(s)
+    return {
+        "rk4_reduced": ca.Function("rk4_reduced", [y, u, dt],
+                                   [rk4(model.ground_ode_reduced, y, u, dt)]),
+        "force_reduced": ca.Function("force_reduced", [y, u], [model.ground_force_reduced(y, u)]),
+        "rk4_ground10": ca.Function("rk4_ground10", [s, u, dt], [rk4(model.ground_ode10, s, u, dt)]),
+        "rk4_flight10": ca.Function("rk4_flight10", [s, u, dt], [rk4(model.flight_ode10, s, u, dt)]),
+        "impact": ca.Function("impact", [s], [sp, P]),
+    }
+
+
+@dataclasses.dataclass
+class IpoptResult:
+    """One IPOPT solve: ``X (N+1, n)``, ``U (N, m)``, cost, IPOPT's status,
+    iterations, wall time [s] of the solver call, and IPOPT's own primal
+    infeasibility of the NLP (max bound/constraint violation)."""
+
+    X: np.ndarray
+    U: np.ndarray
+    cost: float
+    success: bool
+    status: str
+    iterations: int
+    solve_time: float
+    nlp_violation: float
+
+
+class _NLP:
+    """Shared: variables ``w = [x_0..x_N, u_0..u_{N-1}]`` (x_0 fixed by bounds)."""
+
+    n: int
+    N: int
+
+    def _build(self, w, f, g, lbg, ubg, lbw, ubw, ipopt_options):
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 3000,
+                "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-8}
+        opts.update({k if k.startswith("ipopt.") or k == "print_time" else "ipopt." + k: v
+                     for k, v in (ipopt_options or {}).items()})
+        g = ca.vertcat(*g)
+        self.solver = ca.nlpsol("solver", "ipopt", {"x": w, "f": f, "g": g}, opts)
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self.lbw, self.ubw = lbw, ubw
+
+    def solve(self, X0: np.ndarray, U0: np.ndarray) -> IpoptResult:
+        """Solve from the guess ``X0 (N+1, n)``, ``U0 (N, m)`` (``X0[0]`` is the
+        start state, fixed)."""
+        N, n = self.N, self.n
+        lbw, ubw = self.lbw.copy(), self.ubw.copy()
+        lbw[:n] = ubw[:n] = X0[0]
+        w0 = np.concatenate([np.asarray(X0, float).ravel(), np.asarray(U0, float).ravel()])
+        t0 = time.perf_counter()
+        r = self.solver(x0=w0, lbx=lbw, ubx=ubw, lbg=self.lbg, ubg=self.ubg)
+        t = time.perf_counter() - t0
+        st = self.solver.stats()
+        wopt = np.asarray(r["x"]).ravel()
+        gv = np.asarray(r["g"]).ravel()
+        viol = max(float(np.max(np.maximum(self.lbg - gv, 0.0), initial=0.0)),
+                   float(np.max(np.maximum(gv - self.ubg, 0.0), initial=0.0)))
+        X = wopt[: (N + 1) * n].reshape(N + 1, n)
+        U = wopt[(N + 1) * n:].reshape(N, -1)
+        return IpoptResult(X=X, U=U, cost=float(r["f"]), success=bool(st["success"]),
+                           status=str(st["return_status"]), iterations=int(st["iter_count"]),
+                           solve_time=t, nlp_violation=viol)
+
+
+class DriveNLP(_NLP):
+    """T1: reduced ground state (6,), ``N`` intervals of ``dt = T / N``."""
+
+    def __init__(self, model: Model, N: int = 50, T: float = 3.0, x_goal: float = 1.0,
+                 W=np.diag([1 / 10.0**2, 1 / 200.0**2]), ipopt_options=None):
+        self.model, self.N, self.n = model, N, 6
+        m, dt = model, T / N
+        fns = step_functions(m)
+        F, lam = fns["rk4_reduced"], fns["force_reduced"]
+        X = [ca.SX.sym(f"x{k}", 6) for k in range(N + 1)]
+        U = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
+        Wd = ca.DM(np.asarray(W, float))
+        f = 0
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            g.append(expr)
+            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
+            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+
+        for k in range(N):
+            f += dt * ca.mtimes([U[k].T, Wd, U[k]])
+            add(F(X[k], U[k], dt) - X[k + 1], 0.0, 0.0)
+            add(m.cone(lam(X[k], U[k])), -np.inf, 0.0)
+        add(ca.vertcat(X[N][0] - x_goal, X[N][2], X[N][3], X[N][4], X[N][5]), 0.0, 0.0)
+        # simple bounds: l, theta on knots 1..N; the box on u
+        lbx = np.full((N + 1, 6), -np.inf)
+        ubx = np.full((N + 1, 6), np.inf)
+        lbx[:, 1], ubx[:, 1] = m.l_min, m.l_max
+        lbx[:, 2], ubx[:, 2] = m.theta_min, m.theta_max
+        lbu = np.tile([-m.tau_max, -m.f_max], (N, 1))
+        w = ca.vertcat(*X, *U)
+        self._build(w, f, g, lbg, ubg, np.concatenate([lbx.ravel(), lbu.ravel()]),
+                    np.concatenate([ubx.ravel(), -lbu.ravel()]), ipopt_options)
+
+
+class JumpNLP(_NLP):
+    """T3: full state (10,), ``(n_pre, n_flight, n_post)`` intervals with the
+    phase steps ``durations / counts``; the constraints of ``tasks._jump_fns``."""
+
+    def __init__(self, model: Model, intervals=(40, 20, 40), durations=(0.92, 0.46, 0.92),
+                 gap=(1.0, 1.5), x_goal: float = 2.5, z_max: float = 1.0,
+                 W=np.diag([1 / 10.0**2, 1 / 200.0**2]), ipopt_options=None):
+        n_pre, n_fl, n_post = intervals
+        N = n_pre + n_fl + n_post
+        self.model, self.N, self.n = model, N, 10
+        m = model
+        k_to, k_td = n_pre, n_pre + n_fl
+        dts = np.asarray(durations, float) / np.asarray(intervals, float)
+        fns = step_functions(m)
+        Fg, Ff, imp = fns["rk4_ground10"], fns["rk4_flight10"], fns["impact"]
+        s_, u_ = ca.SX.sym("s", 10), ca.SX.sym("u", 2)
+        lam10 = ca.Function("lam10", [s_, u_], [m.ground(s_[:5], s_[5:], u_)[1]])
+        X = [ca.SX.sym(f"x{k}", 10) for k in range(N + 1)]
+        U = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
+        Wd = ca.DM(np.asarray(W, float))
+        f = 0
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            g.append(expr)
+            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
+            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+
+        lbx = np.full((N + 1, 10), -np.inf)
+        ubx = np.full((N + 1, 10), np.inf)
+        lbx[1:, 3], ubx[1:, 3] = m.l_min, m.l_max
+        lbx[1:, 4], ubx[1:, 4] = m.theta_min, m.theta_max
+        ubx[1:k_to + 1, 0] = gap[0]          # x <= g- on pre-takeoff knots 1..N_pre
+        lbx[k_td:, 0] = gap[1]               # x >= g+ on knots K_td..N
+        lbx[k_to + 1:k_td, 1] = m.R_w        # R_w <= z in flight
+        ubx[k_to + 1:k_td + 1, 1] = z_max    # z <= z_max (also at K_td)
+        lbx[k_td, 1] = ubx[k_td, 1] = m.R_w  # touchdown: z = R_w
+        for k in range(N):
+            dt = dts[0] if k < k_to else (dts[1] if k < k_td else dts[2])
+            f += dt * ca.mtimes([U[k].T, Wd, U[k]])
+            if k_to <= k < k_td:
+                nxt = Ff(X[k], U[k], dt)
+            else:
+                s_in = X[k]
+                if k == k_td:
+                    s_in, P = imp(X[k])
+                    add(m.g * m.cone(P), -np.inf, 0.0)   # impulse in the cone, per kg
+                add(m.cone(lam10(s_in, U[k])), -np.inf, 0.0)
+                nxt = Fg(s_in, U[k], dt)
+            add(nxt - X[k + 1], 0.0, 0.0)
+        sN = X[N]
+        add(ca.vertcat(sN[0] - x_goal, sN[4], sN[5], sN[8], sN[9]), 0.0, 0.0)
+        lbu = np.tile([-m.tau_max, -m.f_max], (N, 1))
+        w = ca.vertcat(*X, *U)
+        self._build(w, f, g, lbg, ubg, np.concatenate([lbx.ravel(), lbu.ravel()]),
+                    np.concatenate([ubx.ravel(), -lbu.ravel()]), ipopt_options)
+
+
+def drive_nlp(params, **kw) -> DriveNLP:
+    return DriveNLP(model_from_params(params), **kw)
+
+
+def jump_nlp(params, **kw) -> JumpNLP:
+    return JumpNLP(model_from_params(params), **kw)

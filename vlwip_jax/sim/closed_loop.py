@@ -1,0 +1,305 @@
+"""Single-episode closed loops: any :class:`~vlwip_jax.control.base.Controller`
+driving the MuJoCo robot, in C MuJoCo or in MJX.
+
+One control step ``k`` (``t_k = k * period``):
+
+1. observe: ``obs_k = s_k + sigma * n_k``, ``n_k ~ N(0, I_10)`` from
+   ``fold_in(key(seed), k)`` (the convention of :mod:`vlwip_jax.sim.batched`,
+   so noise is the same for every controller and both simulators), ``s_k``
+   the template state of the simulated robot
+   (:func:`vlwip_jax.sim.mujoco_model.qpos_to_state`);
+2. control: ``controller.step(c, obs_k, t_k) -> (c, u_k, info)``;
+3. physics: ``u_k`` held (zero-order hold) for ``substeps = period /
+   timestep`` MuJoCo steps.
+
+* :func:`run_mujoco` -- a Python loop over the control steps with
+  ``mujoco.mj_step`` in between; the controller step is jitted once and the
+  wall time from observation to applied control is recorded per step (the
+  "MPC rate" of ``tasks.md``).
+* :func:`run_mjx` -- the whole episode as one jitted ``lax.scan`` (controller
+  and ``mjx.step``); :func:`mjx_episode` is the pure function underneath
+  (vmap-able over start states, seeds and noise levels).
+
+The simulated robot is whatever ``model`` is (by default
+:func:`vlwip_jax.sim.mujoco_model.make_scene` has the real box inertia: the
+template mismatch the MPC must absorb).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from vlwip_jax.control.base import Controller
+from vlwip_jax.sim import mujoco_model as mm
+
+__all__ = ["Episode", "observe", "substeps_of", "run_mujoco", "run_mjx", "mjx_episode",
+           "goal_error", "drive_success", "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize",
+           "write_outputs", "STATE_NAMES"]
+
+DRIVE_GOAL_COMPONENTS = (0, 4, 5, 8, 9)  # x, theta, xd, ld, thetad (T4's metric)
+
+
+class Episode(NamedTuple):
+    """One closed-loop episode with ``S`` control steps (NumPy arrays).
+
+    Attributes:
+      t: (S+1,) times of the control steps and the end [s].
+      states: (S+1, 10) true template state ``[q, qd]`` of the simulated robot
+        at those times.
+      controls: (S, 2) applied ``[tau, f]`` [N m, N] (held over each step).
+      observations: (S, 10) what the controller saw.
+      converged, fallback: (S,) bool, from the controller's ``StepInfo``.
+      iterations: (S,) int.
+      step_time: (S,) wall time of each controller step [s], observation to
+        applied control (NaN for MJX, where the whole episode is one call).
+      sim: ``"mujoco"`` or ``"mjx"``.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    controls: np.ndarray
+    observations: np.ndarray
+    converged: np.ndarray
+    fallback: np.ndarray
+    iterations: np.ndarray
+    step_time: np.ndarray
+    sim: str
+
+
+def observe(seed, k, sigma, state):
+    """``state + sigma * n``, ``n ~ N(0, I)`` from ``fold_in(key(seed), k)`` (10,)."""
+    key = jax.random.fold_in(jax.random.key(seed), k)
+    return state + sigma * jax.random.normal(key, state.shape, state.dtype)
+
+
+def substeps_of(model: mujoco.MjModel, period: float) -> int:
+    """MuJoCo steps per control period; ``ValueError`` unless ``period`` is a
+    whole multiple (>= 1) of ``model.opt.timestep``."""
+    dt = float(model.opt.timestep)
+    n = int(round(period / dt))
+    if n < 1 or abs(n * dt - period) > 1e-9 * max(period, 1.0):
+        raise ValueError(f"control period {period} s is not a whole multiple of the "
+                         f"MuJoCo timestep {dt} s")
+    return n
+
+
+def _check(controller, state0, duration):
+    if not isinstance(controller, Controller):
+        raise TypeError(f"controller must be a Controller, got {type(controller).__name__}")
+    state0 = np.asarray(state0, dtype=float)
+    if state0.shape != (10,) or not np.all(np.isfinite(state0)):
+        raise ValueError(f"state0 must be a finite template state [q, qd] (10,), got {state0!r}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    steps = int(round(duration / controller.period))
+    if steps < 1:
+        raise ValueError(f"duration {duration} s is shorter than one control period")
+    return state0, steps
+
+
+def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: float, *,
+               sigma: float = 0.0, seed: int = 0) -> Episode:
+    """Run one episode in C MuJoCo.
+
+    Args:
+      controller: any :class:`Controller` (its ``period`` a multiple of the timestep).
+      model: the scene (:func:`vlwip_jax.sim.mujoco_model.make_scene`).
+      state0: start template state (10,).
+      duration: episode length [s] (``round(duration / period)`` control steps).
+      sigma: observation-noise standard deviation (all ten components).
+      seed: noise seed.
+
+    The controller's ``init`` (e.g. the MPC's full solve) runs on the first
+    observation before the clock of step 0; ``step`` is ``jax.jit``-ed once
+    per call and compiled before the episode (not timed).
+    """
+    state0, steps = _check(controller, state0, duration)
+    sub = substeps_of(model, controller.period)
+    data = mujoco.MjData(model)
+    mm.state_from_template(model, data, state0)
+    dtype = jnp.result_type(float)
+    obs_fn = jax.jit(observe)
+    step = jax.jit(controller.step)
+    obs0 = obs_fn(seed, 0, sigma, jnp.asarray(state0, dtype))
+    cstate = controller.init(obs0)
+    jax.block_until_ready(step(cstate, obs0, jnp.zeros((), dtype)))  # compile
+    period = float(controller.period)
+    S = steps
+    states = np.empty((S + 1, 10))
+    obs_log = np.empty((S, 10))
+    controls = np.empty((S, 2))
+    conv = np.empty(S, bool)
+    fb = np.empty(S, bool)
+    its = np.empty(S, np.int64)
+    wall = np.empty(S)
+    for k in range(S):
+        s = np.asarray(mm.qpos_to_state(model, data), float)
+        states[k] = s
+        obs = obs_fn(seed, k, sigma, jnp.asarray(s, dtype))
+        t_k = jnp.asarray(k * period, dtype)
+        jax.block_until_ready(obs)
+        tic = time.perf_counter()
+        cstate, u, info = step(cstate, obs, t_k)
+        u = np.asarray(u, float)
+        mm.apply_control(data, u)
+        wall[k] = time.perf_counter() - tic
+        obs_log[k] = np.asarray(obs)
+        controls[k] = u
+        conv[k], fb[k], its[k] = bool(info.converged), bool(info.fallback), int(info.iterations)
+        mujoco.mj_step(model, data, nstep=sub)
+    states[S] = np.asarray(mm.qpos_to_state(model, data), float)
+    return Episode(t=np.arange(S + 1) * period, states=states, controls=controls,
+                   observations=obs_log, converged=conv, fallback=fb, iterations=its,
+                   step_time=wall, sim="mujoco")
+
+
+def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: int,
+                substeps: int, sigma, seed):
+    """The pure MJX episode (``lax.scan`` over control steps, an inner scan of
+    ``substeps`` ``mjx.step``); jit/vmap it (``controller``, ``steps``,
+    ``substeps`` static). Returns ``(states (S+1, 10), controls (S, 2),
+    observations (S, 10), converged (S,), fallback (S,), iterations (S,))``."""
+    from mujoco import mjx
+
+    period = controller.period
+    dtype = mjx_data0.qpos.dtype
+
+    def physics(d, _):
+        return mjx.step(mjx_model, d), None
+
+    def body(carry, k):
+        d, c = carry
+        s = mm.template_from_mj(d.qpos, d.qvel)
+        obs = observe(seed, k, sigma, s)
+        c, u, info = controller.step(c, obs, k * jnp.asarray(period, dtype))
+        u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
+        d = d.replace(ctrl=jnp.asarray(u, d.ctrl.dtype))
+        d, _ = jax.lax.scan(physics, d, None, length=substeps)
+        return (d, c), (s, u, obs, info.converged, info.fallback, info.iterations)
+
+    d0 = mjx.forward(mjx_model, mjx_data0)  # contacts etc. in the types mjx.step keeps
+    (d, _), (s, u, obs, conv, fb, its) = jax.lax.scan(
+        body, (d0, cstate0), jnp.arange(steps))
+    s_end = mm.template_from_mj(d.qpos, d.qvel)
+    return jnp.concatenate([s, s_end[None]]), u, obs, conv, fb, its
+
+
+def run_mjx(controller: Controller, model: mujoco.MjModel, state0, duration: float, *,
+            sigma: float = 0.0, seed: int = 0) -> Episode:
+    """Run one episode in MJX as one jitted call (arguments as :func:`run_mujoco`).
+    XLA compiles ``mjx.step`` with the controller: tens of seconds on a CPU."""
+    from mujoco import mjx
+
+    state0, steps = _check(controller, state0, duration)
+    sub = substeps_of(model, controller.period)
+    data = mujoco.MjData(model)
+    mm.state_from_template(model, data, state0)
+    mx = mjx.put_model(model)
+    dx = mjx.put_data(model, data)
+    dtype = dx.qpos.dtype
+    obs0 = observe(seed, 0, sigma, jnp.asarray(state0, dtype))
+    cstate = controller.init(obs0)
+    run = jax.jit(mjx_episode, static_argnums=(0, 4, 5))
+    states, u, obs, conv, fb, its = jax.block_until_ready(
+        run(controller, mx, dx, cstate, steps, sub, jnp.asarray(sigma, dtype), seed))
+    period = float(controller.period)
+    return Episode(t=np.arange(steps + 1) * period, states=np.asarray(states, float),
+                   controls=np.asarray(u, float), observations=np.asarray(obs, float),
+                   converged=np.asarray(conv, bool), fallback=np.asarray(fb, bool),
+                   iterations=np.asarray(its, np.int64), step_time=np.full(steps, np.nan),
+                   sim="mjx")
+
+
+def goal_error(state, x_goal: float) -> float:
+    """L2 distance of ``[x - x_goal, theta, xd, ld, thetad]`` (T4's metric) for
+    a template state (10,)."""
+    s = np.asarray(state, float)
+    e = s[list(DRIVE_GOAL_COMPONENTS)].copy()
+    e[0] -= x_goal
+    return float(np.linalg.norm(e))
+
+
+def drive_success(state, x_goal: float, position_tol: float = 0.05,
+                  angle_tol: float = 0.05, speed_tol: float = 0.05) -> bool:
+    """T1 done: ``|x - x_goal| <= position_tol`` [m], upright ``|theta| <=
+    angle_tol`` [rad] and still: ``|xd|, |ld|`` [m/s] and ``|thetad|`` [rad/s]
+    ``<= speed_tol``."""
+    s = np.asarray(state, float)
+    return bool(np.all(np.isfinite(s)) and abs(s[0] - x_goal) <= position_tol
+                and abs(s[4]) <= angle_tol
+                and max(abs(s[5]), abs(s[8]), abs(s[9])) <= speed_tol)
+
+
+def rate_stats(step_time) -> dict:
+    """MPC rate ``1 / step_time`` [Hz]: mean, std, 5th percentile (and the
+    median step time [ms]) over the finite entries; ``None`` if there are none."""
+    st = np.asarray(step_time, float)
+    st = st[np.isfinite(st) & (st > 0)]
+    if st.size == 0:  # e.g. MJX: the episode is one call, no per-step times
+        return {"rate_hz_mean": None, "rate_hz_std": None, "rate_hz_p05": None,
+                "step_ms_median": None}
+    r = 1.0 / st
+    return {"rate_hz_mean": float(r.mean()), "rate_hz_std": float(r.std()),
+            "rate_hz_p05": float(np.percentile(r, 5)),
+            "step_ms_median": float(1e3 * np.median(st))}
+
+
+STATE_NAMES = ("x", "z", "phi", "l", "theta", "xd", "zd", "phid", "ld", "thetad")
+
+
+def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
+    """The summary of a T1 episode (JSON-ready): success (:func:`drive_success`),
+    final state, goal error (:func:`goal_error`), rate statistics
+    (:func:`rate_stats`), fallbacks and unconverged steps, sim, controller."""
+    final = ep.states[-1]
+    return {
+        "success": drive_success(final, x_goal),
+        "final_state": dict(zip(STATE_NAMES, map(float, final))),
+        "goal_error": goal_error(final, x_goal),
+        "x_goal": float(x_goal),
+        **rate_stats(ep.step_time),
+        "fallbacks": int(np.sum(ep.fallback)),
+        "unconverged": int(np.sum(~ep.converged)),
+        "steps": int(ep.controls.shape[0]),
+        "period_s": float(ep.t[1] - ep.t[0]),
+        "duration_s": float(ep.t[-1]),
+        "max_abs_theta": float(np.max(np.abs(ep.states[:, 4]))),
+        "sim": ep.sim,
+        "controller": controller,
+    }
+
+
+def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
+                  fps: float = 30.0, title: str = "closed loop") -> list:
+    """Write ``out/log.npz`` (``t``, ``states``, ``controls``, ``observations``,
+    ``converged``, ``fallback``, ``iterations``, ``step_time``),
+    ``out/summary.json``, ``out/closed_loop.png`` and (``gif``)
+    ``out/closed_loop.gif`` (2-D drawing, :mod:`vlwip_jax.viz`); returns the paths.
+    The episode does not record contact forces: the plot's force panels read 0."""
+    import json
+    from pathlib import Path
+
+    from vlwip_jax import terrain as terrain_lib
+    from vlwip_jax import viz
+    from vlwip_jax.sim import Trajectory
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(out / "log.npz", **{k: v for k, v in ep._asdict().items() if k != "sim"})
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    S = ep.controls.shape[0]
+    gap = np.maximum(ep.states[1:, 1] - float(params.R_w), 0.0)
+    zeros = np.zeros((S, 2))
+    traj = Trajectory(ep.t, ep.states, ep.controls, zeros, zeros, gap)
+    paths = [out / "log.npz", out / "summary.json",
+             viz.plot_trajectory(traj, params, out / "closed_loop.png", title=title)]
+    if gif:
+        paths.append(viz.animate_trajectory(traj, params, terrain_lib.flat(),
+                                            out / "closed_loop.gif", fps=fps, title=title))
+    return paths
