@@ -87,9 +87,21 @@ _rollout_jit = jax.jit(_rollout, static_argnums=0)
 
 
 def _violation(problem, x0, U, data) -> float:
+    """Max violation on the rollout of ``U`` from ``x0`` (open loop)."""
     U = jnp.asarray(U)
     X = _rollout_jit(problem, jnp.asarray(x0), U, data)
     return float(al.max_violation(problem, X, U, data))
+
+
+def _knot_violation(problem, X, U, data) -> float:
+    """Max violation at the knots ``X`` of a multiple-shooting solution: the
+    constraint rows and the dynamics defects ``|f(x_k, u_k) - x_{k+1}|``
+    (both through our JAX problem functions)."""
+    X, U = jnp.asarray(X), jnp.asarray(U)
+    ks = jnp.arange(U.shape[0], dtype=jnp.int32)
+    nxt = jax.vmap(lambda s, u, k: problem.dynamics(s, u, k, data))(X[:-1], U, ks)
+    defect = float(jnp.max(jnp.abs(nxt - X[1:])))
+    return max(float(al.max_violation(problem, X, U, data)), defect)
 
 
 def bench_ours(task: str, repeats: int):
@@ -136,10 +148,18 @@ def bench_ipopt(task: str, ours: dict, repeats: int):
     U0 = np.asarray(ours["U0"])
     res = [nlp.solve(X0, U0) for _ in range(repeats)]
     r = res[-1]
-    viol = _violation(ours["prob"], x0, r.U, ours["data"])
-    return dict(build=build, solve=statistics.median(x.solve_time for x in res),
-                iters=r.iterations, cost=r.cost, viol=viol, nlp_viol=r.nlp_violation,
-                converged=r.success, status=r.status, X=r.X, U=r.U)
+    viol = _knot_violation(ours["prob"], r.X, r.U, ours["data"])
+    roll = _violation(ours["prob"], x0, r.U, ours["data"])
+    out = dict(build=build, solve=statistics.median(x.solve_time for x in res),
+               iters=r.iterations, cost=r.cost, viol=viol, roll_viol=roll,
+               converged=r.success, status=r.status, X=r.X, U=r.U)
+    if task == "jump":  # a second guess: the crude ballistic one of the task module
+        _, Uc, Xc = ot.jump_initial_guess(p, states=True)
+        rc = nlp.solve(np.asarray(Xc), np.asarray(Uc))
+        out["crude"] = dict(solve=rc.solve_time, iters=rc.iterations, cost=rc.cost,
+                            viol=_knot_violation(ours["prob"], rc.X, rc.U, ours["data"]),
+                            converged=rc.success, status=rc.status, X=rc.X)
+    return out
 
 
 def _l_drive(X, dt):
@@ -150,14 +170,19 @@ def _l_drive(X, dt):
             f"at x = 0.1 m (t = {k10 * dt:.2f} s) {l[k10]:.3f}, end {l[-1]:.3f} m")
 
 
-def _l_jump(X, n_pre=40, n_fl=20):
+def _l_jump(X, n_pre=40, n_fl=20, dt=0.023):
     l = X[:, 3]
     k_to, k_td = n_pre, n_pre + n_fl
     kmin = int(np.argmin(l[:k_to + 1]))
+    kmax = kmin + int(np.argmax(l[kmin:k_to + 1]))
     fl = l[k_to:k_td + 1]
-    return (f"l start {l[0]:.3f}, min before takeoff {l[kmin]:.3f} (knot {kmin}), "
-            f"at takeoff {l[k_to]:.3f}, in flight {fl.min():.3f}..{fl.max():.3f}, "
-            f"at landing {l[k_td]:.3f}, end {l[-1]:.3f} m")
+    kf0, kf1 = k_to + int(np.argmin(fl)), k_to + int(np.argmax(fl))
+    z = X[k_to:k_td + 1, 1]
+    return (f"l start {l[0]:.3f}, min before takeoff {l[kmin]:.3f} (t = {kmin * dt:.2f} s), "
+            f"then up to {l[kmax]:.3f} (t = {kmax * dt:.2f} s), at takeoff (t = {k_to * dt:.2f} s) "
+            f"{l[k_to]:.3f}, in flight min {fl.min():.3f} (t = {kf0 * dt:.2f} s) and max "
+            f"{fl.max():.3f} (t = {kf1 * dt:.2f} s), at landing (t = {k_td * dt:.2f} s) "
+            f"{l[k_td]:.3f}, end {l[-1]:.3f} m; wheel apex z = {z.max():.3f} m")
 
 
 def _fmt(v, spec):
@@ -172,7 +197,7 @@ def main() -> None:
     args = ap.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
     load_before = _load()
-    rows, lines_l = [], []
+    rows, lines_l, extra = [], [], []
     for task in tasks:
         print(f"[{task}] ours ...", file=sys.stderr, flush=True)
         o = bench_ours(task, args.repeats)
@@ -193,6 +218,15 @@ def main() -> None:
             lines_l.append(f"- T3 ours: {_l_jump(o['X'])}.")
             if r is not None:
                 lines_l.append(f"- T3 IPOPT: {_l_jump(r['X'])}.")
+                c = r["crude"]
+                lines_l.append(f"- T3 IPOPT from the crude ballistic guess: {_l_jump(c['X'])}.")
+                extra.append(
+                    f"T3, IPOPT from the crude ballistic guess of `ot.jump_initial_guess(states="
+                    f"True)` instead of the naive one: {c['solve']:.3f} s, {c['iters']} "
+                    f"iterations, cost {c['cost']:.6f}, max violation {c['viol']:.1e}, "
+                    f"converged {c['converged']} ({c['status']}): "
+                    + ("a different local minimum." if abs(c["cost"] - r["cost"]) > 1e-5
+                       else "the same minimum."))
     load_after = _load()
 
     name = {"drive": "T1 drive (N = 50, T = 3 s)",
@@ -202,7 +236,7 @@ def main() -> None:
     sep = "| --- | ---: | ---: | --- | ---: | ---: |"
     if co is not None:
         head += (" IPOPT build [s] | IPOPT solve [s] | IPOPT iterations | IPOPT cost "
-                 "| IPOPT max viol. (rollout / NLP) | IPOPT converged | solve time IPOPT / ours |")
+                 "| IPOPT max viol. | IPOPT converged | solve time IPOPT / ours |")
         sep += " ---: | ---: | ---: | ---: | ---: | --- | ---: |"
     table = [head, sep]
     for task, o, r in rows:
@@ -210,13 +244,13 @@ def main() -> None:
                f"| {o['cost']:.6f} | {o['viol']:.1e} |")
         if r is not None:
             row += (f" {r['build']:.1f} | {r['solve']:.3f} | {r['iters']} | {r['cost']:.6f} "
-                    f"| {r['viol']:.1e} / {r['nlp_viol']:.1e} | {r['converged']} ({r['status']}) "
+                    f"| {r['viol']:.1e} | {r['converged']} ({r['status']}) "
                     f"| {r['solve'] / o['solve']:.2f} |")
         table.append(row)
     table.append("| T2 swing-up | skipped: infeasible with the project's numbers "
                  f"(max lift-off pitch acceleration "
                  f"{ot.swingup_liftoff_acceleration():.2f} rad/s^2 <= 0: "
-                 "m_b g l_min = 12.3 N m > tau_max = 10 N m) |" + (" |" * 5)
+                 "m_b g l_min = 12.3 N m > tau_max = 10 N m) |" + (" |" * 4)
                  + (" |" * 7 if co is not None else ""))
 
     cmd = "python benchmarks/plan.py " + " ".join(sys.argv[1:])
@@ -251,6 +285,13 @@ def main() -> None:
         ref_line,
         "",
         *table,
+        "",
+        ("IPOPT max violation: at its knots (constraint rows and dynamics defects through our "
+        "JAX functions). The open-loop rollout of its controls drifts (the upright pendulum "
+        "is unstable): " + ", ".join(f"{t} {r['roll_viol']:.1e}" for t, _, r in rows
+                                      if r is not None) + " on that rollout. "
+        "Ratio < 1: IPOPT is faster.") if co is not None else "",
+        *(["", *extra] if extra else []),
         "",
         "Leg length in the plans (paper: T1 extends l before driving; in T3, with the "
         "paper's optimal T = 2.3 s for its robot, l is retracted before takeoff and "

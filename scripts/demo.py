@@ -1,10 +1,13 @@
-"""The main demo: the VL-WIP drives under PD into the T3 pit and falls in.
+"""The main demo: the VL-WIP plans the T3 jump and jumps over the real pit in MuJoCo.
 
-    python scripts/demo.py [--out DIR] [other `vlwip simulate` options]
+    python scripts/demo.py [--out DIR] [other `vlwip mpc jump` options]
 
-Writes ``trajectory.npz``, ``summary.json``, ``trajectory.png`` and
-``animation.gif`` to ``DIR`` (default ``out/demo``). A thin wrapper of
-``vlwip simulate --scenario pit`` (see ``vlwip simulate --help``).
+Plans the jump from standing still (continuation from the naive guess, 1-3 min
+with compilation), then tracks the plan in closed loop in C MuJoCo with the real
+box-shaped body over a pit with no floor between x = 1.0 and 1.5 m, lands and
+comes to rest at x = 2.5 m. Writes ``log.npz``, ``summary.json``,
+``closed_loop.png`` and ``closed_loop.gif`` to ``DIR`` (default ``out/demo``).
+A thin wrapper of ``vlwip mpc jump`` (see ``vlwip mpc --help``).
 """
 
 from __future__ import annotations
@@ -23,14 +26,15 @@ def run(argv: list[str] | None = None) -> int:
     """Run the demo; returns the exit status of ``vlwip simulate``."""
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
-        epilog="Other options go to `vlwip simulate` (see `vlwip simulate --help`).")
+        epilog="Other options go to `vlwip mpc jump` (see `vlwip mpc --help`).")
     parser.add_argument("--out", type=Path, default=DEMO_OUT,
                         help="output folder (default: %(default)s)")
-    args, simulate_options = parser.parse_known_args(argv)
+    args, options = parser.parse_known_args(argv)
     start = time.perf_counter()
-    status = main(["simulate", "--scenario", "pit", "--out", str(args.out), *simulate_options])
+    status = main(["mpc", "jump", "--controller", "mpc", "--sim", "mujoco",
+                   "--out", str(args.out), *options])
     if status == 0:
-        shown = [str(args.out / f) for f in ("animation.gif", "trajectory.png")
+        shown = [str(args.out / f) for f in ("closed_loop.gif", "closed_loop.png")
                  if (args.out / f).exists()]
         print(f"[demo] done in {time.perf_counter() - start:.1f} s; see {' and '.join(shown)}")
     return status

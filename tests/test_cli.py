@@ -76,6 +76,25 @@ def test_drop_ends_with_the_wheel_resting_on_the_ground(drop_run):
     assert summary["final_state"]["z"] == pytest.approx(z)
 
 
+@pytest.mark.slow
+def test_plan_jump_converges_from_the_naive_guess_and_writes_gif(tmp_path):
+    out = tmp_path / "jump"
+    assert main(["plan", "jump", "--out", str(out)]) == 0
+    with np.load(out / "plan.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    assert arrays["states"].shape == (101, 10) and arrays["controls"].shape == (100, 2)
+    assert arrays["phase"].tolist() == [0] * 40 + [1] * 20 + [2] * 40
+    assert np.all(arrays["forces"][40:60] == 0.0)  # lambda = 0 in flight
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is True and summary["max_violation"] < 1e-4
+    assert summary["horizon_s"] == pytest.approx(2.3)
+    assert summary["defect_max"] < 2e-3 and summary["com_flight_error"] < 1e-4
+    assert summary["continuation"]["solves"] >= 2
+    assert abs(summary["final_state"]["x"] - 2.5) < 1e-4
+    with Image.open(out / "plan.gif") as gif:
+        assert gif.format == "GIF" and gif.n_frames > 10
+
+
 @pytest.mark.parametrize("args, named", [
     (["--duration", "-1"], "-1"),
     (["--scenario", "moon"], "moon"),

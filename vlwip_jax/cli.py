@@ -866,7 +866,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 def _cmd_mpc_jump(args: argparse.Namespace) -> int:
     """``vlwip mpc jump``: the T3 plan tracked with its time-varying LQR
     feedback, phases switched on the simulated touchdown, LQR balancing at
-    ``x_goal`` after the plan (:mod:`vlwip_jax.control.jump`; no replanning)
+    ``x_goal`` from 0.4 s before the plan's end (:mod:`vlwip_jax.control.jump`;
+    no replanning)
     in the pit scene (no floor between g- and g+, ``JumpTask.pit_depth``
     deep). Exit 0 if the robot cleared the pit and rests upright within
     10 cm of the goal (:func:`~vlwip_jax.control.jump.jump_metrics`), 3 if not."""
@@ -911,8 +912,9 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
               f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
               f"max |theta| {metrics['max_abs_theta']:.3g} rad")
     title = f"vlwip mpc jump --controller {args.controller} --sim {args.sim}"
+    pit = terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth)
     for path in closed_loop.write_outputs(args.out, ep, params, summary, gif=not args.no_gif,
-                                          fps=args.fps, title=title):
+                                          fps=args.fps, title=title, terrain=pit):
         _progress(f"wrote {path}")
     if not summary["success"]:
         print(f"vlwip mpc jump: goal not reached: cleared {metrics['cleared']}, x error "

@@ -3,7 +3,7 @@ with its LQR feedback in C MuJoCo's pit scene (no floor between g- = 1.0 and
 g+ = 1.5, 1 m deep), the simulated robot with the real box inertia.
 
 The plan's solve (continuation, 1-3 min on a loaded CPU) dominates; the
-3.5 s episode itself takes ~3 s."""
+5 s episode itself takes ~4 s."""
 
 import jax
 import jax.numpy as jnp
@@ -32,13 +32,14 @@ def _scene(inertia):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("inertia", ["box"])
-def test_jump_clears_the_pit_and_rests_at_the_goal(plan, inertia):
+@pytest.mark.parametrize("sigma", [0.0, 0.05])
+def test_jump_clears_the_pit_and_rests_at_the_goal(plan, sigma):
+    """Box inertia, 5 s at 100 Hz; noise-free and with observation noise 0.05."""
     c = jump_controller(P, plan, period=0.01, task=TASK)
-    ep = closed_loop.run_mujoco(c, _scene(inertia), TASK.start_state(P), 3.5)
+    ep = closed_loop.run_mujoco(c, _scene("box"), TASK.start_state(P), 5.0, sigma=sigma)
     m = jump_metrics(ep.states, P, TASK)
     R = float(P.R_w)
-    print(f"\n{inertia}: {m}, step ms median {1e3 * np.median(ep.step_time):.3f}")
+    print(f"\nsigma {sigma}: {m}, step ms median {1e3 * np.median(ep.step_time):.3f}")
     # over the gap the wheel never sank below the rim (it flew over the pit)
     assert m["min_z_over_gap"] >= R - 0.02
     assert m["airborne_steps"] > 20  # a real flight (plan: 0.46 s)
@@ -61,8 +62,13 @@ def test_touchdown_switch_and_nan_safety(plan):
     R = float(P.R_w)
     x_td = jnp.asarray(plan.X[60])
     s = c.init(jnp.asarray(plan.X[0]))
-    s, u, info = step(s, jnp.asarray(plan.X[50]).at[1].set(R + 0.3), 1.2)  # airborne
+    # a (noisy) height on the ground long before the take-off is not a flight
+    s, u, info = step(s, jnp.asarray(plan.X[20]).at[1].set(R + 0.05), 0.5)
+    assert not bool(s.airborne)
+    s, u, info = step(s, jnp.asarray(plan.X[50]).at[1].set(R + 0.3), 1.0)  # airborne
     assert bool(s.airborne) and not bool(s.landed)
+    s, u, info = step(s, x_td.at[1].set(R), 1.1)  # too soon after lift-off: noise
+    assert not bool(s.landed)
     s, u, info = step(s, x_td.at[1].set(R), 1.25)  # lands early
     assert bool(s.landed) and float(s.t_td) == pytest.approx(1.25)
     s2, u, info = step(s, jnp.full(10, jnp.nan), 1.3)

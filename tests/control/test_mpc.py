@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vlwip_jax.control.mpc import MPCSettings, mpc_controller
+from vlwip_jax.control.mpc import MPCSettings, mpc_controller, sweep_controller
 from vlwip_jax.ocp import tasks as ocp_tasks
 from vlwip_jax.ocp.ilqr import box_qp
 from vlwip_jax.ocp.realtime import box_qp_enumerate, fast_drive_problem, reduced_ground_dynamics
@@ -115,3 +115,37 @@ def test_bad_input():
     c = mpc_controller("drive", P)
     with pytest.raises(ValueError, match="obs0"):
         c.init(jnp.zeros(6))
+
+
+@pytest.mark.slow
+def test_noisy_closed_loop_reaches_goal_without_falling(mpc):
+    """T4 at sigma = 0.1 (seed 0), C MuJoCo, 5 s: the MPC does not fall, never
+    applies a non-finite control and ends near the goal (measured: error
+    0.29, max |theta| 0.21 rad; before the observer/RTI changes it fell with
+    497 of 500 steps falling back)."""
+    from vlwip_jax.sim import mujoco_model as mm
+    from vlwip_jax.sim.closed_loop import goal_error, run_mujoco
+
+    c, _, _, obs0 = mpc
+    ep = run_mujoco(c, mm.make_scene(P, "flat"), np.asarray(obs0), 5.0, sigma=0.1, seed=0)
+    assert np.all(np.isfinite(ep.controls))
+    assert np.max(np.abs(ep.states[:, 4])) < 0.5
+    assert goal_error(ep.states[-1], DriveTask().x_goal) < 0.5
+    assert abs(ep.states[-1, 0] - DriveTask().x_goal) < 0.25
+    assert np.mean(ep.fallback) < 0.05
+
+
+def test_sweep_controller_kinds():
+    c = sweep_controller("noise", P)
+    assert c.name == "mpc" and c.period == 0.01
+    t5 = sweep_controller("terrain", P, period=0.01)
+    obs0 = jnp.asarray(DriveTask().start_state(P))
+    s0 = t5.init(obs0)
+    assert float(s0.violation) < 1e-2  # the 1 s plan to 1 m/s converged
+    np.testing.assert_allclose(s0.X[-1, 3], 1.0, atol=1e-2)  # ends at the target speed
+    np.testing.assert_allclose(float(s0.dt), 1.0 / MPCSettings().intervals)
+    s1, u, info = jax.jit(t5.step)(s0, obs0, 0.5)
+    assert np.all(np.isfinite(np.asarray(u))) and not bool(info.fallback)
+    np.testing.assert_allclose(float(s1.dt), float(s0.dt))  # receding, not shrinking
+    with pytest.raises(ValueError, match="kind"):
+        sweep_controller("jump", P)

@@ -223,3 +223,22 @@ def test_swingup_liftoff_is_impossible_with_the_task_numbers():
         expected = (tau_max - q.m_b * q.g * l) / (q.m_b * l * l)
         assert abs(lift - expected) < 1e-9, (lift, expected)
     assert tasks.swingup_liftoff_acceleration(p) < 0.0
+
+
+@pytest.mark.slow
+def test_timing_descent_lowers_the_cost_and_checks_every_visit():
+    """Two optax steps on T from 1.8 s (the cost falls towards the optimum
+    near 2.3 s); every visited T is solved, converged and checked."""
+    from vlwip_jax.ocp import timing
+
+    history, (best,) = timing.optimize_jump_timing(mode="total", steps=2, horizon=1.8)
+    assert len(history) >= 2 and all(r.converged for r in history)
+    assert history[1].horizon > history[0].horizon  # dJ*/dT < 0 below the optimum
+    assert history[-1].cost < history[0].cost
+    assert best == int(np.argmin([r.cost for r in history]))
+    for r in history:
+        assert r.defect_max < 5e-3 and r.com_flight_error < 1e-4
+        assert abs(sum(r.durations) - r.horizon) < 1e-12
+        np.testing.assert_allclose(np.asarray(r.durations) / r.horizon, [0.4, 0.2, 0.4])
+    with pytest.raises(ValueError, match="6"):
+        timing.optimize_jump_timing(horizon=6.0)

@@ -18,22 +18,51 @@ Controller (a :class:`~vlwip_jax.control.base.Controller`, pure and jittable):
 * **Phase timing by contact, not by clock**: before touchdown ``tau = t``
   (the take-off is commanded by the plan's clock: the leg push of the last
   pre-take-off intervals); once the wheel has been seen airborne (``z > R_w +
-  airborne_height``), touchdown is detected when ``z < R_w + contact_height``;
+  airborne_height``, counted only from ``takeoff_window`` before the plan's
+  take-off), touchdown is detected when ``z < R_w + contact_height`` (and at
+  least ``min_flight`` after the wheel was first seen airborne);
   from then on ``tau = t_td_plan + (t - t_td_sim)``, i.e. the post-touchdown
   part of the plan starts when the simulated wheel actually lands. A wheel
   still airborne at the plan's touchdown time holds the last flight interval
   (``tau`` frozen just before ``t_td_plan``).
-* **Balancing** after the plan's end: an infinite-horizon discrete LQR on
+* **Balancing** for the plan's last ``handover`` = 0.4 s and after its end
+  (the plan's own end brakes hard: pitch to -0.5 rad, force gains up to ~700
+  N/rad, which noise makes bounce): an infinite-horizon discrete LQR on
   the reduced ground model (:func:`vlwip_jax.ocp.tasks.ground_ode`,
   ``[x, l, theta, xd, ld, thetad]``, linearised at rest upright at
   ``x_goal``, discretised with RK4 at the control period) around
   ``u = [0, m_b g]``.
 
-No replanning: this is a tracking controller with the plan's time-varying
-LQR feedback (the plan's feedback *is* the local solution of the T3 problem
-around the plan), plus the contact-triggered phase switch. Measured numbers
-and what is missing: see ``docs``/the report of the change and
-``tests/control/test_jump_controller.py``.
+**No replanning** (a choice, measured): the controller is the plan's
+time-varying LQR policy (the local, first-order solution of the T3 problem
+around the plan) plus the contact-triggered phase switch; it is not an MPC
+that re-solves. A re-solve of the remaining T3 problem (same knot counts,
+``T_pre`` shrunk by the elapsed time, start = the simulated state, warm start
+= the plan's feedback policy rolled out, :func:`~vlwip_jax.ocp.continuation.warm_start`)
+took, on this 2-core machine under load: from the state at t = 0.2 s 53
+iLQR iterations, 21 s (after a 170 s first call with compilation),
+converged; from t = 0.46 s it did not converge (400 iterations, violation
+0.28). Replanning every 50-100 ms would be ~200-400x slower than real time
+and not reliable; the tracker already meets the task, so it is left out.
+
+**Measured** (C MuJoCo pit scene, g- = 1.0, g+ = 1.5, 1 m deep; 100 Hz;
+``tests/control/test_jump_controller.py``; default ``handover`` 0.4 s): real
+box inertia -- take-off at t = 0.95 s, x = 0.78 (plan 0.92 s, 0.71), 0.42 s
+in the air, landing at x = 1.77 (plan 1.73), lowest wheel centre over the
+gap 0.47 m (it flies over the pit), max |theta| 0.50 rad (post-touchdown
+braking), no fallback, controller step 0.11 ms median; final x error 0.9
+cm after 5 s (5.9 cm after 3.5 s, still settling at 4 cm/s), final theta
+< 5e-3 rad. Point-mass body: 1.0 cm after 3.5 s. 200 Hz: 0.7 cm after 3.5
+s. 50 Hz (ZOH of 20 ms against the plan's 23 ms knots) **fails**: the
+post-touchdown tracking diverges and the robot falls.
+
+Observation noise (Gaussian ``sigma`` on all ten observed components, 5 s,
+seeds 0-2): sigma = 0.01, 0.02, 0.05, 0.1 -- 3 of 3 succeed (x error <= 5
+cm); 0.2 -- 1 of 3; 0.4 -- 0 of 3. Tracking the plan to its end instead
+(``handover = 0``): 2 of 3 at 0.005 and 0.01, 1 of 3 at 0.02 (the plan's end
+brakes hard and noise makes the robot bounce off its wheel). Gating the
+contact detection (take-off window, minimum flight) is needed: without it
+noise of 0.01 on ``z`` faked a touchdown before the take-off.
 """
 
 from __future__ import annotations
@@ -71,10 +100,12 @@ class JumpPlan(NamedTuple):
 
 class JumpState(NamedTuple):
     """The controller's state: ``airborne`` (() bool, the wheel has been seen
-    in the air), ``landed`` (() bool, touchdown detected), ``t_td`` (() the
-    simulated touchdown time [s], ``inf`` before)."""
+    in the air), ``t_air`` (() when [s], ``inf`` before), ``landed`` (() bool,
+    touchdown detected), ``t_td`` (() the simulated touchdown time [s],
+    ``inf`` before)."""
 
     airborne: jax.Array
+    t_air: jax.Array
     landed: jax.Array
     t_td: jax.Array
 
@@ -122,8 +153,9 @@ def balance_gain(params: VLWIPParams, x_goal: float, period: float,
 
 def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = None,
                     period: float = 0.01, task: JumpTask = JumpTask(),
-                    airborne_height: float = 0.02, contact_height: float = 0.005
-                    ) -> Controller:
+                    airborne_height: float = 0.02, contact_height: float = 0.005,
+                    takeoff_window: float = 0.1, min_flight: float = 0.2,
+                    handover: float = 0.4) -> Controller:
     """The T3 jump controller (see the module docstring).
 
     Args:
@@ -133,6 +165,13 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
       task: the jump task (goal ``x_goal``).
       airborne_height, contact_height: touchdown detection thresholds on
         ``z - R_w`` [m].
+      takeoff_window: the wheel counts as airborne only from ``takeoff_window``
+        [s] before the plan's take-off time on (a noisy height on the ground
+        must not start the flight logic).
+      min_flight: touchdown is detected only ``min_flight`` [s] after the
+        wheel was first seen airborne.
+      handover: the balancing LQR takes over ``handover`` [s] before the
+        plan's end (plan time ``tau >= T - handover``); 0: at the end.
     """
     params = default_params() if params is None else params
     plan = jump_plan(params, task) if plan is None else plan
@@ -144,8 +183,8 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
     phase = np.asarray(plan.phase)
     N = U.shape[0]
     k_td = int(np.argmax(phase == 2))  # first post-touchdown interval = touchdown knot
-    k_to = int(np.argmax(phase == 1))
     t_td_plan = float(plan.t[k_td])
+    t_to_plan = float(plan.t[int(np.argmax(phase == 1))])
     T = float(plan.t[-1])
     R = float(params.R_w)
     x_goal = float(task.x_goal)
@@ -156,16 +195,20 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
     ground_phase = jnp.asarray(phase != 1)
 
     def init(obs0):
-        return JumpState(airborne=jnp.asarray(False), landed=jnp.asarray(False),
-                         t_td=jnp.asarray(jnp.inf, dtype))
+        inf = jnp.asarray(jnp.inf, dtype)
+        return JumpState(airborne=jnp.asarray(False), t_air=inf, landed=jnp.asarray(False),
+                         t_td=inf)
 
     def step(state: JumpState, obs, t):
         obs = jnp.asarray(obs, dtype)
         t = jnp.asarray(t, dtype)
         ok = jnp.all(jnp.isfinite(obs))
         h = obs[1] - R
-        airborne = state.airborne | (ok & (h > airborne_height))
-        touch = airborne & ~state.landed & ok & (h < contact_height)
+        lift = ~state.airborne & ok & (h > airborne_height) & (t >= t_to_plan - takeoff_window)
+        airborne = state.airborne | lift
+        t_air = jnp.where(lift, t, state.t_air)
+        touch = (airborne & ~state.landed & ok & (h < contact_height)
+                 & (t >= t_air + min_flight))
         landed = state.landed | touch
         t_td = jnp.where(touch, t, state.t_td)
         tau = jnp.where(landed, t_td_plan + (t - t_td),
@@ -180,14 +223,13 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         u_plan = U[k] + K[k] @ e
         y = obs[red]
         u_bal = u_eq - K_bal @ jnp.where(ok, y - y_goal, 0.0)
-        u = jnp.where(tau >= T, u_bal, u_plan)
+        u = jnp.where(tau >= T - handover, u_bal, u_plan)
         fin = jnp.all(jnp.isfinite(u))
         u = clip_to_limits(params, jnp.where(fin, u, u_eq))
         info = StepInfo(converged=jnp.asarray(True), fallback=~(ok & fin),
                         iterations=jnp.asarray(0, jnp.int32))
-        return JumpState(airborne=airborne, landed=landed, t_td=t_td), u, info
+        return JumpState(airborne=airborne, t_air=t_air, landed=landed, t_td=t_td), u, info
 
-    del k_to
     return Controller(init=init, step=step, period=float(period), name="jump")
 
 

@@ -35,14 +35,36 @@ observation does not make the open-loop rollout of an unstable plan diverge.
 The planner model is T1's (:func:`vlwip_jax.ocp.realtime.fast_drive_problem`:
 the reduced, rigid, no-slip ground model with the body a point mass).
 
-**Fallback.** The fresh control is not applied, and the step counts as a
-fallback (``StepInfo.fallback``, ``MPCState.fallbacks``), when the observation
-is not finite, the RTI result is not finite (or a backward pass was
-ill-posed), or the new plan's largest constraint violation exceeds
-``fallback_violation``. The applied control is then the previous plan's at
-this time, ``u = U(t) + K(t) (y - X(t))`` (without the feedback term if the
-observation is not finite), clipped to the limits, and the previous plan is
-kept (shifted). A NaN is never applied.
+**Observation noise (T4).** Before planning, the observation is turned
+into the planner's start state by (1) fusing the two measurements of the
+wheel speed, ``xd`` and ``R_w phid`` (inverse-variance weights, no slip), (2)
+projecting ``l`` and ``theta`` onto their bounds, and (3) a fixed-gain
+observer on the planner's model: ``y_est = y_pred + L (y_meas - y_pred)``,
+``y_pred`` the last estimate moved one period with the applied control
+(``MPCSettings.observer_gain`` ``L``, 0.3; 1 feeds the measurement straight
+through). The planner's dynamics floor ``l`` at ``l_min / 2``
+(:func:`vlwip_jax.ocp.realtime._guard`; the model is singular at ``l = 0``
+and a noisy start made rollouts diverge to NaN within a few knots), and the
+warm-start rollout falls back to open loop where the feedback rollout
+diverges. Diagnosis that led here (sigma = 0.1, seed 0, C MuJoCo, the
+previous defaults): the first fallback came at step 1 -- the warm rollout
+from a start with ``l`` 0.1 below the plan (which rides on ``l_min``) went
+through ``l = 0`` to NaN; the PHR updates on one-iteration plans from noisy
+states moved the terminal ``thetad`` multiplier from 0 to -12.6 in two
+updates, after which every fresh plan violated the goal by 20 .. 90 and was
+rejected; the rejected steps applied the stale plan, whose reference drifted
+ever farther from the robot: 497 of 500 steps fell back and the robot fell.
+
+**Fallback (real-time iteration, Diehl).** The fresh control is applied
+unless the observation is not finite, the RTI result is not finite (or a
+backward pass was ill-posed), or the new plan's largest constraint violation
+*excluding knot 0's rows* (:func:`_path_violation`) exceeds
+``fallback_violation`` (default ``inf``: an unconverged but finite iterate is
+still the best available plan). Otherwise the step counts as a fallback
+(``StepInfo.fallback``, ``MPCState.fallbacks``): the applied control is the
+previous plan's at this time, ``u = U(t) + K(t) (y - X(t))`` (without the
+feedback term if the observation is not finite), clipped to the limits, and
+the previous plan is kept (shifted). A NaN is never applied.
 
 ``StepInfo.converged``: the fresh plan was accepted and its largest
 constraint violation (terminal goal rows in m, rad, m/s; contact rows as a
@@ -50,16 +72,11 @@ fraction of the weight) is at most ``converged_violation``. With a fixed
 iteration count this is the honest real-time notion of convergence; the
 violation is what one iteration leaves, not a KKT tolerance.
 
-**Measured** (T1, C MuJoCo, box inertia, 5 s at 100 Hz, ``docs/benchmarks.md``,
-one loaded CPU core): 1 iteration per step: 1185 +- 202 Hz (5th percentile
-743 Hz), goal error 2e-4, no fallback, 30 of 500 steps "unconverged" (plan
-violation 1e-2 .. 0.12 for ~0.8 s after the horizon stops shrinking at
-``T - T_min``); 2 iterations: 865 +- 104 Hz, no unconverged step. The paper:
-109 +- 64 Hz. MJX (one jitted scan) reaches the goal the same way (goal
-error 2e-3, ``tests/sim/test_closed_loop.py``). **Not yet robust to
-observation noise**: with T4's Gaussian noise on all ten components the
-closed loop ends in a cascade of fallbacks from sigma = 0.02 (see
-``MPCSettings.multiplier_update``); T4 sweeps of this MPC are not meaningful yet.
+**Measured** (T1, C MuJoCo, box inertia, 5 s at 100 Hz, seed 0, loaded CPU):
+see ``MPCSettings`` and the test ``test_noisy_closed_loop_reaches_goal_without_falling``.
+Previous defaults (multiplier update every step, no observer, fallback at
+violation 1): noise-free goal error 2e-4 at 1185 +- 202 Hz; fell from
+sigma = 0.02.
 
 ``init`` solves from the observed state and, if that solve fails (a noisy
 first observation: the held-control guess falls over), from the task's
@@ -79,6 +96,7 @@ down to ``T_min``, and then it keeps balancing as T1 does after ``T``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -87,13 +105,15 @@ import numpy as np
 
 from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
 from vlwip_jax.ocp import tasks as ocp_tasks
-from vlwip_jax.ocp.augmented_lagrangian import solve
-from vlwip_jax.ocp.problem import Multipliers, SolverOptions
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, fast_drive_problem, rti_solve
+from vlwip_jax.ocp.augmented_lagrangian import constraint_values, solve
+from vlwip_jax.ocp.problem import Multipliers, Problem, SolverOptions
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, _fast_ode, fast_drive_problem, rti_solve
+from vlwip_jax.sim.integrators import rk4_step
 from vlwip_jax.params import VLWIPParams, default_params
 from vlwip_jax.tasks import CostWeights, DriveTask
 
-__all__ = ["MPCSettings", "MPCState", "mpc_controller", "drive_plan", "MPC_TASKS"]
+__all__ = ["MPCSettings", "MPCState", "mpc_controller", "sweep_controller", "speed_problem",
+           "drive_plan", "MPC_TASKS"]
 
 MPC_TASKS = ("drive", "swingup", "jump")
 
@@ -108,13 +128,15 @@ class MPCSettings:
         ``T - T_min``).
       iterations: AL-iLQR iterations per control step (real-time iteration).
       alphas: line-search step sizes tried in parallel per iteration.
-      fallback_violation: a fresh plan violating a constraint by more than
-        this is not applied (fallback).
+      fallback_violation: a fresh plan violating a constraint (knot 0's rows
+        left out) by more than this is not applied (fallback); default
+        ``inf``: only non-finite plans fall back (real-time iteration).
       converged_violation: ``StepInfo.converged`` threshold on the violation.
       init_options: :class:`SolverOptions` of the full solve in ``init``.
-      multiplier_update: ``"always"`` (one PHR update per step, the default),
+      multiplier_update: ``"always"`` (one PHR update per step),
         ``"gated"`` (only when the fresh plan's violation is ``<=
-        converged_violation``) or ``"never"``. Measured on T1 in C MuJoCo, 5 s:
+        multiplier_gate``) or ``"never"`` (the default: the multipliers
+        of ``init``'s converged solve, shifted in time). Measured on T1 in C MuJoCo, 5 s:
         no noise -- "always" goal error 2e-4, "gated" 1e-2, "never" 3e-2;
         observation noise sigma = 0.02 on all ten components -- "always" and
         "gated" end in a cascade of fallbacks and the robot falls, "never"
@@ -122,6 +144,15 @@ class MPCSettings:
         is not yet robust to T4's noise levels (open problem: one iteration
         from a noisy state yields plans violating the goal by > 1, and the
         multiplier updates on those unconverged iterates drift).
+      multiplier_gate: the violation threshold of ``"gated"``.
+      multiplier_bound: clip every multiplier to ``[-bound, bound]`` after
+        an update (``inf``: no clip).
+      clip_observation: project the observed ``l`` and ``theta`` onto their
+        bounds before planning.
+      observer_gain: ``L`` in (0, 1] of the fixed-gain observer
+        ``y_est = y_pred + L (y_meas - y_pred)`` (1: no filtering).
+      fuse_wheel: fuse ``xd`` with ``R_w phid`` (inverse-variance weights).
+      reg: constant regularisation of ``Q_uu`` in the real-time iterations.
       penalty_min: floor on every row's augmented-Lagrangian penalty after the
         initial solve (which stops at small penalties, 1-10, once the
         multipliers carry the constraints). Measured on T1 in MuJoCo: 1 (no
@@ -133,11 +164,17 @@ class MPCSettings:
     horizon_min: float = 1.0
     iterations: int = 1
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
-    fallback_violation: float = 1.0
+    fallback_violation: float = np.inf
     converged_violation: float = 1e-2
     init_options: SolverOptions = SolverOptions()
     penalty_min: float = 1.0
-    multiplier_update: str = "always"
+    multiplier_update: str = "never"
+    multiplier_gate: float = 1e-2
+    multiplier_bound: float = np.inf
+    clip_observation: bool = True
+    observer_gain: float = 0.3
+    fuse_wheel: bool = True
+    reg: float = 0.0
 
     def validate(self) -> "MPCSettings":
         if not (isinstance(self.intervals, int) and self.intervals >= 2):
@@ -152,6 +189,10 @@ class MPCSettings:
         if self.multiplier_update not in ("always", "gated", "never"):
             raise ValueError("multiplier_update must be 'always', 'gated' or 'never', got "
                              f"{self.multiplier_update!r}")
+        if not 0 < self.observer_gain <= 1:
+            raise ValueError(f"observer_gain must be in (0, 1], got {self.observer_gain!r}")
+        if not (self.multiplier_bound > 0 and self.multiplier_gate > 0 and self.reg >= 0):
+            raise ValueError("multiplier_bound and multiplier_gate must be positive, reg >= 0")
         if not (self.fallback_violation > 0 and self.converged_violation > 0):
             raise ValueError("fallback_violation and converged_violation must be positive")
         return self
@@ -170,7 +211,11 @@ class MPCState(NamedTuple):
       fallbacks: () int32, fallback steps so far.
       steps: () int32, steps so far.
       violation: () largest constraint violation of the last fresh plan
-        (accepted or not; 0 after ``init``'s converged solve).
+        (accepted or not; knot 0's stage rows left out, see
+        :func:`_path_violation`).
+      y_est: (6,) the observer's estimate of the reduced state (what the
+        planner starts from).
+      u_prev: (2,) the control applied at the last step [N m, N].
     """
 
     t_plan: jax.Array
@@ -183,6 +228,8 @@ class MPCState(NamedTuple):
     fallbacks: jax.Array
     steps: jax.Array
     violation: jax.Array
+    y_est: jax.Array
+    u_prev: jax.Array
 
 
 def _shift(state: MPCState, t, dt_new, N: int, u_tail):
@@ -206,10 +253,50 @@ def _shift(state: MPCState, t, dt_new, N: int, u_tail):
     return X, U, state.K[j], lam, mu
 
 
+def _path_violation(problem, X, U, data) -> jax.Array:
+    """Largest constraint violation () of a plan ``(X (N+1, n), U (N, m))``
+    over its stage rows at knots ``1 .. N-1`` and its terminal rows -- knot
+    0's rows (the friction cone at the observed start) are left out: with a
+    noisy observation of ``[ld, thetad]`` they measure the noise, not the plan.
+    A non-finite plan gives NaN (never ``<=`` a threshold)."""
+    vals = constraint_values(problem, X, U, data)
+    v = [jnp.maximum(vals.stage_ineq[1:], 0.0), jnp.abs(vals.stage_eq[1:]),
+         jnp.maximum(vals.terminal_ineq, 0.0), jnp.abs(vals.terminal_eq)]
+    m = jnp.max(jnp.stack([jnp.max(x, initial=0.0) for x in v]))
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in v]))
+    return jnp.where(finite, m, jnp.nan)
+
+
+SPEED_PROBLEMS: dict = {}
+
+
+def speed_problem(intervals: int, speed: float) -> Problem:
+    """T5's planning problem (cached per ``(intervals, speed)``): T1's
+    closed-form flat-ground model, rows and minimum-energy cost
+    (:func:`vlwip_jax.ocp.realtime.fast_drive_problem`), with the terminal goal
+    "upright, at ``speed`` [m/s], no pitch or length rates": ``[theta, xd -
+    speed, ld, thetad] = 0`` (4,); no position goal (``DriveData.x_goal`` is
+    unused)."""
+    key = (int(intervals), float(speed))
+    if key not in SPEED_PROBLEMS:
+        v = float(speed)
+
+        def terminal_eq(y, d):
+            return jnp.stack([y[2], y[3] - v, y[4], y[5]])
+
+        SPEED_PROBLEMS[key] = dataclasses.replace(fast_drive_problem(intervals),
+                                                  terminal_eq=terminal_eq)
+    return SPEED_PROBLEMS[key]
+
+
 def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
-               settings: MPCSettings, period: float) -> Controller:
+               settings: MPCSettings, period: float, problem: Problem | None = None,
+               fixed_horizon: float | None = None, name: str = "mpc") -> Controller:
+    """The MPC on ``problem`` (default T1's, :func:`fast_drive_problem`):
+    shrinking horizon ``max(T - t, T_min)`` or, with ``fixed_horizon`` [s], a
+    receding horizon of that length (T5)."""
     N = settings.intervals
-    problem = fast_drive_problem(N)
+    problem = fast_drive_problem(N) if problem is None else problem
     T, T_min = float(task.horizon), float(settings.horizon_min)
     base = ocp_tasks.drive_data(params, task, weights)
     dtype = base.dt.dtype
@@ -218,13 +305,40 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
                             dtype)
 
     def horizon_dt(t):
+        if fixed_horizon is not None:
+            return jnp.full_like(t, float(fixed_horizon) / N)
         return jnp.maximum(T - t, T_min) / N
+
+    y_lo = jnp.asarray([-np.inf, float(params.l_min), float(params.theta_min),
+                        -np.inf, -np.inf, -np.inf], dtype)
+    y_hi = jnp.asarray([np.inf, float(params.l_max), float(params.theta_max),
+                        np.inf, np.inf, np.inf], dtype)
+
+    R = float(params.R_w)
+    L_obs = float(settings.observer_gain)
+    w_phi = 1.0 / R**2 if settings.fuse_wheel else 0.0  # inverse-variance weight of R phid
+
+    def measure(obs):
+        """Reduced measurement (6,) of an observation (10,): ``xd`` fused with
+        the wheel's ``R_w phid`` (no slip: the same velocity; with equal noise
+        on both components the inverse-variance weights are ``1 : 1/R_w^2``,
+        the noise std of ``xd`` drops from sigma to ``R_w sigma / sqrt(1 +
+        R_w^2)`` = 0.17 sigma)."""
+        y = ocp_tasks.reduce_ground_state(obs)
+        xd = (y[3] + w_phi * R * obs[7]) / (1.0 + w_phi)
+        return y.at[3].set(xd)
+
+    def clip_obs(y):
+        # the true state is inside the bounds (the robot's prismatic stops and
+        # its second set of wheels): the projection of a noisy observation on
+        # them is never farther from the truth than the observation itself
+        return jnp.clip(y, y_lo, y_hi) if settings.clip_observation else y
 
     def init(obs0) -> MPCState:
         obs0 = jnp.asarray(obs0, dtype)
         if obs0.shape != (10,):
             raise ValueError(f"obs0 must be the state [q, qd] (10,), got shape {obs0.shape}")
-        y0 = ocp_tasks.reduce_ground_state(obs0)
+        y0 = clip_obs(measure(obs0))
         dt0 = horizon_dt(jnp.zeros((), dtype))
         data0 = base._replace(dt=dt0)
         U0 = jnp.tile(u_hold, (N, 1))
@@ -241,37 +355,48 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
         return MPCState(t_plan=jnp.zeros((), dtype), dt=dt0, X=sol.states, U=sol.controls,
                         K=sol.gains, multipliers=sol.multipliers, penalties=penalties,
                         fallbacks=jnp.zeros((), jnp.int32), steps=jnp.zeros((), jnp.int32),
-                        violation=sol.max_violation)
+                        violation=sol.max_violation, y_est=y0, u_prev=sol.controls[0])
 
     def step(state: MPCState, obs, t):
         obs = jnp.asarray(obs, dtype)
         t = jnp.asarray(t, dtype)
-        y = ocp_tasks.reduce_ground_state(obs)
+        y = measure(obs)
         obs_ok = jnp.all(jnp.isfinite(y))
         dt = horizon_dt(t)
+        data = base._replace(dt=dt)
         X_w, U_w, K_w, lam_w, mu_w = _shift(state, t, dt, N, u_hold)
-        y_safe = jnp.where(obs_ok, y, X_w[0])
-        res = rti_solve(problem, y_safe, U_w, lam_w, mu_w, base._replace(dt=dt),
+        # fixed-gain observer on the planner's model: predict with the
+        # control applied over the last period, correct by the measurement
+        y_pred = rk4_step(functools.partial(_fast_ode, params), state.y_est, state.u_prev,
+                          jnp.asarray(period, dtype))
+        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & (state.steps > 0), y_pred,
+                           state.y_est)
+        y_meas = clip_obs(jnp.where(obs_ok, y, y_pred))
+        y_safe = clip_obs(jnp.where(obs_ok, y_pred + L_obs * (y_meas - y_pred), y_pred))
+        y_safe = jnp.where(jnp.all(jnp.isfinite(y_safe)), y_safe, X_w[0])
+        res = rti_solve(problem, y_safe, U_w, lam_w, mu_w, data,
                         iterations=settings.iterations, alphas=settings.alphas,
-                        X_warm=X_w, K_warm=K_w,
+                        X_warm=X_w, K_warm=K_w, reg=settings.reg,
                         update_multipliers=settings.multiplier_update != "never")
+        viol = _path_violation(problem, res.states, res.controls, data)
         u_new = res.controls[0]
         good = (obs_ok & res.finite & jnp.all(jnp.isfinite(u_new))
-                & (res.max_violation <= settings.fallback_violation))
+                & (viol <= settings.fallback_violation))
         u_fb = U_w[0] + jnp.where(obs_ok, K_w[0] @ (y_safe - X_w[0]), 0.0)
         u_fb = jnp.where(jnp.all(jnp.isfinite(u_fb)), u_fb, u_hold)
         u = clip_to_limits(params, jnp.where(good, u_new, u_fb))
 
-        # The fresh plan becomes the next warm start whenever it is finite (it
-        # is a rollout from the current state: better than the stale plan, and
-        # the real-time iteration goes on converging across steps); it is
-        # *applied* only if it is also trusted (``good``).
+        # The fresh plan becomes the next warm start when it is trusted
+        # (``good``); otherwise the previous plan is kept (shifted).
         keep = good
         lam_new = res.multipliers
         if settings.multiplier_update == "gated":
-            small = res.max_violation <= settings.converged_violation
+            small = viol <= settings.multiplier_gate
             lam_new = jax.tree_util.tree_map(lambda a, b: jnp.where(small, a, b),
                                              res.multipliers, lam_w)
+        bound = settings.multiplier_bound
+        if np.isfinite(bound):
+            lam_new = jax.tree_util.tree_map(lambda a: jnp.clip(a, -bound, bound), lam_new)
 
         def pick(a, b):
             return jax.tree_util.tree_map(lambda x, y_: jnp.where(keep, x, y_), a, b)
@@ -282,13 +407,14 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
             K=pick(res.gains, K_w), multipliers=pick(lam_new, lam_w),
             penalties=mu_w, fallbacks=state.fallbacks + (~good).astype(jnp.int32),
             steps=state.steps + 1,
-            violation=jnp.where(jnp.isfinite(res.max_violation), res.max_violation, jnp.inf))
-        info = StepInfo(converged=good & (res.max_violation <= settings.converged_violation),
+            violation=jnp.where(jnp.isfinite(viol), viol, jnp.inf),
+            y_est=y_safe, u_prev=u)
+        info = StepInfo(converged=good & (viol <= settings.converged_violation),
                         fallback=~good,
                         iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32))
         return new, u, info
 
-    return Controller(init=init, step=step, period=float(period), name="mpc")
+    return Controller(init=init, step=step, period=float(period), name=name)
 
 
 def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
@@ -325,6 +451,47 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
         raise ValueError(f"horizon_min {settings.horizon_min} s exceeds the task's "
                          f"horizon {drive_task.horizon} s")
     return _drive_mpc(params, drive_task, weights, settings, period)
+
+
+TERRAIN_SETTINGS = MPCSettings(penalty_min=100.0)
+"""T5's MPC settings: as T1's, but every penalty floored at 100 after the
+initial solve. With T1's floor (1) the receding 1 s plan drifted off within
+5 steps (flat ground, noise-free: terminal ``l`` 5.3 m, the robot fell at
+0.4 s); with 100 (or with 3 iterations and a PHR update per step) it holds
+the goal (violation ~4e-5 at 0.4 s)."""
+
+
+def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float = 0.01,
+                     settings: MPCSettings | None = None) -> Controller:
+    """The MPC of a robustness sweep (:mod:`vlwip_jax.experiments.sweeps`).
+
+    Args:
+      kind: ``"noise"`` (T4: the T1 MPC, :func:`mpc_controller` ``("drive")``)
+        or ``"terrain"`` (T5: drive upright at ``TerrainSweep.target_speed`` =
+        1 m/s with a receding horizon of ``TerrainSweep.mpc_horizon`` = 1 s on
+        the flat-ground model, :func:`speed_problem`; it knows nothing of the
+        terrain).
+      params: the planner's robot parameters.
+      period: control period [s].
+      settings: :class:`MPCSettings`; default ``MPCSettings()`` for T4,
+        :data:`TERRAIN_SETTINGS` for T5 (``horizon_min`` is unused for T5).
+    """
+    from vlwip_jax.tasks import TerrainSweep
+
+    if kind == "noise":
+        return mpc_controller("drive", params, period=period,
+                              settings=MPCSettings() if settings is None else settings)
+    settings = TERRAIN_SETTINGS if settings is None else settings
+    if kind != "terrain":
+        raise ValueError(f"kind must be 'noise' or 'terrain', got {kind!r}")
+    if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
+        raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+    settings = settings.validate()
+    params = default_params() if params is None else params
+    ts = TerrainSweep()
+    problem = speed_problem(settings.intervals, ts.target_speed)
+    return _drive_mpc(params, DriveTask(), CostWeights(), settings, period, problem=problem,
+                      fixed_horizon=float(ts.mpc_horizon))
 
 
 def drive_plan(params: VLWIPParams | None = None, task: DriveTask = DriveTask(),

@@ -103,8 +103,22 @@ def reduced_ground_dynamics(params: VLWIPParams, y: jax.Array, u: jax.Array):
     return jnp.stack([xdd, ldd, thdd]), jnp.stack([lam_x, lam_z])
 
 
+L_FLOOR_FRACTION = 0.5  # the planner's dynamics see ``l >= L_FLOOR_FRACTION * l_min``
+
+
+def _guard(params, y):
+    """``y`` with the length seen by the dynamics floored at
+    ``L_FLOOR_FRACTION * l_min`` [m]: the reduced model is singular at ``l =
+    0`` (``1 / l`` terms), and a rollout from a noisy start (T4) can undershoot
+    the prismatic bound and diverge to inf/NaN in a few knots. Inside the
+    bounds ``l >= l_min`` (every feasible plan) this changes nothing; below the
+    floor the accelerations are those at the floor (finite), and the bound's
+    penalty pulls the plan back."""
+    return y.at[1].set(jnp.maximum(y[1], L_FLOOR_FRACTION * params.l_min))
+
+
 def _fast_ode(params, y, u):
-    acc, _ = reduced_ground_dynamics(params, y, u)
+    acc, _ = reduced_ground_dynamics(params, _guard(params, y), u)
     return jnp.concatenate([y[3:], acc])
 
 
@@ -115,7 +129,7 @@ def _fast_dynamics(y, u, k, d):
 def _fast_stage_ineq(y, u, k, d):
     p = d.params
     limits = jnp.where(k > 0, _tasks._state_limits(y, p), -1.0)
-    _, lam = reduced_ground_dynamics(p, y, u)
+    _, lam = reduced_ground_dynamics(p, _guard(p, y), u)
     return jnp.concatenate([limits, _tasks._friction_cone_rows(p, lam)])
 
 
@@ -301,7 +315,10 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         (give both or neither): the first rollout then follows the warm plan
         with its feedback, ``u_k = clip(U_k + K_k (x_k - X_warm_k))``, instead
         of open loop -- from a perturbed start an open-loop rollout of an
-        unstable system's plan diverges over a long horizon.
+        unstable system's plan diverges over a long horizon. The open-loop
+        rollout is computed too and is the start instead where the feedback
+        rollout is non-finite or has the higher merit (saturated feedback on
+        a noisy start can make it diverge).
 
     Returns:
       :class:`RTIResult`. Never raises on numerical failure: ``finite`` says
@@ -330,12 +347,20 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
 
     if (X_warm is None) != (K_warm is None):
         raise ValueError("give both X_warm and K_warm, or neither")
-    if X_warm is None:
-        X = rollout(aug_dynamics, x0, U, adata)
-    else:
-        X, U = forward_pass(aug_dynamics, x0, X_warm, U, K_warm, jnp.zeros_like(U), 0.0,
-                            lo, hi, adata)
+    X = rollout(aug_dynamics, x0, U, adata)
     J = merit_of(X, U)
+    J = jnp.where(jnp.isfinite(J) & _all_finite(X), J, jnp.inf)
+    if X_warm is not None:
+        # the feedback rollout usually stays near the warm plan; where it does
+        # not (non-finite, or a higher merit: e.g. saturated feedback on a
+        # noisy start), the open-loop rollout is the start instead
+        Xf, Uf = forward_pass(aug_dynamics, x0, X_warm, U, K_warm, jnp.zeros_like(U), 0.0,
+                              lo, hi, adata)
+        Jf = merit_of(Xf, Uf)
+        use_f = jnp.isfinite(Jf) & _all_finite(Xf) & ~(Jf > J)
+        X = jnp.where(use_f, Xf, X)
+        U = jnp.where(use_f, Uf, U)
+        J = jnp.where(use_f, Jf, J)
     zero = jnp.zeros((), dtype)
     init = (X, U, J, jnp.zeros((N, m, n), dtype), zero, jnp.asarray(False),
             _all_finite((X, J)))

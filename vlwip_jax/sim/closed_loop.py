@@ -276,12 +276,14 @@ def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
 
 
 def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
-                  fps: float = 30.0, title: str = "closed loop") -> list:
+                  fps: float = 30.0, title: str = "closed loop", terrain=None) -> list:
     """Write ``out/log.npz`` (``t``, ``states``, ``controls``, ``observations``,
     ``converged``, ``fallback``, ``iterations``, ``step_time``),
     ``out/summary.json``, ``out/closed_loop.png`` and (``gif``)
     ``out/closed_loop.gif`` (2-D drawing, :mod:`vlwip_jax.viz`); returns the paths.
-    The episode does not record contact forces: the plot's force panels read 0."""
+    The episode does not record contact forces: the plot's force panels read 0.
+    ``terrain`` (a :mod:`vlwip_jax.terrain` profile, default flat) is drawn
+    under the robot and gives the wheel's height above ground."""
     import json
     from pathlib import Path
 
@@ -294,12 +296,14 @@ def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
     np.savez(out / "log.npz", **{k: v for k, v in ep._asdict().items() if k != "sim"})
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     S = ep.controls.shape[0]
-    gap = np.maximum(ep.states[1:, 1] - float(params.R_w), 0.0)
+    terrain = terrain_lib.flat() if terrain is None else terrain
+    ground = np.asarray(terrain_lib.height(terrain, ep.states[1:, 0]))
+    gap = np.maximum(ep.states[1:, 1] - float(params.R_w) - ground, 0.0)
     zeros = np.zeros((S, 2))
     traj = Trajectory(ep.t, ep.states, ep.controls, zeros, zeros, gap)
     paths = [out / "log.npz", out / "summary.json",
              viz.plot_trajectory(traj, params, out / "closed_loop.png", title=title)]
     if gif:
-        paths.append(viz.animate_trajectory(traj, params, terrain_lib.flat(),
+        paths.append(viz.animate_trajectory(traj, params, terrain,
                                             out / "closed_loop.gif", fps=fps, title=title))
     return paths
