@@ -143,7 +143,12 @@ class MPCSettings:
         reaches the goal (error 0.06); sigma = 0.1 -- all three fall. The MPC
         is not yet robust to T4's noise levels (open problem: one iteration
         from a noisy state yields plans violating the goal by > 1, and the
-        multiplier updates on those unconverged iterates drift).
+        multiplier updates on those unconverged iterates drift). With the
+        observer / RTI defaults of this version (seed 0, 5 s): sigma = 0 goal
+        error 0.031; sigma = 0.1 0.285, no fall, no fallback; sigma = 0.2 falls
+        with ``observer_gain`` 0.3 (232 non-finite steps) but not with 0.15
+        (error 1.29); sigma = 0.4 falls with both (PD: 0.0015, 0.25, 0.53,
+        0.95).
       multiplier_gate: the violation threshold of ``"gated"``.
       multiplier_bound: clip every multiplier to ``[-bound, bound]`` after
         an update (``inf``: no clip).
@@ -458,7 +463,9 @@ TERRAIN_SETTINGS = MPCSettings(penalty_min=100.0)
 initial solve. With T1's floor (1) the receding 1 s plan drifted off within
 5 steps (flat ground, noise-free: terminal ``l`` 5.3 m, the robot fell at
 0.4 s); with 100 (or with 3 iterations and a PHR update per step) it holds
-the goal (violation ~4e-5 at 0.4 s)."""
+the goal (violation ~4e-5 at 0.4 s) but **still falls**: in the T5 sweep
+(``vlwip sweep terrain``, C MuJoCo rollout) it falls at 0.87 s, 0.37 m, on
+the flat run-in before any terrain (6 fallbacks); open problem."""
 
 
 def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float = 0.01,
