@@ -837,14 +837,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
             controller = pd_tracking_controller(params, t, X, U, period=period)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    run = closed_loop.run_mujoco if args.sim == "mujoco" else closed_loop.run_mjx
     _progress(f"mpc {args.task}: {args.controller} at {1 / period:g} Hz in {args.sim}, "
               f"{args.duration:g} s, sigma {args.sigma:g}")
-    start = time.perf_counter()
-    ep = run(controller, model, task.start_state(params), args.duration, sigma=args.sigma,
-             seed=args.seed)
-    wall = time.perf_counter() - start
-    summary = closed_loop.summarize(ep, task.x_goal, args.controller)
+    ep, wall, summary = _run_episode(args, controller, model, task, params)
     summary.update(task=args.task, wall_time_s=wall, sigma=args.sigma, seed=args.seed,
                    inertia=args.inertia, params=params.as_dict())
     rate = ("" if summary["rate_hz_mean"] is None else
@@ -861,6 +856,19 @@ def cmd_mpc(args: argparse.Namespace) -> int:
               f"{summary['goal_error']:.3g}", file=sys.stderr)
         return EXIT_EPISODE_FAILED
     return 0
+
+
+def _run_episode(args, controller, model, task, params):
+    """One ``vlwip mpc`` episode in ``args.sim`` from the task's start:
+    ``(episode, wall time [s], summary)``."""
+    from vlwip_jax.sim import closed_loop
+
+    run = closed_loop.run_mujoco if args.sim == "mujoco" else closed_loop.run_mjx
+    start = time.perf_counter()
+    ep = run(controller, model, task.start_state(params), args.duration, sigma=args.sigma,
+             seed=args.seed)
+    wall = time.perf_counter() - start
+    return ep, wall, closed_loop.summarize(ep, task.x_goal, args.controller)
 
 
 def _cmd_mpc_jump(args: argparse.Namespace) -> int:
@@ -895,14 +903,9 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
         return EXIT_NOT_CONVERGED
     plan_wall = time.perf_counter() - start
     controller = jump_controller(params, plan, period=period, task=task)
-    run = closed_loop.run_mujoco if args.sim == "mujoco" else closed_loop.run_mjx
     _progress(f"plan in {plan_wall:.1f} s; tracking at {1 / period:g} Hz in {args.sim}, "
               f"{args.duration:g} s, sigma {args.sigma:g}")
-    start = time.perf_counter()
-    ep = run(controller, model, task.start_state(params), args.duration, sigma=args.sigma,
-             seed=args.seed)
-    wall = time.perf_counter() - start
-    summary = closed_loop.summarize(ep, task.x_goal, args.controller)
+    ep, wall, summary = _run_episode(args, controller, model, task, params)
     metrics = jump_metrics(ep.states, params, task)
     summary.update(metrics, task=args.task, wall_time_s=wall, plan_wall_time_s=plan_wall,
                    sigma=args.sigma, seed=args.seed, inertia=args.inertia,

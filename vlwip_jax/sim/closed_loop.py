@@ -37,6 +37,8 @@ import numpy as np
 
 from vlwip_jax.control.base import Controller
 from vlwip_jax.sim import mujoco_model as mm
+# one noise model for single and batched episodes (same seeds, same draws)
+from vlwip_jax.sim.batched import observe
 
 __all__ = ["Episode", "observe", "substeps_of", "run_mujoco", "run_mjx", "mjx_episode",
            "goal_error", "drive_success", "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize",
@@ -70,12 +72,6 @@ class Episode(NamedTuple):
     iterations: np.ndarray
     step_time: np.ndarray
     sim: str
-
-
-def observe(seed, k, sigma, state):
-    """``state + sigma * n``, ``n ~ N(0, I)`` from ``fold_in(key(seed), k)`` (10,)."""
-    key = jax.random.fold_in(jax.random.key(seed), k)
-    return state + sigma * jax.random.normal(key, state.shape, state.dtype)
 
 
 def substeps_of(model: mujoco.MjModel, period: float) -> int:
