@@ -599,7 +599,7 @@ def _optimize_jump_timing(args, params, plan: _Plan):
                   f"defect {r.defect_max:.2g}, CoM error {r.com_flight_error:.2g} m, "
                   f"{'converged' if r.converged else 'NOT converged'} ({r.solve_time_s:.1f} s)")
 
-    history, (best,) = ocp_timing.optimize_jump_timing(
+    history, best = ocp_timing.optimize_jump_timing(
         params, plan.task, mode=mode, steps=args.timing_steps,
         horizon=float(np.sum(plan.dts)), progress=progress)
     if best is None:

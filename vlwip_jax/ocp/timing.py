@@ -40,11 +40,7 @@ from vlwip_jax.ocp.sensitivity import value_gradient
 from vlwip_jax.tasks import JumpTask
 
 __all__ = ["TimingRecord", "jump_duration_gradient", "optimize_jump_timing",
-           "jump_cost_curve", "solve_jump_jit"]
-
-# solve_jump is not wrapped in another jit: its inner solve_continuation is
-# jitted with the warm start as data, so cold and warm calls share one compilation.
-solve_jump_jit = _tasks.solve_jump
+           "jump_cost_curve"]
 
 
 class TimingRecord(NamedTuple):
@@ -103,7 +99,9 @@ def _record(params, task, data, result, seconds) -> TimingRecord:
 
 def _solve(data, task, warm):
     t = time.perf_counter()
-    res = jax.block_until_ready(solve_jump_jit(data, task, warm=warm))
+    # not wrapped in another jit: solve_jump's inner solve_continuation takes the
+    # warm start as data, so cold and warm calls share one compilation
+    res = jax.block_until_ready(_tasks.solve_jump(data, task, warm=warm))
     return res, time.perf_counter() - t
 
 
@@ -121,7 +119,7 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
                          horizon: Optional[float] = None, min_phase: float = 0.05,
                          grad_tol: float = 1e-4,
                          progress: Optional[Callable[[int, TimingRecord], None]] = None
-                         ) -> tuple[list[TimingRecord], tuple]:
+                         ) -> tuple[list[TimingRecord], Optional[int]]:
     """Gradient descent on the jump's timing.
 
     Args:
@@ -138,9 +136,9 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
       progress: called with ``(step, record)`` after every solve.
 
     Returns:
-      ``(history, best_index)``: every visited :class:`TimingRecord` in
-      order, and the index of the converged record of lowest cost
-      (``(None,)`` if none converged) as a 1-tuple.
+      ``(history, best)``: every visited :class:`TimingRecord` in order, and
+      the index of the converged record of lowest cost (``None`` if none
+      converged).
     """
     if mode not in ("total", "phases"):
         raise ValueError(f"mode must be 'total' or 'phases', got {mode!r}")
@@ -183,7 +181,7 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
             progress(step, history[-1])
     costs = [r.cost if r.converged else np.inf for r in history]
     best = int(np.argmin(costs)) if np.isfinite(min(costs)) else None
-    return history, (best,)
+    return history, best
 
 
 def jump_cost_curve(params=None, task: JumpTask = JumpTask(), horizons=None,
