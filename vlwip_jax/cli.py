@@ -766,6 +766,7 @@ EXIT_EPISODE_FAILED = 3  # vlwip mpc: the episode did not reach the goal
 
 
 def _add_mpc(subparsers) -> None:
+    from vlwip_jax.control.jump_mpc import JumpMPCSettings
     from vlwip_jax.control.mpc import MPC_TASKS, MPCSettings
     from vlwip_jax.tasks import NoiseSweep
 
@@ -774,16 +775,20 @@ def _add_mpc(subparsers) -> None:
         "mpc",
         help="closed loop in MuJoCo: MPC or the PD baseline on a planning task",
         description="Run one closed-loop episode of a task (drive: T1; jump: T3 in the pit "
-        "scene, tracking the T3 plan, --controller mpc only; swingup: not available yet) with the MPC (vlwip_jax.control.mpc) or "
-        "the paper's PD tracking the T1 plan, in C MuJoCo or MJX, the simulated robot with "
+        "scene; swingup: not available, its plan is infeasible with the tasks.md limits) with "
+        "the MPC (drive: vlwip_jax.control.mpc; jump: vlwip_jax.control.jump_mpc, re-solving "
+        "with constant knots and shifting phase limits), the jump plan's LQR tracker "
+        "(--controller track, jump only) or the paper's PD tracking the T1 plan (drive "
+        "only), in C MuJoCo or MJX, the simulated robot with "
         "the box's inertia. Writes OUT/log.npz, OUT/summary.json, OUT/closed_loop.png and "
         "OUT/closed_loop.gif. Exit 0 if the goal was reached (drive: within 5 cm, upright, "
         "still; jump: pit cleared, upright, within 10 cm), "
         "3 if not, 2 on bad input or a task that is not available yet.",
     )
     p.add_argument("task", choices=list(MPC_TASKS), help="what to control")
-    p.add_argument("--controller", choices=("mpc", "pd"), default="mpc",
-                   help="controller (default: %(default)s)")
+    p.add_argument("--controller", choices=("mpc", "pd", "track"), default="mpc",
+                   help="controller: mpc (both tasks), pd (drive), track (jump: the plan's "
+                   "time-varying LQR, no re-solve) (default: %(default)s)")
     p.add_argument("--sim", choices=("mujoco", "mjx"), default="mujoco",
                    help="simulator: C MuJoCo (Python loop, timed steps) or MJX (one jitted "
                    "scan) (default: %(default)s)")
@@ -795,8 +800,9 @@ def _add_mpc(subparsers) -> None:
     p.add_argument("--sigma", type=non_negative, default=0.0,
                    help="observation noise standard deviation (default: %(default)g)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default: %(default)s)")
-    p.add_argument("--intervals", type=_positive_int, default=mpc.intervals,
-                   help="MPC knots N (default: %(default)s)")
+    p.add_argument("--intervals", type=_positive_int, default=None,
+                   help=f"MPC knots N (default: drive {mpc.intervals}, jump "
+                   f"{JumpMPCSettings().intervals})")
     p.add_argument("--iterations", type=_positive_int, default=mpc.iterations,
                    help="MPC iLQR iterations per step (default: %(default)s)")
     p.add_argument("--horizon-min", type=positive, default=mpc.horizon_min,
@@ -816,9 +822,11 @@ def cmd_mpc(args: argparse.Namespace) -> int:
 
     if args.task == "jump":
         return _cmd_mpc_jump(args)
+    if args.controller == "track":
+        raise UsageError("--controller track is the jump plan's tracker: jump only")
     if args.task != "drive":
-        raise UsageError(f"MPC for {args.task!r} is not available yet: its planner "
-                         f"(vlwip plan {args.task}) does not converge yet")
+        raise UsageError(f"MPC for {args.task!r} is not available: its plan is infeasible "
+                         f"with the tasks.md limits (see vlwip plan {args.task})")
     params = _params_from(args)
     task = DriveTask()
     period = DEFAULT_MPC_PERIOD[args.controller] if args.period is None else args.period
@@ -827,7 +835,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     try:
         closed_loop.substeps_of(model, period)
         if args.controller == "mpc":
-            settings = dataclasses.replace(MPCSettings(), intervals=args.intervals,
+            intervals = MPCSettings().intervals if args.intervals is None else args.intervals
+            settings = dataclasses.replace(MPCSettings(), intervals=intervals,
                                            iterations=args.iterations,
                                            horizon_min=args.horizon_min)
             controller = mpc_controller("drive", params, period=period, settings=settings,
@@ -872,26 +881,37 @@ def _run_episode(args, controller, model, task, params):
 
 
 def _cmd_mpc_jump(args: argparse.Namespace) -> int:
-    """``vlwip mpc jump``: the T3 plan tracked with its time-varying LQR
-    feedback, phases switched on the simulated touchdown, LQR balancing at
-    ``x_goal`` from 0.4 s before the plan's end (:mod:`vlwip_jax.control.jump`;
-    no replanning)
-    in the pit scene (no floor between g- and g+, ``JumpTask.pit_depth``
-    deep). Exit 0 if the robot cleared the pit and rests upright within
-    10 cm of the goal (:func:`~vlwip_jax.control.jump.jump_metrics`), 3 if not."""
+    """``vlwip mpc jump`` in the pit scene (no floor between g- and g+,
+    ``JumpTask.pit_depth`` deep), from the converged T3 plan:
+
+    * ``--controller mpc``: :mod:`vlwip_jax.control.jump_mpc`, a real-time
+      re-solve at every step with a constant number of knots and phase limits
+      that shift with time and with the detected contacts;
+    * ``--controller track``: :mod:`vlwip_jax.control.jump`, the plan's
+      time-varying LQR, phases switched on the simulated touchdown, LQR
+      balancing at ``x_goal`` (no re-solve).
+
+    Exit 0 if the robot cleared the pit and rests upright within 10 cm of the
+    goal (:func:`~vlwip_jax.control.jump.jump_metrics`), 3 if not."""
     from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan
+    from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller
     from vlwip_jax.sim import closed_loop, mujoco_model
 
-    if args.controller != "mpc":
-        raise UsageError("jump: only --controller mpc (the T3 plan tracker) is available")
+    if args.controller == "pd":
+        raise UsageError("jump: --controller mpc (re-solving) or track (the plan's LQR); "
+                         "the paper's PD baseline is defined for the drive (T4) only")
     params = _params_from(args)
     task = JumpTask()
-    period = DEFAULT_MPC_PERIOD[args.controller] if args.period is None else args.period
+    period = DEFAULT_MPC_PERIOD["mpc"] if args.period is None else args.period
     model = mujoco_model.make_scene(
         params, "pit", terrain=terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth),
         geometry=mujoco_model.RobotGeometry(body_inertia=args.inertia))
+    settings = JumpMPCSettings()
     try:
         closed_loop.substeps_of(model, period)
+        if args.intervals is not None:
+            settings = dataclasses.replace(settings, intervals=args.intervals)
+        settings = dataclasses.replace(settings, iterations=args.iterations).validate()
     except ValueError as err:
         raise UsageError(str(err)) from None
     _progress("mpc jump: solving the T3 plan (continuation, ~1-3 min) ...")
@@ -902,18 +922,26 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
         print(f"vlwip mpc jump: {err}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
     plan_wall = time.perf_counter() - start
-    controller = jump_controller(params, plan, period=period, task=task)
-    _progress(f"plan in {plan_wall:.1f} s; tracking at {1 / period:g} Hz in {args.sim}, "
+    if args.controller == "mpc":
+        controller = jump_mpc_controller(params, plan, period=period, task=task,
+                                         settings=settings)
+        replanning = (f"real-time re-solve every step: {settings.intervals} knots, "
+                      f"{settings.iterations} iLQR iteration(s), shifting phase limits")
+    else:
+        controller = jump_controller(params, plan, period=period, task=task)
+        replanning = "none (plan tracking with the plan's LQR gains)"
+    _progress(f"plan in {plan_wall:.1f} s; {args.controller} at {1 / period:g} Hz in {args.sim}, "
               f"{args.duration:g} s, sigma {args.sigma:g}")
     ep, wall, summary = _run_episode(args, controller, model, task, params)
     metrics = jump_metrics(ep.states, params, task)
     summary.update(metrics, task=args.task, wall_time_s=wall, plan_wall_time_s=plan_wall,
                    sigma=args.sigma, seed=args.seed, inertia=args.inertia,
-                   replanning="none (plan tracking with the plan's LQR gains)",
-                   params=params.as_dict())
+                   replanning=replanning, params=params.as_dict())
     _progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
               f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
-              f"max |theta| {metrics['max_abs_theta']:.3g} rad")
+              f"max |theta| {metrics['max_abs_theta']:.3g} rad, fallbacks {summary['fallbacks']}"
+              + ("" if summary["rate_hz_mean"] is None else
+                 f", rate {summary['rate_hz_mean']:.0f} +- {summary['rate_hz_std']:.0f} Hz"))
     title = f"vlwip mpc jump --controller {args.controller} --sim {args.sim}"
     pit = terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth)
     for path in closed_loop.write_outputs(args.out, ep, params, summary, gif=not args.no_gif,

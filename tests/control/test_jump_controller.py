@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from vlwip_jax import terrain
-from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan
+from vlwip_jax.control.jump import jump_controller, jump_metrics
 from vlwip_jax.params import default_params
 from vlwip_jax.sim import closed_loop, mujoco_model
 from vlwip_jax.tasks import JumpTask
@@ -21,8 +21,8 @@ TASK = JumpTask()
 
 
 @pytest.fixture(scope="module")
-def plan():
-    return jump_plan(P, TASK)
+def plan(jump_t3_plan):
+    return jump_t3_plan
 
 
 def _scene(inertia):

@@ -109,8 +109,10 @@ def test_cli_mpc_writes_outputs(tmp_path, capsys):
     assert summary["sim"] == "mujoco" and summary["rate_hz_mean"] > 0
     assert (out / "closed_loop.png").stat().st_size > 0
     assert main(["mpc", "swingup", "--out", str(tmp_path / "swingup")]) == 2
-    assert "not available yet" in capsys.readouterr().err
-    # jump: only the plan tracker (tests/control/test_jump_controller.py runs it)
+    assert "not available" in capsys.readouterr().err
+    # jump: the MPC or the plan tracker (tests/control/test_jump_*.py run them), no PD
     assert main(["mpc", "jump", "--controller", "pd", "--out", str(tmp_path / "jump")]) == 2
-    assert "only --controller mpc" in capsys.readouterr().err
+    assert "PD baseline is defined for the drive" in capsys.readouterr().err
+    assert main(["mpc", "drive", "--controller", "track", "--out", str(tmp_path / "t")]) == 2
+    assert "jump only" in capsys.readouterr().err
     assert main(["mpc", "drive", "--period", "0.0015", "--out", str(tmp_path / "x")]) == 2

@@ -33,17 +33,13 @@ Controller (a :class:`~vlwip_jax.control.base.Controller`, pure and jittable):
   ``x_goal``, discretised with RK4 at the control period) around
   ``u = [0, m_b g]``.
 
-**No replanning** (a choice, measured): the controller is the plan's
-time-varying LQR policy (the local, first-order solution of the T3 problem
-around the plan) plus the contact-triggered phase switch; it is not an MPC
-that re-solves. A re-solve of the remaining T3 problem (same knot counts,
-``T_pre`` shrunk by the elapsed time, start = the simulated state, warm start
-= the plan's feedback policy rolled out, :func:`~vlwip_jax.ocp.continuation.warm_start`)
-took, on this 2-core machine under load: from the state at t = 0.2 s 53
-iLQR iterations, 21 s (after a 170 s first call with compilation),
-converged; from t = 0.46 s it did not converge (400 iterations, violation
-0.28). Replanning every 50-100 ms would be ~200-400x slower than real time
-and not reliable; the tracker already meets the task, so it is left out.
+**No replanning**: this controller is the plan's time-varying LQR policy
+(the local, first-order solution of the T3 problem around the plan) plus the
+contact-triggered phase switch. The receding-horizon MPC that re-solves at
+every step is :mod:`vlwip_jax.control.jump_mpc` (one real-time iteration on
+a constant number of knots with shifting phase limits); a full warm re-solve
+of the remaining problem to convergence took 21 s here (from t = 0.2 s; from
+0.46 s it did not converge), far too slow for a closed loop.
 
 **Measured** (C MuJoCo pit scene, g- = 1.0, g+ = 1.5, 1 m deep; 100 Hz;
 ``tests/control/test_jump_controller.py``; default ``handover`` 0.4 s): real
@@ -89,6 +85,9 @@ class JumpPlan(NamedTuple):
       U: (N, 2) controls ``[tau, f]`` (zero-order hold).
       K: (N, 2, 10) feedback gains.
       phase: (N,) int, 0 pre-take-off, 1 flight, 2 post-touchdown.
+      multipliers, penalties: the solver's :class:`~vlwip_jax.ocp.problem.Multipliers`
+        and penalties at the plan (optional; the MPC,
+        :mod:`vlwip_jax.control.jump_mpc`, warm-starts from them).
     """
 
     t: np.ndarray
@@ -96,6 +95,8 @@ class JumpPlan(NamedTuple):
     U: np.ndarray
     K: np.ndarray
     phase: np.ndarray
+    multipliers: object = None
+    penalties: object = None
 
 
 class JumpState(NamedTuple):
@@ -124,7 +125,9 @@ def jump_plan(params: VLWIPParams | None = None, task: JumpTask = JumpTask()) ->
     dts = np.asarray(ot.jump_interval_dts(d, task))
     return JumpPlan(t=np.concatenate([[0.0], np.cumsum(dts)]), X=np.asarray(sol.states),
                     U=np.asarray(sol.controls), K=np.asarray(sol.gains),
-                    phase=np.asarray(ot.jump_phase_labels(task)))
+                    phase=np.asarray(ot.jump_phase_labels(task)),
+                    multipliers=jax.tree_util.tree_map(np.asarray, sol.multipliers),
+                    penalties=jax.tree_util.tree_map(np.asarray, sol.penalties))
 
 
 def balance_gain(params: VLWIPParams, x_goal: float, period: float,

@@ -58,7 +58,8 @@ from vlwip_jax.ocp.problem import Multipliers, Problem
 from vlwip_jax.params import VLWIPParams
 from vlwip_jax.sim.integrators import rk4_step
 
-__all__ = ["reduced_ground_dynamics", "fast_drive_problem", "RTIResult", "rti_solve",
+__all__ = ["reduced_ground_dynamics", "flight_accelerations", "ground_accelerations10",
+           "fast_drive_problem", "fast_jump_schedule_problem", "RTIResult", "rti_solve",
            "box_qp_enumerate", "FAST_DRIVE_PROBLEMS", "DEFAULT_ALPHAS"]
 
 DEFAULT_ALPHAS = (1.0, 0.5, 0.25, 0.1)  # line-search step sizes tried in parallel
@@ -103,6 +104,75 @@ def reduced_ground_dynamics(params: VLWIPParams, y: jax.Array, u: jax.Array):
     return jnp.stack([xdd, ldd, thdd]), jnp.stack([lam_x, lam_z])
 
 
+def flight_accelerations(params: VLWIPParams, s: jax.Array, u: jax.Array) -> jax.Array:
+    """``qdd`` (5,) in flight, closed form (equal to
+    :func:`vlwip_jax.dynamics.flight_dynamics` to rounding).
+
+    In flight the centre of mass falls freely, ``(xdd_c, zdd_c) = (0, -g)``,
+    and the body moves relative to the wheel as one particle of the reduced
+    mass ``mu = m_b m_w / m_t`` in polar coordinates ``(l, theta)``:
+    ``mu (ldd - l thetad^2) = f`` and ``mu (l^2 thetadd + 2 l ld thetad) =
+    -tau`` (the motor's reaction on the leg); the wheel spins as
+    ``I_w phidd = tau``. The wheel centre is the centre of mass minus
+    ``(m_b / m_t) l (sin theta, cos theta)``.
+    """
+    p = params
+    l, th, ld, thd = s[3], s[4], s[8], s[9]
+    tau, f = u[0], u[1]
+    mu = p.m_b * p.m_w / p.m_t
+    ldd = f / mu + l * thd**2
+    thdd = (-tau / mu - 2.0 * l * ld * thd) / l**2
+    sn, cs = jnp.sin(th), jnp.cos(th)
+    a_sin = ldd * sn + 2.0 * ld * thd * cs + l * thdd * cs - l * thd**2 * sn
+    a_cos = ldd * cs - 2.0 * ld * thd * sn - l * thdd * sn - l * thd**2 * cs
+    r = p.m_b / p.m_t
+    return jnp.stack([-r * a_sin, -p.g - r * a_cos, tau / p.I_w, ldd, thdd])
+
+
+def ground_accelerations10(params: VLWIPParams, s: jax.Array, u: jax.Array):
+    """``(qdd (5,), lambda (2,))`` on flat ground without slip, for the full
+    state ``s = [q, qd]`` (10,), from :func:`reduced_ground_dynamics`
+    (``zdd = 0``, ``phidd = xdd / R_w``)."""
+    y = s[_tasks._REDUCED]
+    acc, lam = reduced_ground_dynamics(params, _guard(params, y), u)
+    zero = jnp.zeros_like(acc[0])
+    return jnp.stack([acc[0], zero, acc[0] / params.R_w, acc[1], acc[2]]), lam
+
+
+def _flight_step10(params, s, u, dt):
+    def ode(s_, u_):
+        return jnp.concatenate([s_[5:], flight_accelerations(params, _guard10(params, s_), u_)])
+    return rk4_step(ode, s, u, dt)
+
+
+def _ground_step10(params, s, u, dt):
+    def ode(s_, u_):
+        return jnp.concatenate([s_[5:], ground_accelerations10(params, s_, u_)[0]])
+    return rk4_step(ode, s, u, dt)
+
+
+def _ground_force10(params, s, u):
+    return ground_accelerations10(params, s, u)[1]
+
+
+FAST_JUMP_SCHEDULE_PROBLEMS: dict[int, Problem] = {}
+
+
+def fast_jump_schedule_problem(intervals: int) -> Problem:
+    """:func:`vlwip_jax.ocp.tasks.jump_schedule_problem` with the ground and
+    flight dynamics in closed form (same rows, same
+    :class:`~vlwip_jax.ocp.tasks.JumpScheduleData`; cached per ``intervals``):
+    the jump MPC's problem."""
+    if not (isinstance(intervals, int) and intervals >= 1):
+        raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
+    if intervals not in FAST_JUMP_SCHEDULE_PROBLEMS:
+        FAST_JUMP_SCHEDULE_PROBLEMS[intervals] = _tasks._phased_jump_fns(
+            intervals, lambda k, d: d.phase[k], lambda k, d: d.dt[k],
+            ground_step=_ground_step10, flight_step=_flight_step10,
+            ground_force=_ground_force10)
+    return FAST_JUMP_SCHEDULE_PROBLEMS[intervals]
+
+
 L_FLOOR_FRACTION = 0.5  # the planner's dynamics see ``l >= L_FLOOR_FRACTION * l_min``
 
 
@@ -115,6 +185,11 @@ def _guard(params, y):
     floor the accelerations are those at the floor (finite), and the bound's
     penalty pulls the plan back."""
     return y.at[1].set(jnp.maximum(y[1], L_FLOOR_FRACTION * params.l_min))
+
+
+def _guard10(params, s):
+    """:func:`_guard` for the full state (10,): ``l`` floored."""
+    return s.at[3].set(jnp.maximum(s[3], L_FLOOR_FRACTION * params.l_min))
 
 
 def _fast_ode(params, y, u):

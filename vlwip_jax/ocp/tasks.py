@@ -261,30 +261,48 @@ _impact = jax.jit(_dyn.touchdown_impact)
 _ground_force10 = jax.jit(lambda p, s, u: _dyn.ground_dynamics(p, s[:5], s[5:], u).lam)
 
 
-def _jump_fns(n_pre: int, n_flight: int, n_post: int):
-    k_to, k_td = n_pre, n_pre + n_flight
-    counts = (n_pre, n_flight, n_post)
+def _phased_jump_fns(horizon: int, phase_of, dt_of, ground_step=None, flight_step=None,
+                     ground_force=None) -> Problem:
+    """The jump's :class:`Problem` for any phase schedule.
 
-    def dt_of(k, d: JumpData):
-        dts = d.durations / jnp.asarray(counts, d.durations.dtype)
-        return jnp.where(k < k_to, dts[0], jnp.where(k < k_td, dts[1], dts[2]))
+    ``phase_of(k, d)`` is the phase of interval ``k`` (0 ground before the
+    take-off, 1 flight, 2 ground after the touchdown) and ``dt_of(k, d)`` its
+    step [s]. Every row is switched by the phases of interval ``k`` and of the
+    one before it, so the same functions serve the fixed 40/20/40 split of the
+    planner (:func:`jump_problem`) and the MPC's per-knot schedule
+    (:func:`jump_schedule_problem`). The touchdown impact is applied at the
+    start of the first post-touchdown interval that follows a flight interval
+    (never at ``k = 0``: there the start state is the observed one).
 
-    def flight(k):
-        return (k >= k_to) & (k < k_td)
+    ``ground_step``, ``flight_step`` ``(params, s (10,), u (2,), dt) -> s+``
+    and ``ground_force`` ``(params, s, u) -> lambda (2,)`` default to RK4 on
+    the KKT model (:mod:`vlwip_jax.dynamics`); the MPC passes the same model
+    in closed form (:mod:`vlwip_jax.ocp.realtime`).
+    """
+    ground_step = _rk4_ground10 if ground_step is None else ground_step
+    flight_step = _rk4_flight10 if flight_step is None else flight_step
+    ground_force = _ground_force10 if ground_force is None else ground_force
 
-    def dynamics(s, u, k, d: JumpData):
+    def _phases(k, d):
+        now = phase_of(k, d)
+        before = jnp.where(k >= 1, phase_of(jnp.maximum(k - 1, 0), d), -1)
+        return now, before
+
+    def dynamics(s, u, k, d):
         # lax.cond, not jnp.where: in the solver's sequential rollouts ``k`` is
         # a scalar and only the interval's own mode is evaluated (3x faster);
         # under vmap (linearisation) it becomes a select, as jnp.where would.
         p, dt = d.params, dt_of(k, d)
+        now, before = _phases(k, d)
+        touchdown = (now == 2) & (before == 1)
 
         def ground(s):
-            s_in = lax.cond(k == k_td, lambda s: _impact(p, s)[0], lambda s: s, s)
-            return _rk4_ground10(p, s_in, u, dt)
+            s_in = lax.cond(touchdown, lambda s: _impact(p, s)[0], lambda s: s, s)
+            return ground_step(p, s_in, u, dt)
 
-        return lax.cond(flight(k), lambda s: _rk4_flight10(p, s, u, dt), ground, s)
+        return lax.cond(now == 1, lambda s: flight_step(p, s, u, dt), ground, s)
 
-    def stage_cost(s, u, k, d: JumpData):
+    def stage_cost(s, u, k, d):
         return dt_of(k, d) * u @ d.W @ u
 
     def terminal_cost(s, d):
@@ -294,47 +312,64 @@ def _jump_fns(n_pre: int, n_flight: int, n_post: int):
         l, th = s[3], s[4]
         return jnp.stack([p.l_min - l, l - p.l_max, p.theta_min - th, th - p.theta_max])
 
-    def stage_ineq(s, u, k, d: JumpData):
+    def stage_ineq(s, u, k, d):
         p = d.params
         x, z = s[0], s[1]
         off = -1.0
-        pre = (k >= 1) & (k <= k_to)
-        post = k >= k_td
-        mid = (k > k_to) & (k < k_td)
-        ground = (k < k_to) | (k >= k_td)
+        now, before = _phases(k, d)
+        touchdown = (now == 2) & (before == 1)
+        pre = before == 0                       # knots that end a pre-take-off interval
+        post = now == 2
+        mid = (now == 1) & (before == 1)        # knots strictly inside the flight
+        ground = now != 1
         rows_x = jnp.stack([jnp.where(pre, x - d.gap[0], off),
                             jnp.where(post, d.gap[1] - x, off)])
         rows_z = jnp.stack([jnp.where(mid, p.R_w - z, off),
-                            jnp.where(mid | (k == k_td), z - d.z_max, off)])
+                            jnp.where(mid | touchdown, z - d.z_max, off)])
         rows_lim = jnp.where(k >= 1, limits(s, p), off)
         s_post, P = _impact(p, s)
-        s_in = jnp.where(k == k_td, s_post, s)
-        rows_f = jnp.where(ground, _friction_cone_rows(p, _ground_force10(p, s_in, u)), off)
+        s_in = jnp.where(touchdown, s_post, s)
+        rows_f = jnp.where(ground, _friction_cone_rows(p, ground_force(p, s_in, u)), off)
         # The touchdown impulse in the cone too, per kg: a velocity change [m/s].
-        rows_p = jnp.where(k == k_td, p.g * _friction_cone_rows(p, P), off)
+        rows_p = jnp.where(touchdown, p.g * _friction_cone_rows(p, P), off)
         bound = jnp.where(jnp.isfinite(d.td_speed_max), d.td_speed_max, 0.0)
-        row_v = jnp.where((k == k_td) & jnp.isfinite(d.td_speed_max), -s[6] - bound, off)
+        row_v = jnp.where(touchdown & jnp.isfinite(d.td_speed_max), -s[6] - bound, off)
         return jnp.concatenate([rows_x, rows_z, rows_lim, rows_f, rows_p, row_v[None]])
 
-    def stage_eq(s, u, k, d: JumpData):
-        return jnp.where(k == k_td, s[1] - d.params.R_w, 0.0)[None]
+    def stage_eq(s, u, k, d):
+        now, before = _phases(k, d)
+        return jnp.where((now == 2) & (before == 1), s[1] - d.params.R_w, 0.0)[None]
 
-    def terminal_ineq(s, d: JumpData):
+    def terminal_ineq(s, d):
         return jnp.concatenate([limits(s, d.params), (d.gap[1] - s[0])[None]])
 
-    def terminal_eq(s, d: JumpData):
+    def terminal_eq(s, d):
         return jnp.stack([s[0] - d.x_goal, s[4], s[5], s[8], s[9]])
 
-    def control_bounds(k, d: JumpData):
+    def control_bounds(k, d):
         p = d.params
-        dtype = d.durations.dtype
+        dtype = d.W.dtype
         hi = jnp.stack([jnp.asarray(p.tau_max, dtype), jnp.asarray(p.f_max, dtype)])
         return -hi, hi
 
     return Problem(dynamics=dynamics, stage_cost=stage_cost, terminal_cost=terminal_cost,
-                   horizon=n_pre + n_flight + n_post, state_dim=10, control_dim=2,
+                   horizon=horizon, state_dim=10, control_dim=2,
                    stage_ineq=stage_ineq, stage_eq=stage_eq, terminal_ineq=terminal_ineq,
                    terminal_eq=terminal_eq, control_bounds=control_bounds)
+
+
+def _jump_fns(n_pre: int, n_flight: int, n_post: int) -> Problem:
+    k_to, k_td = n_pre, n_pre + n_flight
+    counts = (n_pre, n_flight, n_post)
+
+    def phase_of(k, d: JumpData):
+        return jnp.where(k < k_to, 0, jnp.where(k < k_td, 1, 2))
+
+    def dt_of(k, d: JumpData):
+        dts = d.durations / jnp.asarray(counts, d.durations.dtype)
+        return dts[phase_of(k, d)]
+
+    return _phased_jump_fns(n_pre + n_flight + n_post, phase_of, dt_of)
 
 
 JUMP_PROBLEMS: dict[tuple[int, int, int], Problem] = {}
@@ -372,6 +407,57 @@ def jump_problem(intervals: tuple[int, int, int] = _jump_intervals(JumpTask())) 
     if intervals not in JUMP_PROBLEMS:
         JUMP_PROBLEMS[intervals] = _jump_fns(*intervals)
     return JUMP_PROBLEMS[intervals]
+
+
+class JumpScheduleData(NamedTuple):
+    """Problem data of the jump with a per-interval phase schedule (the MPC's
+    receding T3, :func:`jump_schedule_problem`; a pytree, vmappable).
+
+    Attributes:
+      params: robot parameters.
+      phase: (N,) int32, the phase of every interval: 0 ground before the
+        take-off, 1 flight, 2 ground after the touchdown (non-decreasing).
+      dt: (N,) step of every interval [s].
+      gap, x_goal, z_max, W, td_speed_max: as :class:`JumpData`.
+    """
+
+    params: VLWIPParams
+    phase: jax.Array
+    dt: jax.Array
+    gap: jax.Array
+    x_goal: jax.Array
+    z_max: jax.Array
+    W: jax.Array
+    td_speed_max: jax.Array
+
+
+JUMP_SCHEDULE_PROBLEMS: dict[int, Problem] = {}
+
+
+def jump_schedule_problem(intervals: int) -> Problem:
+    """T3 with ``intervals`` knots whose phases and steps are data
+    (:class:`JumpScheduleData`), cached per ``intervals``.
+
+    The rows are those of :func:`jump_problem` (one builder,
+    :func:`_phased_jump_fns`); only where the phases change is data. This is
+    what keeps the MPC's number of knots constant while its phase limits
+    shift (paper Sec. III-B): a new schedule is new data, not a new compile.
+    """
+    if not (isinstance(intervals, int) and intervals >= 1):
+        raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
+    if intervals not in JUMP_SCHEDULE_PROBLEMS:
+        JUMP_SCHEDULE_PROBLEMS[intervals] = _phased_jump_fns(
+            intervals, lambda k, d: d.phase[k], lambda k, d: d.dt[k])
+    return JUMP_SCHEDULE_PROBLEMS[intervals]
+
+
+def jump_schedule_data(data: JumpData, phase: jax.Array, dt: jax.Array) -> JumpScheduleData:
+    """:class:`JumpScheduleData` with the robot, gap, goal and weights of
+    ``data`` and the schedule ``phase`` (N,), ``dt`` (N,) [s]."""
+    return JumpScheduleData(params=data.params, phase=jnp.asarray(phase, jnp.int32),
+                            dt=jnp.asarray(dt, data.W.dtype), gap=data.gap,
+                            x_goal=data.x_goal, z_max=data.z_max, W=data.W,
+                            td_speed_max=data.td_speed_max)
 
 
 def jump_data(params: VLWIPParams | None = None, task: JumpTask = JumpTask(),
