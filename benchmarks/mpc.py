@@ -1,14 +1,24 @@
-"""MPC rate for T1 in closed loop (tasks.md "MPC rate"), beside the paper's.
+"""MPC rate for T1 and T3 in closed loop (tasks.md "MPC rate"), beside the
+paper's and beside CasADi/IPOPT re-solving the same problems warm-started.
 
 Rate = 1 / wall time of one MPC step, from the observation to the applied
 control (``controller.step`` jitted, ``np.asarray(u)`` and ``data.ctrl`` set),
-over a C MuJoCo closed-loop episode of T1 (``vlwip_jax.sim.closed_loop.run_mujoco``;
-the simulated robot with the box's inertia), after compilation, on one CPU
+over a C MuJoCo closed-loop episode (``vlwip_jax.sim.closed_loop.run_mujoco``;
+the simulated robot with the box's inertia; T1 on flat ground, T3 over the
+real pit), after compilation, on one CPU
 core: the script pins itself to core 0 (``os.sched_setaffinity``) and asks XLA
 for one CPU thread *before* importing JAX. Replaces its own section of
 ``docs/benchmarks.md`` (between the markers), leaving the others.
 
-    python benchmarks/mpc.py [--duration 5] [--period 0.01] [--repeats 1] [--no-doc]
+IPOPT reference (if casadi is installed, ``pip install .[reference]``): at
+each of the first ``--ipopt-steps`` control steps of our episode, the same
+problem our MPC solves there (T1: ``N`` knots over its shrinking horizon; T3:
+the knot schedule of :func:`vlwip_jax.control.jump_mpc.schedule`) from the
+same observed state, warm-started from IPOPT's previous solution, solved to
+convergence; its rate is 1 / IPOPT's solver-call time (building the NLP not
+counted). T2 is not measured: its plan is infeasible with the tasks.md limits.
+
+    python benchmarks/mpc.py [--tasks drive,jump] [--duration 5] [--period 0.01] [--no-doc]
 """
 
 from __future__ import annotations
@@ -48,58 +58,183 @@ def _load() -> str:
         return "n/a"
 
 
+def _ipopt_drive(P, task, settings, ep, steps: int):
+    """IPOPT warm re-solves of T1 at our episode's first ``steps`` observations."""
+    from vlwip_jax.ocp import tasks as ot
+    from vlwip_jax.reference import casadi_ocp as co
+
+    N, T, T_min = settings.intervals, task.horizon, settings.horizon_min
+    period = float(ep.t[1] - ep.t[0])
+    u_hold = np.array([0.0, float(P.m_b) * float(P.g)])
+    X = U = None
+    times, ok = [], []
+    for k in range(steps + 1):
+        y = np.asarray(ot.reduce_ground_state(ep.observations[k]))
+        nlp = co.drive_nlp(P, N=N, T=max(T - k * period, T_min), x_goal=task.x_goal)
+        if X is None:
+            X, U = np.tile(y, (N + 1, 1)), np.tile(u_hold, (N, 1))
+        else:  # the previous solution shifted by one knot
+            X = np.concatenate([X[1:], X[-1:]])
+            U = np.concatenate([U[1:], U[-1:]])
+        X[0] = y
+        r = nlp.solve(X, U)
+        X, U = r.X, r.U
+        if k > 0:  # step 0 is the cold start
+            times.append(r.solve_time)
+            ok.append(r.success)
+    return np.asarray(times), int(np.sum(~np.asarray(ok)))
+
+
+def _ipopt_jump(P, task, settings, plan, ep, steps: int):
+    """IPOPT warm re-solves of the T3 MPC's problems (its knot schedule) at our
+    episode's first ``steps`` observations (all before the take-off)."""
+    from vlwip_jax.control.jump_mpc import schedule
+    from vlwip_jax.reference import casadi_ocp as co
+
+    N = settings.intervals
+    phase_plan, t_plan = np.asarray(plan.phase), np.asarray(plan.t)
+    t_to, t_td = t_plan[np.argmax(phase_plan == 1)], t_plan[np.argmax(phase_plan == 2)]
+    period = float(ep.t[1] - ep.t[0])
+    X, U = np.array(plan.X), np.array(plan.U)
+    times, ok = [], []
+    for k in range(steps + 1):
+        t = k * period
+        phase, dt = (np.asarray(a) for a in schedule(jax.numpy.asarray(t), t_to, t_td,
+                                                      t_plan[-1], N, settings.post_min))
+        counts = tuple(int(np.sum(phase == i)) for i in range(3))
+        durations = tuple(float(np.sum(dt[phase == i])) for i in range(3))
+        nlp = co.jump_nlp(P, intervals=counts, durations=durations,
+                          gap=(task.gap_start, task.gap_end), x_goal=task.x_goal,
+                          z_max=task.z_max)
+        s = np.array(ep.observations[k], float)
+        s[2], s[1], s[6], s[7] = s[0] / float(P.R_w), float(P.R_w), 0.0, s[5] / float(P.R_w)
+        X[0] = s
+        r = nlp.solve(X, U)
+        X, U = r.X, r.U
+        if k > 0:
+            times.append(r.solve_time)
+            ok.append(r.success)
+    return np.asarray(times), int(np.sum(~np.asarray(ok)))
+
+
+def _row(name, r, steps, fallbacks, unconverged, outcome, paper=""):
+    return (f"| {name} | {r['rate_hz_mean']:.0f} | {r['rate_hz_std']:.0f} | "
+            f"{r['rate_hz_p05']:.0f} | {r['step_ms_median']:.3f} | {steps} | {fallbacks} | "
+            f"{unconverged} | {outcome} | {paper} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--duration", type=float, default=5.0, help="episode [s]")
+    ap.add_argument("--tasks", default="drive,jump", help="comma-separated: drive, jump")
+    ap.add_argument("--duration", type=float, default=5.0, help="T1 episode [s]")
+    ap.add_argument("--jump-duration", type=float, default=3.5, help="T3 episode [s]")
     ap.add_argument("--period", type=float, default=0.01, help="control period [s]")
-    ap.add_argument("--intervals", type=int, default=MPCSettings().intervals)
+    ap.add_argument("--intervals", type=int, default=MPCSettings().intervals,
+                    help="T1 MPC knots")
     ap.add_argument("--iterations", default="1,2",
-                    help="comma-separated iLQR iterations per step, one row each")
-    ap.add_argument("--repeats", type=int, default=1, help="episodes (rates pooled)")
+                    help="T1: comma-separated iLQR iterations per step, one row each")
+    ap.add_argument("--repeats", type=int, default=1, help="T1 episodes (rates pooled)")
+    ap.add_argument("--ipopt-steps", type=int, default=20,
+                    help="IPOPT warm re-solves per task (0: none)")
     ap.add_argument("--no-doc", action="store_true", help="do not touch docs/benchmarks.md")
     args = ap.parse_args()
+    tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
+    for t in tasks:
+        if t not in ("drive", "jump"):
+            ap.error(f"--tasks: {t!r} is not one of drive, jump (T2 is infeasible)")
+    try:
+        import casadi  # noqa: F401
+        have_ipopt = args.ipopt_steps > 0
+    except ImportError:
+        have_ipopt = False
 
     P = default_params()
-    task = DriveTask()
-    model = mm.make_scene(P, "flat")
-    paper = PAPER_MPC_RATE_HZ["drive"]
     load_before = _load()
-    rows = []
-    for iterations in [int(v) for v in args.iterations.split(",")]:
-        settings = dataclasses.replace(MPCSettings(), intervals=args.intervals,
-                                       iterations=iterations)
-        c = mpc_controller("drive", P, period=args.period, settings=settings, drive_task=task)
-        times, summaries = [], []
-        for _ in range(args.repeats):
-            ep = run_mujoco(c, model, task.start_state(P), args.duration)
-            times.append(ep.step_time)
-            summaries.append(summarize(ep, task.x_goal, "mpc"))
-        r = rate_stats(np.concatenate(times))
-        s = summaries[-1]
-        row = dict(r, iterations=iterations, steps=sum(x["steps"] for x in summaries),
-                   fallbacks=sum(x["fallbacks"] for x in summaries),
-                   unconverged=sum(x["unconverged"] for x in summaries),
-                   goal_error=max(x["goal_error"] for x in summaries),
-                   success=all(x["success"] for x in summaries))
-        rows.append(row)
-        print(f"T1 MPC rate, {iterations} iteration(s)/step: {r['rate_hz_mean']:.0f} +- "
-              f"{r['rate_hz_std']:.0f} Hz, p05 {r['rate_hz_p05']:.0f} Hz, median step "
-              f"{r['step_ms_median']:.3f} ms; {row['steps']} steps, fallbacks "
-              f"{row['fallbacks']}, unconverged {row['unconverged']}; goal error "
-              f"{row['goal_error']:.2e}, success {row['success']} "
-              f"(paper {paper[0]:.0f} +- {paper[1]:.0f} Hz)")
+    table = []
+    if "drive" in tasks:
+        task = DriveTask()
+        model = mm.make_scene(P, "flat")
+        paper = PAPER_MPC_RATE_HZ["drive"]
+        ep_last = settings = None
+        for iterations in [int(v) for v in args.iterations.split(",")]:
+            settings = dataclasses.replace(MPCSettings(), intervals=args.intervals,
+                                           iterations=iterations)
+            c = mpc_controller("drive", P, period=args.period, settings=settings,
+                               drive_task=task)
+            times, summaries = [], []
+            for _ in range(args.repeats):
+                ep = run_mujoco(c, model, task.start_state(P), args.duration)
+                times.append(ep.step_time)
+                summaries.append(summarize(ep, task.x_goal, "mpc"))
+            if iterations == 1 or ep_last is None:
+                ep_last, settings_last = ep, settings
+            r = rate_stats(np.concatenate(times))
+            err = max(x["goal_error"] for x in summaries)
+            outcome = (f"goal error {err:.1e}, "
+                       f"{'success' if all(x['success'] for x in summaries) else 'FAILED'}")
+            fb = sum(x["fallbacks"] for x in summaries)
+            unc = sum(x["unconverged"] for x in summaries)
+            steps = sum(x["steps"] for x in summaries)
+            table.append(_row(f"T1, this (JAX RTI, {args.intervals} knots, {iterations} it/step)",
+                              r, steps, fb, unc, outcome, f"{paper[0]:.0f} +- {paper[1]:.0f}"))
+            print(f"T1 MPC, {iterations} it/step: {r['rate_hz_mean']:.0f} +- "
+                  f"{r['rate_hz_std']:.0f} Hz, p05 {r['rate_hz_p05']:.0f}, median step "
+                  f"{r['step_ms_median']:.3f} ms; fallbacks {fb}, unconverged {unc}; {outcome}")
+        if have_ipopt:
+            t_ip, fails = _ipopt_drive(P, task, settings_last, ep_last, args.ipopt_steps)
+            r = rate_stats(t_ip)
+            table.append(_row("T1, CasADi + IPOPT, warm re-solve to convergence", r,
+                              len(t_ip), "", fails, "same states as our first steps"))
+            print(f"T1 IPOPT warm re-solve: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} "
+                  f"Hz ({len(t_ip)} solves, {fails} failed)")
+    if "jump" in tasks:
+        from vlwip_jax import terrain
+        from vlwip_jax.control.jump import jump_metrics, jump_plan
+        from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller
+        from vlwip_jax.tasks import JumpTask
+
+        task = JumpTask()
+        paper = PAPER_MPC_RATE_HZ["jump"]
+        print("T3: solving the plan (continuation; minutes on one core) ...", flush=True)
+        plan = jump_plan(P, task)
+        jset = JumpMPCSettings()
+        c = jump_mpc_controller(P, plan, period=args.period, task=task, settings=jset)
+        scene = mm.make_scene(P, "pit", terrain=terrain.pit(task.gap_start, task.gap_end,
+                                                            task.pit_depth))
+        ep = run_mujoco(c, scene, task.start_state(P), args.jump_duration)
+        m = jump_metrics(ep.states, P, task)
+        r = rate_stats(ep.step_time)
+        outcome = (f"cleared {m['cleared']}, x error {m['x_error']:.1e} m, "
+                   f"{'success' if m['success'] else 'FAILED'}")
+        fb = int(np.sum(ep.fallback))
+        unc = int(np.sum(~ep.converged))
+        table.append(_row(f"T3, this (JAX RTI, {jset.intervals} knots, "
+                          f"{jset.iterations} it/step, shifting phases)", r,
+                          ep.controls.shape[0], fb, unc, outcome,
+                          f"{paper[0]:.0f} +- {paper[1]:.0f}"))
+        print(f"T3 MPC: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} Hz, p05 "
+              f"{r['rate_hz_p05']:.0f}, median step {r['step_ms_median']:.3f} ms; "
+              f"fallbacks {fb}, unconverged {unc}; {outcome}")
+        if have_ipopt:
+            t_ip, fails = _ipopt_jump(P, task, jset, plan, ep, args.ipopt_steps)
+            r = rate_stats(t_ip)
+            table.append(_row("T3, CasADi + IPOPT, warm re-solve to convergence", r,
+                              len(t_ip), "", fails, "same states and schedules as our first "
+                              "steps"))
+            print(f"T3 IPOPT warm re-solve: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} "
+                  f"Hz ({len(t_ip)} solves, {fails} failed)")
+    table.append("| T2 swing-up | | | | | | | | not measured: infeasible with the tasks.md "
+                 f"limits (docs/planning.md) | {PAPER_MPC_RATE_HZ['swingup'][0]:.0f} +- "
+                 f"{PAPER_MPC_RATE_HZ['swingup'][1]:.0f} |")
     if args.no_doc:
         return
-    cmd = (f"python benchmarks/mpc.py --duration {args.duration:g} --period {args.period:g} "
-           f"--intervals {args.intervals} --iterations {args.iterations} --repeats {args.repeats}")
-    table = [
-        f"| this (JAX, RTI, {row['iterations']} it/step) | {row['rate_hz_mean']:.0f} | "
-        f"{row['rate_hz_std']:.0f} | {row['rate_hz_p05']:.0f} | {row['step_ms_median']:.3f} | "
-        f"{row['steps']} | {row['fallbacks']} | {row['unconverged']} | "
-        f"{row['goal_error']:.1e} | {row['success']} |" for row in rows]
+    cmd = (f"python benchmarks/mpc.py --tasks {args.tasks} --duration {args.duration:g} "
+           f"--jump-duration {args.jump_duration:g} --period {args.period:g} "
+           f"--intervals {args.intervals} --iterations {args.iterations} "
+           f"--repeats {args.repeats} --ipopt-steps {args.ipopt_steps}")
     section = "\n".join([
         BEGIN,
-        f"## MPC rate, T1 closed loop ({datetime.date.today()}, float64)",
+        f"## MPC rate in closed loop, T1 and T3 ({datetime.date.today()}, float64)",
         "",
         f"Command: `{cmd}`  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with one XLA "
@@ -107,24 +242,25 @@ def main() -> None:
         f"{load_before} before / {_load()} after (other processes share the cores).",
         "",
         "Rate = 1 / wall time of one MPC step, observation to applied control, over a C "
-        "MuJoCo closed-loop T1 episode (box inertia), after compilation. MPC: "
+        "MuJoCo closed-loop episode (box inertia), after compilation. T1: "
         f"{args.intervals} knots, shrinking horizon max(3 s - t, 1 s), a fixed number of "
-        "real-time AL-iLQR iterations per step (it/step), warm-started (`vlwip_jax.control.mpc`, "
-        "`vlwip_jax.ocp.realtime`).",
+        "real-time AL-iLQR iterations per step (`vlwip_jax.control.mpc`, "
+        "`vlwip_jax.ocp.realtime`). T3: over the real pit, 100 knots spread over the time "
+        "left in each phase, one real-time iteration per step (`vlwip_jax.control.jump_mpc`). "
+        "IPOPT rows: the same problems at the same observed states as our first steps, "
+        "warm-started from IPOPT's previous solution and solved to convergence; 1 / solver "
+        "call time. Paper: CasADi + KNITRO on an i9-9980HK.",
         "",
         "| | mean [Hz] | std [Hz] | 5th pct [Hz] | median step [ms] | steps | fallbacks "
-        "| unconverged | goal error | success |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
+        "| unconverged | outcome | paper [Hz] |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |",
         *table,
-        f"| paper (CasADi + KNITRO, i9-9980HK) | {paper[0]:.0f} | {paper[1]:.0f} | | | | | | | |",
         "",
-        "\"unconverged\": steps whose fresh plan violates a constraint by more than 1e-2 "
-        "(terminal goal rows in m, rad, m/s) after its fixed iteration budget; they are "
-        "applied (a fallback is counted only for non-finite or > 1.0 violations). "
-        "Goal error: the largest over the repeats of the final L2 error over "
-        "[x - 1, theta, xd, ld, thetad]. A loaded machine shows in the std and the 5th "
-        "percentile (steps preempted by other processes). Noise-free episodes: with "
-        "observation noise (T4) this MPC is not yet robust, see `vlwip_jax.control.mpc`.",
+        "\"unconverged\": MPC steps whose fresh plan violates a constraint by more than 1e-2 "
+        "after its fixed iteration budget (they are applied; a fallback is counted for a "
+        "non-finite plan, T1 also for a violation > 1.0); for IPOPT, solves that did not "
+        "report success. Targets of the MPC issue: 1000 Hz for T1, 500 Hz for T3. A loaded "
+        "machine shows in the std and the 5th percentile.",
         END,
     ])
     text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"

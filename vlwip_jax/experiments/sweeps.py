@@ -188,37 +188,23 @@ def make_config(kind: str, *, levels: Sequence[float] | None = None, trials: int
 
 def drive_plan(params: VLWIPParams, task: DriveTask = DriveTask(), cache: Path | None = None):
     """The T1 plan for the PD: ``(t (N+2,) [s], states (N+2, 10), controls (N+1, 2))``,
-    the optimal plan plus one interval of ``dt`` holding the goal state with
-    the static equilibrium control ``[0, m_b g]`` (as
-    ``vlwip_jax.control.mpc.drive_plan(hold=True)``).
-
-    Solved with :func:`vlwip_jax.ocp.augmented_lagrangian.solve` (about a minute,
-    compilation included, on 2 CPU cores) unless ``cache`` (an ``.npz``) holds
-    one for the same ``params`` and ``task``. Raises :class:`SweepError` if the
+    :func:`vlwip_jax.control.mpc.drive_plan` with ``hold=True`` (the optimal plan
+    plus one interval of ``dt`` holding the goal state with the static
+    equilibrium control ``[0, m_b g]``), cached: solved unless ``cache`` (an
+    ``.npz``) holds one for the same ``params`` and ``task``. Raises :class:`SweepError` if the
     solve does not converge."""
     key = json.dumps({"params": params.as_dict(), "task": dataclasses.asdict(task)}, sort_keys=True)
     if cache is not None and Path(cache).exists():
         z = np.load(cache)
         if str(z["key"]) == key:
             return z["t"], z["states"], z["controls"]
-    from vlwip_jax.ocp import augmented_lagrangian as al
-    from vlwip_jax.ocp import tasks as ot
+    from vlwip_jax.control.mpc import drive_plan as solve_drive_plan
 
     with jax.enable_x64(True):
-        data = ot.drive_data(params, task)
-        y0, U = ot.drive_initial_guess(params, task)
-        sol = al.solve(ot.drive_problem(task.intervals), y0, U, data)
-        if not bool(sol.converged):
-            raise SweepError(f"the T1 plan did not converge (status {int(sol.status)})")
-        states = np.asarray(ot.lift_ground_state(data.params, sol.states))
-        controls = np.asarray(sol.controls)[:, :2]
-    dt = task.horizon / task.intervals
-    t = np.arange(task.intervals + 2) * dt
-    # hold: one more interval at the goal with the equilibrium control [0, m_b g]
-    # (pd_tracking_controller holds the last knot and the *last control* after
-    # the plan; the plan's last torque would be balanced only by a Kp_x offset)
-    states = np.concatenate([states, states[-1:]])
-    controls = np.concatenate([controls, [[0.0, float(params.m_b) * float(params.g)]]])
+        try:
+            t, states, controls = solve_drive_plan(params, task, hold=True)
+        except RuntimeError as err:
+            raise SweepError(str(err)) from None
     if cache is not None:
         Path(cache).parent.mkdir(parents=True, exist_ok=True)
         np.savez(cache, t=t, states=states, controls=controls, key=key)
