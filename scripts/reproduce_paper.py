@@ -9,7 +9,8 @@ Runs, each as the corresponding ``vlwip`` command into ``DIR/<part>/``:
   the command explains why and the table records it);
 * ``plan-jump``     T3 plan with the timing optimised (``vlwip plan jump --optimize-time``);
 * ``mpc-drive``, ``pd-drive``  T1 in closed loop in MuJoCo (``vlwip mpc drive``);
-* ``mpc-jump``      T3 in closed loop over the real pit (``vlwip mpc jump``);
+* ``mpc-jump``      T3 in closed loop over the real pit, the re-solving MPC (``vlwip mpc jump``);
+* ``track-jump``    the same with the plan's LQR tracker (``--controller track``);
 * ``sweep-noise``, ``sweep-terrain``  T4 and T5 (``vlwip sweep``, MPC and PD).
 
 Every part's figures stay in its folder; ``DIR/results.md`` collects the headline
@@ -28,7 +29,7 @@ import time
 from pathlib import Path
 
 PARTS = ("plan-drive", "plan-swingup", "plan-jump", "mpc-drive", "pd-drive", "mpc-jump",
-         "sweep-noise", "sweep-terrain")
+         "track-jump", "sweep-noise", "sweep-terrain")
 
 
 def _commands(out: Path, trials: int, quick: bool) -> dict[str, list[str]]:
@@ -40,6 +41,7 @@ def _commands(out: Path, trials: int, quick: bool) -> dict[str, list[str]]:
         "mpc-drive": ["mpc", "drive", "--controller", "mpc", "--sim", "mujoco"],
         "pd-drive": ["mpc", "drive", "--controller", "pd", "--sim", "mujoco"],
         "mpc-jump": ["mpc", "jump", "--controller", "mpc", "--sim", "mujoco"],
+        "track-jump": ["mpc", "jump", "--controller", "track", "--sim", "mujoco"],
         "sweep-noise": ["sweep", "noise", "--controllers", "mpc,pd", "--trials", str(trials)],
         "sweep-terrain": ["sweep", "terrain", "--controllers", "mpc,pd", "--trials", str(trials)],
     }
