@@ -14,7 +14,9 @@ Runs, each as the corresponding ``vlwip`` command into ``DIR/<part>/``:
 * ``sweep-noise``, ``sweep-terrain``  T4 and T5 (``vlwip sweep``, MPC and PD).
 
 Every part's figures stay in its folder; ``DIR/results.md`` collects the headline
-numbers of every ``summary.json`` and the wall time of each part. A part that fails is
+numbers of every ``summary.json`` and the wall time of each part, rewritten after each
+part (``DIR/results.json`` keeps them: a later run into the same ``DIR``, e.g. with
+``--skip``, updates the parts it runs and keeps the others). A part that fails is
 recorded as failed (with its exit status) and the others still run. ``--quick`` runs
 short versions (2 trials, 6 timing steps) to check the pipeline.
 """
@@ -82,7 +84,8 @@ def run(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     trials = 2 if args.quick else args.trials
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, sweeps = [], []
+    store = args.out / "results.json"
+    done = json.loads(store.read_text()) if store.exists() else {}
     for part, cmd in _commands(args.out, trials, args.quick).items():
         if part in args.skip:
             continue
@@ -96,20 +99,26 @@ def run(argv: list[str] | None = None) -> int:
         seconds = time.perf_counter() - start
         path = folder / "summary.json"
         summary = json.loads(path.read_text()) if path.exists() else None
-        rows.append(_row(part, status, seconds, summary))
-        if part.startswith("sweep") and summary is not None:
-            sweeps.append((part, _sweep_table(summary)))
+        done[part] = {"row": _row(part, status, seconds, summary), "status": status,
+                      "seconds": seconds,
+                      "sweep": _sweep_table(summary) if part.startswith("sweep") and summary
+                      else None}
         print(f"[reproduce] {part}: exit {status} in {seconds:.0f} s", flush=True)
-        _write(args.out, rows, sweeps)
+        store.write_text(json.dumps(done, indent=1))
+        _write(args.out, done)
     return 0
 
 
-def _write(out: Path, rows: list[str], sweeps) -> None:
+def _write(out: Path, done: dict) -> None:
+    parts = [p for p in PARTS if p in done]
+    total = sum(done[p]["seconds"] for p in parts)
     lines = ["# Paper reproduction", "", "| part | result | wall time [s] | headline |",
-             "| --- | --- | ---: | --- |", *rows, ""]
-    for part, table in sweeps:
-        lines += [f"## {part}", "", "| controller | level | metrics |", "| --- | --- | --- |",
-                  *table, ""]
+             "| --- | --- | ---: | --- |", *[done[p]["row"] for p in parts], "",
+             f"Total wall time of the parts: {total:.0f} s.", ""]
+    for p in parts:
+        if done[p]["sweep"]:
+            lines += [f"## {p}", "", "| controller | level | metrics |", "| --- | --- | --- |",
+                      *done[p]["sweep"], ""]
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
 

@@ -25,3 +25,22 @@ def test_reproduce_paper_records_an_infeasible_part_and_writes_results(tmp_path)
     for part in rp.PARTS:
         if part != keep:
             assert f"| {part} " not in text
+
+
+def test_reproduce_paper_keeps_earlier_parts_in_the_same_folder(tmp_path):
+    """A part recorded by an earlier run into the same folder stays in results.md."""
+    import json
+
+    rp = _load("reproduce_paper")
+    earlier = {"plan-drive": {"row": "| plan-drive | exit 0 | 12 | converged True |",
+                              "status": 0, "seconds": 12.0, "sweep": None}}
+    (tmp_path / "results.json").write_text(json.dumps(earlier))
+    assert rp.run(["--out", str(tmp_path), "--quick",
+                   "--skip", *[p for p in rp.PARTS if p != "plan-swingup"]]) == 0
+    text = (tmp_path / "results.md").read_text()
+    lines = text.splitlines()
+    # in the order of PARTS, the earlier part first
+    assert lines.index(earlier["plan-drive"]["row"]) < next(
+        i for i, line in enumerate(lines) if line.startswith("| plan-swingup "))
+    assert set(json.loads((tmp_path / "results.json").read_text())) == {"plan-drive",
+                                                                      "plan-swingup"}
