@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vlwip_jax.control.mpc import MPCSettings, mpc_controller, sweep_controller
+from vlwip_jax.control.mpc import (MPCSettings, SpeedTracking, mpc_controller, speed_problem,
+                                   sweep_controller)
 from vlwip_jax.ocp import tasks as ocp_tasks
 from vlwip_jax.ocp.ilqr import box_qp
 from vlwip_jax.ocp.realtime import box_qp_enumerate, fast_drive_problem, reduced_ground_dynamics
@@ -141,11 +142,55 @@ def test_sweep_controller_kinds():
     t5 = sweep_controller("terrain", P, period=0.01)
     obs0 = jnp.asarray(DriveTask().start_state(P))
     s0 = t5.init(obs0)
-    assert float(s0.violation) < 1e-2  # the 1 s plan to 1 m/s converged
-    np.testing.assert_allclose(s0.X[-1, 3], 1.0, atol=1e-2)  # ends at the target speed
+    assert float(s0.violation) < 1e-2  # the 1 s plan converged, inside the bounds
+    # a tracking plan (no terminal equality): from rest it is well on its way
+    # to 1 m/s after the 1 s horizon, upright, the leg held near nominal
+    assert 0.8 < float(s0.X[-1, 3]) < 1.05
+    assert abs(float(s0.X[-1, 2])) < 0.1 and abs(float(s0.X[-1, 1]) - P.l_nominal) < 0.02
+    assert s0.multipliers.terminal_eq.shape == (0,)
     np.testing.assert_allclose(float(s0.dt), 1.0 / MPCSettings().intervals)
     s1, u, info = jax.jit(t5.step)(s0, obs0, 0.5)
     assert np.all(np.isfinite(np.asarray(u))) and not bool(info.fallback)
     np.testing.assert_allclose(float(s1.dt), float(s0.dt))  # receding, not shrinking
     with pytest.raises(ValueError, match="kind"):
         sweep_controller("jump", P)
+
+
+def test_speed_problem_terminal_cost_is_lqr_cost_to_go():
+    """The T5 terminal cost is the LQR cost-to-go: positive definite on
+    ``[l, theta, xd, ld, thetad]``, zero at the target, blind to ``x``; the
+    old minimum-energy / terminal-equality problem stays available."""
+    prob = speed_problem(20, 1.0, SpeedTracking(), P, 1.0)
+    assert prob.terminal_eq is None
+    d = ocp_tasks.drive_data(P)._replace(dt=jnp.asarray(0.05))
+    target = jnp.asarray([3.0, P.l_nominal, 0.0, 1.0, 0.0, 0.0])
+    assert abs(float(prob.terminal_cost(target, d))) < 1e-12
+    hess = np.asarray(jax.hessian(prob.terminal_cost)(target, d))
+    np.testing.assert_allclose(hess[0], 0.0, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(hess[1:, 1:]) > 0)
+    old = speed_problem(20, 1.0, SpeedTracking(terminal="equality"))
+    np.testing.assert_allclose(old.terminal_eq(target, d), 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="terminal"):
+        speed_problem(20, 1.0, SpeedTracking(terminal="soft"))
+
+
+@pytest.mark.slow
+def test_terrain_mpc_drives_upright_on_flat_ground_in_mujoco():
+    """T5's MPC on flat ground, C MuJoCo, noise-free, 3 s: upright and at
+    1 m/s. The previous T5 MPC (minimum energy + terminal equality, 1 RTI
+    iteration) lowered the body onto the leg's stop and fell at 0.9 s; this
+    one (tracking cost, LQR terminal cost, 3 iterations) measured max |theta|
+    0.18 rad, xd 0.99 m/s at 3 s, x 2.29 m, no fallback."""
+    from vlwip_jax.experiments.sweeps import SWEEP_GEOMETRY
+    from vlwip_jax.sim import mujoco_model as mm
+    from vlwip_jax.sim.closed_loop import run_mujoco
+
+    c = sweep_controller("terrain", P, period=0.01)
+    obs0 = np.asarray(DriveTask().start_state(P))
+    ep = run_mujoco(c, mm.make_scene(P, "flat", geometry=SWEEP_GEOMETRY), obs0, 3.0)
+    assert np.all(np.isfinite(ep.controls))
+    assert np.max(np.abs(ep.states[:, 4])) < 0.3
+    assert abs(ep.states[-1, 5] - 1.0) < 0.2
+    assert np.all(np.abs(ep.states[:, 3] - P.l_nominal) < 0.1)  # never near the leg's stops
+    assert ep.states[-1, 0] > 1.5
+    assert np.mean(ep.fallback) < 0.02

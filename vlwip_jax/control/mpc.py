@@ -113,7 +113,7 @@ from vlwip_jax.params import VLWIPParams, default_params
 from vlwip_jax.tasks import CostWeights, DriveTask
 
 __all__ = ["MPCSettings", "MPCState", "mpc_controller", "sweep_controller", "speed_problem",
-           "drive_plan", "MPC_TASKS"]
+           "SpeedTracking", "SPEED_TRACKING", "TERRAIN_SETTINGS", "drive_plan", "MPC_TASKS"]
 
 MPC_TASKS = ("drive", "swingup", "jump")
 
@@ -272,25 +272,150 @@ def _path_violation(problem, X, U, data) -> jax.Array:
     return jnp.where(finite, m, jnp.nan)
 
 
+@dataclasses.dataclass(frozen=True)
+class SpeedTracking:
+    """The cost of T5's MPC (:func:`speed_problem`), static.
+
+    Stage cost ``dt (du^T W du + e^T Q e)`` with the paper's minimum-energy
+    weight ``W`` (``DriveData.W``; ``du = u`` for ``effort="energy"``, the
+    paper's term, or ``u - [0, m_b g]`` for ``"deviation"``) and the tracking
+    error ``e = [l - l_ref, theta, xd - speed, ld, thetad]``, ``Q = diag(q_l,
+    q_theta, q_xd, q_ld, q_thetad)`` (``x`` is free: speed, not position, is
+    tracked); terminal cost ``(y_N - y*)^T P (y_N - y*)`` with ``P`` the
+    infinite-horizon discrete LQR cost-to-go of the same stage cost on the
+    planner's model linearised at the target ``y* = [., l_ref, 0, speed, 0,
+    0]``, ``u* = [0, m_b g]`` (``terminal="lqr"``); or ``terminal="equality"``:
+    the previous T5 problem (minimum energy alone with the hard terminal
+    equality ``[theta, xd - speed, ld, thetad] = 0``), kept for comparison --
+    it falls (see :func:`speed_problem`).
+
+    Attributes:
+      q_l, q_theta, q_xd, q_ld, q_thetad: the diagonal of ``Q`` [1/(m^2 s),
+        1/(rad^2 s), s/m^2, s/m^2, s/rad^2]. With the defaults the LQR of the
+        terminal cost (knot step 50 ms) is ``tau = 25 theta + 4.3 thetad + 3.4
+        (xd - speed)``, ``f = m_b g - 670 (l - l_ref) - 106 ld``: the order of
+        the PD baseline's gains (15, 2, 2; 1000, 100).
+      l_ref: the leg length held [m]; ``None``: ``params.l_nominal``.
+      terminal: ``"lqr"`` or ``"equality"``.
+      effort: ``"energy"`` or ``"deviation"`` (see above).
+    """
+
+    q_l: float = 100.0
+    q_theta: float = 30.0
+    q_xd: float = 3.0
+    q_ld: float = 1.0
+    q_thetad: float = 0.1
+    l_ref: float | None = None
+    terminal: str = "lqr"
+    effort: str = "energy"
+
+    def validate(self) -> "SpeedTracking":
+        w = (self.q_l, self.q_theta, self.q_xd, self.q_ld, self.q_thetad)
+        if not all(np.isfinite(v) and v >= 0 for v in w):
+            raise ValueError(f"tracking weights must be finite and >= 0, got {w}")
+        if self.terminal not in ("lqr", "equality"):
+            raise ValueError(f"terminal must be 'lqr' or 'equality', got {self.terminal!r}")
+        if self.effort not in ("energy", "deviation"):
+            raise ValueError(f"effort must be 'energy' or 'deviation', got {self.effort!r}")
+        return self
+
+
+SPEED_TRACKING = SpeedTracking()
 SPEED_PROBLEMS: dict = {}
 
 
-def speed_problem(intervals: int, speed: float) -> Problem:
-    """T5's planning problem (cached per ``(intervals, speed)``): T1's
-    closed-form flat-ground model, rows and minimum-energy cost
-    (:func:`vlwip_jax.ocp.realtime.fast_drive_problem`), with the terminal goal
-    "upright, at ``speed`` [m/s], no pitch or length rates": ``[theta, xd -
-    speed, ld, thetad] = 0`` (4,); no position goal (``DriveData.x_goal`` is
-    unused)."""
-    key = (int(intervals), float(speed))
+def _lqr_cost_to_go(params: VLWIPParams, y_ref, u_ref, dt: float, Q, W,
+                    iterations: int = 20000, tol: float = 1e-11) -> np.ndarray:
+    """``P`` (6, 6) of the discrete algebraic Riccati equation of the planner's
+    RK4 step (``dt``) linearised at ``(y_ref, u_ref)`` with stage cost ``dt
+    (dy^T Q dy + du^T W du)`` (NumPy, value iteration; ``x`` is unweighted
+    and does not enter the dynamics, so its row and column stay 0)."""
+    with jax.enable_x64(True):
+        p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
+        f = lambda y, u: rk4_step(functools.partial(_fast_ode, p64), y, u,  # noqa: E731
+                                  jnp.asarray(dt, jnp.float64))
+        y0 = jnp.asarray(y_ref, jnp.float64)
+        u0 = jnp.asarray(u_ref, jnp.float64)
+        A = np.asarray(jax.jacfwd(f, 0)(y0, u0))
+        B = np.asarray(jax.jacfwd(f, 1)(y0, u0))
+    Qd, Rd = dt * np.asarray(Q, float), dt * np.asarray(W, float)
+    P = Qd.copy()
+    for _ in range(iterations):
+        K = np.linalg.solve(Rd + B.T @ P @ B, B.T @ P @ A)
+        P_new = Qd + A.T @ P @ (A - B @ K)
+        P_new = 0.5 * (P_new + P_new.T)
+        done = np.max(np.abs(P_new - P)) <= tol * max(1.0, np.max(np.abs(P_new)))
+        P = P_new
+        if done:
+            break
+    if not np.all(np.isfinite(P)):
+        raise RuntimeError("the LQR terminal cost did not converge")
+    return P
+
+
+def speed_problem(intervals: int, speed: float, tracking: SpeedTracking = SPEED_TRACKING,
+                  params: VLWIPParams | None = None, horizon: float = 1.0) -> Problem:
+    """T5's planning problem (cached): T1's closed-form flat-ground model and
+    rows (:func:`vlwip_jax.ocp.realtime.fast_drive_problem`: prismatic and
+    pitch bounds, friction cone, torque/force box), no position goal
+    (``DriveData.x_goal`` is unused), and the cost of ``tracking``
+    (:class:`SpeedTracking`): by default the minimum-energy term plus a
+    quadratic tracking of "upright at ``speed`` [m/s], ``l = l_ref``, no
+    pitch or length rates" and an LQR terminal cost (``params`` and the
+    knot step ``horizon / intervals`` [s] enter that cost; the plan's data
+    must use the same step); no terminal equality.
+
+    Why (measured in C MuJoCo, noise-free, 10 ms period, N = 20, 1 s
+    horizon): the previous problem, minimum energy with the terminal equality
+    ``[theta, xd - speed, ld, thetad] = 0`` and ``l`` free, fell on the flat
+    run-in in every T5 episode (0.87 s, 0.37 m, 6 fallbacks, at every H).
+    Nothing in it asks for ``l`` or for upright *along* the horizon, and a
+    lower body is cheaper: every receding plan lowered the body (``ld`` -0.3
+    m/s from 0.3 s on a flat plane), ``l`` reached the stop ``l_min`` at 0.7
+    s, the leg force dropped to -12 N and the pitch diverged (|theta| > 85 deg
+    at 0.9 s). A tracking cost with a terminal cost-to-go instead of a
+    terminal equality is the standard stabilising MPC design (Mayne et al.,
+    Automatica 2000; the LQR cost-to-go stands for the infinite-horizon tail,
+    so the 1 s horizon need not reach the target). ``tracking.terminal =
+    "equality"`` (with ``MPCSettings(penalty_min=100)``) gives the previous
+    controller back.
+    """
+    tracking = tracking.validate()
+    params = default_params() if params is None else params
+    pvals = tuple(float(v) for v in jax.tree_util.tree_leaves(params))
+    key = (int(intervals), float(speed), tracking, pvals, float(horizon))
     if key not in SPEED_PROBLEMS:
         v = float(speed)
+        base = fast_drive_problem(intervals)
+        if tracking.terminal == "equality":
+            def terminal_eq(y, d):
+                return jnp.stack([y[2], y[3] - v, y[4], y[5]])
 
-        def terminal_eq(y, d):
-            return jnp.stack([y[2], y[3] - v, y[4], y[5]])
+            SPEED_PROBLEMS[key] = dataclasses.replace(base, terminal_eq=terminal_eq)
+            return SPEED_PROBLEMS[key]
+        l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
+        y_ref = np.array([0.0, l_ref, 0.0, v, 0.0, 0.0])
+        u_ref = np.array([0.0, float(params.m_b) * float(params.g)])
+        q = np.array([0.0, tracking.q_l, tracking.q_theta, tracking.q_xd, tracking.q_ld,
+                      tracking.q_thetad])
+        W = np.asarray(CostWeights().matrix(), float)
+        P = _lqr_cost_to_go(params, y_ref, u_ref, float(horizon) / int(intervals),
+                            np.diag(q), W)
+        u_off = u_ref if tracking.effort == "deviation" else np.zeros(2)
+        y_ref_j, q_j, P_j, u_off_j = (jnp.asarray(a) for a in (y_ref, q, P, u_off))
 
-        SPEED_PROBLEMS[key] = dataclasses.replace(fast_drive_problem(intervals),
-                                                  terminal_eq=terminal_eq)
+        def stage_cost(y, u, k, d):
+            e = (y - y_ref_j.astype(y.dtype)).at[0].set(0.0)
+            du = u - u_off_j.astype(u.dtype)
+            return d.dt * (du @ d.W @ du + jnp.sum(q_j.astype(y.dtype) * e * e))
+
+        def terminal_cost(y, d):
+            e = (y - y_ref_j.astype(y.dtype)).at[0].set(0.0)
+            return e @ P_j.astype(y.dtype) @ e
+
+        SPEED_PROBLEMS[key] = dataclasses.replace(base, stage_cost=stage_cost,
+                                                  terminal_cost=terminal_cost,
+                                                  terminal_eq=None)
     return SPEED_PROBLEMS[key]
 
 
@@ -458,18 +583,48 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
     return _drive_mpc(params, drive_task, weights, settings, period)
 
 
-TERRAIN_SETTINGS = MPCSettings(penalty_min=100.0)
-"""T5's MPC settings: as T1's, but every penalty floored at 100 after the
-initial solve. With T1's floor (1) the receding 1 s plan drifted off within
-5 steps (flat ground, noise-free: terminal ``l`` 5.3 m, the robot fell at
-0.4 s); with 100 (or with 3 iterations and a PHR update per step) it holds
-the goal (violation ~4e-5 at 0.4 s) but **still falls**: in the T5 sweep
-(``vlwip sweep terrain``, C MuJoCo rollout) it falls at 0.87 s, 0.37 m, on
-the flat run-in before any terrain (6 fallbacks); open problem."""
+TERRAIN_SETTINGS = MPCSettings(iterations=3)
+"""T5's MPC settings: T1's with 3 real-time iterations per step (the cost is
+:data:`SPEED_TRACKING`, see :class:`SpeedTracking` and :func:`speed_problem`).
+
+Why 3 iterations: with one iteration per step the shifted warm start (knots
+50 ms apart, shifted by the 10 ms period) is not pulled back to the optimum
+and the plans drift. With the weights ``q_l = 100, q_theta = 10, q_xd = 3``
+the closed loop, even on the planner's own model (RK4, no mismatch), lowered
+the body more at every step (``f`` -0.5 .. -10 N over the first 0.1 s,
+every plan "catching" it later), hit ``l_min`` and fell at 0.3 s; with 2 or
+3 iterations the same loop reaches 0.9 m/s upright in 1 s (C MuJoCo: one
+iteration fell at 0.5 s, two reached 0.9 m/s at 1 s). The weak weights
+``q_l = 10, q_xd = 1`` survive with one iteration but track slowly (0.8 m/s
+at 1 s) and fell in 1 of 4 episodes at H = 0.4 m (penalty floor 100).
+``q_theta = 10`` at H = 0.4 m, 6 episodes: 2 iterations fell in 1, 3
+iterations in none; ``q_theta = 30`` (the default) lowered mean |thetad|
+from 0.82 to 0.78 rad/s. The penalty floor is T1's (1): with 100 (the
+previous T5 floor), ``q_theta = 10`` and 2 iterations, 3 of 4 episodes fell
+at H = 0.4 m.
+
+Measured (C MuJoCo rollout, ``vlwip sweep terrain``, 4 trials per H, seeds
+0-3, noise-free, 5 s; mean |thetad| [rad/s] / fraction fallen / mean
+duration [s] / mean distance [m]; MPC step 2.6 ms median on a loaded CPU
+core, 1.2 ms with one iteration):
+
+    H [m]  MPC (this)                 PD baseline                previous MPC
+    0.0    0.070 / 0.00 / 5.0 / 4.30  0.144 / 0.00 / 5.0  / 5.01  2.17 / 1.0 / 0.87 / 0.37
+    0.1    0.267 / 0.00 / 5.0 / 4.38  0.488 / 0.00 / 5.0  / 5.01  2.17 / 1.0 / 0.87 / 0.37
+    0.2    0.459 / 0.00 / 5.0 / 4.51  0.794 / 0.00 / 5.0  / 5.29  2.17 / 1.0 / 0.87 / 0.37
+    0.3    0.648 / 0.00 / 5.0 / 4.51  1.042 / 0.75 / 3.81 / 3.92  2.17 / 1.0 / 0.87 / 0.37
+    0.4    0.780 / 0.00 / 5.0 / 4.49  1.197 / 1.00 / 3.35 / 3.03  2.17 / 1.0 / 0.87 / 0.37
+
+The MPC covers less distance than the PD on flat ground: it tracks the speed
+(no position term), from rest it first backs up to lean forward and reaches
+0.81 m/s at 1 s, 0.97 at 2 s; the PD tracks the position ``x0 + speed t``.
+Flat ground alone (a plane, 3 s): max |theta| 0.18 rad, xd 0.99 m/s at 3 s,
+x 2.29 m, no fallback (``tests/control/test_mpc.py``)."""
 
 
 def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float = 0.01,
-                     settings: MPCSettings | None = None) -> Controller:
+                     settings: MPCSettings | None = None,
+                     tracking: SpeedTracking = SPEED_TRACKING) -> Controller:
     """The MPC of a robustness sweep (:mod:`vlwip_jax.experiments.sweeps`).
 
     Args:
@@ -482,6 +637,7 @@ def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float
       period: control period [s].
       settings: :class:`MPCSettings`; default ``MPCSettings()`` for T4,
         :data:`TERRAIN_SETTINGS` for T5 (``horizon_min`` is unused for T5).
+      tracking: T5's cost (:class:`SpeedTracking`; unused for T4).
     """
     from vlwip_jax.tasks import TerrainSweep
 
@@ -496,7 +652,8 @@ def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float
     settings = settings.validate()
     params = default_params() if params is None else params
     ts = TerrainSweep()
-    problem = speed_problem(settings.intervals, ts.target_speed)
+    problem = speed_problem(settings.intervals, ts.target_speed, tracking, params,
+                            float(ts.mpc_horizon))
     return _drive_mpc(params, DriveTask(), CostWeights(), settings, period, problem=problem,
                       fixed_horizon=float(ts.mpc_horizon))
 
