@@ -9,7 +9,7 @@ import pytest
 from vlwip_jax import terrain
 from vlwip_jax.control.jump import jump_metrics
 from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller, schedule
-from vlwip_jax.dynamics import flight_dynamics, ground_dynamics
+from vlwip_jax.dynamics import flight_dynamics, ground_dynamics, touchdown_impact
 from vlwip_jax.ocp import realtime as rt
 from vlwip_jax.ocp import tasks as ot
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values
@@ -38,6 +38,20 @@ def test_closed_form_flight_and_ground_accelerations_match_the_kkt_model():
         ref = ground_dynamics(P, sg[:5], sg[5:], u)
         np.testing.assert_allclose(qdd, ref.qdd, atol=1e-10)
         np.testing.assert_allclose(lam, ref.lam, atol=1e-10)
+
+
+def test_closed_form_touchdown_impact_matches_the_kkt_impulse():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        s = rng.normal(size=10)
+        s[3], s[4] = rng.uniform(0.25, 0.75), rng.uniform(-1.5, 1.5)
+        s = jnp.asarray(s)
+        ref, P_ref = touchdown_impact(P, s)
+        out, P_out = rt.touchdown_impact(P, s)
+        np.testing.assert_allclose(out, ref, atol=1e-12)
+        np.testing.assert_allclose(P_out, P_ref, atol=1e-12)
+        assert abs(float(out[6])) < 1e-12  # the wheel stops falling
+        assert abs(float(out[5] - P.R_w * out[7])) < 1e-12  # and stops slipping
 
 
 def test_schedule_at_the_start_is_the_planners_split():

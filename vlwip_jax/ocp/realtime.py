@@ -59,6 +59,7 @@ from vlwip_jax.params import VLWIPParams
 from vlwip_jax.sim.integrators import rk4_step
 
 __all__ = ["reduced_ground_dynamics", "flight_accelerations", "ground_accelerations10",
+           "touchdown_impact",
            "fast_drive_problem", "fast_jump_schedule_problem", "RTIResult", "rti_solve",
            "box_qp_enumerate", "FAST_DRIVE_PROBLEMS", "DEFAULT_ALPHAS"]
 
@@ -139,6 +140,28 @@ def ground_accelerations10(params: VLWIPParams, s: jax.Array, u: jax.Array):
     return jnp.stack([acc[0], zero, acc[0] / params.R_w, acc[1], acc[2]]), lam
 
 
+def touchdown_impact(params: VLWIPParams, s: jax.Array):
+    """The plastic touchdown of :func:`vlwip_jax.dynamics.touchdown_impact`
+    in closed form: ``(s+ (10,), P (2,) [N s])``.
+
+    The template is two point masses joined by a massless leg, so an impulse
+    ``P`` at the wheel changes only the wheel's velocity (``P / m_w``) and its
+    spin (``-R_w P_x / I_w``), not the body's: ``P_z = -m_w zd`` stops the
+    wheel's fall, ``P_x = -(xd - R_w phid) / (1/m_w + R_w^2 / I_w)`` its slip,
+    and ``ld``, ``thetad`` follow from the body's unchanged velocity.
+    """
+    p = params
+    th, l = s[4], s[3]
+    xd, zd, phid, ld, thd = s[5], s[6], s[7], s[8], s[9]
+    Pz = -p.m_w * zd
+    Px = -(xd - p.R_w * phid) / (1.0 / p.m_w + p.R_w**2 / p.I_w)
+    sn, cs = jnp.sin(th), jnp.cos(th)
+    qd = jnp.stack([xd + Px / p.m_w, zd + Pz / p.m_w, phid - p.R_w * Px / p.I_w,
+                    ld - (Px * sn + Pz * cs) / p.m_w,
+                    thd - (Px * cs - Pz * sn) / (p.m_w * l)])
+    return jnp.concatenate([s[:5], qd]), jnp.stack([Px, Pz])
+
+
 def _flight_step10(params, s, u, dt):
     def ode(s_, u_):
         return jnp.concatenate([s_[5:], flight_accelerations(params, _guard10(params, s_), u_)])
@@ -169,7 +192,7 @@ def fast_jump_schedule_problem(intervals: int) -> Problem:
         FAST_JUMP_SCHEDULE_PROBLEMS[intervals] = _tasks._phased_jump_fns(
             intervals, lambda k, d: d.phase[k], lambda k, d: d.dt[k],
             ground_step=_ground_step10, flight_step=_flight_step10,
-            ground_force=_ground_force10)
+            ground_force=_ground_force10, impact=touchdown_impact)
     return FAST_JUMP_SCHEDULE_PROBLEMS[intervals]
 
 

@@ -262,7 +262,7 @@ _ground_force10 = jax.jit(lambda p, s, u: _dyn.ground_dynamics(p, s[:5], s[5:], 
 
 
 def _phased_jump_fns(horizon: int, phase_of, dt_of, ground_step=None, flight_step=None,
-                     ground_force=None) -> Problem:
+                     ground_force=None, impact=None) -> Problem:
     """The jump's :class:`Problem` for any phase schedule.
 
     ``phase_of(k, d)`` is the phase of interval ``k`` (0 ground before the
@@ -275,10 +275,12 @@ def _phased_jump_fns(horizon: int, phase_of, dt_of, ground_step=None, flight_ste
     (never at ``k = 0``: there the start state is the observed one).
 
     ``ground_step``, ``flight_step`` ``(params, s (10,), u (2,), dt) -> s+``
-    and ``ground_force`` ``(params, s, u) -> lambda (2,)`` default to RK4 on
-    the KKT model (:mod:`vlwip_jax.dynamics`); the MPC passes the same model
-    in closed form (:mod:`vlwip_jax.ocp.realtime`).
+    , ``ground_force`` ``(params, s, u) -> lambda (2,)`` and ``impact``
+    ``(params, s) -> (s+, P)`` default to RK4 on the KKT model and its
+    impact (:mod:`vlwip_jax.dynamics`); the MPC passes the same model in
+    closed form (:mod:`vlwip_jax.ocp.realtime`).
     """
+    impact = _impact if impact is None else impact
     ground_step = _rk4_ground10 if ground_step is None else ground_step
     flight_step = _rk4_flight10 if flight_step is None else flight_step
     ground_force = _ground_force10 if ground_force is None else ground_force
@@ -297,7 +299,7 @@ def _phased_jump_fns(horizon: int, phase_of, dt_of, ground_step=None, flight_ste
         touchdown = (now == 2) & (before == 1)
 
         def ground(s):
-            s_in = lax.cond(touchdown, lambda s: _impact(p, s)[0], lambda s: s, s)
+            s_in = lax.cond(touchdown, lambda s: impact(p, s)[0], lambda s: s, s)
             return ground_step(p, s_in, u, dt)
 
         return lax.cond(now == 1, lambda s: flight_step(p, s, u, dt), ground, s)
@@ -327,7 +329,7 @@ def _phased_jump_fns(horizon: int, phase_of, dt_of, ground_step=None, flight_ste
         rows_z = jnp.stack([jnp.where(mid, p.R_w - z, off),
                             jnp.where(mid | touchdown, z - d.z_max, off)])
         rows_lim = jnp.where(k >= 1, limits(s, p), off)
-        s_post, P = _impact(p, s)
+        s_post, P = impact(p, s)
         s_in = jnp.where(touchdown, s_post, s)
         rows_f = jnp.where(ground, _friction_cone_rows(p, ground_force(p, s_in, u)), off)
         # The touchdown impulse in the cone too, per kg: a velocity change [m/s].
