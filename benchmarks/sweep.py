@@ -1,4 +1,4 @@
-"""Wall time of the paper-scale robustness sweeps (T4 noise, T5 terrain; PD).
+"""Wall time of the paper-scale robustness sweeps (T4 noise, T5 terrain; MPC and PD).
 
 For each physics path (``rollout``: C MuJoCo via ``mujoco.rollout`` with the
 batched controller jitted per control step; ``mjx``: the whole closed loop as
@@ -15,7 +15,8 @@ and its paper-scale time is extrapolated (said so in the table).
 
 Writes (replaces) its own section ``## Robustness sweeps`` of ``docs/benchmarks.md``.
 
-    python benchmarks/sweep.py [--trials 20] [--paths rollout,mjx] [--mjx-trials 2]
+    python benchmarks/sweep.py [--trials 20] [--paths rollout,mjx] [--mjx-trials 2] \
+        [--controllers pd,mpc]
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def python_loop(config, controller, episodes: bt.Episodes, model) -> float:
     return (time.perf_counter() - start) / max(n, 1)
 
 
-def run(kind: str, physics: str, trials: int, root: pathlib.Path, chunk: int | None) -> dict:
+def run(kind: str, physics: str, trials: int, root: pathlib.Path, chunk: int | None,
+        controllers: list[str]) -> dict:
     config = sw.make_config(kind, trials=trials, physics=physics, chunk_size=chunk)
     out = root / f"{kind}-{physics}-{trials}"
     if kind == "noise":  # the T1 plan once, shared (its solve is timed separately)
@@ -91,19 +93,19 @@ def run(kind: str, physics: str, trials: int, root: pathlib.Path, chunk: int | N
     else:
         plan_s = 0.0
     t0 = time.perf_counter()
-    summary = sw.run_sweep(config, ["pd"], out, fresh=True, figures=False)
+    summary = sw.run_sweep(config, controllers, out, fresh=True, figures=False)
     wall = time.perf_counter() - t0
     return dict(kind=kind, physics=physics, trials=trials, episodes=summary["episodes_run"],
                 wall=wall, plan=plan_s, rate=summary["episodes_per_s"], summary=summary,
                 config=config)
 
 
-def mjx_direct(kind: str, trials: int, root: pathlib.Path) -> dict:
-    """MJX on one batch of ``5 * trials`` episodes: first call (compile + run)
-    and second call (run) timed apart."""
+def mjx_direct(kind: str, trials: int, root: pathlib.Path, controller: str) -> dict:
+    """MJX on one batch of ``5 * trials`` episodes of ``controller``: first call
+    (compile + run) and second call (run) timed apart."""
     config = sw.make_config(kind, trials=trials, physics="mjx", chunk_size=5 * trials)
     plan = sw.drive_plan(config.params, cache=root / "plan_t1.npz") if kind == "noise" else None
-    ctrl = sw.make_controller("pd", config, plan)
+    ctrl = sw.make_controller(controller, config, plan)
     model = sw.scene_for(config)
     with jax.enable_x64(True):
         lc = bt.LoopConfig.for_model(model, ctrl, config.episode, config.fall_angle)
@@ -116,7 +118,8 @@ def mjx_direct(kind: str, trials: int, root: pathlib.Path) -> dict:
         t0 = time.perf_counter()
         out = run(eps)
         second = time.perf_counter() - t0
-    return dict(kind=kind, physics="mjx", trials=trials, episodes=eps.size, wall=first,
+    return dict(kind=kind, physics="mjx", controller=controller, trials=trials,
+                episodes=eps.size, wall=first,
                 compile=max(first - second, 0.0), run=second, plan=0.0,
                 rate=eps.size / second, fell=int(np.sum(out.terminated)))
 
@@ -138,78 +141,100 @@ def main() -> int:
     ap.add_argument("--mjx-trials", type=int, default=2)
     ap.add_argument("--chunk", type=int, default=None, help="episodes per chunk (default: sweeps.DEFAULT_CHUNK)")
     ap.add_argument("--baseline-episodes", type=int, default=5)
+    ap.add_argument("--controllers", default="pd,mpc", help="comma-separated: pd, mpc")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
+    controllers = [c for c in args.controllers.split(",") if c]
     paths = [p for p in args.paths.split(",") if p]
     load0 = os.getloadavg()[0]
     root = pathlib.Path(tempfile.mkdtemp(prefix="vlwip-sweep-bench-"))
     rows, baseline = [], {}
     for kind in sw.KINDS:
         for physics in paths:
-            if physics == "rollout":
-                r = run(kind, physics, args.trials, root, args.chunk)
+            if physics == "rollout":  # one run_sweep call for every controller
+                r = run(kind, physics, args.trials, root, args.chunk, controllers)
                 r["paper_s"] = r["wall"]
                 r["compile"] = r["run"] = None
+                r["controller"] = ",".join(controllers)
+                batch = [r]
             else:
-                r = mjx_direct(kind, args.mjx_trials, root)
-                r["paper_s"] = r["compile"] + r["run"] * args.trials / args.mjx_trials
-            rows.append(r)
-            print(f"{kind} {physics}: {r['episodes']} episodes in {r['wall']:.1f} s "
-                  f"(+ plan {r['plan']:.1f} s), {r['rate']:.2f} episodes/s", file=sys.stderr)
+                batch = []
+                for c in controllers:
+                    r = mjx_direct(kind, args.mjx_trials, root, c)
+                    r["paper_s"] = r["compile"] + r["run"] * args.trials / args.mjx_trials
+                    batch.append(r)
+            for r in batch:
+                rows.append(r)
+                print(f"{kind} {physics} {r['controller']}: {r['episodes']} episodes in "
+                      f"{r['wall']:.1f} s (+ plan {r['plan']:.1f} s), {r['rate']:.2f} "
+                      "episodes/s", file=sys.stderr, flush=True)
         # baseline: plain Python loop on a few episodes, one per level in turn
         config = sw.make_config(kind, trials=args.trials, physics="rollout")
         plan = sw.drive_plan(config.params, cache=root / "plan_t1.npz") if kind == "noise" else None
-        ctrl = sw.make_controller("pd", config, plan)
         n = max(2, args.baseline_episodes + 1)
         li = np.concatenate([[0], np.arange(n - 1) % len(config.levels)])  # first: warm-up
         eps = sw.episodes_for(config, li, np.arange(n))
-        with jax.enable_x64(True):
-            baseline[kind] = python_loop(config, ctrl, eps, sw.scene_for(config))
-        print(f"{kind} python loop: {baseline[kind]:.2f} s/episode", file=sys.stderr)
+        for c in controllers:
+            ctrl = sw.make_controller(c, config, plan)
+            with jax.enable_x64(True):
+                baseline[kind, c] = python_loop(config, ctrl, eps, sw.scene_for(config))
+            print(f"{kind} python loop {c}: {baseline[kind, c]:.2f} s/episode", file=sys.stderr,
+                  flush=True)
     n_eps = args.trials * 5
     lines = [
-        f"{SECTION} ({datetime.date.today()}, float64, PD)\n",
+        f"{SECTION} ({datetime.date.today()}, float64, {', '.join(controllers)})\n",
         f"Command: `python benchmarks/sweep.py --trials {args.trials} --paths {args.paths} "
-        f"--mjx-trials {args.mjx_trials}`  ",
+        f"--mjx-trials {args.mjx_trials} --controllers {args.controllers}`  ",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, jax {jax.__version__} on "
         f"{jax.default_backend()}, mujoco {mujoco.__version__}, load average at start "
         f"{load0:.1f} (other processes share the cores); 5 levels x {args.trials} trials, "
-        "5 s episodes of 1 ms control / 1 ms physics steps (PD at every physics step).",
-        "Rollout rows: the whole paper-scale `run_sweep` call (controller jit, chunk writes), "
+        "5 s episodes; PD at every 1 ms physics step, MPC at 100 Hz.",
+        "Rollout rows: the whole paper-scale `run_sweep` call for all the controllers "
+        "(controller jit, chunk writes), "
         "without the T1 plan solve (column 'plan', T4 only); episodes/s over that wall time. "
-        f"MJX rows: one compiled batch of {5 * args.mjx_trials} episodes "
+        f"MJX rows, per controller: one compiled batch of {5 * args.mjx_trials} episodes "
         f"({args.mjx_trials} trials x 5 levels) run twice: compile = first - second call, "
         "episodes/s from the second call; paper scale = compile + run scaled linearly to "
-        f"{5 * args.trials} episodes (extrapolated, not run).",
+        f"{5 * args.trials} episodes (extrapolated unless --mjx-trials equals --trials).",
         "",
-        "| sweep | physics | episodes run | wall [s] | compile [s] | plan [s] | episodes/s | paper scale [s] |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| sweep | physics | controllers | episodes run | wall [s] | compile [s] | plan [s] "
+        "| episodes/s | paper scale [s] |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for r in rows:
-        note = "" if r["physics"] == "rollout" else " (extrapolated)"
+        measured = r["physics"] == "rollout" or args.mjx_trials == args.trials
+        note = "" if measured else " (extrapolated)"
         comp = "-" if r["compile"] is None else f"{r['compile']:.1f}"
-        lines.append(f"| {r['kind']} | {r['physics']} | {r['episodes']} | {r['wall']:.1f} | "
+        lines.append(f"| {r['kind']} | {r['physics']} | {r['controller']} | {r['episodes']} | "
+                     f"{r['wall']:.1f} | "
                      f"{comp} | {r['plan']:.1f} | {r['rate']:.2f} | {r['paper_s']:.0f}{note} |")
     lines += ["", "Baseline, a plain Python loop over C MuJoCo (`mj_step` per physics step, the jitted "
               f"unbatched controller per control step), {args.baseline_episodes} episodes taking "
               "the levels in turn (terminating at the fall as the sweep does), after compilation:", "",
-              "| sweep | loop [s/episode] | loop, paper scale [s] | rollout path speed-up |",
-              "| --- | ---: | ---: | ---: |"]
+              "| sweep | controller | loop [s/episode] | loop, paper scale [s] |",
+              "| --- | --- | ---: | ---: |"]
+    for (kind, c), v in baseline.items():
+        lines.append(f"| {kind} | {c} | {v:.2f} | {v * n_eps:.0f} |")
     for kind in sw.KINDS:
         roll = [r for r in rows if r["kind"] == kind and r["physics"] == "rollout"]
-        speed = f"{baseline[kind] * n_eps / roll[0]['wall']:.1f}x" if roll else "-"
-        lines.append(f"| {kind} | {baseline[kind]:.2f} | {baseline[kind] * n_eps:.0f} | {speed} |")
+        loop = sum(baseline[kind, c] * n_eps for c in controllers)
+        if roll:
+            lines.append(f"\n{kind}: rollout path {roll[0]['wall']:.0f} s for every controller "
+                         f"vs the Python loop's {loop:.0f} s: {loop / roll[0]['wall']:.1f}x.")
     roll_total = sum(r["wall"] + r["plan"] for r in rows if r["physics"] == "rollout")
     if any(r["physics"] == "rollout" for r in rows):
         lines += ["", f"Both paper-scale sweeps on the rollout path (the CPU default), T1 plan "
                   f"included: {roll_total:.0f} s (target: under 300 s)."]
     for r in rows:
         if r["physics"] == "rollout":
-            res = r["summary"]["results"]["pd"]
-            metric = sw.METRICS[r["kind"]][0]
-            vals = ", ".join(f"{float(k):g}: {v[metric]['mean']:.3g} +- {v[metric]['std']:.2g}"
-                             f" ({v['terminated']} fell)" for k, v in res.items())
-            lines.append(f"\nPD {r['kind']} {metric} (mean +- std per level): {vals}.")
+            for c in controllers:
+                res = r["summary"]["results"][c]
+                metric = sw.METRICS[r["kind"]][0]
+                vals = ", ".join(f"{float(k):g}: {v[metric]['mean']:.3g} +- "
+                                 f"{v[metric]['std']:.2g} ({v['terminated']} fell)"
+                                 for k, v in res.items())
+                lines.append(f"\n{c.upper()} {r['kind']} {metric} (mean +- std per level): "
+                             f"{vals}.")
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:
