@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vlwip_jax.control.mpc import (MPCSettings, SpeedTracking, mpc_controller, speed_problem,
-                                   sweep_controller)
+from vlwip_jax.control.mpc import (NOISE_TRACKING, GoalTracking, MPCSettings, SpeedTracking,
+                                   goal_problem, mpc_controller, speed_problem, sweep_controller)
 from vlwip_jax.ocp import tasks as ocp_tasks
 from vlwip_jax.ocp.ilqr import box_qp
 from vlwip_jax.ocp.realtime import box_qp_enumerate, fast_drive_problem, reduced_ground_dynamics
@@ -194,3 +194,52 @@ def test_terrain_mpc_drives_upright_on_flat_ground_in_mujoco():
     assert np.all(np.abs(ep.states[:, 3] - P.l_nominal) < 0.1)  # never near the leg's stops
     assert ep.states[-1, 0] > 1.5
     assert np.mean(ep.fallback) < 0.02
+
+
+def test_goal_problem_is_tracking_with_lqr_terminal_cost():
+    """T4's problem: no terminal equality, an LQR terminal cost positive
+    definite on all six reduced states (``x`` included) and zero at the goal;
+    the T1 MPC without ``tracking`` keeps T1's terminal equality."""
+    prob = goal_problem(20, 1.0, GoalTracking(), P, 0.05)
+    assert prob.terminal_eq is None
+    d = ocp_tasks.drive_data(P)._replace(dt=jnp.asarray(0.05))
+    goal = jnp.asarray([1.0, P.l_nominal, 0.0, 0.0, 0.0, 0.0])
+    assert abs(float(prob.terminal_cost(goal, d))) < 1e-12
+    assert np.all(np.linalg.eigvalsh(np.asarray(jax.hessian(prob.terminal_cost)(goal, d))) > 0)
+    obs0 = jnp.asarray(DriveTask().start_state(P))
+    s_t1 = mpc_controller("drive", P).init(obs0)
+    assert s_t1.multipliers.terminal_eq.shape[0] > 0
+    c = sweep_controller("noise", P)
+    s0 = c.init(obs0)
+    assert s0.multipliers.terminal_eq.shape == (0,)
+    np.testing.assert_allclose(float(s0.dt), NOISE_TRACKING.horizon / MPCSettings().intervals)
+    assert float(s0.X[-1, 0]) > 0.1  # on its way to the goal after the 1 s horizon
+    assert np.all(s0.X[:, 1] >= P.l_min - 1e-6)
+    s1, u, info = jax.jit(c.step)(s0, obs0, 0.01)
+    assert np.all(np.isfinite(np.asarray(u))) and not bool(info.fallback)
+    with pytest.raises(ValueError, match="horizon"):
+        mpc_controller("drive", P, tracking=GoalTracking(horizon=0.0))
+
+
+@pytest.mark.slow
+def test_noise_mpc_does_not_fall_at_sigma_02_in_mujoco():
+    """T4's MPC (``sweep_controller("noise")``: tracking cost, LQR terminal
+    cost, 1 s receding horizon, 3 RTI iterations), C MuJoCo, 5 s: noise-free
+    it reaches the goal within 5 cm; with sigma = 0.2 on all ten observed
+    components it stays upright (|theta| < 0.5) for seeds 0 and 3. The
+    previous T4 MPC (T1's minimum energy + terminal equality, shrinking
+    horizon, 1 iteration) fell in all four seeds 0-3 at sigma = 0.2."""
+    from vlwip_jax.sim import mujoco_model as mm
+    from vlwip_jax.sim.closed_loop import goal_error, run_mujoco
+
+    c = sweep_controller("noise", P)
+    model = mm.make_scene(P, "flat")
+    obs0 = np.asarray(DriveTask().start_state(P))
+    ep = run_mujoco(c, model, obs0, 5.0)
+    assert goal_error(ep.states[-1], DriveTask().x_goal) < 0.05
+    assert np.max(np.abs(ep.states[:, 4])) < 0.5
+    for seed in (0, 3):
+        ep = run_mujoco(c, model, obs0, 5.0, sigma=0.2, seed=seed)
+        assert np.all(np.isfinite(ep.controls))
+        assert np.max(np.abs(ep.states[:, 4])) < 0.5, seed
+        assert np.mean(ep.fallback) < 0.05

@@ -72,6 +72,17 @@ fraction of the weight) is at most ``converged_violation``. With a fixed
 iteration count this is the honest real-time notion of convergence; the
 violation is what one iteration leaves, not a KKT tolerance.
 
+**T4 (sensor noise): tracking, not minimum energy.** ``mpc_controller("drive",
+tracking=GoalTracking(...))`` (what ``sweep_controller("noise")`` uses, with
+:data:`NOISE_TRACKING` and :data:`NOISE_SETTINGS`) keeps T1's model and path
+rows but replaces the minimum-energy cost with hard terminal goal equality
+by a stabilising design (as T5's :func:`speed_problem`): stage cost ``dt
+(u^T W u + e^T Q e)`` on the deviation from the goal at rest, LQR
+cost-to-go at the goal as terminal cost, no terminal equality, a fixed 1 s
+receding horizon and 3 iterations per step (:func:`goal_problem`). Measured
+table and tuning in :data:`NOISE_SETTINGS`: no fall up to sigma = 0.3 (the
+previous T4 MPC fell from 0.1), final error still about twice the PD's.
+
 **Measured** (T1, C MuJoCo, box inertia, 5 s at 100 Hz, seed 0, loaded CPU):
 see ``MPCSettings`` and the test ``test_noisy_closed_loop_reaches_goal_without_falling``.
 Previous defaults (multiplier update every step, no observer, fallback at
@@ -113,7 +124,8 @@ from vlwip_jax.params import VLWIPParams, default_params
 from vlwip_jax.tasks import CostWeights, DriveTask
 
 __all__ = ["MPCSettings", "MPCState", "mpc_controller", "sweep_controller", "speed_problem",
-           "SpeedTracking", "SPEED_TRACKING", "TERRAIN_SETTINGS", "drive_plan", "MPC_TASKS"]
+           "SpeedTracking", "SPEED_TRACKING", "TERRAIN_SETTINGS",
+           "GoalTracking", "goal_problem", "NOISE_TRACKING", "NOISE_SETTINGS", "drive_plan", "MPC_TASKS"]
 
 MPC_TASKS = ("drive", "swingup", "jump")
 
@@ -328,8 +340,9 @@ def _lqr_cost_to_go(params: VLWIPParams, y_ref, u_ref, dt: float, Q, W,
                     iterations: int = 20000, tol: float = 1e-11) -> np.ndarray:
     """``P`` (6, 6) of the discrete algebraic Riccati equation of the planner's
     RK4 step (``dt``) linearised at ``(y_ref, u_ref)`` with stage cost ``dt
-    (dy^T Q dy + du^T W du)`` (NumPy, value iteration; ``x`` is unweighted
-    and does not enter the dynamics, so its row and column stay 0)."""
+    (dy^T Q dy + du^T W du)`` (NumPy, value iteration; ``x`` does not enter
+    the dynamics: unweighted (T5) its row and column stay 0, weighted (T4)
+    it is the integral of ``xd`` and stabilisable)."""
     with jax.enable_x64(True):
         p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
         f = lambda y, u: rk4_step(functools.partial(_fast_ode, p64), y, u,  # noqa: E731
@@ -417,6 +430,85 @@ def speed_problem(intervals: int, speed: float, tracking: SpeedTracking = SPEED_
                                                   terminal_cost=terminal_cost,
                                                   terminal_eq=None)
     return SPEED_PROBLEMS[key]
+
+
+@dataclasses.dataclass(frozen=True)
+class GoalTracking:
+    """The cost of the T4 MPC (:func:`goal_problem`), static: T1 re-posed as a
+    stabilising receding-horizon design (the principle of :class:`SpeedTracking`).
+
+    Stage cost ``dt (u^T W u + e^T Q e)`` with T1's minimum-energy weight ``W``
+    (``DriveData.W``) and the deviation ``e = [x - x_goal, l - l_ref, theta,
+    xd, ld, thetad]`` from the goal at rest, ``Q = diag(q_x, q_l, q_theta,
+    q_xd, q_ld, q_thetad)``; terminal cost ``e_N^T P e_N`` with ``P`` the
+    infinite-horizon discrete LQR cost-to-go of the same stage cost on the
+    planner's model linearised at the goal (``u* = [0, m_b g]``, knot step
+    ``horizon / N``, or ``T_min / N`` for the shrinking horizon); no terminal
+    equality (T1's goal rows are dropped, its path rows kept).
+
+    Attributes:
+      q_x, q_l, q_theta, q_xd, q_ld, q_thetad: the diagonal of ``Q``.
+      l_ref: the leg length held [m]; ``None``: ``params.l_nominal``.
+      horizon: a fixed receding horizon [s]; ``None``: T1's shrinking
+        horizon ``max(T - t, T_min)``.
+    """
+
+    q_x: float = 3.0
+    q_l: float = 100.0
+    q_theta: float = 30.0
+    q_xd: float = 3.0
+    q_ld: float = 1.0
+    q_thetad: float = 3.0
+    l_ref: float | None = None
+    horizon: float | None = 1.0
+
+    def validate(self) -> "GoalTracking":
+        w = (self.q_x, self.q_l, self.q_theta, self.q_xd, self.q_ld, self.q_thetad)
+        if not all(np.isfinite(v) and v >= 0 for v in w):
+            raise ValueError(f"tracking weights must be finite and >= 0, got {w}")
+        if self.horizon is not None and not (np.isfinite(self.horizon) and self.horizon > 0):
+            raise ValueError(f"horizon must be a positive number of seconds or None, "
+                             f"got {self.horizon!r}")
+        return self
+
+
+GOAL_PROBLEMS: dict = {}
+
+
+def goal_problem(intervals: int, x_goal: float, tracking: GoalTracking,
+                 params: VLWIPParams | None = None, knot_dt: float = 0.05) -> Problem:
+    """T4's planning problem (cached): T1's closed-form model and path rows
+    (:func:`~vlwip_jax.ocp.realtime.fast_drive_problem`: ``l`` and ``theta``
+    bounds, friction cone, box controls) with the cost of ``tracking``
+    (:class:`GoalTracking`) toward the goal ``x = x_goal``, ``l = l_ref``,
+    upright, at rest; the LQR terminal cost is computed for the knot step
+    ``knot_dt`` [s]; no terminal equality."""
+    tracking = tracking.validate()
+    params = default_params() if params is None else params
+    pvals = tuple(float(v) for v in jax.tree_util.tree_leaves(params))
+    key = (int(intervals), float(x_goal), tracking, pvals, float(knot_dt))
+    if key not in GOAL_PROBLEMS:
+        base = fast_drive_problem(intervals)
+        l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
+        y_ref = np.array([float(x_goal), l_ref, 0.0, 0.0, 0.0, 0.0])
+        u_ref = np.array([0.0, float(params.m_b) * float(params.g)])
+        q = np.array([tracking.q_x, tracking.q_l, tracking.q_theta, tracking.q_xd,
+                      tracking.q_ld, tracking.q_thetad])
+        W = np.asarray(CostWeights().matrix(), float)
+        P = _lqr_cost_to_go(params, y_ref, u_ref, float(knot_dt), np.diag(q), W)
+        y_ref_j, q_j, P_j = (jnp.asarray(a) for a in (y_ref, q, P))
+
+        def stage_cost(y, u, k, d):
+            e = y - y_ref_j.astype(y.dtype)
+            return d.dt * (u @ d.W @ u + jnp.sum(q_j.astype(y.dtype) * e * e))
+
+        def terminal_cost(y, d):
+            e = y - y_ref_j.astype(y.dtype)
+            return e @ P_j.astype(y.dtype) @ e
+
+        GOAL_PROBLEMS[key] = dataclasses.replace(base, stage_cost=stage_cost,
+                                                 terminal_cost=terminal_cost, terminal_eq=None)
+    return GOAL_PROBLEMS[key]
 
 
 def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
@@ -550,7 +642,8 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
 def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
                    period: float = 0.01, settings: MPCSettings = MPCSettings(),
                    drive_task: DriveTask = DriveTask(),
-                   weights: CostWeights = CostWeights()) -> Controller:
+                   weights: CostWeights = CostWeights(),
+                   tracking: "GoalTracking | None" = None) -> Controller:
     """The MPC as a :class:`~vlwip_jax.control.base.Controller`.
 
     Args:
@@ -562,6 +655,11 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
       drive_task: T1's goal ``x_goal`` [m] and end time ``horizon`` ``T`` [s]
         (its ``intervals`` is not used: ``settings.intervals`` is).
       weights: cost weights.
+      tracking: ``None`` (default): the T1 problem itself, minimum energy
+        with the hard terminal goal equality, shrinking horizon; a
+        :class:`GoalTracking`: the T4 design, tracking cost toward the goal
+        plus the minimum-energy term, LQR terminal cost, no terminal
+        equality (:func:`goal_problem`; use it with :data:`NOISE_SETTINGS`).
 
     ``controller.init(obs0 (10,))`` solves the full problem (seconds the first
     time: compilation); ``controller.step(state, obs (10,), t)`` is the
@@ -580,7 +678,16 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
     if settings.horizon_min > drive_task.horizon:
         raise ValueError(f"horizon_min {settings.horizon_min} s exceeds the task's "
                          f"horizon {drive_task.horizon} s")
-    return _drive_mpc(params, drive_task, weights, settings, period)
+    if tracking is None:
+        return _drive_mpc(params, drive_task, weights, settings, period)
+    if not isinstance(tracking, GoalTracking):
+        raise TypeError(f"tracking must be a GoalTracking or None, got {tracking!r}")
+    tracking = tracking.validate()
+    H = tracking.horizon
+    knot_dt = (settings.horizon_min if H is None else float(H)) / settings.intervals
+    problem = goal_problem(settings.intervals, drive_task.x_goal, tracking, params, knot_dt)
+    return _drive_mpc(params, drive_task, weights, settings, period, problem=problem,
+                      fixed_horizon=None if H is None else float(H))
 
 
 TERRAIN_SETTINGS = MPCSettings(iterations=3)
@@ -622,29 +729,106 @@ Flat ground alone (a plane, 3 s): max |theta| 0.18 rad, xd 0.99 m/s at 3 s,
 x 2.29 m, no fallback (``tests/control/test_mpc.py``)."""
 
 
+NOISE_TRACKING = GoalTracking()
+"""T4's MPC cost (:class:`GoalTracking`, :func:`goal_problem`): ``q_x = 3,
+q_l = 100, q_theta = 30, q_xd = 3, q_ld = 1, q_thetad = 3``, a fixed 1 s
+receding horizon (20 knots of 50 ms). See :data:`NOISE_SETTINGS` for the
+measurements."""
+
+NOISE_SETTINGS = MPCSettings(iterations=3, observer_gain=0.4)
+"""T4's MPC settings: T1's with 3 real-time iterations per step and the
+observer gain 0.4 (used with :data:`NOISE_TRACKING`; ``horizon_min`` unused).
+
+Why: the previous T4 MPC (``mpc_controller("drive")``: T1's minimum energy
+with the hard terminal goal equality, shrinking horizon ``max(3 s - t, 1
+s)``, 1 iteration, observer gain 0.3) fell in 2 of 4 trials at sigma = 0.1
+and in all trials at sigma >= 0.2. As for T5 (:func:`speed_problem`),
+minimum energy + terminal equality is not a stabilising receding-horizon
+design: nothing asks to stay upright along the horizon. T4's problem is now
+a tracking cost toward the goal at rest plus the minimum-energy term, an
+LQR terminal cost-to-go, no terminal equality (:func:`goal_problem`).
+
+The LQR of the terminal cost (50 ms knots) is ``tau = 1.74 (x - 1) + 21.1
+theta + 3.15 xd + 4.14 thetad``, ``f = m_b g - 668 (l - l_ref) - 106 ld``
+(PD baseline: 1.25, 15, 2, 2; 1000, 100).
+
+Tuning (4 trials, seeds 0-3; ``vlwip sweep noise`` unless said otherwise;
+mean final error at sigma = 0.1 / 0.2 / 0.3 / 0.4, fallen at 0.4):
+
+* ``q_x = 10, q_thetad = 0.1``: noise-free error 1e-3 but max |theta| 0.6
+  rad and ``l`` on its stop at the start; fell at sigma = 0.2 (seed 0,
+  ``run_mujoco``). ``q_x = 3``: no fall in 8 ``run_mujoco`` episodes at 0.2
+  and 0.4, errors 0.97 (0.2), 2.05 (0.4).
+* ``q_thetad = 3`` (this), observer 0.3: 0.45 / 0.91 / 1.16 / 3.94, 2/4 fell.
+* observer 0.2: 0.52 / 1.07 / 1.49 / 3.54, 1/4; 0.4 (this): 0.40 / 0.76 /
+  1.13 / 2.02, 1/4; 0.5: 0.39 / 0.74 / 2.47 / 3.46, 3/4 (0.1 and 1.0 were
+  worse still in ``run_mujoco``, 0.1 drifts in x, 1.0 falls at 0.2).
+* ``q_xd = 10``: noise-free error 0.11 (slow), 1/4 fell at 0.2, 2/4 at 0.3
+  and 0.4. ``q_theta = 10``: 1/4 fell at 0.2 and at 0.4.
+* shrinking horizon ``max(3 - t, 1)`` (``GoalTracking(horizon=None)``,
+  terminal cost at ``T_min / N``; ``run_mujoco``): 0.83 at 0.2 (fixed: 0.81)
+  but 4/4 fell at 0.4 (fixed: 1/4): the fixed 1 s horizon is the default.
+
+Measured (``vlwip sweep noise --controllers mpc,pd --trials 4``, C MuJoCo
+rollout, 5 s, seeds 0-3; final L2 error over ``[x - 1, theta, xd, ld,
+thetad]``, mean +- std, fallen of 4; MPC step 2.1 ms median on a loaded CPU
+core)::
+
+    sigma  MPC (this)            PD baseline           previous MPC
+    0.0    0.019 +- 0.000  0/4   0.0015 +- 0.000 0/4   0.031 +- 0.000  0/4
+    0.1    0.403 +- 0.143  0/4   0.212 +- 0.053  0/4   2.52  +- 2.18   2/4
+    0.2    0.758 +- 0.277  0/4   0.446 +- 0.131  0/4   6.06  +- 2.43   4/4
+    0.3    1.134 +- 0.304  0/4   0.661 +- 0.189  0/4   5.09  +- 1.65   4/4
+    0.4    2.022 +- 0.830  1/4   0.791 +- 0.262  0/4   6.84  +- 1.81   4/4
+
+(previous MPC: ``mpc_controller("drive")`` in the same sweep, 11-93
+fallback steps per fallen trial; fallen episodes are scored at the fall.)
+
+The MPC no longer falls up to sigma = 0.3 (1 of 4 at 0.4, with 16-23
+fallback steps in the worst trials) but its final error is about 1.7-2.5
+times the PD's: the final state is a snapshot of a noise-excited, lightly
+damped mode in which the wheel rolls under a nearly still body (``xd`` and
+``thetad`` of opposite sign, ``xd + l thetad`` ~ 0; seed 0 at sigma = 0.2:
+std over the episode 0.39 m/s in ``xd``, 0.68 rad/s in ``thetad``). The
+paper's result (MPC better than PD from sigma = 0.2) is not reproduced.
+Noise-free the MPC reaches the goal more slowly than the T1 plan (x = 0.99
+at 5 s; the tracking cost, not the 3 s goal time, sets the pace)."""
+
+
 def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float = 0.01,
                      settings: MPCSettings | None = None,
-                     tracking: SpeedTracking = SPEED_TRACKING) -> Controller:
+                     tracking: "SpeedTracking | GoalTracking | None" = None) -> Controller:
     """The MPC of a robustness sweep (:mod:`vlwip_jax.experiments.sweeps`).
 
     Args:
-      kind: ``"noise"`` (T4: the T1 MPC, :func:`mpc_controller` ``("drive")``)
-        or ``"terrain"`` (T5: drive upright at ``TerrainSweep.target_speed`` =
+      kind: ``"noise"`` (T4: T1's goal with a tracking cost and an LQR
+        terminal cost on a fixed 1 s receding horizon, :func:`mpc_controller`
+        ``("drive", tracking=NOISE_TRACKING, settings=NOISE_SETTINGS)``, see
+        :data:`NOISE_SETTINGS`; ``mpc_controller("drive")`` alone is the
+        minimum-energy T1 MPC) or ``"terrain"`` (T5: drive upright at ``TerrainSweep.target_speed`` =
         1 m/s with a receding horizon of ``TerrainSweep.mpc_horizon`` = 1 s on
         the flat-ground model, :func:`speed_problem`; it knows nothing of the
         terrain).
       params: the planner's robot parameters.
       period: control period [s].
-      settings: :class:`MPCSettings`; default ``MPCSettings()`` for T4,
-        :data:`TERRAIN_SETTINGS` for T5 (``horizon_min`` is unused for T5).
-      tracking: T5's cost (:class:`SpeedTracking`; unused for T4).
+      settings: :class:`MPCSettings`; default :data:`NOISE_SETTINGS` for T4,
+        :data:`TERRAIN_SETTINGS` for T5 (``horizon_min`` is unused for both).
+      tracking: the cost: T4 a :class:`GoalTracking` (default
+        :data:`NOISE_TRACKING`), T5 a :class:`SpeedTracking` (default
+        :data:`SPEED_TRACKING`).
     """
     from vlwip_jax.tasks import TerrainSweep
 
     if kind == "noise":
+        if tracking is not None and not isinstance(tracking, GoalTracking):
+            raise TypeError(f"T4's tracking must be a GoalTracking, got {tracking!r}")
         return mpc_controller("drive", params, period=period,
-                              settings=MPCSettings() if settings is None else settings)
+                              settings=NOISE_SETTINGS if settings is None else settings,
+                              tracking=NOISE_TRACKING if tracking is None else tracking)
     settings = TERRAIN_SETTINGS if settings is None else settings
+    tracking = SPEED_TRACKING if tracking is None else tracking
+    if not isinstance(tracking, SpeedTracking):
+        raise TypeError(f"T5's tracking must be a SpeedTracking, got {tracking!r}")
     if kind != "terrain":
         raise ValueError(f"kind must be 'noise' or 'terrain', got {kind!r}")
     if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
