@@ -647,8 +647,10 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
     """The MPC as a :class:`~vlwip_jax.control.base.Controller`.
 
     Args:
-      task: ``"drive"`` (T1); ``"swingup"``, ``"jump"``: not available until
-        their planners converge (``NotImplementedError``).
+      task: ``"drive"`` (T1). ``"jump"`` raises ``NotImplementedError``
+        pointing to its own module (:func:`vlwip_jax.control.jump_mpc.jump_mpc_controller`:
+        its plan, schedule and settings differ); ``"swingup"`` too (T2 is
+        infeasible with the tasks.md limits).
       params: robot parameters of the *planner* (the template model).
       period: control period [s] (zero-order hold between steps).
       settings: :class:`MPCSettings`.
@@ -670,10 +672,13 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
     if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")
     settings = settings.validate()
+    if task == "jump":
+        raise NotImplementedError("the jump MPC is not available here: it is "
+                                  "vlwip_jax.control.jump_mpc.jump_mpc_controller")
     if task != "drive":
         raise NotImplementedError(
-            f"MPC for {task!r} is not available yet: its planner "
-            f"(vlwip_jax.ocp.tasks.{task}_problem) does not converge yet")
+            f"MPC for {task!r} is not available: its plan is infeasible with the tasks.md "
+            f"limits (vlwip_jax.ocp.tasks.swingup_liftoff_acceleration)")
     params = default_params() if params is None else params
     if settings.horizon_min > drive_task.horizon:
         raise ValueError(f"horizon_min {settings.horizon_min} s exceeds the task's "

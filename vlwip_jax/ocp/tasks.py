@@ -4,9 +4,10 @@ T1 (drive 1 m upright and stop, paper V-B) on rigid, non-slipping flat
 ground (:func:`vlwip_jax.dynamics.ground_dynamics`); T3 (jump over a gap,
 :func:`jump_problem`, full 10-state, three phases) and T2 (swing-up,
 :func:`swingup_problem`, T1's reduced state plus a support force) further
-down. Status: T1 converges; the T3 and T2 builders are complete and their
-pieces tested, but their solves from the naive guesses do not converge yet
-(see ``tests/ocp/test_jump.py``).
+down, and the jump with a per-interval phase schedule for the MPC
+(:func:`jump_schedule_problem`). Status: T1 converges from the naive guess;
+T3 converges from it by continuation (:func:`solve_jump`); T2 is infeasible
+with the tasks.md torque limit (:func:`swingup_liftoff_acceleration`).
 
 Reduced ground state. On the ground ``z = R_w`` and ``zd = 0`` are fixed
 and the wheel rolls without slip, ``xd = R_w phid``; the wheel angle ``phi``
