@@ -50,9 +50,9 @@ import numpy as np
 
 from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
 from vlwip_jax.control.jump import JumpPlan, jump_plan
-from vlwip_jax.ocp.realtime import touchdown_impact as impact
 from vlwip_jax.ocp.problem import Multipliers
 from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, fast_jump_schedule_problem, rti_solve
+from vlwip_jax.ocp.realtime import touchdown_impact as impact
 from vlwip_jax.params import VLWIPParams, default_params
 from vlwip_jax.tasks import CostWeights, JumpTask
 
