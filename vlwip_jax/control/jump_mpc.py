@@ -184,11 +184,11 @@ def _resample(t_old, t_new, X, U, K, lam: Multipliers, mu: Multipliers, u_tail):
     K_w = jnp.where(past[:, None, None], 0.0, K[j])
     X_w = jax.vmap(lambda c: jnp.interp(t_new, t_old, c), in_axes=1, out_axes=1)(X)
 
-    def per_knot(a):
-        return a[j] if a.ndim >= 1 and a.shape[0] == N else a
+    def per_knot(m: Multipliers) -> Multipliers:
+        # stage rows are per interval, terminal rows are not (whatever their count)
+        return m._replace(stage_ineq=m.stage_ineq[j], stage_eq=m.stage_eq[j])
 
-    return (X_w, U_w, K_w, jax.tree_util.tree_map(per_knot, lam),
-            jax.tree_util.tree_map(per_knot, mu))
+    return X_w, U_w, K_w, per_knot(lam), per_knot(mu)
 
 
 def _plan_multipliers(plan: JumpPlan):
