@@ -49,11 +49,15 @@ SECTION = "## Robustness sweeps"
 
 def python_loop(config, controller, episodes: bt.Episodes, model) -> float:
     """Seconds per episode of a plain Python loop over C MuJoCo (same episodes,
-    same noise, same controller: jitted per step, unbatched)."""
+    same noise, same controller: jitted per step, unbatched; a controller
+    with ``sense`` gets every reading in between, as in the sweeps)."""
     cfg = bt.LoopConfig.for_model(model, controller, config.episode, config.fall_angle)
+    sub, dt = cfg.substeps, cfg.timestep
     init = jax.jit(lambda seed, sigma, s: controller.init(bt.observe(seed, 0, sigma, s)))
-    step = jax.jit(lambda c, seed, sigma, k, s: controller.step(c, bt.observe(seed, k, sigma, s),
-                                                                k * controller.period)[:2])
+    step = jax.jit(lambda c, seed, sigma, k, s: controller.step(
+        c, bt.observe(seed, k * sub, sigma, s), k * controller.period)[:2])
+    sense = None if controller.sense is None else jax.jit(
+        lambda c, seed, sigma, j, s: controller.sense(c, bt.observe(seed, j, sigma, s), j * dt))
     start = time.perf_counter()
     warm = True
     for i in range(episodes.size):
@@ -71,8 +75,10 @@ def python_loop(config, controller, episodes: bt.Episodes, model) -> float:
                 break
             c, u = step(c, seed, sigma, k, jnp.asarray(s))
             d.ctrl[:] = np.asarray(u)
-            for _ in range(cfg.substeps):
+            for i in range(1, sub + 1):
                 mujoco.mj_step(m, d)
+                if sense is not None and i < sub:
+                    c = sense(c, seed, sigma, k * sub + i, jnp.asarray(mm.qpos_to_state(m, d)))
         if warm:  # exclude the first episode's compilation
             start, warm = time.perf_counter(), False
     n = episodes.size - 1
@@ -100,9 +106,12 @@ def run(kind: str, physics: str, trials: int, root: pathlib.Path, chunk: int | N
                 config=config)
 
 
-def mjx_direct(kind: str, trials: int, root: pathlib.Path, controller: str) -> dict:
+def mjx_direct(kind: str, trials: int, root: pathlib.Path, controller: str,
+               repeat: bool = True) -> dict:
     """MJX on one batch of ``5 * trials`` episodes of ``controller``: first call
-    (compile + run) and second call (run) timed apart."""
+    (compile + run) and, with ``repeat``, a second call (run) timed apart;
+    without it the one call's wall time (compilation included) is all.
+    Returns the timings and the per-level means of the sweep's first metric."""
     config = sw.make_config(kind, trials=trials, physics="mjx", chunk_size=5 * trials)
     plan = sw.drive_plan(config.params, cache=root / "plan_t1.npz") if kind == "noise" else None
     ctrl = sw.make_controller(controller, config, plan)
@@ -113,15 +122,30 @@ def mjx_direct(kind: str, trials: int, root: pathlib.Path, controller: str) -> d
         li, tr = sw._chunks(config)[0]
         eps = sw.episodes_for(config, li, tr)
         t0 = time.perf_counter()
-        run(eps)
-        first = time.perf_counter() - t0
-        t0 = time.perf_counter()
         out = run(eps)
-        second = time.perf_counter() - t0
+        first = time.perf_counter() - t0
+        second = None
+        if repeat:
+            t0 = time.perf_counter()
+            out = run(eps)
+            second = time.perf_counter() - t0
+    metric = sw.METRICS[kind][0]
+    values = sw.metrics_from(config, out, eps.state0, ctrl.period)[metric]
+    levels = np.asarray(config.levels)[li]
+    means = {float(v): (float(np.mean(values[levels == v])), int(np.sum(out.terminated[levels == v])))
+             for v in config.levels}
     return dict(kind=kind, physics="mjx", controller=controller, trials=trials,
                 episodes=eps.size, wall=first,
-                compile=max(first - second, 0.0), run=second, plan=0.0,
-                rate=eps.size / second, fell=int(np.sum(out.terminated)))
+                compile=None if second is None else max(first - second, 0.0),
+                run=first if second is None else second, plan=0.0,
+                rate=eps.size / (first if second is None else second),
+                fell=int(np.sum(out.terminated)), means=means, metric=metric)
+
+
+def _level_key(row: dict, level: float) -> str:
+    """The key of ``level`` in a rollout summary's results (written as str(float))."""
+    keys = list(row["summary"]["results"][next(iter(row["summary"]["results"]))])
+    return min(keys, key=lambda k: abs(float(k) - level))
 
 
 def write_section(text: str) -> None:
@@ -159,9 +183,11 @@ def main() -> int:
                 batch = [r]
             else:
                 batch = []
+                full = args.mjx_trials == args.trials
                 for c in controllers:
-                    r = mjx_direct(kind, args.mjx_trials, root, c)
-                    r["paper_s"] = r["compile"] + r["run"] * args.trials / args.mjx_trials
+                    r = mjx_direct(kind, args.mjx_trials, root, c, repeat=not full)
+                    r["paper_s"] = (r["wall"] if full else
+                                    r["compile"] + r["run"] * args.trials / args.mjx_trials)
                     batch.append(r)
             for r in batch:
                 rows.append(r)
@@ -192,10 +218,13 @@ def main() -> int:
         "Rollout rows: the whole paper-scale `run_sweep` call for all the controllers "
         "(controller jit, chunk writes), "
         "without the T1 plan solve (column 'plan', T4 only); episodes/s over that wall time. "
-        f"MJX rows, per controller: one compiled batch of {5 * args.mjx_trials} episodes "
-        f"({args.mjx_trials} trials x 5 levels) run twice: compile = first - second call, "
-        "episodes/s from the second call; paper scale = compile + run scaled linearly to "
-        f"{5 * args.trials} episodes (extrapolated unless --mjx-trials equals --trials).",
+        + (f"MJX rows, per controller: the paper-scale batch of {5 * args.trials} episodes "
+         "as one compiled call, timed once (compilation included; episodes/s over that "
+         "call)." if args.mjx_trials == args.trials else
+         f"MJX rows, per controller: one compiled batch of {5 * args.mjx_trials} episodes "
+         f"({args.mjx_trials} trials x 5 levels) run twice: compile = first - second call, "
+         "episodes/s from the second call; paper scale = compile + run scaled linearly to "
+         f"{5 * args.trials} episodes (extrapolated)."),
         "",
         "| sweep | physics | controllers | episodes run | wall [s] | compile [s] | plan [s] "
         "| episodes/s | paper scale [s] |",
@@ -225,6 +254,22 @@ def main() -> int:
     if any(r["physics"] == "rollout" for r in rows):
         lines += ["", f"Both paper-scale sweeps on the rollout path (the CPU default), T1 plan "
                   f"included: {roll_total:.0f} s (target: under 300 s)."]
+    mjx_rows = [r for r in rows if r["physics"] == "mjx"]
+    if mjx_rows:
+        lines += ["", f"Per-level means on both physics paths ({args.mjx_trials} MJX trials, "
+                  f"{args.trials} rollout trials per level; fallen in brackets):", "",
+                  "| sweep | controller | metric | level | rollout | mjx |",
+                  "| --- | --- | --- | ---: | ---: | ---: |"]
+        for r in mjx_rows:
+            roll = next((q for q in rows if q["physics"] == "rollout" and q["kind"] == r["kind"]),
+                        None)
+            for level, (mean, fell) in r["means"].items():
+                ref = "-"
+                if roll is not None:
+                    v = roll["summary"]["results"][r["controller"]][_level_key(roll, level)]
+                    ref = f"{v[r['metric']]['mean']:.3g} ({v['terminated']})"
+                lines.append(f"| {r['kind']} | {r['controller']} | {r['metric']} | {level:g} | "
+                             f"{ref} | {mean:.3g} ({fell}) |")
     for r in rows:
         if r["physics"] == "rollout":
             for c in controllers:

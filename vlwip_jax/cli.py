@@ -803,8 +803,17 @@ def _add_mpc(subparsers) -> None:
     p.add_argument("--intervals", type=_positive_int, default=None,
                    help=f"MPC knots N (default: drive {mpc.intervals}, jump "
                    f"{JumpMPCSettings().intervals})")
-    p.add_argument("--iterations", type=_positive_int, default=mpc.iterations,
-                   help="MPC iLQR iterations per step (default: %(default)s)")
+    p.add_argument("--iterations", type=_positive_int, default=None,
+                   help="MPC iLQR iterations per step (default: drive "
+                   f"{mpc.iterations}, jump {JumpMPCSettings().iterations})")
+    p.add_argument("--design", choices=("energy", "goal"), default="energy",
+                   help="drive MPC: energy = T1's minimum energy with the terminal goal (the "
+                   "paper's formulation); goal = T4's goal tracking with an LQR terminal cost "
+                   "on a receding 1 s horizon (what `vlwip sweep noise` runs) "
+                   "(default: %(default)s)")
+    p.add_argument("--estimator", choices=("kalman", "observer"), default="kalman",
+                   help="drive MPC state estimate: a Kalman filter fed every 1 ms reading, or "
+                   "the fixed-gain observer on one reading per step (default: %(default)s)")
     p.add_argument("--horizon-min", type=positive, default=mpc.horizon_min,
                    help="MPC shortest horizon T_min [s] (default: %(default)g)")
     p.add_argument("--inertia", choices=("box", "point"), default="box",
@@ -817,7 +826,8 @@ def _add_mpc(subparsers) -> None:
 def cmd_mpc(args: argparse.Namespace) -> int:
     """Run ``vlwip mpc``; returns the exit status (0 goal reached, 3 not)."""
     from vlwip_jax.control import pd_tracking_controller
-    from vlwip_jax.control.mpc import MPCSettings, drive_plan, mpc_controller
+    from vlwip_jax.control.mpc import (NOISE_SETTINGS, MPCSettings, drive_plan, mpc_controller,
+                                       sweep_controller)
     from vlwip_jax.sim import closed_loop, mujoco_model
 
     if args.task == "jump":
@@ -835,12 +845,20 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     try:
         closed_loop.substeps_of(model, period)
         if args.controller == "mpc":
-            intervals = MPCSettings().intervals if args.intervals is None else args.intervals
-            settings = dataclasses.replace(MPCSettings(), intervals=intervals,
-                                           iterations=args.iterations,
-                                           horizon_min=args.horizon_min)
-            controller = mpc_controller("drive", params, period=period, settings=settings,
-                                        drive_task=task)
+            base = MPCSettings() if args.design == "energy" else NOISE_SETTINGS
+            overrides = dict(horizon_min=args.horizon_min)
+            if args.intervals is not None:
+                overrides["intervals"] = args.intervals
+            if args.iterations is not None:
+                overrides["iterations"] = args.iterations
+            if args.estimator == "observer":
+                overrides["kalman"] = None
+            settings = dataclasses.replace(base, **overrides)
+            if args.design == "energy":
+                controller = mpc_controller("drive", params, period=period,
+                                            settings=settings, drive_task=task)
+            else:
+                controller = sweep_controller("noise", params, period=period, settings=settings)
         else:
             t, X, U = drive_plan(params, task)
             controller = pd_tracking_controller(params, t, X, U, period=period)
@@ -851,6 +869,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     ep, wall, summary = _run_episode(args, controller, model, task, params)
     summary.update(task=args.task, wall_time_s=wall, sigma=args.sigma, seed=args.seed,
                    inertia=args.inertia, params=params.as_dict())
+    if args.controller == "mpc":
+        summary.update(design=args.design, estimator=args.estimator)
     rate = ("" if summary["rate_hz_mean"] is None else
             f", rate {summary['rate_hz_mean']:.0f} +- {summary['rate_hz_std']:.0f} Hz "
             f"(p05 {summary['rate_hz_p05']:.0f})")
@@ -911,7 +931,9 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
         closed_loop.substeps_of(model, period)
         if args.intervals is not None:
             settings = dataclasses.replace(settings, intervals=args.intervals)
-        settings = dataclasses.replace(settings, iterations=args.iterations).validate()
+        if args.iterations is not None:
+            settings = dataclasses.replace(settings, iterations=args.iterations)
+        settings = settings.validate()
     except ValueError as err:
         raise UsageError(str(err)) from None
     _progress("mpc jump: solving the T3 plan (continuation, ~1-3 min) ...")

@@ -62,7 +62,13 @@ def test_box_qp_enumeration_equals_projected_newton():
 
 
 def test_step_applies_plan_and_tracks_perturbation(mpc):
-    c, step, s0, obs0 = mpc
+    """The planner's reaction to the observed state: with the observation
+    passed straight through (``kalman=None``, ``observer_gain=1``; the
+    default Kalman filter weighs one reading against the start state)."""
+    _, _, _, obs0 = mpc
+    c = mpc_controller("drive", P, period=0.01,
+                       settings=MPCSettings(kalman=None, observer_gain=1.0))
+    step, s0 = jax.jit(c.step), c.init(obs0)
     state, u, info = step(s0, obs0, 0.0)
     assert bool(info.converged) and not bool(info.fallback)
     np.testing.assert_allclose(u, s0.U[0], atol=0.05 * 10)  # near the converged plan's first control
@@ -94,8 +100,10 @@ def test_nan_observation_falls_back_and_is_counted(mpc):
 def test_step_is_vmappable(mpc):
     c, _, s0, obs0 = mpc
     batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), s0)
-    obs = jnp.stack([obs0, obs0.at[4].set(0.02)])
-    states, u, info = jax.jit(jax.vmap(c.step, in_axes=(0, 0, None)))(batch, obs, 0.0)
+    obs = jnp.stack([obs0, obs0.at[4].set(0.05)])
+    # one period on: the Kalman filter fuses the new reading (at t = 0 it
+    # holds the first one already)
+    states, u, info = jax.jit(jax.vmap(c.step, in_axes=(0, 0, None)))(batch, obs, c.period)
     assert u.shape == (2, 2) and info.fallback.shape == (2,)
     assert float(u[1, 0]) > float(u[0, 0])
 
@@ -120,10 +128,12 @@ def test_bad_input():
 
 @pytest.mark.slow
 def test_noisy_closed_loop_reaches_goal_without_falling(mpc):
-    """T4 at sigma = 0.1 (seed 0), C MuJoCo, 5 s: the MPC does not fall, never
-    applies a non-finite control and ends near the goal (measured: error
-    0.29, max |theta| 0.21 rad; before the observer/RTI changes it fell with
-    497 of 500 steps falling back)."""
+    """T1's minimum-energy MPC at sigma = 0.1 (seed 0), C MuJoCo, 5 s: it does
+    not fall, never applies a non-finite control and ends near the goal
+    (measured with the Kalman filter fed every 1 ms reading: error 0.045, max
+    |theta| 0.11 rad; with the fixed-gain observer on one reading per step
+    0.29 and 0.21 rad; before the observer/RTI changes it fell with 497 of
+    500 steps falling back)."""
     from vlwip_jax.sim import mujoco_model as mm
     from vlwip_jax.sim.closed_loop import goal_error, run_mujoco
 
@@ -131,8 +141,8 @@ def test_noisy_closed_loop_reaches_goal_without_falling(mpc):
     ep = run_mujoco(c, mm.make_scene(P, "flat"), np.asarray(obs0), 5.0, sigma=0.1, seed=0)
     assert np.all(np.isfinite(ep.controls))
     assert np.max(np.abs(ep.states[:, 4])) < 0.5
-    assert goal_error(ep.states[-1], DriveTask().x_goal) < 0.5
-    assert abs(ep.states[-1, 0] - DriveTask().x_goal) < 0.25
+    assert goal_error(ep.states[-1], DriveTask().x_goal) < 0.15
+    assert abs(ep.states[-1, 0] - DriveTask().x_goal) < 0.1
     assert np.mean(ep.fallback) < 0.05
 
 
@@ -222,24 +232,32 @@ def test_goal_problem_is_tracking_with_lqr_terminal_cost():
 
 
 @pytest.mark.slow
-def test_noise_mpc_does_not_fall_at_sigma_02_in_mujoco():
+def test_noise_mpc_beats_the_pd_at_sigma_04_in_mujoco():
     """T4's MPC (``sweep_controller("noise")``: tracking cost, LQR terminal
-    cost, 1 s receding horizon, 3 RTI iterations), C MuJoCo, 5 s: noise-free
-    it reaches the goal within 5 cm; with sigma = 0.2 on all ten observed
-    components it stays upright (|theta| < 0.5) for seeds 0 and 3. The
-    previous T4 MPC (T1's minimum energy + terminal equality, shrinking
-    horizon, 1 iteration) fell in all four seeds 0-3 at sigma = 0.2."""
+    cost, 1 s receding horizon, 1 RTI iteration, a Kalman filter fed every
+    1 ms reading), C MuJoCo, 5 s: noise-free it reaches the goal within 5 cm;
+    with sigma = 0.4 on all ten observed components it stays upright and
+    ends closer to the goal than the paper's PD on the same readings (seeds
+    0 and 3; measured in the sweep: MPC 0.22 and 0.24, PD 0.95 and 0.78). The
+    previous T4 MPC (fixed-gain observer on one reading per 10 ms) fell in 1
+    of 4 seeds at sigma = 0.4 and ended about 2.5 times farther than the PD."""
+    from vlwip_jax.control.base import pd_tracking_controller
+    from vlwip_jax.control.mpc import drive_plan
     from vlwip_jax.sim import mujoco_model as mm
     from vlwip_jax.sim.closed_loop import goal_error, run_mujoco
 
     c = sweep_controller("noise", P)
+    pd = pd_tracking_controller(P, *drive_plan(P))
     model = mm.make_scene(P, "flat")
     obs0 = np.asarray(DriveTask().start_state(P))
     ep = run_mujoco(c, model, obs0, 5.0)
     assert goal_error(ep.states[-1], DriveTask().x_goal) < 0.05
     assert np.max(np.abs(ep.states[:, 4])) < 0.5
     for seed in (0, 3):
-        ep = run_mujoco(c, model, obs0, 5.0, sigma=0.2, seed=seed)
+        ep = run_mujoco(c, model, obs0, 5.0, sigma=0.4, seed=seed)
+        ref = run_mujoco(pd, model, obs0, 5.0, sigma=0.4, seed=seed)
         assert np.all(np.isfinite(ep.controls))
         assert np.max(np.abs(ep.states[:, 4])) < 0.5, seed
         assert np.mean(ep.fallback) < 0.05
+        err, err_pd = (goal_error(e.states[-1], DriveTask().x_goal) for e in (ep, ref))
+        assert err < 0.4 and err < err_pd, (seed, err, err_pd)

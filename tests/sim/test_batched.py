@@ -155,3 +155,71 @@ def test_mjx_batch_equals_one_at_a_time_and_agrees_with_c(scene):
         c = loop.run(eps)
     assert c.terminated.tolist() == [False, False, True]
     np.testing.assert_allclose(batch.final_state[:2, [0, 4]], c.final_state[:2, [0, 4]], atol=2e-2)
+
+
+def _sensing_probe(period: float, seed: int, sigma: float, tol: float = 0.1):
+    """A controller that holds ``u = [0, m_b g]`` (the robot stays at rest at
+    ``START``) and checks every reading it gets: a reading at time ``t`` must
+    be ``START`` plus the noise of physics step ``j = t / timestep``
+    (``observe(seed, j, sigma, 0)``) within ``tol``. Its step reports, as
+    ``iterations``, how many readings ``sense`` got since the last step and,
+    as ``converged``, that all of them (and its own) passed and came at the
+    physics steps in between."""
+    from vlwip_jax.control.base import Controller, StepInfo
+
+    dt = float(mm.DEFAULT_TIMESTEP)
+    hold = jnp.array([0.0, float(P.m_b * P.g)])
+    start = jnp.asarray(START)
+
+    def reading_ok(obs, t):
+        j = jnp.round(t / dt).astype(jnp.int32)
+        noise = bt.observe(seed, j, sigma, jnp.zeros(10))
+        return jnp.max(jnp.abs(obs - noise - start)) < tol
+
+    def init(obs0):
+        return (jnp.zeros((), jnp.int32), jnp.asarray(True), jnp.zeros(()))
+
+    def sense(c, obs, t):
+        n, ok, t_sum = c
+        return (n + 1, ok & reading_ok(obs, t), t_sum + t)
+
+    def step(c, obs, t):
+        n, ok, t_sum = c
+        # the readings in between came at t - period + i dt, i = 1 .. n
+        expected = n * (t - period) + dt * n * (n + 1) / 2
+        good = ok & reading_ok(obs, t) & (jnp.abs(t_sum - expected) < 1e-9)
+        good = good & ((n == round(period / dt) - 1) | (t == 0))
+        info = StepInfo(converged=good, fallback=jnp.asarray(False), iterations=n)
+        return init(obs), hold, info
+
+    return Controller(init=init, step=step, period=period, name="probe", sense=sense)
+
+
+@pytest.mark.parametrize("physics", ["rollout", "mujoco", pytest.param("mjx", marks=pytest.mark.slow)])
+def test_sensing_controllers_get_every_reading_in_between(physics):
+    """A controller with ``sense`` at a 5 ms period gets the four readings
+    between its steps, at their physics steps, with the noise of those
+    steps, on every closed-loop path (a probe controller checks each one)."""
+    from vlwip_jax.sim import closed_loop
+
+    seed, sigma, period, episode = 11, 0.3, 0.005, 0.1
+    ctrl = _sensing_probe(period, seed, sigma)
+    model = _scene("flat")
+    cfg = bt.LoopConfig.for_model(model, ctrl, episode, FALL)
+    steps, between = cfg.steps, cfg.substeps - 1
+    eps = bt.Episodes(START[None], np.array([seed], np.uint32), np.array([sigma]), None)
+    if physics == "mujoco":
+        ep = closed_loop.run_mujoco(ctrl, model, START, episode, sigma=sigma, seed=seed)
+        assert ep.converged.all() and ep.iterations[1:].tolist() == [between] * (steps - 1)
+        return
+    if physics == "rollout":
+        with bt.RolloutLoop(ctrl, model, cfg, nthread=1) as loop:
+            out = loop.run(eps)
+    else:
+        out = bt.mjx_closed_loop(ctrl, model, cfg)(eps)
+    assert out.unconverged.tolist() == [0]
+    assert out.iterations.tolist() == [between * (steps - 1)]
+    # the probe is not vacuous: a wrong noise index fails it
+    wrong = _sensing_probe(period, seed + 1, sigma)
+    with bt.RolloutLoop(wrong, model, cfg, nthread=1) as loop:
+        assert loop.run(eps).unconverged[0] > 0

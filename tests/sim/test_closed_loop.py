@@ -86,6 +86,26 @@ def test_t1_mpc_mjx_full(flat):
     assert drive_success(ep.states[-1], 1.0)
 
 
+def test_cli_mpc_drive_goal_design_with_noise(tmp_path):
+    """``vlwip mpc drive --design goal --sigma 0.2``: T4's MPC (the sweep's)
+    with its Kalman filter fed every reading, 0.3 s (goal not reached: exit
+    3); the summary says which design and estimator ran; it stays upright."""
+    import json
+
+    from vlwip_jax.cli import main
+
+    out = tmp_path / "goal"
+    assert main(["mpc", "drive", "--design", "goal", "--sigma", "0.2", "--duration", "0.3",
+                 "--no-gif", "--out", str(out)]) == 3
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["design"] == "goal" and summary["estimator"] == "kalman"
+    assert summary["fallbacks"] == 0
+    log = np.load(out / "log.npz")
+    assert np.max(np.abs(log["states"][:, 4])) < 0.3
+    # the readings are noisy (sigma 0.2 on every component)
+    assert 0.1 < np.std(log["observations"][:, 4] - log["states"][:-1, 4]) < 0.3
+
+
 def test_cli_mpc_writes_outputs(tmp_path, capsys):
     """``vlwip mpc drive --controller pd``: a 0.3 s episode (goal not reached:
     exit 3) writes the log, the summary and the plot; swingup is not

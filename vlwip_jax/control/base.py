@@ -14,7 +14,12 @@ closed loop can ``jit``, ``lax.scan`` and ``vmap`` it:
 * ``info``: a :class:`StepInfo` (fixed structure, for logging).
 
 The controller is called once per control period and its ``u`` is held
-(zero-order hold) until the next call.
+(zero-order hold) until the next call. The robot's sensors are read once
+per physics step; a controller with a ``sense`` function gets the readings
+between its control steps too (``state = controller.sense(state, obs, t)``,
+an estimator's update; the closed loops call it after every physics step
+that does not end a control period). Noise is drawn per reading, so the
+reading at physics step ``j`` is the same for every controller.
 """
 
 from __future__ import annotations
@@ -48,19 +53,24 @@ class StepInfo(NamedTuple):
 
 
 class Controller(NamedTuple):
-    """``init(obs0) -> state``; ``step(state, obs, t) -> (state, u, StepInfo)``.
+    """``init(obs0) -> state``; ``step(state, obs, t) -> (state, u, StepInfo)``;
+    optionally ``sense(state, obs, t) -> state``.
 
     Attributes:
       init: builds the controller state from the first observation (10,).
       step: one control step (pure; jit/vmap friendly).
       period: control period [s] (the zero-order-hold interval).
       name: short label ("pd", "mpc").
+      sense: ``None``, or a pure update of the state by a sensor reading
+        ``obs`` (10,) at time ``t`` [s] between control steps (the applied
+        control is unchanged).
     """
 
     init: Callable[[jax.Array], Any]
     step: Callable[[Any, jax.Array, jax.Array], tuple]
     period: float
     name: str
+    sense: Callable[[Any, jax.Array, jax.Array], Any] | None = None
 
 
 def clip_to_limits(params: VLWIPParams, u: jax.Array) -> jax.Array:

@@ -38,11 +38,18 @@ the reduced, rigid, no-slip ground model with the body a point mass).
 **Observation noise (T4).** Before planning, the observation is turned
 into the planner's start state by (1) fusing the two measurements of the
 wheel speed, ``xd`` and ``R_w phid`` (inverse-variance weights, no slip), (2)
-projecting ``l`` and ``theta`` onto their bounds, and (3) a fixed-gain
-observer on the planner's model: ``y_est = y_pred + L (y_meas - y_pred)``,
-``y_pred`` the last estimate moved one period with the applied control
-(``MPCSettings.observer_gain`` ``L``, 0.3; 1 feeds the measurement straight
-through). The planner's dynamics floor ``l`` at ``l_min / 2``
+projecting ``l`` and ``theta`` onto their bounds, and (3) a Kalman filter
+on the planner's model (:mod:`vlwip_jax.control.estimation`, the default
+``MPCSettings.kalman``) fed *every* sensor reading: the closed loops read the
+sensors once per physics step (1 ms) and pass the readings between control
+steps to ``Controller.sense``, so the 100 Hz MPC uses the same 1 kHz stream
+the PD sees (the paper adds noise "to sensor readings at each timestep of the
+simulation"). The filter starts from the task's start state fused with the
+first reading. With ``MPCSettings(kalman=None)``, the previous fixed-gain
+observer on one reading per control step: ``y_est = y_pred + L (y_meas -
+y_pred)``, ``y_pred`` the last estimate moved one period with the applied
+control (``MPCSettings.observer_gain`` ``L``, 0.3; 1 feeds the measurement
+straight through). The planner's dynamics floor ``l`` at ``l_min / 2``
 (:func:`vlwip_jax.ocp.realtime._guard`; the model is singular at ``l = 0``
 and a noisy start made rollouts diverge to NaN within a few knots), and the
 warm-start rollout falls back to open loop where the feedback rollout
@@ -115,12 +122,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
+from vlwip_jax.control.estimation import (KalmanModel, KalmanSettings, kalman_model,
+                                          kalman_update, predict)
 from vlwip_jax.ocp import tasks as ocp_tasks
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, solve
 from vlwip_jax.ocp.problem import Multipliers, Problem, SolverOptions
 from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, _fast_ode, fast_drive_problem, rti_solve
 from vlwip_jax.sim.integrators import rk4_step
 from vlwip_jax.params import VLWIPParams, default_params
+from vlwip_jax.sim.mujoco_model import DEFAULT_TIMESTEP
 from vlwip_jax.tasks import CostWeights, DriveTask
 
 __all__ = ["MPCSettings", "MPCState", "mpc_controller", "sweep_controller", "speed_problem",
@@ -170,6 +180,18 @@ class MPCSettings:
         ``y_est = y_pred + L (y_meas - y_pred)`` (1: no filtering).
       fuse_wheel: fuse ``xd`` with ``R_w phid`` (inverse-variance weights).
       reg: constant regularisation of ``Q_uu`` in the real-time iterations.
+      kalman: a :class:`~vlwip_jax.control.estimation.KalmanSettings`
+        (default): a Kalman filter on the planner's model, started from the
+        task's start state and fed every sensor reading (``Controller.sense``
+        between control steps, and the one at each step; ``observer_gain``
+        unused). ``None``: the fixed-gain observer above, once per control
+        step (T5's :data:`TERRAIN_SETTINGS`, noise-free, was measured with it).
+        Measured on T1 (min-energy MPC, C MuJoCo, 5 s, seed 0): with the
+        filter sigma = 0.1 ends 0.045 from the goal and sigma = 0.2 0.075,
+        no fallback; with the observer sigma = 0.1 ends 0.29 and sigma = 0.2
+        falls.
+      sensor_period: the sensor's period [s] the Kalman gain is designed
+        for (the physics step of the closed loops, 1 ms).
       penalty_min: floor on every row's augmented-Lagrangian penalty after the
         initial solve (which stops at small penalties, 1-10, once the
         multipliers carry the constraints). Measured on T1 in MuJoCo: 1 (no
@@ -192,6 +214,8 @@ class MPCSettings:
     observer_gain: float = 0.3
     fuse_wheel: bool = True
     reg: float = 0.0
+    kalman: KalmanSettings | None = KalmanSettings()
+    sensor_period: float = DEFAULT_TIMESTEP
 
     def validate(self) -> "MPCSettings":
         if not (isinstance(self.intervals, int) and self.intervals >= 2):
@@ -212,6 +236,11 @@ class MPCSettings:
             raise ValueError("multiplier_bound and multiplier_gate must be positive, reg >= 0")
         if not (self.fallback_violation > 0 and self.converged_violation > 0):
             raise ValueError("fallback_violation and converged_violation must be positive")
+        if not (np.isfinite(self.sensor_period) and self.sensor_period > 0):
+            raise ValueError(f"sensor_period must be a positive number of seconds, "
+                             f"got {self.sensor_period!r}")
+        if self.kalman is not None:
+            self.kalman.validate()
         return self
 
 
@@ -232,6 +261,9 @@ class MPCState(NamedTuple):
         :func:`_path_violation`).
       y_est: (6,) the observer's estimate of the reduced state (what the
         planner starts from).
+      t_est: () the time of that estimate [s].
+      P_est: (6, 6) its covariance (the Kalman filter's; unused by the
+        fixed-gain observer).
       u_prev: (2,) the control applied at the last step [N m, N].
     """
 
@@ -246,6 +278,8 @@ class MPCState(NamedTuple):
     steps: jax.Array
     violation: jax.Array
     y_est: jax.Array
+    t_est: jax.Array
+    P_est: jax.Array
     u_prev: jax.Array
 
 
@@ -538,6 +572,12 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
 
     R = float(params.R_w)
     L_obs = float(settings.observer_gain)
+    kf = (None if settings.kalman is None else
+          KalmanModel(*(jnp.asarray(a, dtype) for a in
+                        kalman_model(params, float(settings.sensor_period), settings.kalman))))
+    # without a prior, the first reading's covariance starts the filter
+    P_first = jnp.eye(6, dtype=dtype) if kf is None else kf.R
+    prior_std = None if settings.kalman is None else settings.kalman.prior_std
     w_phi = 1.0 / R**2 if settings.fuse_wheel else 0.0  # inverse-variance weight of R phid
 
     def measure(obs):
@@ -560,7 +600,13 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
         obs0 = jnp.asarray(obs0, dtype)
         if obs0.shape != (10,):
             raise ValueError(f"obs0 must be the state [q, qd] (10,), got shape {obs0.shape}")
-        y0 = clip_obs(measure(obs0))
+        y0, P0 = clip_obs(measure(obs0)), P_first
+        if kf is not None and prior_std is not None:
+            # the estimator starts from the task's start state, fused with
+            # the first reading (the robot is placed at its start)
+            P_prior = jnp.eye(6, dtype=dtype) * prior_std**2
+            y0, P0 = kalman_update(kf, y_nominal, P_prior, y0, 0.0)
+            y0 = clip_obs(y0)
         dt0 = horizon_dt(jnp.zeros((), dtype))
         data0 = base._replace(dt=dt0)
         U0 = jnp.tile(u_hold, (N, 1))
@@ -577,24 +623,50 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
         return MPCState(t_plan=jnp.zeros((), dtype), dt=dt0, X=sol.states, U=sol.controls,
                         K=sol.gains, multipliers=sol.multipliers, penalties=penalties,
                         fallbacks=jnp.zeros((), jnp.int32), steps=jnp.zeros((), jnp.int32),
-                        violation=sol.max_violation, y_est=y0, u_prev=sol.controls[0])
+                        violation=sol.max_violation, y_est=y0, t_est=jnp.zeros((), dtype),
+                        P_est=P0, u_prev=sol.controls[0])
+
+    def estimate(state: MPCState, obs, t):
+        """``(y_est, P_est, obs_ok)``: the estimate at ``t`` after the reading
+        ``obs`` (a non-finite reading only predicts)."""
+        y = measure(obs)
+        obs_ok = jnp.all(jnp.isfinite(y))
+        # predict with the control applied since the last estimate, correct
+        # by the measurement
+        if kf is None:
+            h, fresh = jnp.asarray(period, dtype), state.steps > 0
+        else:
+            h = t - state.t_est
+            fresh = h > 0
+        y_pred = predict(params, state.y_est, state.u_prev, h)
+        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & fresh, y_pred, state.y_est)
+        y_meas = clip_obs(jnp.where(obs_ok, y, y_pred))
+        if kf is None:
+            y_new, P_new = y_pred + L_obs * (y_meas - y_pred), state.P_est
+        else:
+            # a reading at the estimate's own time is the one it already holds
+            y_new, P_new = kalman_update(kf, y_pred, state.P_est, y_meas,
+                                         h / float(settings.sensor_period))
+            y_new = jnp.where(fresh, y_new, state.y_est)
+            P_new = jnp.where(fresh, P_new, state.P_est)
+        ok = obs_ok & jnp.all(jnp.isfinite(y_new)) & jnp.all(jnp.isfinite(P_new))
+        return (clip_obs(jnp.where(ok, y_new, y_pred)), jnp.where(ok, P_new, state.P_est),
+                obs_ok)
+
+    def sense(state: MPCState, obs, t):
+        t = jnp.asarray(t, dtype)
+        y_est, P_est, _ = estimate(state, jnp.asarray(obs, dtype), t)
+        ok = jnp.all(jnp.isfinite(y_est))
+        return state._replace(y_est=jnp.where(ok, y_est, state.y_est), P_est=P_est,
+                              t_est=jnp.where(ok, t, state.t_est))
 
     def step(state: MPCState, obs, t):
         obs = jnp.asarray(obs, dtype)
         t = jnp.asarray(t, dtype)
-        y = measure(obs)
-        obs_ok = jnp.all(jnp.isfinite(y))
         dt = horizon_dt(t)
         data = base._replace(dt=dt)
         X_w, U_w, K_w, lam_w, mu_w = _shift(state, t, dt, N, u_hold)
-        # fixed-gain observer on the planner's model: predict with the
-        # control applied over the last period, correct by the measurement
-        y_pred = rk4_step(functools.partial(_fast_ode, params), state.y_est, state.u_prev,
-                          jnp.asarray(period, dtype))
-        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & (state.steps > 0), y_pred,
-                           state.y_est)
-        y_meas = clip_obs(jnp.where(obs_ok, y, y_pred))
-        y_safe = clip_obs(jnp.where(obs_ok, y_pred + L_obs * (y_meas - y_pred), y_pred))
+        y_safe, P_est, obs_ok = estimate(state, obs, t)
         y_safe = jnp.where(jnp.all(jnp.isfinite(y_safe)), y_safe, X_w[0])
         res = rti_solve(problem, y_safe, U_w, lam_w, mu_w, data,
                         iterations=settings.iterations, alphas=settings.alphas,
@@ -630,13 +702,14 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
             penalties=mu_w, fallbacks=state.fallbacks + (~good).astype(jnp.int32),
             steps=state.steps + 1,
             violation=jnp.where(jnp.isfinite(viol), viol, jnp.inf),
-            y_est=y_safe, u_prev=u)
+            y_est=y_safe, t_est=t, P_est=P_est, u_prev=u)
         info = StepInfo(converged=good & (viol <= settings.converged_violation),
                         fallback=~good,
                         iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32))
         return new, u, info
 
-    return Controller(init=init, step=step, period=float(period), name=name)
+    return Controller(init=init, step=step, period=float(period), name=name,
+                      sense=None if kf is None else sense)
 
 
 def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
@@ -695,7 +768,7 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
                       fixed_horizon=None if H is None else float(H))
 
 
-TERRAIN_SETTINGS = MPCSettings(iterations=3)
+TERRAIN_SETTINGS = MPCSettings(iterations=3, kalman=None)
 """T5's MPC settings: T1's with 3 real-time iterations per step (the cost is
 :data:`SPEED_TRACKING`, see :class:`SpeedTracking` and :func:`speed_problem`).
 
@@ -740,9 +813,38 @@ q_l = 100, q_theta = 30, q_xd = 3, q_ld = 1, q_thetad = 3``, a fixed 1 s
 receding horizon (20 knots of 50 ms). See :data:`NOISE_SETTINGS` for the
 measurements."""
 
-NOISE_SETTINGS = MPCSettings(iterations=3, observer_gain=0.4)
-"""T4's MPC settings: T1's with 3 real-time iterations per step and the
-observer gain 0.4 (used with :data:`NOISE_TRACKING`; ``horizon_min`` unused).
+NOISE_SETTINGS = MPCSettings(iterations=1, kalman=KalmanSettings())
+"""T4's MPC settings: T1's, one real-time iteration per step and the Kalman
+filter fed every 1 ms sensor reading (used with :data:`NOISE_TRACKING`;
+``horizon_min`` unused).
+
+**Measured with the filter** (``vlwip sweep noise --controllers mpc,pd
+--trials 20``, C MuJoCo rollout, 5 s, seeds 0-19; final L2 error, mean +-
+std, fallen of 20)::
+
+    sigma  MPC, 1 it/step (this)  MPC, 3 it/step      PD baseline
+    0.0    0.019 +- 0.000  0      0.019 +- 0.000  0   0.0015 +- 0.000  0
+    0.1    0.054 +- 0.020  0      0.054 +- 0.020  0   0.163  +- 0.077  0
+    0.2    0.103 +- 0.041  0      0.104 +- 0.041  0   0.312  +- 0.149  0
+    0.3    0.154 +- 0.063  0      0.154 +- 0.063  0   0.406  +- 0.243  0
+    0.4    0.205 +- 0.084  0      0.206 +- 0.084  0   0.631  +- 0.273  0
+
+With the filter, one iteration per step does as well as three (the
+previous design needed three), at about half the cost per step.
+
+The MPC now ends about three times closer to the goal than the PD from
+sigma = 0.1 on, with a third of its spread: the paper's finding. What made
+it (same sweep, MPC only): the filter with the steady-state gain from the
+first reading fell in 1/1/3/4 of 20 at sigma 0.1..0.4 (the first reading's
+pitch error, up to 0.4 rad, decayed over a second with position gains of
+1e-3 per reading); the time-varying gain from the first reading alone, 1/2/0/2
+(the first 10 ms control was planned from one reading); started from the
+task's start state (std 0.05) fused with the first reading, no fall. The
+PD is the paper's: it acts on raw readings (no filter).
+
+The tuning below (4 trials) is of the previous estimator, the fixed-gain
+observer (gain 0.4) on one reading per 10 ms step
+(``dataclasses.replace(NOISE_SETTINGS, kalman=None, observer_gain=0.4)``).
 
 Why: the previous T4 MPC (``mpc_controller("drive")``: T1's minimum energy
 with the hard terminal goal equality, shrinking horizon ``max(3 s - t, 1
@@ -789,15 +891,17 @@ core)::
 (previous MPC: ``mpc_controller("drive")`` in the same sweep, 11-93
 fallback steps per fallen trial; fallen episodes are scored at the fall.)
 
-The MPC no longer falls up to sigma = 0.3 (1 of 4 at 0.4, with 16-23
-fallback steps in the worst trials) but its final error is about 1.7-2.5
-times the PD's: the final state is a snapshot of a noise-excited, lightly
+With that observer the MPC no longer fell up to sigma = 0.3 (1 of 4 at 0.4,
+with 16-23 fallback steps in the worst trials) but its final error was about
+1.7-2.5 times the PD's (at 20 trials it fell in 1, 2, 4 and 8 of 20 at sigma
+0.1 .. 0.4): the final state is a snapshot of a noise-excited, lightly
 damped mode in which the wheel rolls under a nearly still body (``xd`` and
 ``thetad`` of opposite sign, ``xd + l thetad`` ~ 0; seed 0 at sigma = 0.2:
 std over the episode 0.39 m/s in ``xd``, 0.68 rad/s in ``thetad``). The
-paper's result (MPC better than PD from sigma = 0.2) is not reproduced.
-Noise-free the MPC reaches the goal more slowly than the T1 plan (x = 0.99
-at 5 s; the tracking cost, not the 3 s goal time, sets the pace)."""
+paper's result (MPC better than PD from sigma = 0.2) was not reproduced
+until the filter used every reading. Noise-free the MPC reaches the goal
+more slowly than the T1 plan (x = 0.99 at 5 s; the tracking cost, not the 3
+s goal time, sets the pace)."""
 
 
 def sweep_controller(kind: str, params: VLWIPParams | None = None, period: float = 0.01,

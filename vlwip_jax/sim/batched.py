@@ -19,11 +19,15 @@ contact counts on heightfields differ, see :mod:`vlwip_jax.sim.mujoco_model`).
 
 One control step ``k`` (``t_k = k * period``) of one episode:
 
-1. observe: ``obs = s_k + sigma * n_k``, ``n_k ~ N(0, I_10)`` drawn from
-   ``fold_in(key(seed), k)`` -- an explicit per-episode seed, so the noise is
-   the same for every controller, every batch composition and both paths;
+1. observe: ``obs = s_k + sigma * n_j``, ``n_j ~ N(0, I_10)`` drawn from
+   ``fold_in(key(seed), j)`` with ``j = k * substeps`` the physics step (the
+   sensors are read once per physics step) -- an explicit per-episode seed,
+   so the reading at a given physics step is the same for every controller,
+   every batch composition and both paths;
 2. control: ``controller.step(c, obs, t_k) -> (c, u_k, info)``, ``u_k`` held for
-   ``substeps = period / timestep`` physics steps (zero-order hold);
+   ``substeps = period / timestep`` physics steps (zero-order hold); a
+   controller with ``sense`` (an estimator) gets the readings after each of
+   them but the last (``fold_in(key(seed), j)``, ``j = k * substeps + i``);
 3. physics to ``s_{k+1}``; record: while the episode is alive, count the step,
    accumulate ``|thetad(s_{k+1})|``, keep ``s_{k+1}`` as the final state; when
    ``|theta(s_{k+1})| > fall_angle`` (or the state is non-finite) the episode
@@ -167,10 +171,10 @@ class _Carry(NamedTuple):
 
 # -- per-episode logic, shared by both paths ---------------------------------------
 
-def observe(seed, k, sigma, state):
-    """``state + sigma * n``, ``n ~ N(0, I)`` from ``fold_in(key(seed), k)``:
-    the observation at control step ``k`` (10,)."""
-    key = jax.random.fold_in(jax.random.key(seed), k)
+def observe(seed, j, sigma, state):
+    """``state + sigma * n``, ``n ~ N(0, I)`` from ``fold_in(key(seed), j)``:
+    the sensor reading at physics step ``j`` (10,)."""
+    key = jax.random.fold_in(jax.random.key(seed), j)
     return state + sigma * jax.random.normal(key, state.shape, state.dtype)
 
 
@@ -185,11 +189,13 @@ def _init(controller: Controller, seed, sigma, state0):
     return _Carry(cstate, jnp.asarray(True), outcome)
 
 
-def _control(controller: Controller, carry: _Carry, k, seed, sigma, state, count=True):
-    """Control step ``k`` from the true ``state`` (10,) -> ``(carry, u (2,))``.
-    A terminated episode keeps its controller state and counters; ``count``
-    False (the step after the episode's last) leaves the counters too."""
-    obs = observe(seed, k, sigma, state)
+def _control(controller: Controller, carry: _Carry, k, seed, sigma, state, substeps: int = 1,
+             count=True):
+    """Control step ``k`` from the true ``state`` (10,) -> ``(carry, u (2,))``
+    (the reading of physics step ``k * substeps``). A terminated episode keeps
+    its controller state and counters; ``count`` False (the step after the
+    episode's last) leaves the counters too."""
+    obs = observe(seed, k * substeps, sigma, state)
     t = k * jnp.asarray(controller.period, state.dtype)
     cstate, u, info = controller.step(carry.cstate, obs, t)
     alive = carry.alive
@@ -203,6 +209,17 @@ def _control(controller: Controller, carry: _Carry, k, seed, sigma, state, count
     )
     u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
     return carry._replace(cstate=cstate, outcome=o), jnp.asarray(u, state.dtype)
+
+
+def _sense(controller: Controller, carry: _Carry, j, seed, sigma, state, timestep: float):
+    """The reading of physics step ``j`` (true ``state`` (10,)) to the
+    controller's ``sense`` (a terminated episode's state is kept)."""
+    if controller.sense is None:
+        return carry
+    obs = observe(seed, j, sigma, state)
+    cstate = controller.sense(carry.cstate, obs, j * jnp.asarray(timestep, state.dtype))
+    cstate = jax.tree.map(lambda new, old: jnp.where(carry.alive, new, old), cstate, carry.cstate)
+    return carry._replace(cstate=cstate)
 
 
 def _record(carry: _Carry, state_next, fall_angle: float) -> _Carry:
@@ -280,6 +297,7 @@ def mjx_closed_loop(controller: Controller, model: mujoco.MjModel, config: LoopC
         mx, d0 = jax.tree.map(lambda a: jax.device_put(a, replicated) if isinstance(a, jax.Array) else a,
                               (mx, d0))
     substeps, steps, fall = config.substeps, config.steps, config.fall_angle
+    timestep = config.timestep
 
     def episode(mx, d0, state0, seed, sigma, hfield):
         m = mx if hfield is None else mx.replace(hfield_data=hfield.astype(mx.hfield_data.dtype))
@@ -294,9 +312,20 @@ def mjx_closed_loop(controller: Controller, model: mujoco.MjModel, config: LoopC
         def body(loop, k):
             d, carry = loop
             state = mm.template_from_mj(d.qpos, d.qvel)
-            carry, u = _control(controller, carry, k, seed, sigma, state)
+            carry, u = _control(controller, carry, k, seed, sigma, state, substeps)
             d = d.replace(ctrl=u.astype(d.ctrl.dtype))
-            d, _ = jax.lax.scan(physics, d, None, length=substeps)
+            if controller.sense is None or substeps == 1:
+                d, _ = jax.lax.scan(physics, d, None, length=substeps)
+            else:
+                def sensed(dc, i):
+                    d, c = dc
+                    d = mjx.step(m, d)
+                    c = _sense(controller, c, k * substeps + i, seed, sigma,
+                               mm.template_from_mj(d.qpos, d.qvel), timestep)
+                    return (d, c), None
+
+                (d, carry), _ = jax.lax.scan(sensed, (d, carry), jnp.arange(1, substeps))
+                d = mjx.step(m, d)
             carry = _record(carry, mm.template_from_mj(d.qpos, d.qvel), fall)
             return (d, carry), None
 
@@ -370,16 +399,27 @@ class RolloutLoop:
         self.nstate = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         if self.nstate != 1 + model.nq + model.nv:
             raise ValueError(f"unexpected full-physics state size {self.nstate}")
-        fall, steps = config.fall_angle, config.steps
+        fall, steps, substeps = config.fall_angle, config.steps, config.substeps
+        self._window = substeps if controller.sense is not None else 1
+        timestep = config.timestep
 
         def init(seed, sigma, state0):
             carry = _init(controller, seed, sigma, state0)
-            return _control(controller, carry, 0, seed, sigma, jnp.asarray(state0))
+            return _control(controller, carry, 0, seed, sigma, jnp.asarray(state0), substeps)
 
         def advance(carry, k, qpos, qvel, seed, sigma):
-            state = mm.template_from_mj(qpos, qvel)
-            carry = _record(carry, state, fall)
-            return _control(controller, carry, k + 1, seed, sigma, state, count=k + 1 < steps)
+            # qpos, qvel: (window, nq), (window, nv) after each physics step
+            # of control step k; all but the last go to ``sense``
+            states = jax.vmap(mm.template_from_mj)(qpos, qvel)
+
+            def sensed(c, i):
+                return _sense(controller, c, k * substeps + i + 1, seed, sigma, states[i],
+                              timestep), None
+
+            carry, _ = jax.lax.scan(sensed, carry, jnp.arange(states.shape[0] - 1))
+            carry = _record(carry, states[-1], fall)
+            return _control(controller, carry, k + 1, seed, sigma, states[-1], substeps,
+                            count=k + 1 < steps)
 
         self._init = jax.jit(jax.vmap(init))
         self._advance = jax.jit(jax.vmap(advance, in_axes=(0, None, 0, 0, 0, 0)))
@@ -420,8 +460,9 @@ class RolloutLoop:
             self._rollout.rollout(models, self._datas, physics, controls, nstep=cfg.substeps,
                                   initial_warmstart=warm, state=out, skip_checks=True)
             physics = np.ascontiguousarray(out[:, -1])
-            qp = _put(physics[:, 1:1 + nq], self.sharding)
-            qv = _put(physics[:, 1 + nq:], self.sharding)
+            window = out[:, -self._window:]
+            qp = _put(np.ascontiguousarray(window[..., 1:1 + nq]), self.sharding)
+            qv = _put(np.ascontiguousarray(window[..., 1 + nq:]), self.sharding)
             carry, u = self._advance(carry, k, qp, qv, seed, sigma)
             if progress is not None and (k + 1) % every == 0:
                 progress((k + 1) / cfg.steps)

@@ -3,14 +3,16 @@ driving the MuJoCo robot, in C MuJoCo or in MJX.
 
 One control step ``k`` (``t_k = k * period``):
 
-1. observe: ``obs_k = s_k + sigma * n_k``, ``n_k ~ N(0, I_10)`` from
-   ``fold_in(key(seed), k)`` (the convention of :mod:`vlwip_jax.sim.batched`,
-   so noise is the same for every controller and both simulators), ``s_k``
-   the template state of the simulated robot
+1. observe: ``obs_k = s_k + sigma * n_j``, ``n_j ~ N(0, I_10)`` from
+   ``fold_in(key(seed), j)``, ``j = k * substeps`` the physics step (the
+   convention of :mod:`vlwip_jax.sim.batched`: the sensors are read once per
+   physics step, so a reading is the same for every controller and both
+   simulators), ``s_k`` the template state of the simulated robot
    (:func:`vlwip_jax.sim.mujoco_model.qpos_to_state`);
 2. control: ``controller.step(c, obs_k, t_k) -> (c, u_k, info)``;
 3. physics: ``u_k`` held (zero-order hold) for ``substeps = period /
-   timestep`` MuJoCo steps.
+   timestep`` MuJoCo steps; a controller with ``sense`` gets the reading
+   after each of them but the last.
 
 * :func:`run_mujoco` -- a Python loop over the control steps with
   ``mujoco.mj_step`` in between; the controller step is jitted once and the
@@ -122,9 +124,13 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     dtype = jnp.result_type(float)
     obs_fn = jax.jit(observe)
     step = jax.jit(controller.step)
+    sense = None if controller.sense is None else jax.jit(controller.sense)
+    timestep = float(model.opt.timestep)
     obs0 = obs_fn(seed, 0, sigma, jnp.asarray(state0, dtype))
     cstate = controller.init(obs0)
     jax.block_until_ready(step(cstate, obs0, jnp.zeros((), dtype)))  # compile
+    if sense is not None:
+        jax.block_until_ready(sense(cstate, obs0, jnp.zeros((), dtype)))
     period = float(controller.period)
     S = steps
     states = np.empty((S + 1, 10))
@@ -137,7 +143,7 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     for k in range(S):
         s = np.asarray(mm.qpos_to_state(model, data), float)
         states[k] = s
-        obs = obs_fn(seed, k, sigma, jnp.asarray(s, dtype))
+        obs = obs_fn(seed, k * sub, sigma, jnp.asarray(s, dtype))
         t_k = jnp.asarray(k * period, dtype)
         jax.block_until_ready(obs)
         tic = time.perf_counter()
@@ -148,7 +154,15 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
         obs_log[k] = np.asarray(obs)
         controls[k] = u
         conv[k], fb[k], its[k] = bool(info.converged), bool(info.fallback), int(info.iterations)
-        mujoco.mj_step(model, data, nstep=sub)
+        if sense is None:
+            mujoco.mj_step(model, data, nstep=sub)
+            continue
+        for i in range(1, sub):
+            mujoco.mj_step(model, data)
+            s_i = jnp.asarray(np.asarray(mm.qpos_to_state(model, data), float), dtype)
+            j = k * sub + i
+            cstate = sense(cstate, obs_fn(seed, j, sigma, s_i), jnp.asarray(j * timestep, dtype))
+        mujoco.mj_step(model, data)
     states[S] = np.asarray(mm.qpos_to_state(model, data), float)
     return Episode(t=np.arange(S + 1) * period, states=states, controls=controls,
                    observations=obs_log, converged=conv, fallback=fb, iterations=its,
@@ -165,6 +179,7 @@ def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: in
 
     period = controller.period
     dtype = mjx_data0.qpos.dtype
+    timestep = jnp.asarray(mjx_model.opt.timestep, dtype)
 
     def physics(d, _):
         return mjx.step(mjx_model, d), None
@@ -172,11 +187,23 @@ def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: in
     def body(carry, k):
         d, c = carry
         s = mm.template_from_mj(d.qpos, d.qvel)
-        obs = observe(seed, k, sigma, s)
+        obs = observe(seed, k * substeps, sigma, s)
         c, u, info = controller.step(c, obs, k * jnp.asarray(period, dtype))
         u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
         d = d.replace(ctrl=jnp.asarray(u, d.ctrl.dtype))
-        d, _ = jax.lax.scan(physics, d, None, length=substeps)
+        if controller.sense is None or substeps == 1:
+            d, _ = jax.lax.scan(physics, d, None, length=substeps)
+        else:
+            def sensed(dc, i):
+                d, c = dc
+                d = mjx.step(mjx_model, d)
+                j = k * substeps + i
+                c = controller.sense(c, observe(seed, j, sigma, mm.template_from_mj(d.qpos, d.qvel)),
+                                     j * timestep)
+                return (d, c), None
+
+            (d, c), _ = jax.lax.scan(sensed, (d, c), jnp.arange(1, substeps))
+            d = mjx.step(mjx_model, d)
         return (d, c), (s, u, obs, info.converged, info.fallback, info.iterations)
 
     d0 = mjx.forward(mjx_model, mjx_data0)  # contacts etc. in the types mjx.step keeps

@@ -1,0 +1,197 @@
+"""State estimation for the MPC: a steady-state Kalman filter on the
+planner's reduced ground model, updated at the sensor rate.
+
+The reduced state is ``y = [x, l, theta, xd, ld, thetad]`` (6,) [m, m, rad,
+m/s, m/s, rad/s]; the measurement is the same six components (``xd`` fused
+with the wheel's ``R_w phid``, see :func:`fused_measurement_std`) with white
+noise. The filter is the textbook predictor-corrector with a constant gain:
+
+    y_pred = f(y_est, u, dt)               (RK4 of the planner's model)
+    P_pred = A P A^T + Q
+    L      = P_pred (P_pred + R)^-1
+    y_est  = y_pred + L (z - y_pred),      P = (I - L) P_pred
+
+with ``A`` the model linearised at the operating point (upright at rest, ``u
+= [0, m_b g]``) for the step ``dt`` (the sensor period), so the covariance
+recursion does not depend on the state (:func:`kalman_update`). It starts
+from the task's start state fused with the first reading (or from the first
+reading alone, ``P = R``): the gain is large while the estimate is poor and
+settles to the steady-state gain (:func:`kalman_gain`, the dual of
+the LQR Riccati equation) within about a second. Process noise is white
+acceleration noise on the three velocities (how far the template model's
+prediction is from the simulated robot over one step), measurement noise is
+``KalmanSettings.measurement_std`` on every component.
+
+Measured why the transient matters (T4, C MuJoCo, 20 trials per sigma): with
+the steady-state gain from the first step the position gains are about
+1e-3 per reading, so the first reading's error (sigma on ``theta``, up to
+0.4 rad) persisted for a second and the MPC fell in 1, 1, 3, 4 of 20 trials
+at sigma 0.1 .. 0.4, all within 0.8 s.
+
+Why a Kalman filter at the sensor rate: the paper adds noise "to sensor
+readings at each timestep of the simulation", i.e. the robot reads its state
+once per physics step (1 ms). A PD at 1 kHz sees every reading; an MPC at
+100 Hz that looks at one reading per period throws away nine in ten. The
+filter uses them all; its gain weighs the position readings (noisy, sigma on
+``x``) against the integral of the fused wheel speed (0.17 sigma).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.ocp.realtime import _fast_ode
+from vlwip_jax.params import VLWIPParams
+from vlwip_jax.sim.integrators import rk4_step
+
+__all__ = ["KalmanSettings", "KalmanModel", "linearize", "fused_measurement_std",
+           "steady_state_kalman_gain", "kalman_gain", "kalman_model", "kalman_update", "predict"]
+
+
+@dataclasses.dataclass(frozen=True)
+class KalmanSettings:
+    """The noise model behind the steady-state gain.
+
+    Attributes:
+      measurement_std: standard deviation of each observed component before
+        fusion [m, rad, m/s, rad/s] (the filter's design value, not
+        necessarily the true noise; only its ratio to the process noise sets
+        the gain).
+      acceleration_std: ``(x, l, theta)`` white acceleration noise densities
+        [m/s^2/sqrt(Hz), m/s^2/sqrt(Hz), rad/s^2/sqrt(Hz)]: the discrete
+        velocity variance per step ``dt`` is ``acceleration_std^2 dt``.
+      position_std: a small white noise density on the positions
+        [m/sqrt(Hz), rad/sqrt(Hz)] (keeps the Riccati equation well posed).
+      prior_std: the first estimate fuses the task's start state with this
+        standard deviation on every component (the robot is placed at its
+        start) with the first reading; ``None``: the first reading alone.
+    """
+
+    measurement_std: float = 0.2
+    acceleration_std: tuple[float, float, float] = (1.0, 1.0, 3.0)
+    position_std: float = 1e-3
+    prior_std: float | None = 0.05
+
+    def validate(self) -> "KalmanSettings":
+        vals = (self.measurement_std, *self.acceleration_std, self.position_std,
+                *(() if self.prior_std is None else (self.prior_std,)))
+        if len(self.acceleration_std) != 3:
+            raise ValueError(f"acceleration_std must be (x, l, theta), got {self.acceleration_std!r}")
+        if not all(np.isfinite(v) and v > 0 for v in vals):
+            raise ValueError(f"Kalman noise levels must be finite and > 0, got "
+                             f"measurement_std={self.measurement_std!r}, "
+                             f"acceleration_std={self.acceleration_std!r}, "
+                             f"position_std={self.position_std!r}, "
+                             f"prior_std={self.prior_std!r}")
+        return self
+
+
+def predict(params: VLWIPParams, y: jax.Array, u: jax.Array, dt) -> jax.Array:
+    """The planner's model moved ``dt`` [s] from ``y`` (6,) under the held
+    ``u`` (2,): one RK4 step."""
+    return rk4_step(functools.partial(_fast_ode, params), y, u, dt)
+
+
+def linearize(params: VLWIPParams, y_ref, u_ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (6, 6), B (6, 2))``: the Jacobians of :func:`predict` at
+    ``(y_ref, u_ref)`` for the step ``dt`` [s], in float64 (NumPy)."""
+    with jax.enable_x64(True):
+        p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
+        f = lambda y, u: predict(p64, y, u, jnp.asarray(dt, jnp.float64))  # noqa: E731
+        y0 = jnp.asarray(y_ref, jnp.float64)
+        u0 = jnp.asarray(u_ref, jnp.float64)
+        return np.asarray(jax.jacfwd(f, 0)(y0, u0)), np.asarray(jax.jacfwd(f, 1)(y0, u0))
+
+
+def fused_measurement_std(params: VLWIPParams, std: float) -> np.ndarray:
+    """Measurement noise std of the six reduced components (6,) when every
+    raw component has ``std`` and ``xd`` is fused with ``R_w phid`` by inverse
+    variance (``xd`` then has ``std R_w / sqrt(1 + R_w^2)``)."""
+    R = float(params.R_w)
+    s = np.full(6, float(std))
+    s[3] = std * R / np.sqrt(1.0 + R * R)
+    return s
+
+
+def steady_state_kalman_gain(A: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                             iterations: int = 200000, tol: float = 1e-12) -> np.ndarray:
+    """The steady-state gain ``L`` (n, n) of a filter measuring the whole
+    state (``C = I``) of ``y+ = A y + w``, ``w ~ N(0, Q)``, ``z = y + v``,
+    ``v ~ N(0, R)``: ``P = A (P - P (P + R)^-1 P) A^T + Q`` (the a-priori
+    covariance, by fixed-point iteration), ``L = P (P + R)^-1``."""
+    P = np.array(Q, float)
+    for _ in range(iterations):
+        L = np.linalg.solve((P + R).T, P.T).T
+        P_post = P - L @ P
+        P_new = A @ P_post @ A.T + Q
+        P_new = 0.5 * (P_new + P_new.T)
+        done = np.max(np.abs(P_new - P)) <= tol * max(1.0, np.max(np.abs(P_new)))
+        P = P_new
+        if done:
+            break
+    else:
+        raise RuntimeError("the Kalman Riccati iteration did not converge")
+    return np.linalg.solve((P + R).T, P.T).T
+
+
+class KalmanModel(NamedTuple):
+    """The linear noise model of the filter (arrays (6, 6)).
+
+    Attributes:
+      A: the state transition over one sensor period.
+      Q: process noise covariance per period.
+      R: measurement noise covariance (also the first estimate's).
+    """
+
+    A: jax.Array
+    Q: jax.Array
+    R: jax.Array
+
+
+def kalman_model(params: VLWIPParams, dt: float, settings: KalmanSettings = KalmanSettings(),
+                 y_ref=None) -> KalmanModel:
+    """The :class:`KalmanModel` (NumPy float64) for the sensor period ``dt``
+    [s], linearised upright at rest (``y_ref`` default ``[0, l_nominal, 0, 0,
+    0, 0]``, ``u = [0, m_b g]``)."""
+    settings = settings.validate()
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"sensor period dt must be a positive number of seconds, got {dt!r}")
+    if y_ref is None:
+        y_ref = np.array([0.0, float(params.l_nominal), 0.0, 0.0, 0.0, 0.0])
+    u_ref = np.array([0.0, float(params.m_b) * float(params.g)])
+    A, _ = linearize(params, y_ref, u_ref, dt)
+    q = np.concatenate([np.full(3, settings.position_std), np.asarray(settings.acceleration_std)])
+    Q = np.diag(q * q * dt)
+    Rv = np.diag(fused_measurement_std(params, settings.measurement_std) ** 2)
+    return KalmanModel(A, Q, Rv)
+
+
+def kalman_gain(params: VLWIPParams, dt: float, settings: KalmanSettings = KalmanSettings(),
+                y_ref=None) -> np.ndarray:
+    """The steady-state gain ``L`` (6, 6) of :func:`kalman_model` (NumPy)."""
+    A, Q, Rv = kalman_model(params, dt, settings, y_ref)
+    return steady_state_kalman_gain(A, Q, Rv)
+
+
+def kalman_update(model: KalmanModel, y_pred: jax.Array, P: jax.Array, z: jax.Array,
+                  periods=1.0) -> tuple[jax.Array, jax.Array]:
+    """One filter update: ``(y_est (6,), P (6, 6))`` from the model's
+    prediction ``y_pred`` (6,), the last covariance ``P`` and the reading ``z``
+    (6,). ``periods`` () >= 0: how many sensor periods ``y_pred`` is ahead of
+    ``P`` (1: the next reading; 0: no prediction; a gap of ``n`` periods,
+    readings that were not fed, uses ``A ~ I + n (A - I)`` and ``n Q``)."""
+    A, Q, R = (jnp.asarray(a, P.dtype) for a in model)
+    n = jnp.asarray(periods, P.dtype)
+    A_n = jnp.eye(A.shape[0], dtype=P.dtype) + n * (A - jnp.eye(A.shape[0], dtype=P.dtype))
+    P_pred = A_n @ P @ A_n.T + n * Q
+    S = P_pred + R
+    L = jnp.linalg.solve(S.T, P_pred.T).T  # P_pred S^-1 (both symmetric)
+    y = y_pred + L @ (z - y_pred)
+    P_new = P_pred - L @ P_pred
+    return y, 0.5 * (P_new + P_new.T)
