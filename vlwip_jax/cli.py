@@ -704,7 +704,8 @@ def _add_sweep(subparsers) -> None:
     )
     p.add_argument("kind", choices=("noise", "terrain"), help="which sweep")
     p.add_argument("--controllers", type=_name_list, default=["pd"], metavar="NAMES",
-                   help="comma-separated controllers: pd, mpc (default: pd)")
+                   help="comma-separated controllers: pd, mpc, pd-kf (the PD on the MPC's "
+                   "Kalman estimate) (default: pd)")
     p.add_argument("--trials", type=int, default=None,
                    help=f"episodes per level (default: {noise.trials})")
     p.add_argument("--levels", type=_float_list, default=None, metavar="VALUES",

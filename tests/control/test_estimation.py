@@ -154,3 +154,31 @@ def test_update_without_prediction_is_the_static_fusion():
     p = 0.05**2
     np.testing.assert_allclose(y, p / (p + r), rtol=1e-12)
     np.testing.assert_allclose(np.diag(Pn), p * r / (p + r), rtol=1e-12)
+
+
+def test_kalman_filtered_pd_acts_on_the_estimate():
+    """The wrapper feeds the PD the lifted estimate: a single reading 0.1 rad
+    off in pitch moves the PD's torque by the filter's gain times the PD's
+    (not the whole 0.1 rad); ``sense`` updates the estimate between steps;
+    the raw PD has no ``sense``."""
+    from vlwip_jax.control.base import pd_speed_controller
+
+    pd = pd_speed_controller(P, 0.0)
+    assert pd.sense is None
+    start = DriveTask().start_state(P)
+    c = est.kalman_filtered(pd, P, start_state=start)
+    assert c.sense is not None and c.name == "pd-kf" and c.period == pd.period
+    obs0 = jnp.asarray(start)
+    s0 = c.init(obs0)
+    np.testing.assert_allclose(s0.y_est, np.asarray(start)[[0, 3, 4, 5, 8, 9]], atol=1e-12)
+    step = jax.jit(c.step)
+    _, u_rest, _ = step(s0, obs0, 1e-3)
+    _, u_off, _ = step(s0, obs0.at[4].add(0.1), 1e-3)
+    _, u_raw, _ = jax.jit(pd.step)(pd.init(obs0), obs0.at[4].add(0.1), 1e-3)
+    _, u_raw0, _ = jax.jit(pd.step)(pd.init(obs0), obs0, 1e-3)
+    d_kf, d_raw = float(u_off[0] - u_rest[0]), float(u_raw[0] - u_raw0[0])
+    assert d_raw > 1.0 and 0.0 < d_kf < 0.5 * d_raw
+    s1 = jax.jit(c.sense)(s0, obs0.at[4].add(0.1), 1e-3)
+    assert float(s1.y_est[2]) > 0.0 and float(s1.t_est) == pytest.approx(1e-3)
+    with pytest.raises(ValueError, match="start_state"):
+        est.kalman_filtered(pd, P, start_state=np.zeros(6))

@@ -138,6 +138,16 @@ def test_noise_sweep_metric_and_figure(tmp_path):
     assert e0[0] == e0[1] and e4[0] != e4[1]
     assert summary["results"]["pd"]["0.4"]["final_error"]["n"] == 2
     assert (tmp_path / "fig8_noise.png").stat().st_size > 0
+    # the PD on the Kalman estimate (same readings) is shaken less by the noise
+    sw.run_sweep(config, ["pd", "pd-kf"], tmp_path, progress=None)
+    rows = _rows(tmp_path)
+    assert len(rows) == 8
+
+    def shake(name):
+        return np.mean([abs(float(r["final_error"]) - 1.0) for r in rows
+                        if r["controller"] == name and float(r["level"]) == 0.4])
+
+    assert shake("pd-kf") < 0.5 * shake("pd")
 
 
 SHARD_SCRIPT = textwrap.dedent("""

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -50,8 +50,9 @@ from vlwip_jax.ocp.realtime import _fast_ode
 from vlwip_jax.params import VLWIPParams
 from vlwip_jax.sim.integrators import rk4_step
 
-__all__ = ["KalmanSettings", "KalmanModel", "linearize", "fused_measurement_std",
-           "steady_state_kalman_gain", "kalman_gain", "kalman_model", "kalman_update", "predict"]
+__all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "linearize", "fused_measurement_std",
+           "steady_state_kalman_gain", "kalman_gain", "kalman_model", "kalman_update", "predict",
+           "reduced_measurement", "kalman_filtered"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,3 +196,112 @@ def kalman_update(model: KalmanModel, y_pred: jax.Array, P: jax.Array, z: jax.Ar
     y = y_pred + L @ (z - y_pred)
     P_new = P_pred - L @ P_pred
     return y, 0.5 * (P_new + P_new.T)
+
+
+def reduced_measurement(params: VLWIPParams, obs: jax.Array, fuse_wheel: bool = True) -> jax.Array:
+    """The reduced measurement (6,) of an observation ``[q, qd]`` (10,):
+    ``[x, l, theta, xd, ld, thetad]`` with ``xd`` fused with the wheel's ``R_w
+    phid`` (no slip: the same velocity; equal noise on both gives the
+    inverse-variance weights ``1 : 1/R_w^2``, and the noise std of ``xd`` drops
+    from sigma to ``R_w sigma / sqrt(1 + R_w^2)``, 0.17 sigma)."""
+    from vlwip_jax.ocp.tasks import reduce_ground_state
+
+    y = reduce_ground_state(obs)
+    if not fuse_wheel:
+        return y
+    R = params.R_w
+    w = 1.0 / R**2
+    return y.at[3].set((y[3] + w * R * obs[7]) / (1.0 + w))
+
+
+class FilteredState(NamedTuple):
+    """The state of :func:`kalman_filtered` (a pytree).
+
+    Attributes:
+      inner: the wrapped controller's state.
+      y_est: (6,) the estimate ``[x, l, theta, xd, ld, thetad]``.
+      P_est: (6, 6) its covariance.
+      t_est: () its time [s].
+      u_prev: (2,) the control applied since the last step [N m, N].
+    """
+
+    inner: Any
+    y_est: jax.Array
+    P_est: jax.Array
+    t_est: jax.Array
+    u_prev: jax.Array
+
+
+def kalman_filtered(controller, params: VLWIPParams, start_state=None,
+                    settings: KalmanSettings = KalmanSettings(), sensor_period: float = 1e-3):
+    """``controller`` (a :class:`~vlwip_jax.control.base.Controller` acting
+    on ``[q, qd]``) acting on this module's Kalman estimate instead of the raw
+    reading: every reading (``sense`` between steps, and the one at each step)
+    updates the estimate, and the controller sees it lifted to ``[q, qd]``
+    (rolling without slip on flat ground:
+    :func:`~vlwip_jax.ocp.tasks.lift_ground_state`). The same filter as the
+    drive MPC's (:class:`~vlwip_jax.control.mpc.MPCSettings` ``kalman``):
+    what a controller gains from the filter alone, e.g. the paper's PD
+    (``vlwip sweep noise --controllers pd-kf``).
+
+    Args:
+      controller: the controller to wrap.
+      params: the filter model's robot parameters.
+      start_state: ``[q, qd]`` (10,) the estimate starts from (fused with the
+        first reading, ``settings.prior_std``); ``None`` or ``prior_std
+        None``: the first reading alone.
+      settings: :class:`KalmanSettings`.
+      sensor_period: the period the covariance is designed for [s].
+    """
+    from vlwip_jax.control.base import Controller
+    from vlwip_jax.ocp.tasks import lift_ground_state
+
+    settings = settings.validate()
+    km_np = kalman_model(params, sensor_period, settings)
+    y_lo = np.array([-np.inf, float(params.l_min), float(params.theta_min), -np.inf, -np.inf, -np.inf])
+    y_hi = np.array([np.inf, float(params.l_max), float(params.theta_max), np.inf, np.inf, np.inf])
+    start = None if start_state is None else np.asarray(start_state, float)
+    if start is not None and start.shape != (10,):
+        raise ValueError(f"start_state must be [q, qd] (10,), got shape {start.shape}")
+    hold = np.array([0.0, float(params.m_b) * float(params.g)])
+
+    def arrays(dtype):
+        km = KalmanModel(*(jnp.asarray(a, dtype) for a in km_np))
+        return km, jnp.asarray(y_lo, dtype), jnp.asarray(y_hi, dtype)
+
+    def init(obs0):
+        obs0 = jnp.asarray(obs0)
+        dtype = obs0.dtype
+        km, lo, hi = arrays(dtype)
+        z = jnp.clip(reduced_measurement(params, obs0), lo, hi)
+        if start is None or settings.prior_std is None:
+            y0, P0 = z, km.R
+        else:
+            y_start = jnp.asarray(start[[0, 3, 4, 5, 8, 9]], dtype)
+            P_prior = jnp.eye(6, dtype=dtype) * settings.prior_std**2
+            y0, P0 = kalman_update(km, y_start, P_prior, z, 0.0)
+        y0 = jnp.clip(y0, lo, hi)
+        return FilteredState(controller.init(lift_ground_state(params, y0)), y0, P0,
+                             jnp.zeros((), dtype), jnp.asarray(hold, dtype))
+
+    def update(s: FilteredState, obs, t):
+        obs = jnp.asarray(obs, s.y_est.dtype)
+        t = jnp.asarray(t, s.y_est.dtype)
+        km, lo, hi = arrays(s.y_est.dtype)
+        h = t - s.t_est
+        fresh = h > 0
+        y_pred = predict(params, s.y_est, s.u_prev, h)
+        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & fresh, y_pred, s.y_est)
+        z = reduced_measurement(params, obs)
+        y, P = kalman_update(km, y_pred, s.P_est, jnp.clip(z, lo, hi), h / sensor_period)
+        ok = fresh & jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(P))
+        return s._replace(y_est=jnp.clip(jnp.where(ok, y, y_pred), lo, hi),
+                          P_est=jnp.where(ok, P, s.P_est), t_est=jnp.where(fresh, t, s.t_est))
+
+    def step(s: FilteredState, obs, t):
+        s = update(s, obs, t)
+        inner, u, info = controller.step(s.inner, lift_ground_state(params, s.y_est), t)
+        return s._replace(inner=inner, u_prev=jnp.asarray(u, s.u_prev.dtype)), u, info
+
+    return Controller(init=init, step=step, period=controller.period,
+                      name=f"{controller.name}-kf", sense=update)

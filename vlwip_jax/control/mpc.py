@@ -123,7 +123,7 @@ import numpy as np
 
 from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
 from vlwip_jax.control.estimation import (KalmanModel, KalmanSettings, kalman_model,
-                                          kalman_update, predict)
+                                          kalman_update, predict, reduced_measurement)
 from vlwip_jax.ocp import tasks as ocp_tasks
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, solve
 from vlwip_jax.ocp.problem import Multipliers, Problem, SolverOptions
@@ -570,7 +570,6 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
     y_hi = jnp.asarray([np.inf, float(params.l_max), float(params.theta_max),
                         np.inf, np.inf, np.inf], dtype)
 
-    R = float(params.R_w)
     L_obs = float(settings.observer_gain)
     kf = (None if settings.kalman is None else
           KalmanModel(*(jnp.asarray(a, dtype) for a in
@@ -578,17 +577,9 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
     # without a prior, the first reading's covariance starts the filter
     P_first = jnp.eye(6, dtype=dtype) if kf is None else kf.R
     prior_std = None if settings.kalman is None else settings.kalman.prior_std
-    w_phi = 1.0 / R**2 if settings.fuse_wheel else 0.0  # inverse-variance weight of R phid
 
     def measure(obs):
-        """Reduced measurement (6,) of an observation (10,): ``xd`` fused with
-        the wheel's ``R_w phid`` (no slip: the same velocity; with equal noise
-        on both components the inverse-variance weights are ``1 : 1/R_w^2``,
-        the noise std of ``xd`` drops from sigma to ``R_w sigma / sqrt(1 +
-        R_w^2)`` = 0.17 sigma)."""
-        y = ocp_tasks.reduce_ground_state(obs)
-        xd = (y[3] + w_phi * R * obs[7]) / (1.0 + w_phi)
-        return y.at[3].set(xd)
+        return reduced_measurement(params, obs, settings.fuse_wheel)
 
     def clip_obs(y):
         # the true state is inside the bounds (the robot's prismatic stops and
@@ -840,7 +831,10 @@ pitch error, up to 0.4 rad, decayed over a second with position gains of
 1e-3 per reading); the time-varying gain from the first reading alone, 1/2/0/2
 (the first 10 ms control was planned from one reading); started from the
 task's start state (std 0.05) fused with the first reading, no fall. The
-PD is the paper's: it acts on raw readings (no filter).
+PD is the paper's: it acts on raw readings (no filter). The same PD on the
+same filter (sweep controller ``"pd-kf"``) ends 0.043 / 0.086 / 0.128 / 0.170
+from the goal, about 20 % closer than this MPC: on T4 the advantage over the
+paper's PD is the filter's.
 
 The tuning below (4 trials) is of the previous estimator, the fixed-gain
 observer (gain 0.4) on one reading per 10 ms step

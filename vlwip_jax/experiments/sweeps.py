@@ -87,7 +87,7 @@ __all__ = ["KINDS", "CONTROLLERS", "METRICS", "SWEEP_GEOMETRY", "MJX_SOLVER", "S
            "plot_terrain", "plot_terrains"]
 
 KINDS = ("noise", "terrain")
-CONTROLLERS = ("pd", "mpc")
+CONTROLLERS = ("pd", "mpc", "pd-kf")
 METRICS = {"noise": ("final_error",), "terrain": ("mean_abs_thetad", "duration", "distance")}
 SWEEP_GEOMETRY = mm.RobotGeometry(box_collision=False)
 MJX_SOLVER = mm.SolverSettings(iterations=4, ls_iterations=8)
@@ -227,7 +227,7 @@ def _elevation(config: SweepConfig) -> float:
 
 def make_controller(name: str, config: SweepConfig, plan=None, period: float = PD_PERIOD,
                     mpc_period: float = MPC_PERIOD) -> Controller:
-    """The controller ``name`` (``"pd"`` or ``"mpc"``) for a sweep.
+    """The controller ``name`` (``"pd"``, ``"mpc"`` or ``"pd-kf"``) for a sweep.
 
     ``"pd"``: T4 :func:`~vlwip_jax.control.pd_tracking_controller` of ``plan``
     (``(t, states, controls)`` from :func:`drive_plan`); T5
@@ -235,10 +235,19 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
     ``"mpc"``: ``vlwip_jax.control.mpc.sweep_controller(kind, params,
     period=mpc_period)`` if that module provides it, else for T4
     ``mpc_controller("drive", params, period=mpc_period)``; otherwise a
-    :class:`SweepError` says it is not available. Periods [s]."""
+    :class:`SweepError` says it is not available. ``"pd-kf"``: the PD acting
+    on the MPC's Kalman estimate instead of the raw reading
+    (:func:`~vlwip_jax.control.estimation.kalman_filtered`, started from the
+    task's start state), to tell the filter's share of the MPC's advantage
+    from the MPC's. Periods [s]."""
     if name not in CONTROLLERS:
         raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
     p = config.params
+    if name == "pd-kf":
+        from vlwip_jax.control.estimation import kalman_filtered
+
+        return kalman_filtered(make_controller("pd", config, plan, period, mpc_period), p,
+                               start_state=DriveTask().start_state(p))
     if name == "pd":
         if config.kind == "noise":
             if plan is None:
