@@ -150,7 +150,7 @@ def main() -> None:
 
     P = default_params()
     load_before = _load()
-    table = []
+    table, notes = [], []
     if "drive" in tasks:
         task = DriveTask()
         model = mm.make_scene(P, "flat")
@@ -180,6 +180,26 @@ def main() -> None:
             print(f"T1 MPC, {iterations} it/step: {r['rate_hz_mean']:.0f} +- "
                   f"{r['rate_hz_std']:.0f} Hz, p05 {r['rate_hz_p05']:.0f}, median step "
                   f"{r['step_ms_median']:.3f} ms; fallbacks {fb}, unconverged {unc}; {outcome}")
+        if c.sense is not None:  # the Kalman filter's update between steps, timed apart
+            import time
+
+            sense = jax.jit(c.sense)
+            s0 = c.init(jax.numpy.asarray(task.start_state(P)))
+            obs = jax.numpy.asarray(task.start_state(P))
+            jax.block_until_ready(sense(s0, obs, 1e-3))
+            dts = []
+            for j in range(2000):
+                tic = time.perf_counter()
+                jax.block_until_ready(sense(s0, obs, 1e-3 * (j + 1)))
+                dts.append(time.perf_counter() - tic)
+            sense_us = 1e6 * float(np.median(dts))
+            notes.append(f"T1's Kalman filter (`Controller.sense`, every 1 ms reading between "
+                         f"steps; not in the step times above): {sense_us:.0f} us per reading "
+                         f"(median of 2000 jitted calls), {9 * sense_us / 1e3:.2f} ms per 10 ms "
+                         "control period (a Python call of the jitted update per reading, the "
+                         "whole MPC state in and out: mostly dispatch; in the batched sweeps "
+                         "the update runs inside the compiled loop).")
+            print(notes[-1])
         if have_ipopt:
             t_ip, fails = _ipopt_drive(P, task, settings_last, ep_last, args.ipopt_steps)
             r = rate_stats(t_ip)
@@ -261,6 +281,7 @@ def main() -> None:
         "non-finite plan, T1 also for a violation > 1.0); for IPOPT, solves that did not "
         "report success. Targets of the MPC issue: 1000 Hz for T1, 500 Hz for T3. A loaded "
         "machine shows in the std and the 5th percentile.",
+        *(["", *notes] if notes else []),
         END,
     ])
     text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"

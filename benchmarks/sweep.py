@@ -152,7 +152,17 @@ def write_section(text: str) -> None:
     doc = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
     parts = doc.split("\n## ")
     head, sections = parts[0], ["## " + p for p in parts[1:]]
-    sections = [s for s in sections if not s.startswith(SECTION)]
+    # drop the old section but keep the marker comments that close it (another
+    # benchmark's "<!-- ...:begin -->" may sit at its end)
+    kept = []
+    for s in sections:
+        if s.startswith(SECTION):
+            tail = [ln for ln in s.rstrip("\n").split("\n") if ln.startswith("<!--")]
+            if tail and kept:
+                kept[-1] = kept[-1].rstrip("\n") + "\n\n" + "\n".join(tail) + "\n"
+            continue
+        kept.append(s)
+    sections = kept
     doc = "\n".join([head.rstrip("\n") + "\n"] + [s.rstrip("\n") + "\n" for s in sections]
                     + [text.rstrip("\n") + "\n"])
     DOC.write_text(doc)

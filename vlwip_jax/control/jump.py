@@ -52,9 +52,12 @@ cm after 5 s (5.9 cm after 3.5 s, still settling at 4 cm/s), final theta
 s. 50 Hz (ZOH of 20 ms against the plan's 23 ms knots) **fails**: the
 post-touchdown tracking diverges and the robot falls.
 
-Observation noise (Gaussian ``sigma`` on all ten observed components, 5 s,
-seeds 0-2): sigma = 0.01, 0.02, 0.05, 0.1 -- 3 of 3 succeed (x error <= 5
-cm); 0.2 -- 1 of 3; 0.4 -- 0 of 3. Tracking the plan to its end instead
+Observation noise (Gaussian ``sigma`` on all ten observed components, 5 s):
+with one draw per physics step (the closed loops' convention since the
+sensor-rate change; readings at the control steps only), seeds 0-3: sigma =
+0.02 -- 2 of 4 succeed, 0.05 -- 2 of 4 (the others land short of the far
+rim). The earlier measurement with one draw per control step (seeds 0-2:
+3 of 3 up to sigma 0.1, 1 of 3 at 0.2) was luck of the draws, not robustness. Tracking the plan to its end instead
 (``handover = 0``): 2 of 3 at 0.005 and 0.01, 1 of 3 at 0.02 (the plan's end
 brakes hard and noise makes the robot bounce off its wheel). Gating the
 contact detection (take-off window, minimum flight) is needed: without it
