@@ -55,7 +55,7 @@ from vlwip_jax.control.base import Controller
 from vlwip_jax.sim import mujoco_model as mm
 
 __all__ = [
-    "LoopConfig", "Episodes", "Outcome", "observe", "mjx_closed_loop", "RolloutLoop",
+    "LoopConfig", "Episodes", "Outcome", "observe", "hold_period", "mjx_closed_loop", "RolloutLoop",
     "batch_sharding", "default_physics", "PHYSICS",
 ]
 
@@ -223,6 +223,26 @@ def _sense(controller: Controller, carry: _Carry, j, seed, sigma, state, timeste
     return carry._replace(cstate=cstate)
 
 
+def hold_period(physics_step, data, c, k, substeps: int, sense=None):
+    """Control period ``k`` of MJX physics with the control held:
+    ``substeps`` calls of ``physics_step(data) -> data``; with ``sense(c, j,
+    state) -> c`` the readings after each step but the last go to it
+    (``state`` the template state (10,) after physics step ``j = k *
+    substeps + i``). Returns ``(data, c)`` after the period."""
+    if sense is None or substeps == 1:
+        data, _ = jax.lax.scan(lambda x, _: (physics_step(x), None), data, None,
+                               length=substeps)
+        return data, c
+
+    def sensed(dc, i):
+        x, c = dc
+        x = physics_step(x)
+        return (x, sense(c, k * substeps + i, mm.template_from_mj(x.qpos, x.qvel))), None
+
+    (data, c), _ = jax.lax.scan(sensed, (data, c), jnp.arange(1, substeps))
+    return physics_step(data), c
+
+
 def _record(carry: _Carry, state_next, fall_angle: float) -> _Carry:
     """Account the step that ended in ``state_next`` (10,), if still alive."""
     alive = carry.alive
@@ -307,26 +327,15 @@ def mjx_closed_loop(controller: Controller, model: mujoco.MjModel, config: LoopC
         d = mjx.forward(m, d)  # contacts and derived quantities, in the types mjx.step keeps
         carry = _init(controller, seed, sigma, state0)
 
-        def physics(d, _):
-            return mjx.step(m, d), None
+        def sense(c, j, state):
+            return _sense(controller, c, j, seed, sigma, state, timestep)
 
         def body(loop, k):
             d, carry = loop
             state = mm.template_from_mj(d.qpos, d.qvel)
             carry, u = _control(controller, carry, k, seed, sigma, state, substeps)
             d = d.replace(ctrl=u.astype(d.ctrl.dtype))
-            if controller.sense is None or substeps == 1:
-                d, _ = jax.lax.scan(physics, d, None, length=substeps)
-            else:
-                def sensed(dc, i):
-                    d, c = dc
-                    d = mjx.step(m, d)
-                    c = _sense(controller, c, k * substeps + i, seed, sigma,
-                               mm.template_from_mj(d.qpos, d.qvel), timestep)
-                    return (d, c), None
-
-                (d, carry), _ = jax.lax.scan(sensed, (d, carry), jnp.arange(1, substeps))
-                d = mjx.step(m, d)
+            d, carry = hold_period(lambda x: mjx.step(m, x), d, carry, k, substeps, sense)
             carry = _record(carry, mm.template_from_mj(d.qpos, d.qvel), fall)
             return (d, carry), None
 

@@ -40,7 +40,7 @@ import numpy as np
 from vlwip_jax.control.base import Controller
 from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
-from vlwip_jax.sim.batched import observe
+from vlwip_jax.sim.batched import hold_period, observe
 
 __all__ = ["Episode", "observe", "substeps_of", "run_mujoco", "run_mjx", "mjx_episode",
            "goal_error", "drive_success", "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize",
@@ -181,8 +181,10 @@ def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: in
     dtype = mjx_data0.qpos.dtype
     timestep = jnp.asarray(mjx_model.opt.timestep, dtype)
 
-    def physics(d, _):
-        return mjx.step(mjx_model, d), None
+    sense = None
+    if controller.sense is not None:
+        def sense(c, j, state):
+            return controller.sense(c, observe(seed, j, sigma, state), j * timestep)
 
     def body(carry, k):
         d, c = carry
@@ -191,19 +193,7 @@ def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: in
         c, u, info = controller.step(c, obs, k * jnp.asarray(period, dtype))
         u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
         d = d.replace(ctrl=jnp.asarray(u, d.ctrl.dtype))
-        if controller.sense is None or substeps == 1:
-            d, _ = jax.lax.scan(physics, d, None, length=substeps)
-        else:
-            def sensed(dc, i):
-                d, c = dc
-                d = mjx.step(mjx_model, d)
-                j = k * substeps + i
-                c = controller.sense(c, observe(seed, j, sigma, mm.template_from_mj(d.qpos, d.qvel)),
-                                     j * timestep)
-                return (d, c), None
-
-            (d, c), _ = jax.lax.scan(sensed, (d, c), jnp.arange(1, substeps))
-            d = mjx.step(mjx_model, d)
+        d, c = hold_period(lambda x: mjx.step(mjx_model, x), d, c, k, substeps, sense)
         return (d, c), (s, u, obs, info.converged, info.fallback, info.iterations)
 
     d0 = mjx.forward(mjx_model, mjx_data0)  # contacts etc. in the types mjx.step keeps
