@@ -52,7 +52,7 @@ from vlwip_jax.sim.integrators import rk4_step
 
 __all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "linearize", "fused_measurement_std",
            "steady_state_kalman_gain", "kalman_gain", "kalman_model", "kalman_update", "predict",
-           "reduced_measurement", "kalman_filtered"]
+           "filter_start", "filter_update", "reduced_measurement", "kalman_filtered"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,6 +198,36 @@ def kalman_update(model: KalmanModel, y_pred: jax.Array, P: jax.Array, z: jax.Ar
     return y, 0.5 * (P_new + P_new.T)
 
 
+def filter_start(model: KalmanModel, z: jax.Array, y_start=None, prior_std: float | None = None,
+                 lo=-jnp.inf, hi=jnp.inf) -> tuple[jax.Array, jax.Array]:
+    """The first estimate ``(y (6,), P (6, 6))`` from the first reading ``z``
+    (6,): with a prior, ``y_start`` (6,) of std ``prior_std`` on every
+    component fused with it; else the reading alone (``P = R``). Projected
+    on ``[lo, hi]``."""
+    if y_start is None or prior_std is None:
+        return jnp.clip(z, lo, hi), model.R
+    P_prior = jnp.eye(6, dtype=model.R.dtype) * prior_std**2
+    y, P = kalman_update(model, jnp.asarray(y_start, model.R.dtype), P_prior, z, 0.0)
+    return jnp.clip(y, lo, hi), P
+
+
+def filter_update(params: VLWIPParams, model: KalmanModel, y_est, P, t_est, u, z, t,
+                  sensor_period: float, lo=-jnp.inf, hi=jnp.inf):
+    """The estimate after the reading ``z`` (6,) at ``t`` [s]: ``(y (6,), P
+    (6, 6), t_est ())``. Predicts ``y_est`` with the held control ``u`` (2,)
+    over ``t - t_est`` (:func:`predict`) and corrects (:func:`kalman_update`);
+    a reading at the estimate's own time is the one it already holds (no
+    change), a non-finite one only predicts. Projected on ``[lo, hi]``."""
+    h = t - t_est
+    fresh = h > 0
+    y_pred = predict(params, y_est, u, h)
+    y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & fresh, y_pred, y_est)
+    y, P_new = kalman_update(model, y_pred, P, z, h / sensor_period)
+    ok = fresh & jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(P_new))
+    return (jnp.clip(jnp.where(ok, y, y_pred), lo, hi), jnp.where(ok, P_new, P),
+            jnp.where(fresh, t, t_est))
+
+
 def reduced_measurement(params: VLWIPParams, obs: jax.Array, fuse_wheel: bool = True) -> jax.Array:
     """The reduced measurement (6,) of an observation ``[q, qd]`` (10,):
     ``[x, l, theta, xd, ld, thetad]`` with ``xd`` fused with the wheel's ``R_w
@@ -233,7 +263,8 @@ class FilteredState(NamedTuple):
 
 
 def kalman_filtered(controller, params: VLWIPParams, start_state=None,
-                    settings: KalmanSettings = KalmanSettings(), sensor_period: float = 1e-3):
+                    settings: KalmanSettings = KalmanSettings(),
+                    sensor_period: float | None = None):
     """``controller`` (a :class:`~vlwip_jax.control.base.Controller` acting
     on ``[q, qd]``) acting on this module's Kalman estimate instead of the raw
     reading: every reading (``sense`` between steps, and the one at each step)
@@ -251,12 +282,15 @@ def kalman_filtered(controller, params: VLWIPParams, start_state=None,
         first reading, ``settings.prior_std``); ``None`` or ``prior_std
         None``: the first reading alone.
       settings: :class:`KalmanSettings`.
-      sensor_period: the period the covariance is designed for [s].
+      sensor_period: the period the covariance is designed for [s]
+        (default: the closed loops' physics step).
     """
     from vlwip_jax.control.base import Controller
     from vlwip_jax.ocp.tasks import lift_ground_state
+    from vlwip_jax.sim.mujoco_model import DEFAULT_TIMESTEP
 
     settings = settings.validate()
+    sensor_period = DEFAULT_TIMESTEP if sensor_period is None else float(sensor_period)
     km_np = kalman_model(params, sensor_period, settings)
     y_lo = np.array([-np.inf, float(params.l_min), float(params.theta_min), -np.inf, -np.inf, -np.inf])
     y_hi = np.array([np.inf, float(params.l_max), float(params.theta_max), np.inf, np.inf, np.inf])
@@ -274,13 +308,8 @@ def kalman_filtered(controller, params: VLWIPParams, start_state=None,
         dtype = obs0.dtype
         km, lo, hi = arrays(dtype)
         z = jnp.clip(reduced_measurement(params, obs0), lo, hi)
-        if start is None or settings.prior_std is None:
-            y0, P0 = z, km.R
-        else:
-            y_start = jnp.asarray(start[[0, 3, 4, 5, 8, 9]], dtype)
-            P_prior = jnp.eye(6, dtype=dtype) * settings.prior_std**2
-            y0, P0 = kalman_update(km, y_start, P_prior, z, 0.0)
-        y0 = jnp.clip(y0, lo, hi)
+        y_start = None if start is None else start[[0, 3, 4, 5, 8, 9]]
+        y0, P0 = filter_start(km, z, y_start, settings.prior_std, lo, hi)
         return FilteredState(controller.init(lift_ground_state(params, y0)), y0, P0,
                              jnp.zeros((), dtype), jnp.asarray(hold, dtype))
 
@@ -288,15 +317,10 @@ def kalman_filtered(controller, params: VLWIPParams, start_state=None,
         obs = jnp.asarray(obs, s.y_est.dtype)
         t = jnp.asarray(t, s.y_est.dtype)
         km, lo, hi = arrays(s.y_est.dtype)
-        h = t - s.t_est
-        fresh = h > 0
-        y_pred = predict(params, s.y_est, s.u_prev, h)
-        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & fresh, y_pred, s.y_est)
-        z = reduced_measurement(params, obs)
-        y, P = kalman_update(km, y_pred, s.P_est, jnp.clip(z, lo, hi), h / sensor_period)
-        ok = fresh & jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(P))
-        return s._replace(y_est=jnp.clip(jnp.where(ok, y, y_pred), lo, hi),
-                          P_est=jnp.where(ok, P, s.P_est), t_est=jnp.where(fresh, t, s.t_est))
+        z = jnp.clip(reduced_measurement(params, obs), lo, hi)
+        y, P, t_est = filter_update(params, km, s.y_est, s.P_est, s.t_est, s.u_prev, z, t,
+                                    sensor_period, lo, hi)
+        return s._replace(y_est=y, P_est=P, t_est=t_est)
 
     def step(s: FilteredState, obs, t):
         s = update(s, obs, t)

@@ -114,7 +114,6 @@ down to ``T_min``, and then it keeps balancing as T1 does after ``T``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import NamedTuple
 
 import jax
@@ -122,13 +121,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
-from vlwip_jax.control.estimation import (KalmanModel, KalmanSettings, kalman_model,
-                                          kalman_update, predict, reduced_measurement)
+from vlwip_jax.control.estimation import (KalmanModel, KalmanSettings, filter_start,
+                                          filter_update, kalman_model, linearize, predict,
+                                          reduced_measurement)
 from vlwip_jax.ocp import tasks as ocp_tasks
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, solve
 from vlwip_jax.ocp.problem import Multipliers, Problem, SolverOptions
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, _fast_ode, fast_drive_problem, rti_solve
-from vlwip_jax.sim.integrators import rk4_step
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, fast_drive_problem, rti_solve
 from vlwip_jax.params import VLWIPParams, default_params
 from vlwip_jax.sim.mujoco_model import DEFAULT_TIMESTEP
 from vlwip_jax.tasks import CostWeights, DriveTask
@@ -377,14 +376,7 @@ def _lqr_cost_to_go(params: VLWIPParams, y_ref, u_ref, dt: float, Q, W,
     (dy^T Q dy + du^T W du)`` (NumPy, value iteration; ``x`` does not enter
     the dynamics: unweighted (T5) its row and column stay 0, weighted (T4)
     it is the integral of ``xd`` and stabilisable)."""
-    with jax.enable_x64(True):
-        p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
-        f = lambda y, u: rk4_step(functools.partial(_fast_ode, p64), y, u,  # noqa: E731
-                                  jnp.asarray(dt, jnp.float64))
-        y0 = jnp.asarray(y_ref, jnp.float64)
-        u0 = jnp.asarray(u_ref, jnp.float64)
-        A = np.asarray(jax.jacfwd(f, 0)(y0, u0))
-        B = np.asarray(jax.jacfwd(f, 1)(y0, u0))
+    A, B = linearize(params, y_ref, u_ref, dt)
     Qd, Rd = dt * np.asarray(Q, float), dt * np.asarray(W, float)
     P = Qd.copy()
     for _ in range(iterations):
@@ -574,9 +566,8 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
     kf = (None if settings.kalman is None else
           KalmanModel(*(jnp.asarray(a, dtype) for a in
                         kalman_model(params, float(settings.sensor_period), settings.kalman))))
-    # without a prior, the first reading's covariance starts the filter
-    P_first = jnp.eye(6, dtype=dtype) if kf is None else kf.R
-    prior_std = None if settings.kalman is None else settings.kalman.prior_std
+    # the projection of clip_obs, for the filter
+    y_lo_est, y_hi_est = (y_lo, y_hi) if settings.clip_observation else (-jnp.inf, jnp.inf)
 
     def measure(obs):
         return reduced_measurement(params, obs, settings.fuse_wheel)
@@ -591,13 +582,12 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
         obs0 = jnp.asarray(obs0, dtype)
         if obs0.shape != (10,):
             raise ValueError(f"obs0 must be the state [q, qd] (10,), got shape {obs0.shape}")
-        y0, P0 = clip_obs(measure(obs0)), P_first
-        if kf is not None and prior_std is not None:
+        y0, P0 = clip_obs(measure(obs0)), jnp.eye(6, dtype=dtype)
+        if kf is not None:
             # the estimator starts from the task's start state, fused with
             # the first reading (the robot is placed at its start)
-            P_prior = jnp.eye(6, dtype=dtype) * prior_std**2
-            y0, P0 = kalman_update(kf, y_nominal, P_prior, y0, 0.0)
-            y0 = clip_obs(y0)
+            y0, P0 = filter_start(kf, y0, y_nominal, settings.kalman.prior_std, y_lo_est,
+                                  y_hi_est)
         dt0 = horizon_dt(jnp.zeros((), dtype))
         data0 = base._replace(dt=dt0)
         U0 = jnp.tile(u_hold, (N, 1))
@@ -618,38 +608,27 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
                         P_est=P0, u_prev=sol.controls[0])
 
     def estimate(state: MPCState, obs, t):
-        """``(y_est, P_est, obs_ok)``: the estimate at ``t`` after the reading
-        ``obs`` (a non-finite reading only predicts)."""
+        """``(y_est, P_est, t_est, obs_ok)``: the estimate at ``t`` after the
+        reading ``obs`` (a non-finite reading only predicts)."""
         y = measure(obs)
         obs_ok = jnp.all(jnp.isfinite(y))
-        # predict with the control applied since the last estimate, correct
-        # by the measurement
-        if kf is None:
-            h, fresh = jnp.asarray(period, dtype), state.steps > 0
-        else:
-            h = t - state.t_est
-            fresh = h > 0
-        y_pred = predict(params, state.y_est, state.u_prev, h)
-        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & fresh, y_pred, state.y_est)
-        y_meas = clip_obs(jnp.where(obs_ok, y, y_pred))
-        if kf is None:
-            y_new, P_new = y_pred + L_obs * (y_meas - y_pred), state.P_est
-        else:
-            # a reading at the estimate's own time is the one it already holds
-            y_new, P_new = kalman_update(kf, y_pred, state.P_est, y_meas,
-                                         h / float(settings.sensor_period))
-            y_new = jnp.where(fresh, y_new, state.y_est)
-            P_new = jnp.where(fresh, P_new, state.P_est)
-        ok = obs_ok & jnp.all(jnp.isfinite(y_new)) & jnp.all(jnp.isfinite(P_new))
-        return (clip_obs(jnp.where(ok, y_new, y_pred)), jnp.where(ok, P_new, state.P_est),
-                obs_ok)
+        if kf is not None:
+            y_new, P_new, t_new = filter_update(
+                params, kf, state.y_est, state.P_est, state.t_est, state.u_prev, clip_obs(y),
+                t, float(settings.sensor_period), y_lo_est, y_hi_est)
+            return y_new, P_new, t_new, obs_ok
+        # fixed-gain observer: predict one period with the applied control,
+        # correct by the measurement
+        y_pred = predict(params, state.y_est, state.u_prev, jnp.asarray(period, dtype))
+        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & (state.steps > 0), y_pred,
+                           state.y_est)
+        y_new = y_pred + L_obs * (clip_obs(jnp.where(obs_ok, y, y_pred)) - y_pred)
+        ok = obs_ok & jnp.all(jnp.isfinite(y_new))
+        return clip_obs(jnp.where(ok, y_new, y_pred)), state.P_est, t, obs_ok
 
     def sense(state: MPCState, obs, t):
-        t = jnp.asarray(t, dtype)
-        y_est, P_est, _ = estimate(state, jnp.asarray(obs, dtype), t)
-        ok = jnp.all(jnp.isfinite(y_est))
-        return state._replace(y_est=jnp.where(ok, y_est, state.y_est), P_est=P_est,
-                              t_est=jnp.where(ok, t, state.t_est))
+        y_est, P_est, t_est, _ = estimate(state, jnp.asarray(obs, dtype), jnp.asarray(t, dtype))
+        return state._replace(y_est=y_est, P_est=P_est, t_est=t_est)
 
     def step(state: MPCState, obs, t):
         obs = jnp.asarray(obs, dtype)
@@ -657,7 +636,7 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
         dt = horizon_dt(t)
         data = base._replace(dt=dt)
         X_w, U_w, K_w, lam_w, mu_w = _shift(state, t, dt, N, u_hold)
-        y_safe, P_est, obs_ok = estimate(state, obs, t)
+        y_safe, P_est, t_est, obs_ok = estimate(state, obs, t)
         y_safe = jnp.where(jnp.all(jnp.isfinite(y_safe)), y_safe, X_w[0])
         res = rti_solve(problem, y_safe, U_w, lam_w, mu_w, data,
                         iterations=settings.iterations, alphas=settings.alphas,
@@ -693,7 +672,7 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
             penalties=mu_w, fallbacks=state.fallbacks + (~good).astype(jnp.int32),
             steps=state.steps + 1,
             violation=jnp.where(jnp.isfinite(viol), viol, jnp.inf),
-            y_est=y_safe, t_est=t, P_est=P_est, u_prev=u)
+            y_est=y_safe, t_est=t_est, P_est=P_est, u_prev=u)
         info = StepInfo(converged=good & (viol <= settings.converged_violation),
                         fallback=~good,
                         iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32))
