@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax.control.mpc import MPCSettings, mpc_controller  # noqa: E402
-from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.sim import mujoco_model as mm  # noqa: E402
 from vlwip_jax.sim.closed_loop import rate_stats, run_mujoco, summarize  # noqa: E402
 from vlwip_jax.tasks import PAPER_MPC_RATE_HZ, DriveTask  # noqa: E402
@@ -60,7 +60,7 @@ def _load() -> str:
 
 def _ipopt_drive(P, task, settings, ep, steps: int):
     """IPOPT warm re-solves of T1 at our episode's first ``steps`` observations."""
-    from vlwip_jax.ocp import tasks as ot
+    from vlwip_jax import tasks as ot
     from vlwip_jax.reference import casadi_ocp as co
 
     N, T, T_min = settings.intervals, task.horizon, settings.horizon_min
@@ -208,7 +208,7 @@ def main() -> None:
             print(f"T1 IPOPT warm re-solve: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} "
                   f"Hz ({len(t_ip)} solves, {fails} failed)")
     if "jump" in tasks:
-        from vlwip_jax import terrain
+        from vlwip_jax.model import terrain
         from vlwip_jax.control.jump import jump_metrics, jump_plan
         from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller
         from vlwip_jax.tasks import JumpTask

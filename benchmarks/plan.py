@@ -7,7 +7,7 @@ of our solver; IPOPT's median solve time (solver call only; building the NLP
 is reported apart), iterations, cost, max violation and convergence, from the
 naive guess (hold still: ``u = [0, m_b g]``, the start state at every knot);
 the ratio of the solve times. T2 (swing-up) is skipped: infeasible with the
-project's numbers (``vlwip_jax.ocp.tasks.swingup_liftoff_acceleration``).
+project's numbers (``vlwip_jax.tasks.swingup_liftoff_acceleration``).
 
 The max violation of both is the one of ``vlwip_jax.ocp.augmented_lagrangian
 .max_violation`` on the rollout of the controls through our dynamics (our
@@ -41,8 +41,8 @@ import numpy as np  # noqa: E402
 from jax import lax  # noqa: E402
 
 from vlwip_jax.ocp import augmented_lagrangian as al  # noqa: E402
-from vlwip_jax.ocp import tasks as ot  # noqa: E402
-from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax import tasks as ot  # noqa: E402
+from vlwip_jax.model.params import default_params  # noqa: E402
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- plan:begin -->", "<!-- plan:end -->"
@@ -278,7 +278,7 @@ def main() -> None:
         f"{load_before} before / {load_after} after (other processes share the cores).",
         "",
         f"Ours: `vlwip_jax.ocp.augmented_lagrangian.solve` (T1, from the naive guess) and "
-        f"`vlwip_jax.ocp.tasks.solve_jump` (T3, continuation from the naive guess), "
+        f"`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
         f"compile = first call minus the median solve, solve = median of {args.repeats} calls "
         "after compilation. Max violation: `augmented_lagrangian.max_violation` on the "
         "rollout of the plan's controls (contact rows in units of m_t g).",

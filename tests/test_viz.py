@@ -52,7 +52,7 @@ def test_plot_trajectory_writes_a_png_and_checks_phases(tmp_path):
 @pytest.mark.parametrize("camera", ["fixed", "follow"])
 def test_animation_is_a_real_time_gif_of_a_moving_robot(tmp_path, camera):
     traj = rolling_trajectory()
-    path = animate_trajectory(traj, P, terrain.pit(start=0.3, end=0.6), tmp_path / "a.gif",
+    path = animate_trajectory(traj, P, terrain.pit(start=0.3, end=0.6, depth=1.0), tmp_path / "a.gif",
                               fps=20, camera=camera, dpi=40)
     with Image.open(path) as gif:
         frames, delay_s = gif.n_frames, gif.info["duration"] / 1e3

@@ -4,9 +4,9 @@ Implements the Variable-Length Wheeled Inverted Pendulum of Dinev et al.,
 "Modeling and Control of a Hybrid Wheeled Jumping Robot" (IROS 2020).
 """
 
-from vlwip_jax import contact, dynamics, terrain
-from vlwip_jax.contact import ContactParams
-from vlwip_jax.params import ParameterError, VLWIPParams, default_params
+from vlwip_jax.model import contact, dynamics, terrain
+from vlwip_jax.model.contact import ContactParams
+from vlwip_jax.model.params import ParameterError, VLWIPParams, default_params
 
 __version__ = "0.1.0"
 

@@ -6,14 +6,14 @@ Commands:
   balance controller, written as ``trajectory.npz``, ``summary.json``,
   ``trajectory.png`` and ``animation.gif``.
 * ``plan`` -- trajectory optimisation of a planning task (``drive`` T1,
-  ``swingup`` T2, ``jump`` T3; :mod:`vlwip_jax.ocp.tasks`, solved by
+  ``swingup`` T2, ``jump`` T3; :mod:`vlwip_jax.tasks`, solved by
   :func:`vlwip_jax.ocp.solve`), written as ``plan.npz`` (``t`` (N+1,),
   ``states`` (N+1, 10) full ``[q, qd]``, ``controls`` (N, 2) ``[tau, f]``,
   ``forces`` (N, 2) ground force ``[lambda_x, lambda_z]`` per interval (zero
   in flight), ``phase`` (N,) 0 ground/pre-takeoff, 1 flight, 2
   post-touchdown, and for ``swingup`` ``support_force`` (N,)),
   ``summary.json`` (status, cost, violation, iterations, warm solve and
-  compile times, the independent :func:`vlwip_jax.ocp.checks.check_plan`
+  compile times, the independent :func:`vlwip_jax.tasks.checks.check_plan`
   defects), ``plan.png`` and ``plan.gif``. The solve runs twice: the first
   call compiles and solves, the second (warm) call times the solve alone.
   Exit 0 if the solve converged; otherwise everything is still written, a
@@ -28,7 +28,7 @@ Each command is a pair of functions, ``_add_<name>(subparsers)`` that declares
 its options and ``cmd_<name>(args) -> int`` that runs it, listed in
 :data:`COMMANDS`; a new command (``plan``, ``mpc``, ``sweep``) is a new pair.
 Every default number comes from :mod:`vlwip_jax.tasks`,
-:mod:`vlwip_jax.params` or :class:`vlwip_jax.sim.SimConfig`, except the few
+:mod:`vlwip_jax.model.params` or :class:`vlwip_jax.sim.SimConfig`, except the few
 demo constants named below. Computation runs in float64. Bad input ends with a
 one-line message on stderr and exit status 2; a plan that did not converge
 ends with exit status 3.
@@ -49,12 +49,12 @@ import jax
 import numpy as np
 
 from vlwip_jax import __version__
-from vlwip_jax import terrain as terrain_lib
+from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.control import pd_control, speed_reference
-from vlwip_jax.params import ParameterError, VLWIPParams
+from vlwip_jax.model.params import ParameterError, VLWIPParams
 from vlwip_jax.sim import SimConfig, rollout_policy
 from vlwip_jax.tasks import DriveTask, JumpTask, PDGains, SwingUpTask, TerrainSweep
-from vlwip_jax.terrain import TerrainError
+from vlwip_jax.model.terrain import TerrainError
 
 __all__ = ["main", "build_parser", "SCENARIOS", "Scenario", "COMMANDS"]
 
@@ -155,7 +155,7 @@ def _upright(params: VLWIPParams, theta: float = 0.0, clearance: float = 0.0) ->
 
 def _pit_terrain(args):
     task = JumpTask()
-    return terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth)
+    return task.terrain()
 
 
 def _flat_terrain(args):
@@ -413,7 +413,7 @@ class _Plan(NamedTuple):
 
 
 def _build_plan(args: argparse.Namespace, params: VLWIPParams) -> _Plan:
-    from vlwip_jax.ocp import tasks as ocp_tasks
+    from vlwip_jax import tasks as ocp_tasks
 
     name = args.task
     if name != "jump" and (args.gap_start is not None or args.gap_end is not None):
@@ -484,7 +484,7 @@ def _build_plan(args: argparse.Namespace, params: VLWIPParams) -> _Plan:
 
 def _plan_forces(name: str, params: VLWIPParams, plan: _Plan, Y, V, check) -> np.ndarray:
     """Ground force ``[lambda_x, lambda_z]`` (N, 2) per interval (zero in flight)."""
-    from vlwip_jax.ocp import tasks as ocp_tasks
+    from vlwip_jax import tasks as ocp_tasks
 
     if name == "drive":
         p = plan.data.params
@@ -498,8 +498,8 @@ def _plan_forces(name: str, params: VLWIPParams, plan: _Plan, Y, V, check) -> np
 def cmd_plan(args: argparse.Namespace) -> int:
     """Run ``vlwip plan``; returns the exit status (0 converged, 3 not)."""
     from vlwip_jax import ocp
-    from vlwip_jax.ocp import tasks as ocp_tasks
-    from vlwip_jax.ocp.checks import check_plan
+    from vlwip_jax import tasks as ocp_tasks
+    from vlwip_jax.tasks.checks import check_plan
 
     params = _params_from(args)
     plan = _build_plan(args, params)
@@ -585,8 +585,8 @@ def _optimize_jump_timing(args, params, plan: _Plan):
     plan at the best converged timing and the history for the summary."""
     import jax.numpy as jnp
 
-    from vlwip_jax.ocp import tasks as ocp_tasks
-    from vlwip_jax.ocp import timing as ocp_timing
+    from vlwip_jax import tasks as ocp_tasks
+    from vlwip_jax.tasks import jump_timing as ocp_timing
 
     mode = args.optimize_time
     _progress(f"optimising the timing ({mode}) from T = {float(np.sum(plan.dts)):.3f} s, "
@@ -925,7 +925,7 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
     task = JumpTask()
     period = DEFAULT_MPC_PERIOD["mpc"] if args.period is None else args.period
     model = mujoco_model.make_scene(
-        params, "pit", terrain=terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth),
+        params, "pit", terrain=task.terrain(),
         geometry=mujoco_model.RobotGeometry(body_inertia=args.inertia))
     settings = JumpMPCSettings()
     try:
@@ -966,7 +966,7 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
               + ("" if summary["rate_hz_mean"] is None else
                  f", rate {summary['rate_hz_mean']:.0f} +- {summary['rate_hz_std']:.0f} Hz"))
     title = f"vlwip mpc jump --controller {args.controller} --sim {args.sim}"
-    pit = terrain_lib.pit(task.gap_start, task.gap_end, task.pit_depth)
+    pit = task.terrain()
     for path in closed_loop.write_outputs(args.out, ep, params, summary, gif=not args.no_gif,
                                           fps=args.fps, title=title, terrain=pit):
         _progress(f"wrote {path}")

@@ -31,9 +31,9 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Polygon
 from PIL import Image
 
-from vlwip_jax import contact, dynamics
-from vlwip_jax import terrain as terrain_lib
-from vlwip_jax.params import VLWIPParams
+from vlwip_jax.model import contact, dynamics
+from vlwip_jax.model import terrain as terrain_lib
+from vlwip_jax.model.params import VLWIPParams
 
 __all__ = [
     "PHASE_NAMES", "PHASE_COLORS", "contact_phases", "plot_trajectory",

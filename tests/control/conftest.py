@@ -4,7 +4,7 @@ loaded CPU) for the jump tracker's and the jump MPC's closed-loop tests."""
 import pytest
 
 from vlwip_jax.control.jump import jump_plan
-from vlwip_jax.params import default_params
+from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import JumpTask
 
 

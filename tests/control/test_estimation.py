@@ -10,7 +10,7 @@ import pytest
 
 from vlwip_jax.control import estimation as est
 from vlwip_jax.control.mpc import NOISE_SETTINGS, MPCSettings, mpc_controller, sweep_controller
-from vlwip_jax.params import default_params
+from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import DriveTask
 
 P = default_params()
@@ -161,7 +161,7 @@ def test_kalman_filtered_pd_acts_on_the_estimate():
     off in pitch moves the PD's torque by the filter's gain times the PD's
     (not the whole 0.1 rad); ``sense`` updates the estimate between steps;
     the raw PD has no ``sense``."""
-    from vlwip_jax.control.base import pd_speed_controller
+    from vlwip_jax.control.pd import pd_speed_controller
 
     pd = pd_speed_controller(P, 0.0)
     assert pd.sense is None

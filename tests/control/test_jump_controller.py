@@ -12,7 +12,7 @@ import pytest
 
 from vlwip_jax import terrain
 from vlwip_jax.control.jump import jump_controller, jump_metrics
-from vlwip_jax.params import default_params
+from vlwip_jax.model.params import default_params
 from vlwip_jax.sim import closed_loop, mujoco_model
 from vlwip_jax.tasks import JumpTask
 
@@ -27,7 +27,7 @@ def plan(jump_t3_plan):
 
 def _scene(inertia):
     return mujoco_model.make_scene(
-        P, "pit", terrain=terrain.pit(TASK.gap_start, TASK.gap_end, TASK.pit_depth),
+        P, "pit", terrain=TASK.terrain(),
         geometry=mujoco_model.RobotGeometry(body_inertia=inertia))
 
 

@@ -9,49 +9,19 @@ import pytest
 from vlwip_jax import terrain
 from vlwip_jax.control.jump import jump_metrics
 from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller, schedule
-from vlwip_jax.dynamics import flight_dynamics, ground_dynamics, touchdown_impact
-from vlwip_jax.ocp import realtime as rt
-from vlwip_jax.ocp import tasks as ot
+from vlwip_jax.model.dynamics import flight_dynamics, ground_dynamics, touchdown_impact
+from vlwip_jax import tasks as ot
+from vlwip_jax.model import reduced as rt
+from vlwip_jax.tasks import jump as jump_task
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values
 from vlwip_jax.ocp.ilqr import rollout, trajectory_cost
-from vlwip_jax.params import default_params
+from vlwip_jax.model.params import default_params
 from vlwip_jax.sim import closed_loop, mujoco_model
 from vlwip_jax.tasks import JumpTask
 
 P = default_params()
 TASK = JumpTask()
 T, T_TO, T_TD = 2.3, 0.92, 1.38  # the default plan's schedule (40/20/40 of 2.3 s)
-
-
-def test_closed_form_flight_and_ground_accelerations_match_the_kkt_model():
-    rng = np.random.default_rng(0)
-    R = float(P.R_w)
-    for _ in range(20):
-        s = rng.normal(size=10)
-        s[3], s[4] = rng.uniform(0.25, 0.75), rng.uniform(-1.5, 1.5)
-        u = rng.normal(size=2) * [5.0, 100.0]
-        s, u = jnp.asarray(s), jnp.asarray(u)
-        np.testing.assert_allclose(rt.flight_accelerations(P, s, u),
-                                   flight_dynamics(P, s[:5], s[5:], u), atol=1e-10)
-        sg = s.at[1].set(R).at[6].set(0.0).at[7].set(s[5] / R)
-        qdd, lam = rt.ground_accelerations10(P, sg, u)
-        ref = ground_dynamics(P, sg[:5], sg[5:], u)
-        np.testing.assert_allclose(qdd, ref.qdd, atol=1e-10)
-        np.testing.assert_allclose(lam, ref.lam, atol=1e-10)
-
-
-def test_closed_form_touchdown_impact_matches_the_kkt_impulse():
-    rng = np.random.default_rng(2)
-    for _ in range(20):
-        s = rng.normal(size=10)
-        s[3], s[4] = rng.uniform(0.25, 0.75), rng.uniform(-1.5, 1.5)
-        s = jnp.asarray(s)
-        ref, P_ref = touchdown_impact(P, s)
-        out, P_out = rt.touchdown_impact(P, s)
-        np.testing.assert_allclose(out, ref, atol=1e-12)
-        np.testing.assert_allclose(P_out, P_ref, atol=1e-12)
-        assert abs(float(out[6])) < 1e-12  # the wheel stops falling
-        assert abs(float(out[5] - P.R_w * out[7])) < 1e-12  # and stops slipping
 
 
 def test_schedule_at_the_start_is_the_planners_split():
@@ -83,8 +53,8 @@ def test_schedule_problem_equals_the_planners_problem_on_its_split():
     sdata = ot.jump_schedule_data(data, phase, dt)
     rng = np.random.default_rng(1)
     U = jnp.asarray(np.array([0.0, float(P.m_b * P.g)]) + rng.normal(size=(100, 2)) * [1.0, 20.0])
-    x0 = ot._start_state10(data.params)
-    for problem, d in ((ot.jump_problem(), data), (rt.fast_jump_schedule_problem(100), sdata)):
+    x0 = jump_task._start_state10(data.params)
+    for problem, d in ((ot.jump_problem(), data), (ot.fast_jump_schedule_problem(100), sdata)):
         X = rollout(problem.dynamics, x0, U, d)
         vals = constraint_values(problem, X, U, d)
         cost = trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, d)
@@ -116,7 +86,7 @@ def test_jump_mpc_clears_the_real_pit_and_rests_at_the_goal(jump_t3_plan):
     a finite control, flagged as a fallback."""
     c = jump_mpc_controller(P, jump_t3_plan, period=0.01, task=TASK)
     scene = mujoco_model.make_scene(
-        P, "pit", terrain=terrain.pit(TASK.gap_start, TASK.gap_end, TASK.pit_depth),
+        P, "pit", terrain=TASK.terrain(),
         geometry=mujoco_model.RobotGeometry(body_inertia="box"))
     ep = closed_loop.run_mujoco(c, scene, TASK.start_state(P), 3.5)
     m = jump_metrics(ep.states, P, TASK)

@@ -9,10 +9,12 @@ import pytest
 
 from vlwip_jax.control.mpc import (NOISE_TRACKING, GoalTracking, MPCSettings, SpeedTracking,
                                    goal_problem, mpc_controller, speed_problem, sweep_controller)
-from vlwip_jax.ocp import tasks as ocp_tasks
+from vlwip_jax import tasks as ocp_tasks
 from vlwip_jax.ocp.ilqr import box_qp
-from vlwip_jax.ocp.realtime import box_qp_enumerate, fast_drive_problem, reduced_ground_dynamics
-from vlwip_jax.params import default_params
+from vlwip_jax.model.reduced import reduced_ground_dynamics
+from vlwip_jax.ocp.realtime import box_qp_enumerate
+from vlwip_jax.tasks.drive import fast_drive_problem
+from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import DriveTask
 
 P = default_params()
@@ -24,41 +26,6 @@ def mpc():
     c = mpc_controller("drive", P, period=0.01)
     obs0 = jnp.asarray(DriveTask().start_state(P))
     return c, jax.jit(c.step), c.init(obs0), obs0
-
-
-def test_closed_form_ground_dynamics_equals_kkt_solve():
-    d = ocp_tasks.drive_data(P)
-    rng = np.random.default_rng(1)
-    fast_fn = jax.jit(reduced_ground_dynamics)
-    ode, force = jax.jit(ocp_tasks.ground_ode), jax.jit(ocp_tasks.ground_force)
-    for _ in range(20):
-        y = jnp.asarray(rng.normal(size=6) * [1, 0.1, 0.7, 2, 1, 3] + [0, 0.5, 0, 0, 0, 0])
-        u = jnp.asarray(rng.normal(size=2) * [10, 100])
-        acc, lam = fast_fn(d.params, y, u)
-        np.testing.assert_allclose(acc, ode(d.params, y, u)[3:], atol=1e-10)
-        np.testing.assert_allclose(lam, force(d.params, y, u), atol=1e-10)
-    # the fast problem's step is T1's step
-    fast, ref = fast_drive_problem(50), ocp_tasks.drive_problem(50)
-    k = jnp.asarray(3, jnp.int32)
-    np.testing.assert_allclose(fast.dynamics(y, u, k, d), ref.dynamics(y, u, k, d), atol=1e-10)
-    np.testing.assert_allclose(fast.stage_ineq(y, u, k, d), ref.stage_ineq(y, u, k, d), atol=1e-10)
-
-
-def test_box_qp_enumeration_equals_projected_newton():
-    rng = np.random.default_rng(2)
-    enum, ref_qp = jax.jit(box_qp_enumerate), jax.jit(box_qp)
-    for _ in range(30):
-        A = rng.normal(size=(2, 2))
-        H = jnp.asarray(A @ A.T + 0.1 * np.eye(2))
-        g = jnp.asarray(rng.normal(size=2) * 3)
-        lo, hi = jnp.asarray([-1.0, -0.5]), jnp.asarray([1.0, 0.7])
-        x, free, ok = enum(H, g, lo, hi)
-        ref = ref_qp(H, g, lo, hi, jnp.zeros(2))
-        assert bool(ok)
-        np.testing.assert_allclose(x, ref.x, atol=1e-8)
-        np.testing.assert_array_equal(free, ref.free)
-    _, _, ok = enum(-H, g, lo, hi)
-    assert not bool(ok)
 
 
 def test_step_applies_plan_and_tracks_perturbation(mpc):
@@ -241,7 +208,7 @@ def test_noise_mpc_beats_the_pd_at_sigma_04_in_mujoco():
     0 and 3; measured in the sweep: MPC 0.22 and 0.24, PD 0.95 and 0.78). The
     previous T4 MPC (fixed-gain observer on one reading per 10 ms) fell in 1
     of 4 seeds at sigma = 0.4 and ended about 2.5 times farther than the PD."""
-    from vlwip_jax.control.base import pd_tracking_controller
+    from vlwip_jax.control.pd import pd_tracking_controller
     from vlwip_jax.control.mpc import drive_plan
     from vlwip_jax.sim import mujoco_model as mm
     from vlwip_jax.sim.closed_loop import goal_error, run_mujoco

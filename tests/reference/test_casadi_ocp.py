@@ -8,8 +8,10 @@ import pytest
 ca = pytest.importorskip("casadi")
 
 from vlwip_jax import dynamics as dyn  # noqa: E402
-from vlwip_jax.ocp import tasks as ot  # noqa: E402
-from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax import tasks as ot  # noqa: E402
+from vlwip_jax.tasks import drive as drive_task  # noqa: E402
+from vlwip_jax.tasks import jump as jump_task  # noqa: E402
+from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.reference import casadi_ocp as co  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
@@ -38,7 +40,7 @@ def test_reduced_ground_rk4_and_force_match(fns):
     for y, u in cases:
         y = y.copy()
         y[1] = 0.25 + abs(y[1]) % 0.5  # l inside its range
-        ref = np.asarray(ot._rk4(d.params, jnp.asarray(y), jnp.asarray(u), d.dt))
+        ref = np.asarray(drive_task._rk4_kkt(d.params, jnp.asarray(y), jnp.asarray(u), d.dt))
         got = np.asarray(fns["rk4_reduced"](y, u, float(d.dt))).ravel()
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)
         lam = np.asarray(ot.ground_force(d.params, jnp.asarray(y), jnp.asarray(u)))
@@ -52,7 +54,7 @@ def test_full_state_steps_and_impact_match(fns):
     for s, u in _cases(5, 10, 1):
         s = s.copy()
         s[3] = 0.25 + abs(s[3]) % 0.5
-        for name, ref_fn in (("rk4_ground10", ot._rk4_ground10), ("rk4_flight10", ot._rk4_flight10)):
+        for name, ref_fn in (("rk4_ground10", jump_task._rk4_ground10), ("rk4_flight10", jump_task._rk4_flight10)):
             ref = np.asarray(ref_fn(p, jnp.asarray(s), jnp.asarray(u), dt))
             got = np.asarray(fns[name](s, u, dt)).ravel()
             np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10)

@@ -165,7 +165,7 @@ def _sensing_probe(period: float, seed: int, sigma: float, tol: float = 0.1):
     ``iterations``, how many readings ``sense`` got since the last step and,
     as ``converged``, that all of them (and its own) passed and came at the
     physics steps in between."""
-    from vlwip_jax.control.base import Controller, StepInfo
+    from vlwip_jax.controller import Controller, StepInfo
 
     dt = float(mm.DEFAULT_TIMESTEP)
     hold = jnp.array([0.0, float(P.m_b * P.g)])

@@ -6,9 +6,9 @@ The simulated robot has the real box inertia (the template's is a point mass).
 import numpy as np
 import pytest
 
-from vlwip_jax.control.base import pd_tracking_controller
+from vlwip_jax.control.pd import pd_tracking_controller
 from vlwip_jax.control.mpc import drive_plan, mpc_controller
-from vlwip_jax.params import default_params
+from vlwip_jax.model.params import default_params
 from vlwip_jax.sim import mujoco_model as mm
 from vlwip_jax.sim.closed_loop import (drive_success, goal_error, run_mjx, run_mujoco,
                                        substeps_of)

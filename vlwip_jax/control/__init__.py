@@ -1,8 +1,10 @@
-"""Controllers: the common interface, the paper's PD baseline, and MPC."""
+"""Controllers: the paper's PD baseline, the state estimators, and the MPC.
 
-from vlwip_jax.control.base import (Controller, StepInfo, clip_to_limits,
-                                    pd_speed_controller, pd_tracking_controller)
-from vlwip_jax.control.pd import pd_control, speed_reference
+Every controller is a :class:`vlwip_jax.controller.Controller`."""
+
+from vlwip_jax.control.pd import (pd_control, pd_speed_controller, pd_tracking_controller,
+                                  speed_reference)
+from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 
 __all__ = ["Controller", "StepInfo", "clip_to_limits", "pd_control", "pd_speed_controller",
            "pd_tracking_controller", "speed_reference"]

@@ -46,9 +46,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.ocp.realtime import _fast_ode
-from vlwip_jax.params import VLWIPParams
-from vlwip_jax.sim.integrators import rk4_step
+from vlwip_jax.model.reduced import reduced_ode
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.ocp.integrators import rk4
 
 __all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "linearize", "fused_measurement_std",
            "steady_state_kalman_gain", "kalman_gain", "kalman_model", "kalman_update", "predict",
@@ -96,7 +96,7 @@ class KalmanSettings:
 def predict(params: VLWIPParams, y: jax.Array, u: jax.Array, dt) -> jax.Array:
     """The planner's model moved ``dt`` [s] from ``y`` (6,) under the held
     ``u`` (2,): one RK4 step."""
-    return rk4_step(functools.partial(_fast_ode, params), y, u, dt)
+    return rk4(reduced_ode)(params, y, u, dt)
 
 
 def linearize(params: VLWIPParams, y_ref, u_ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -234,7 +234,7 @@ def reduced_measurement(params: VLWIPParams, obs: jax.Array, fuse_wheel: bool = 
     phid`` (no slip: the same velocity; equal noise on both gives the
     inverse-variance weights ``1 : 1/R_w^2``, and the noise std of ``xd`` drops
     from sigma to ``R_w sigma / sqrt(1 + R_w^2)``, 0.17 sigma)."""
-    from vlwip_jax.ocp.tasks import reduce_ground_state
+    from vlwip_jax.tasks import reduce_ground_state
 
     y = reduce_ground_state(obs)
     if not fuse_wheel:
@@ -270,7 +270,7 @@ def kalman_filtered(controller, params: VLWIPParams, start_state=None,
     reading: every reading (``sense`` between steps, and the one at each step)
     updates the estimate, and the controller sees it lifted to ``[q, qd]``
     (rolling without slip on flat ground:
-    :func:`~vlwip_jax.ocp.tasks.lift_ground_state`). The same filter as the
+    :func:`~vlwip_jax.tasks.lift_ground_state`). The same filter as the
     drive MPC's (:class:`~vlwip_jax.control.mpc.MPCSettings` ``kalman``):
     what a controller gains from the filter alone, e.g. the paper's PD
     (``vlwip sweep noise --controllers pd-kf``).
@@ -285,8 +285,8 @@ def kalman_filtered(controller, params: VLWIPParams, start_state=None,
       sensor_period: the period the covariance is designed for [s]
         (default: the closed loops' physics step).
     """
-    from vlwip_jax.control.base import Controller
-    from vlwip_jax.ocp.tasks import lift_ground_state
+    from vlwip_jax.controller import Controller
+    from vlwip_jax.tasks import lift_ground_state
     from vlwip_jax.sim.mujoco_model import DEFAULT_TIMESTEP
 
     settings = settings.validate()

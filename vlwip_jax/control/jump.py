@@ -2,7 +2,7 @@
 
 Controller (a :class:`~vlwip_jax.control.base.Controller`, pure and jittable):
 
-* **Plan**: the converged T3 plan (:func:`vlwip_jax.ocp.tasks.solve_jump`,
+* **Plan**: the converged T3 plan (:func:`vlwip_jax.tasks.solve_jump`,
   101 knots ``X``, 100 zero-order-hold controls ``U`` and the time-varying
   LQR gains ``K`` of the solver's last backward pass) on the template model.
 * **Tracking** with the plan's own feedback policy: at plan time ``tau`` in
@@ -28,7 +28,7 @@ Controller (a :class:`~vlwip_jax.control.base.Controller`, pure and jittable):
 * **Balancing** for the plan's last ``handover`` = 0.4 s and after its end
   (the plan's own end brakes hard: pitch to -0.5 rad, force gains up to ~700
   N/rad, which noise makes bounce): an infinite-horizon discrete LQR on
-  the reduced ground model (:func:`vlwip_jax.ocp.tasks.ground_ode`,
+  the reduced ground model (:func:`vlwip_jax.tasks.ground_ode`,
   ``[x, l, theta, xd, ld, thetad]``, linearised at rest upright at
   ``x_goal``, discretised with RK4 at the control period) around
   ``u = [0, m_b g]``.
@@ -72,8 +72,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
-from vlwip_jax.params import VLWIPParams, default_params
+from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
+from vlwip_jax.model.params import VLWIPParams, default_params
+from vlwip_jax import tasks as ot
+from vlwip_jax.model import reduced
+from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.tasks import JumpTask
 
 __all__ = ["JumpPlan", "JumpState", "jump_plan", "jump_controller", "balance_gain", "jump_metrics"]
@@ -115,10 +118,8 @@ class JumpState(NamedTuple):
 
 
 def jump_plan(params: VLWIPParams | None = None, task: JumpTask = JumpTask()) -> JumpPlan:
-    """Solve T3 (:func:`vlwip_jax.ocp.tasks.solve_jump`, ~1-2 min the first
+    """Solve T3 (:func:`vlwip_jax.tasks.solve_jump`, ~1-2 min the first
     time) and return the plan; ``RuntimeError`` if it did not converge."""
-    from vlwip_jax.ocp import tasks as ot
-
     params = default_params() if params is None else params
     d = ot.jump_data(params, task)
     res = ot.solve_jump(d, task)
@@ -140,15 +141,12 @@ def balance_gain(params: VLWIPParams, x_goal: float, period: float,
     ``u = u_eq - K (y - y_goal)``."""
     import scipy.linalg
 
-    from vlwip_jax.ocp import tasks as ot
-    from vlwip_jax.sim.integrators import rk4_step
-
     dtype = jnp.result_type(float)
     y0 = jnp.asarray([x_goal, float(params.l_nominal), 0, 0, 0, 0], dtype)
     u0 = jnp.asarray([0.0, float(params.m_b) * float(params.g)], dtype)
 
     def f(y, u):
-        return rk4_step(lambda y_, u_: ot.ground_ode(params, y_, u_), y, u, period)
+        return rk4(reduced.ground_ode)(params, y, u, period)
 
     A = np.asarray(jax.jacfwd(f, 0)(y0, u0))
     B = np.asarray(jax.jacfwd(f, 1)(y0, u0))

@@ -13,7 +13,7 @@ over what is left of each phase, in proportion to the time left
 as the take-off nears, none once the wheel is in the air; after ``T`` the
 post-touchdown phase keeps a receding ``post_min`` [s] so that it goes on
 balancing at the goal. The schedule is data of one compiled problem
-(:func:`vlwip_jax.ocp.tasks.jump_schedule_problem`): the phase limits shift,
+(:func:`vlwip_jax.tasks.jump_schedule_problem`): the phase limits shift,
 the compile stays.
 
 The schedule follows the contact, not only the clock (as the plan tracker
@@ -48,12 +48,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
+from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 from vlwip_jax.control.jump import JumpPlan, jump_plan
 from vlwip_jax.ocp.problem import Multipliers
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, fast_jump_schedule_problem, rti_solve
-from vlwip_jax.ocp.realtime import touchdown_impact as impact
-from vlwip_jax.params import VLWIPParams, default_params
+from vlwip_jax.model.reduced import touchdown_impact as impact
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, rti_solve
+from vlwip_jax.tasks.jump import fast_jump_schedule_problem
+from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.tasks import CostWeights, JumpTask
 
 __all__ = ["JumpMPCSettings", "JumpMPCState", "schedule", "jump_mpc_controller"]
@@ -216,7 +217,7 @@ def jump_mpc_controller(params: VLWIPParams | None = None, plan: JumpPlan | None
     ``init(obs0)`` returns the plan as the first warm start (no solve);
     ``step(state, obs (10,), t)`` is the real-time step (jit it once).
     """
-    from vlwip_jax.ocp import tasks as ot
+    from vlwip_jax import tasks as ot
 
     if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")

@@ -102,8 +102,8 @@ nominal start; the real-time steps then pull the plan to the observed state.
 
 **T2 swing-up and T3 jump** (designed, not available until their planners
 converge, :func:`mpc_controller` raises): the same scheme on
-:func:`vlwip_jax.ocp.tasks.swingup_problem` (shrinking horizon as T1) and
-:func:`vlwip_jax.ocp.tasks.jump_problem` with a constant number of knots
+:func:`vlwip_jax.tasks.swingup_problem` (shrinking horizon as T1) and
+:func:`vlwip_jax.tasks.jump_problem` with a constant number of knots
 per phase while the phase durations shrink with the elapsed time (paper:
 "updates the phases and limits of the planner"): before take-off
 ``T_pre <- T_pre - elapsed``, in flight the pre-take-off phase has zero
@@ -120,15 +120,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.control.base import Controller, StepInfo, clip_to_limits
+from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 from vlwip_jax.control.estimation import (KalmanModel, KalmanSettings, filter_start,
                                           filter_update, kalman_model, linearize, predict,
                                           reduced_measurement)
-from vlwip_jax.ocp import tasks as ocp_tasks
+from vlwip_jax import tasks as ocp_tasks
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, solve
 from vlwip_jax.ocp.problem import Multipliers, Problem, SolverOptions
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, fast_drive_problem, rti_solve
-from vlwip_jax.params import VLWIPParams, default_params
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, rti_solve
+from vlwip_jax.tasks.drive import fast_drive_problem
+from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.sim.mujoco_model import DEFAULT_TIMESTEP
 from vlwip_jax.tasks import CostWeights, DriveTask
 
@@ -721,7 +722,7 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
     if task != "drive":
         raise NotImplementedError(
             f"MPC for {task!r} is not available: its plan is infeasible with the tasks.md "
-            f"limits (vlwip_jax.ocp.tasks.swingup_liftoff_acceleration)")
+            f"limits (vlwip_jax.tasks.swingup_liftoff_acceleration)")
     params = default_params() if params is None else params
     if settings.horizon_min > drive_task.horizon:
         raise ValueError(f"horizon_min {settings.horizon_min} s exceeds the task's "

@@ -11,10 +11,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from vlwip_jax.params import VLWIPParams
-from vlwip_jax.tasks import PDGains
+from vlwip_jax.controller import Controller, clip_to_limits, ok_info
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.tasks.common import PDGains, hold_control
 
-__all__ = ["pd_control", "speed_reference"]
+__all__ = ["pd_control", "speed_reference", "pd_tracking_controller", "pd_speed_controller"]
 
 
 def pd_control(
@@ -53,3 +54,45 @@ def speed_reference(params: VLWIPParams, t, speed, x0=0.0):
         speed + zero, zero, speed / params.R_w + zero, zero, zero,
     ])
     return desired, jnp.stack([zero, params.m_b * params.g + zero])
+
+
+def pd_tracking_controller(params: VLWIPParams, t_plan: jax.Array, states: jax.Array,
+                           controls: jax.Array, gains: PDGains = PDGains(),
+                           period: float = 1e-3) -> Controller:
+    """PD tracking a plan (T4): desired state linearly interpolated in the
+    plan's knots ``t_plan`` (N+1,) / ``states`` (N+1, 10); feed-forward the
+    plan's zero-order-hold ``controls`` (N, 2); after the plan's end the last
+    knot is held with the static feed-forward ``[0, m_b g]`` (upright at
+    rest; the plan's last control is a braking one and would leave an offset).
+    """
+    t_plan = jnp.asarray(t_plan)
+    states = jnp.asarray(states)
+    controls = jnp.asarray(controls)
+
+    def step(state, obs, t):
+        desired = jax.vmap(lambda c: jnp.interp(t, t_plan, c), in_axes=1)(states)
+        k = jnp.clip(jnp.searchsorted(t_plan, t, side="right") - 1, 0, controls.shape[0] - 1)
+        hold = hold_control(params).astype(controls.dtype)
+        ff = jnp.where(t >= t_plan[-1], hold, controls[k])
+        u = pd_control(gains, desired, ff, obs)
+        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
+        return state, clip_to_limits(params, u), ok_info()
+
+    return Controller(init=lambda obs0: (), step=step, period=period, name="pd")
+
+
+def pd_speed_controller(params: VLWIPParams, speed: float, gains: PDGains = PDGains(),
+                        period: float = 1e-3) -> Controller:
+    """PD driving upright at ``speed`` [m/s] without a plan (T5): the state
+    holds the start position ``x0``; desired ``x* = x0 + speed t``."""
+
+    def init(obs0):
+        return jnp.asarray(obs0)[0]
+
+    def step(x0, obs, t):
+        desired, ff = speed_reference(params, t, speed, x0)
+        u = pd_control(gains, desired, ff, obs)
+        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
+        return x0, clip_to_limits(params, u), ok_info()
+
+    return Controller(init=init, step=step, period=period, name="pd")

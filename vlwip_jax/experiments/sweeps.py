@@ -74,9 +74,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax import terrain as terrain_lib
-from vlwip_jax.control.base import Controller, pd_speed_controller, pd_tracking_controller
-from vlwip_jax.params import VLWIPParams
+from vlwip_jax.model import terrain as terrain_lib
+from vlwip_jax.control.pd import pd_speed_controller, pd_tracking_controller
+from vlwip_jax.controller import Controller
+from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.sim import batched as bt
 from vlwip_jax.sim import mujoco_model as mm
 from vlwip_jax.tasks import DriveTask, NoiseSweep, PDGains, TerrainSweep
@@ -292,7 +293,7 @@ def _hfields(config: SweepConfig, levels: np.ndarray, seeds: np.ndarray) -> np.n
 
 
 def example_terrain(config: SweepConfig, height: float, trial: int = 0):
-    """The T5 terrain of ``trial`` at ``height`` [m] (a :class:`~vlwip_jax.terrain.Perlin`)."""
+    """The T5 terrain of ``trial`` at ``height`` [m] (a :class:`~vlwip_jax.model.terrain.Perlin`)."""
     ts = TerrainSweep()
     return terrain_lib.perlin(jax.random.key(config.seed + trial), height, wavelength=ts.wavelength,
                               octaves=ts.octaves, persistence=ts.persistence, flat_until=ts.flat_until)

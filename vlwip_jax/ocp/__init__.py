@@ -14,7 +14,7 @@ Functional trajectory optimisation in the style of trajax/optax:
   optional infeasible (state-guess) start.
 
 Problem builders for the paper's tasks on the VL-WIP are in
-:mod:`vlwip_jax.ocp.tasks` (not imported here, so that the solver core does
+:mod:`vlwip_jax.tasks` (not imported here, so that the solver core does
 not depend on the robot model): T1 drive so far.
 
 The unconstrained (box-only) solver is the function ``ocp.ilqr.ilqr`` (the

@@ -21,7 +21,7 @@ iterations per step instead (Diehl et al. 2005, "real-time iteration"):
 There is no data-dependent loop: the cost of a step is fixed, which is what
 real time needs, and ``vmap`` over many closed loops costs no padding.
 
-:func:`fast_drive_problem` is T1 (:func:`vlwip_jax.ocp.tasks.drive_problem`,
+:func:`fast_drive_problem` is T1 (:func:`vlwip_jax.tasks.drive_problem`,
 same constraints, same ``DriveData``) with the reduced ground dynamics in
 closed form (:func:`reduced_ground_dynamics`) instead of the generic 7 x 7
 KKT solve: a 3 x 3 mass matrix whose Schur complement is the constant
@@ -51,205 +51,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.ocp import tasks as _tasks
 from vlwip_jax.ocp.augmented_lagrangian import _augmented, _stage_values, _user_funcs, _violations
 from vlwip_jax.ocp.ilqr import QuadraticModel, forward_pass, linearize, rollout, trajectory_cost
 from vlwip_jax.ocp.problem import Multipliers, Problem
-from vlwip_jax.params import VLWIPParams
-from vlwip_jax.sim.integrators import rk4_step
 
-__all__ = ["reduced_ground_dynamics", "flight_accelerations", "ground_accelerations10",
-           "touchdown_impact",
-           "fast_drive_problem", "fast_jump_schedule_problem", "RTIResult", "rti_solve",
-           "box_qp_enumerate", "FAST_DRIVE_PROBLEMS", "DEFAULT_ALPHAS"]
+__all__ = ["RTIResult", "rti_solve", "box_qp_enumerate", "DEFAULT_ALPHAS"]
 
 DEFAULT_ALPHAS = (1.0, 0.5, 0.25, 0.1)  # line-search step sizes tried in parallel
-
-
-# -- closed-form reduced ground dynamics (T1) -----------------------------------------
-
-def reduced_ground_dynamics(params: VLWIPParams, y: jax.Array, u: jax.Array):
-    """Accelerations and contact force on flat ground, no slip, closed form.
-
-    Args:
-      params: robot parameters.
-      y: reduced state ``[x, l, theta, xd, ld, thetad]`` (6,) [m, m, rad, m/s, m/s, rad/s].
-      u: ``[tau, f]`` (2,) [N m, N].
-
-    Returns:
-      ``(acc (3,) = [xdd, ldd, thetadd], lam (2,) = [lambda_x, lambda_z] [N])``,
-      the same as :func:`vlwip_jax.dynamics.ground_dynamics` at the lifted
-      state (``phi = x / R_w``, ``z = R_w``, ``zd = 0``).
-
-    With ``qd = T [xd, ld, thetad]`` the reduced mass matrix ``T^T M T`` is
-    ``[[m_t + I_w/R^2, m_b s, m_b l c], [m_b s, m_b, 0], [m_b l c, 0, m_b l^2]]``;
-    eliminating ``ldd`` and ``thetadd`` leaves ``xdd (m_w + I_w / R^2) = r_0 -
-    s r_1 - c r_2 / l``.
-    """
-    l, th, ld, thd = y[1], y[2], y[4], y[5]
-    tau, f = u[0], u[1]
-    p = params
-    mb, R = p.m_b, p.R_w
-    s, c = jnp.sin(th), jnp.cos(th)
-    # T^T (S^T u - C qd - G)
-    r0 = tau / R - (2.0 * mb * c * thd * ld - mb * l * s * thd**2)
-    r1 = f - (-mb * l * thd**2 + p.g * mb * c)
-    r2 = -tau - (2.0 * mb * l * thd * ld - p.g * mb * l * s)
-    xdd = (r0 - s * r1 - c * r2 / l) / (p.m_w + p.I_w / R**2)
-    ldd = (r1 - mb * s * xdd) / mb
-    thdd = (r2 - mb * l * c * xdd) / (mb * l**2)
-    # rows phi and z of M qdd + C qd + G - S^T u = J^T lam
-    lam_x = (tau - p.I_w * xdd / R) / R
-    lam_z = (mb * c * ldd - mb * l * s * thdd
-             - 2.0 * mb * s * thd * ld - mb * l * c * thd**2 + p.g * p.m_t)
-    return jnp.stack([xdd, ldd, thdd]), jnp.stack([lam_x, lam_z])
-
-
-def flight_accelerations(params: VLWIPParams, s: jax.Array, u: jax.Array) -> jax.Array:
-    """``qdd`` (5,) in flight, closed form (equal to
-    :func:`vlwip_jax.dynamics.flight_dynamics` to rounding).
-
-    In flight the centre of mass falls freely, ``(xdd_c, zdd_c) = (0, -g)``,
-    and the body moves relative to the wheel as one particle of the reduced
-    mass ``mu = m_b m_w / m_t`` in polar coordinates ``(l, theta)``:
-    ``mu (ldd - l thetad^2) = f`` and ``mu (l^2 thetadd + 2 l ld thetad) =
-    -tau`` (the motor's reaction on the leg); the wheel spins as
-    ``I_w phidd = tau``. The wheel centre is the centre of mass minus
-    ``(m_b / m_t) l (sin theta, cos theta)``.
-    """
-    p = params
-    l, th, ld, thd = s[3], s[4], s[8], s[9]
-    tau, f = u[0], u[1]
-    mu = p.m_b * p.m_w / p.m_t
-    ldd = f / mu + l * thd**2
-    thdd = (-tau / mu - 2.0 * l * ld * thd) / l**2
-    sn, cs = jnp.sin(th), jnp.cos(th)
-    a_sin = ldd * sn + 2.0 * ld * thd * cs + l * thdd * cs - l * thd**2 * sn
-    a_cos = ldd * cs - 2.0 * ld * thd * sn - l * thdd * sn - l * thd**2 * cs
-    r = p.m_b / p.m_t
-    return jnp.stack([-r * a_sin, -p.g - r * a_cos, tau / p.I_w, ldd, thdd])
-
-
-def ground_accelerations10(params: VLWIPParams, s: jax.Array, u: jax.Array):
-    """``(qdd (5,), lambda (2,))`` on flat ground without slip, for the full
-    state ``s = [q, qd]`` (10,), from :func:`reduced_ground_dynamics`
-    (``zdd = 0``, ``phidd = xdd / R_w``)."""
-    y = s[_tasks._REDUCED]
-    acc, lam = reduced_ground_dynamics(params, _guard(params, y), u)
-    zero = jnp.zeros_like(acc[0])
-    return jnp.stack([acc[0], zero, acc[0] / params.R_w, acc[1], acc[2]]), lam
-
-
-def touchdown_impact(params: VLWIPParams, s: jax.Array):
-    """The plastic touchdown of :func:`vlwip_jax.dynamics.touchdown_impact`
-    in closed form: ``(s+ (10,), P (2,) [N s])``.
-
-    The template is two point masses joined by a massless leg, so an impulse
-    ``P`` at the wheel changes only the wheel's velocity (``P / m_w``) and its
-    spin (``-R_w P_x / I_w``), not the body's: ``P_z = -m_w zd`` stops the
-    wheel's fall, ``P_x = -(xd - R_w phid) / (1/m_w + R_w^2 / I_w)`` its slip,
-    and ``ld``, ``thetad`` follow from the body's unchanged velocity.
-    """
-    p = params
-    th, l = s[4], s[3]
-    xd, zd, phid, ld, thd = s[5], s[6], s[7], s[8], s[9]
-    Pz = -p.m_w * zd
-    Px = -(xd - p.R_w * phid) / (1.0 / p.m_w + p.R_w**2 / p.I_w)
-    sn, cs = jnp.sin(th), jnp.cos(th)
-    qd = jnp.stack([xd + Px / p.m_w, zd + Pz / p.m_w, phid - p.R_w * Px / p.I_w,
-                    ld - (Px * sn + Pz * cs) / p.m_w,
-                    thd - (Px * cs - Pz * sn) / (p.m_w * l)])
-    return jnp.concatenate([s[:5], qd]), jnp.stack([Px, Pz])
-
-
-def _flight_step10(params, s, u, dt):
-    def ode(s_, u_):
-        return jnp.concatenate([s_[5:], flight_accelerations(params, _guard10(params, s_), u_)])
-    return rk4_step(ode, s, u, dt)
-
-
-def _ground_step10(params, s, u, dt):
-    def ode(s_, u_):
-        return jnp.concatenate([s_[5:], ground_accelerations10(params, s_, u_)[0]])
-    return rk4_step(ode, s, u, dt)
-
-
-def _ground_force10(params, s, u):
-    return ground_accelerations10(params, s, u)[1]
-
-
-FAST_JUMP_SCHEDULE_PROBLEMS: dict[int, Problem] = {}
-
-
-def fast_jump_schedule_problem(intervals: int) -> Problem:
-    """:func:`vlwip_jax.ocp.tasks.jump_schedule_problem` with the ground and
-    flight dynamics in closed form (same rows, same
-    :class:`~vlwip_jax.ocp.tasks.JumpScheduleData`; cached per ``intervals``):
-    the jump MPC's problem."""
-    if not (isinstance(intervals, int) and intervals >= 1):
-        raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
-    if intervals not in FAST_JUMP_SCHEDULE_PROBLEMS:
-        FAST_JUMP_SCHEDULE_PROBLEMS[intervals] = _tasks._phased_jump_fns(
-            intervals, lambda k, d: d.phase[k], lambda k, d: d.dt[k],
-            ground_step=_ground_step10, flight_step=_flight_step10,
-            ground_force=_ground_force10, impact=touchdown_impact)
-    return FAST_JUMP_SCHEDULE_PROBLEMS[intervals]
-
-
-L_FLOOR_FRACTION = 0.5  # the planner's dynamics see ``l >= L_FLOOR_FRACTION * l_min``
-
-
-def _guard(params, y):
-    """``y`` with the length seen by the dynamics floored at
-    ``L_FLOOR_FRACTION * l_min`` [m]: the reduced model is singular at ``l =
-    0`` (``1 / l`` terms), and a rollout from a noisy start (T4) can undershoot
-    the prismatic bound and diverge to inf/NaN in a few knots. Inside the
-    bounds ``l >= l_min`` (every feasible plan) this changes nothing; below the
-    floor the accelerations are those at the floor (finite), and the bound's
-    penalty pulls the plan back."""
-    return y.at[1].set(jnp.maximum(y[1], L_FLOOR_FRACTION * params.l_min))
-
-
-def _guard10(params, s):
-    """:func:`_guard` for the full state (10,): ``l`` floored."""
-    return s.at[3].set(jnp.maximum(s[3], L_FLOOR_FRACTION * params.l_min))
-
-
-def _fast_ode(params, y, u):
-    acc, _ = reduced_ground_dynamics(params, _guard(params, y), u)
-    return jnp.concatenate([y[3:], acc])
-
-
-def _fast_dynamics(y, u, k, d):
-    return rk4_step(functools.partial(_fast_ode, d.params), y, u, d.dt)
-
-
-def _fast_stage_ineq(y, u, k, d):
-    p = d.params
-    limits = jnp.where(k > 0, _tasks._state_limits(y, p), -1.0)
-    _, lam = reduced_ground_dynamics(p, _guard(p, y), u)
-    return jnp.concatenate([limits, _tasks._friction_cone_rows(p, lam)])
-
-
-FAST_DRIVE_PROBLEMS: dict[int, Problem] = {}
-
-
-def fast_drive_problem(intervals: int) -> Problem:
-    """T1 with ``N = intervals`` and the closed-form dynamics (cached per ``N``).
-
-    Same rows, order and data (:class:`vlwip_jax.ocp.tasks.DriveData`) as
-    :func:`vlwip_jax.ocp.tasks.drive_problem`; usable with the full
-    :func:`~vlwip_jax.ocp.augmented_lagrangian.solve` and with :func:`rti_solve`.
-    """
-    if not (isinstance(intervals, int) and intervals >= 1):
-        raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
-    if intervals not in FAST_DRIVE_PROBLEMS:
-        FAST_DRIVE_PROBLEMS[intervals] = Problem(
-            dynamics=_fast_dynamics, stage_cost=_tasks._stage_cost,
-            terminal_cost=_tasks._terminal_cost, horizon=intervals, state_dim=6,
-            control_dim=2, stage_ineq=_fast_stage_ineq, terminal_ineq=_tasks._terminal_ineq,
-            terminal_eq=_tasks._terminal_eq, control_bounds=_tasks._control_bounds)
-    return FAST_DRIVE_PROBLEMS[intervals]
 
 
 # -- closed-form box QP ---------------------------------------------------------------

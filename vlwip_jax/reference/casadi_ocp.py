@@ -3,7 +3,7 @@
 The paper's method (direct transcription, CasADi) with an open solver, as a
 reference for the AL-iLQR planner of :mod:`vlwip_jax.ocp`. The equations of
 motion are written here again in CasADi symbols, from the paper's appendix
-(independently of :mod:`vlwip_jax.dynamics`; ``tests/reference`` checks they
+(independently of :mod:`vlwip_jax.model.dynamics`; ``tests/reference`` checks they
 agree to round-off):
 
 * ``q = [x, z, phi, l, theta]``, the body a point mass ``m_b`` at
@@ -21,7 +21,7 @@ agree to round-off):
 Transcription: one classical RK4 step per interval (zero-order-hold
 controls), the state at every knot a decision variable (multiple shooting),
 the same cost ``sum dt u^T W u`` and constraint rows as the problems of
-:mod:`vlwip_jax.ocp.tasks` (contact rows scaled by ``1 / (m_t g)``).
+:mod:`vlwip_jax.tasks` (contact rows scaled by ``1 / (m_t g)``).
 
 Needs ``casadi`` (the ``reference`` extra). Inputs and outputs are NumPy.
 """

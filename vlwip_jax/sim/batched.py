@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vlwip_jax.control.base import Controller
+from vlwip_jax.controller import Controller
 from vlwip_jax.sim import mujoco_model as mm
 
 __all__ = [

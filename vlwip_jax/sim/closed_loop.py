@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vlwip_jax.control.base import Controller
+from vlwip_jax.controller import Controller
 from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
@@ -295,12 +295,12 @@ def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
     ``out/summary.json``, ``out/closed_loop.png`` and (``gif``)
     ``out/closed_loop.gif`` (2-D drawing, :mod:`vlwip_jax.viz`); returns the paths.
     The episode does not record contact forces: the plot's force panels read 0.
-    ``terrain`` (a :mod:`vlwip_jax.terrain` profile, default flat) is drawn
+    ``terrain`` (a :mod:`vlwip_jax.model.terrain` profile, default flat) is drawn
     under the robot and gives the wheel's height above ground."""
     import json
     from pathlib import Path
 
-    from vlwip_jax import terrain as terrain_lib
+    from vlwip_jax.model import terrain as terrain_lib
     from vlwip_jax import viz
     from vlwip_jax.sim import Trajectory
 

@@ -66,7 +66,7 @@ coordinates (``z = qpos[1]`` is the wheel centre height, ``l = qpos[4]``).
 Scenes (:func:`make_scene`): ``"flat"`` (a plane at z = 0), ``"pit"`` (the T3
 gap: two floor boxes ending at ``g-`` and ``g+`` with nothing between them and
 a pit bottom ``depth`` below) and ``"perlin"`` (the T5 terrain as a
-heightfield filled from a ``vlwip_jax.terrain`` profile sampled along x, see
+heightfield filled from a ``vlwip_jax.model.terrain`` profile sampled along x, see
 :func:`hfield_data`).
 
 Time stepping (:class:`SolverSettings`): 1 ms semi-implicit Euler (MuJoCo's
@@ -130,8 +130,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vlwip_jax import terrain as _terrain
-from vlwip_jax.params import VLWIPParams
+from vlwip_jax.model import terrain as _terrain
+from vlwip_jax.model.params import VLWIPParams
 
 __all__ = [
     "RobotGeometry", "SolverSettings", "HFieldSpec", "SCENES",
@@ -409,7 +409,7 @@ def _default_terrain(scene: str):
         return _terrain.Flat()
     if scene == "pit":
         task = JumpTask()
-        return _terrain.pit(task.gap_start, task.gap_end, task.pit_depth)
+        return task.terrain()
     sweep = TerrainSweep()
     build = jax.jit(lambda key: _terrain.perlin(
         key, DEFAULT_PERLIN_AMPLITUDE, wavelength=sweep.wavelength, octaves=sweep.octaves,
@@ -439,8 +439,8 @@ def make_scene_xml(
     Args:
       params: robot parameters (masses, radius, limits, friction, gravity).
       scene: ``"flat"``, ``"pit"`` or ``"perlin"``.
-      terrain: for ``"flat"`` a :class:`~vlwip_jax.terrain.Flat` (its level);
-        for ``"pit"`` a :class:`~vlwip_jax.terrain.Pit` (``start`` = g-,
+      terrain: for ``"flat"`` a :class:`~vlwip_jax.model.terrain.Flat` (its level);
+        for ``"pit"`` a :class:`~vlwip_jax.model.terrain.Pit` (``start`` = g-,
         ``end`` = g+, ``depth``; default: :class:`~vlwip_jax.tasks.JumpTask`'s);
         for ``"perlin"`` any terrain with ``height(x)`` in ``[0, elevation]``
         (default: T5 Perlin, seed 0, H = 0.1 m). Only a heightfield's *size* is

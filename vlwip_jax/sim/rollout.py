@@ -3,7 +3,7 @@
 Three physics models (``SimConfig.model``):
 
 * ``"contact"`` (default): the complementarity-free contact model on a terrain
-  (:func:`vlwip_jax.dynamics.contact_step`), semi-implicit Euler, the scheme that
+  (:func:`vlwip_jax.model.dynamics.contact_step`), semi-implicit Euler, the scheme that
   model is defined in. Default ``dt = 1 ms``: the pendulum's own time scale is
   ``sqrt(l / g) ~ 0.2 s``, 200 steps, and the first-order error of the
   scheme stays well below the model's own error; a 2.4 m/s touchdown moves
@@ -26,11 +26,11 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from vlwip_jax import dynamics
-from vlwip_jax.contact import ContactParams
-from vlwip_jax.params import VLWIPParams
-from vlwip_jax.sim.integrators import rk4_step
-from vlwip_jax.terrain import Flat
+from vlwip_jax.model import dynamics
+from vlwip_jax.model.contact import ContactParams
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.ocp.integrators import rk4
+from vlwip_jax.model.terrain import Flat
 
 __all__ = ["SimConfig", "Trajectory", "rollout", "rollout_policy", "clip_controls", "step"]
 
@@ -102,12 +102,12 @@ def step(params, terrain, state, u, config: SimConfig, contact_params=None):
         new = jnp.concatenate([out.q, out.qd])
         return new, out.wheel_force, out.support_force, out.wheel_gap
     if config.model == "flight":
-        new = rk4_step(functools.partial(dynamics.flight_ode, params), state, u, config.dt)
+        new = rk4(dynamics.flight_ode)(params, state, u, config.dt)
         return new, zero2, zero2, new[1] - params.R_w
     # Rigid ground: report the contact force at the start of the step.
     q, qd = dynamics.split_state(state)
     lam = dynamics.ground_dynamics(params, q, qd, u).lam
-    new = rk4_step(functools.partial(dynamics.ground_ode, params), state, u, config.dt)
+    new = rk4(dynamics.ground_ode)(params, state, u, config.dt)
     return new, lam, zero2, jnp.zeros((), state.dtype)
 
 
@@ -167,7 +167,7 @@ def rollout(
 
     Args:
       params: robot parameters.
-      terrain: a terrain pytree (:mod:`vlwip_jax.terrain`); ``None`` is flat.
+      terrain: a terrain pytree (:mod:`vlwip_jax.model.terrain`); ``None`` is flat.
       state0: initial ``[q, qd]``, (10,).
       controls: ``[tau, f]`` per control interval, (N, 2); each is clipped to
         the limits and held for ``config.substeps`` physics steps.

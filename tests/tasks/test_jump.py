@@ -12,8 +12,9 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax import dynamics, ocp  # noqa: E402
-from vlwip_jax.ocp import checks, tasks  # noqa: E402
-from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax import tasks
+from vlwip_jax.tasks import checks  # noqa: E402
+from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.tasks import JumpTask, SwingUpTask  # noqa: E402
 
 
@@ -187,7 +188,7 @@ def test_jump_plan_is_physical(jump_batch):
 def test_timing_gradient_matches_finite_differences_of_resolves(jump_batch):
     """dJ*/dD by the envelope theorem (one reverse pass through the plan's
     feedback policy) against central differences of full re-solves."""
-    from vlwip_jax.ocp import timing
+    from vlwip_jax.tasks import jump_timing as timing
 
     p, task, batch, res = jump_batch
     d = _member(batch, 0)
@@ -229,7 +230,7 @@ def test_swingup_liftoff_is_impossible_with_the_task_numbers():
 def test_timing_descent_lowers_the_cost_and_checks_every_visit():
     """Two optax steps on T from 1.8 s (the cost falls towards the optimum
     near 2.3 s); every visited T is solved, converged and checked."""
-    from vlwip_jax.ocp import timing
+    from vlwip_jax.tasks import jump_timing as timing
 
     history, best = timing.optimize_jump_timing(mode="total", steps=2, horizon=1.8)
     assert len(history) >= 2 and all(r.converged for r in history)

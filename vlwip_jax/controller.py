@@ -1,5 +1,8 @@
 """The controller interface shared by every closed loop (C MuJoCo, MJX, sweeps).
 
+It sits below :mod:`vlwip_jax.sim` and :mod:`vlwip_jax.control`: the closed
+loops run controllers, the controllers implement it, neither imports the other.
+
 A :class:`Controller` is a pair of pure functions over a pytree state, so a
 closed loop can ``jit``, ``lax.scan`` and ``vmap`` it:
 
@@ -29,12 +32,9 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from vlwip_jax.control.pd import pd_control, speed_reference
-from vlwip_jax.params import VLWIPParams
-from vlwip_jax.tasks import PDGains
+from vlwip_jax.model.params import VLWIPParams
 
-__all__ = ["Controller", "StepInfo", "clip_to_limits", "pd_tracking_controller",
-           "pd_speed_controller"]
+__all__ = ["Controller", "StepInfo", "clip_to_limits", "ok_info"]
 
 
 class StepInfo(NamedTuple):
@@ -79,48 +79,9 @@ def clip_to_limits(params: VLWIPParams, u: jax.Array) -> jax.Array:
     return jnp.clip(u, -hi, hi)
 
 
-def _ok_info(dtype=jnp.int32):
+def ok_info(dtype=jnp.int32) -> StepInfo:
+    """A converged step with no fallback and no solver iterations (a PD's)."""
     return StepInfo(converged=jnp.asarray(True), fallback=jnp.asarray(False),
                     iterations=jnp.asarray(0, dtype))
 
 
-def pd_tracking_controller(params: VLWIPParams, t_plan: jax.Array, states: jax.Array,
-                           controls: jax.Array, gains: PDGains = PDGains(),
-                           period: float = 1e-3) -> Controller:
-    """PD tracking a plan (T4): desired state linearly interpolated in the
-    plan's knots ``t_plan`` (N+1,) / ``states`` (N+1, 10); feed-forward the
-    plan's zero-order-hold ``controls`` (N, 2); after the plan's end the last
-    knot is held with the static feed-forward ``[0, m_b g]`` (upright at
-    rest; the plan's last control is a braking one and would leave an offset).
-    """
-    t_plan = jnp.asarray(t_plan)
-    states = jnp.asarray(states)
-    controls = jnp.asarray(controls)
-
-    def step(state, obs, t):
-        desired = jax.vmap(lambda c: jnp.interp(t, t_plan, c), in_axes=1)(states)
-        k = jnp.clip(jnp.searchsorted(t_plan, t, side="right") - 1, 0, controls.shape[0] - 1)
-        hold = jnp.stack([jnp.zeros_like(params.m_b), params.m_b * params.g]).astype(controls.dtype)
-        ff = jnp.where(t >= t_plan[-1], hold, controls[k])
-        u = pd_control(gains, desired, ff, obs)
-        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
-        return state, clip_to_limits(params, u), _ok_info()
-
-    return Controller(init=lambda obs0: (), step=step, period=period, name="pd")
-
-
-def pd_speed_controller(params: VLWIPParams, speed: float, gains: PDGains = PDGains(),
-                        period: float = 1e-3) -> Controller:
-    """PD driving upright at ``speed`` [m/s] without a plan (T5): the state
-    holds the start position ``x0``; desired ``x* = x0 + speed t``."""
-
-    def init(obs0):
-        return jnp.asarray(obs0)[0]
-
-    def step(x0, obs, t):
-        desired, ff = speed_reference(params, t, speed, x0)
-        u = pd_control(gains, desired, ff, obs)
-        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
-        return x0, clip_to_limits(params, u), _ok_info()
-
-    return Controller(init=init, step=step, period=period, name="pd")

@@ -2,7 +2,7 @@
 
 Given a plan -- knots ``states`` (N+1, 10) ``[q, qd]``, ``controls`` (N, 2),
 a contact mode per interval and the step ``dts`` (N,) -- :func:`check_plan`
-re-derives what the plan claims from the model alone (``vlwip_jax.dynamics``),
+re-derives what the plan claims from the model alone (``vlwip_jax.model.dynamics``),
 not from the planner's transcription:
 
 * ``defect_max``: every interval re-integrated from its start knot with a fine
@@ -34,9 +34,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax import dynamics as _dyn
-from vlwip_jax.params import VLWIPParams
-from vlwip_jax.sim.integrators import rk4_step
+from vlwip_jax.model import dynamics as _dyn
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.ocp.integrators import rk4_step
 
 __all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
            "touchdown_intervals"]
@@ -129,7 +129,7 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
       params: robot parameters (unbatched).
       states: (N+1, 10) knots ``[q, qd]``; controls: (N, 2).
       flight: (N,) bool, True for flight intervals (e.g. ``labels == 1`` of
-        :func:`vlwip_jax.ocp.tasks.jump_phase_labels`).
+        :func:`vlwip_jax.tasks.jump_phase_labels`).
       dts: (N,) step of each interval [s].
       x_goal: goal wheel position (``None``: x not checked at the end).
       gap: ``(g-, g+)`` or ``None``.

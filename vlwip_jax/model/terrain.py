@@ -122,8 +122,8 @@ def flat(level=0.0) -> Flat:
     return Flat(level=level)
 
 
-def pit(start=1.0, end=1.5, depth=1.0, edge_width=0.02) -> Pit:
-    """The T3 pit between ``start`` (g-) and ``end`` (g+) [m]."""
+def pit(start, end, depth, edge_width=0.02) -> Pit:
+    """A pit ``depth`` [m] deep between ``start`` and ``end`` [m], edges smoothed over ``edge_width``."""
     _check_concrete(start=start, end=end, depth=depth, edge_width=edge_width)
     if _concrete(start) and _concrete(end) and np.any(np.asarray(end) <= np.asarray(start)):
         raise TerrainError(f"pit end must exceed start, got start={start!r}, end={end!r}")
@@ -139,7 +139,7 @@ def pit(start=1.0, end=1.5, depth=1.0, edge_width=0.02) -> Pit:
     return Pit(start=start, end=end, depth=depth, edge_width=edge_width)
 
 
-def step(position=1.0, rise=0.1, edge_width=0.02) -> Step:
+def step(position, rise, edge_width=0.02) -> Step:
     _check_concrete(position=position, rise=rise, edge_width=edge_width)
     return Step(position=position, rise=rise, edge_width=edge_width)
 

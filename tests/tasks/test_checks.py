@@ -1,4 +1,4 @@
-"""Plan checks (vlwip_jax.ocp.checks) and the touchdown impact (dynamics.touchdown_impact)
+"""Plan checks (vlwip_jax.tasks.checks) and the touchdown impact (dynamics.touchdown_impact)
 on small hand-built cases: cheap, no solve."""
 
 import jax
@@ -8,8 +8,8 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax import dynamics  # noqa: E402
-from vlwip_jax.ocp import checks  # noqa: E402
-from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax.tasks import checks  # noqa: E402
+from vlwip_jax.model.params import default_params  # noqa: E402
 
 
 def _flight_state():

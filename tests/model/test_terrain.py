@@ -12,7 +12,7 @@ def finite_difference_slope(t, x, h=1e-6):
     return (t.height(x + h) - t.height(x - h)) / (2 * h)
 
 
-@pytest.mark.parametrize("t", [terrain.flat(0.1), terrain.pit(), terrain.step(1.0, 0.2),
+@pytest.mark.parametrize("t", [terrain.flat(0.1), terrain.pit(1.0, 1.5, 1.0), terrain.step(1.0, 0.2),
                                terrain.perlin(jax.random.PRNGKey(3), 0.3)])
 def test_slope_is_the_derivative_and_profile_is_continuous(t):
     x = jnp.linspace(0.0, 3.0, 301) + 1e-3
@@ -29,9 +29,9 @@ def test_pit_is_a_real_hole_with_solid_ground_up_to_its_edges():
     assert float(t.height(0.3)) == 0.0 and float(t.height(2.2)) == 0.0
     np.testing.assert_allclose(t.height(jnp.linspace(1.03, 1.47, 20)), -0.8)
     with pytest.raises(terrain.TerrainError, match="end"):
-        terrain.pit(start=1.5, end=1.0)
+        terrain.pit(start=1.5, end=1.0, depth=1.0)
     with pytest.raises(terrain.TerrainError, match="depth"):
-        terrain.pit(depth=-1.0)
+        terrain.pit(1.0, 1.5, depth=-1.0)
 
 
 def test_step_rises_after_its_position():

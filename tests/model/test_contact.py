@@ -55,7 +55,7 @@ def test_closest_point_on_a_slope_is_exact():
 
 @pytest.mark.parametrize("center", [(1.005, 0.172), (1.03, 0.15), (1.02, 0.17), (1.2, -0.5), (1.25, -0.82), (1.51, 0.18), (0.99, 0.171)])
 def test_closest_point_near_pit_walls_matches_brute_force(center):
-    t = terrain.pit()
+    t = terrain.pit(1.0, 1.5, 1.0)
     c = jnp.array(center)
     assert float(contact.disc_contact(t, c, P.R_w).gap) == pytest.approx(brute_force_gap(t, c, P.R_w), abs=1e-6)
 

@@ -1,7 +1,7 @@
 """Timing of the jump by gradient: ``dJ*/dT`` and an optax loop over it.
 
 The phase durations ``D = [T_pre, T_flight, T_post]`` [s] are data of the T3
-problem (:class:`~vlwip_jax.ocp.tasks.JumpData`), so the derivative of the
+problem (:class:`~vlwip_jax.tasks.JumpData`), so the derivative of the
 optimal cost with respect to them is the envelope-theorem gradient of
 :func:`vlwip_jax.ocp.sensitivity.value_gradient` at a converged plan: one
 reverse pass, no re-solve. :func:`optimize_jump_timing` runs gradient
@@ -16,7 +16,7 @@ descent (any optax transformation) on
 
 Every visited point is re-solved warm from the previous one (a short
 continuation walk) and checked independently (``defect_max``,
-``com_flight_error`` of :func:`vlwip_jax.ocp.checks.check_plan`), so that
+``com_flight_error`` of :func:`vlwip_jax.tasks.checks.check_plan`), so that
 the descent cannot run into a region where the plan exploits its grid
 unnoticed: every record carries both numbers.
 
@@ -34,8 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from vlwip_jax.ocp import checks as _checks
-from vlwip_jax.ocp import tasks as _tasks
+from vlwip_jax.tasks import checks as _checks
+from vlwip_jax.tasks import jump as _tasks
 from vlwip_jax.ocp.sensitivity import value_gradient
 from vlwip_jax.tasks import JumpTask
 

@@ -13,7 +13,7 @@ Three forward-dynamics modes:
 * :func:`ground_dynamics` -- rigid, non-slipping contact with flat ground at
   ``z = R_w`` (``J_c qdd = 0``), with ``lambda`` from the KKT system;
 * :func:`contact_step` -- a time step of the complementarity-free contact model
-  (:mod:`vlwip_jax.contact`) on an arbitrary terrain profile.
+  (:mod:`vlwip_jax.model.contact`) on an arbitrary terrain profile.
 
 All functions are pure ``jax.numpy`` functions of a :class:`VLWIPParams` and
 arrays; they ``jit``, ``vmap`` and differentiate.
@@ -26,8 +26,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from vlwip_jax import contact as _contact
-from vlwip_jax.params import VLWIPParams
+from vlwip_jax.model import contact as _contact
+from vlwip_jax.model.params import VLWIPParams
 
 __all__ = [
     "NQ", "NU", "mass_matrix", "coriolis_matrix", "gravity_vector",
@@ -251,7 +251,7 @@ def contact_step(
     Semi-implicit (symplectic) Euler time stepping, the scheme the contact
     model is defined in: the free velocity ``v* = qd + dt M^-1 (S^T u - C qd -
     G)`` is corrected by contact impulses computed in closed form
-    (:func:`vlwip_jax.contact.impulses`), then ``q+ = q + dt v+``.
+    (:func:`vlwip_jax.model.contact.impulses`), then ``q+ = q + dt v+``.
 
     Contacts: the wheel (disc of radius ``R_w``) on the terrain, with Coulomb
     friction ``mu``, at its closest point and, for concave corners, at the

@@ -8,11 +8,11 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax import dynamics, ocp  # noqa: E402
-from vlwip_jax.ocp import tasks  # noqa: E402
-from vlwip_jax.params import default_params  # noqa: E402
+from vlwip_jax import tasks  # noqa: E402
+from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.sim.rollout import SimConfig, step  # noqa: E402
 from vlwip_jax.tasks import DriveTask  # noqa: E402
-from vlwip_jax.terrain import Flat  # noqa: E402
+from vlwip_jax.model.terrain import Flat  # noqa: E402
 
 
 def test_reduced_ground_state_roundtrip_and_ode():

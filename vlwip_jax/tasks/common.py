@@ -1,0 +1,80 @@
+"""What every task shares: the planning cost, the paper's PD gains, the
+constraint rows of the robot's limits and contact, and the paper's reported
+numbers."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.model.params import VLWIPParams, default_params
+
+__all__ = ["CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
+           "hold_control", "state_limit_rows", "friction_cone_rows", "control_box",
+           "as_data_params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CostWeights:
+    """Minimum-energy cost ``J = sum_i dt u_i^T W u_i``, ``W = diag(1/tau_scale^2,
+    1/f_scale^2)`` (paper Fig. 3)."""
+
+    tau_scale: float = 10.0  # N m
+    f_scale: float = 200.0  # N
+
+    def matrix(self) -> np.ndarray:
+        return np.diag([1.0 / self.tau_scale**2, 1.0 / self.f_scale**2])
+
+
+@dataclasses.dataclass(frozen=True)
+class PDGains:
+    """The paper's PD baseline gains (Sec. VI)."""
+
+    kp_theta: float = 15.0
+    kd_theta: float = 2.0
+    kp_f: float = 1000.0
+    kd_f: float = 100.0
+    kp_x: float = 1.25
+    kd_x: float = 2.0
+
+
+# Paper Sec. VII, Intel Core i9-9980HK, CasADi + KNITRO: (mean, std) in Hz.
+PAPER_MPC_RATE_HZ = {"drive": (109.0, 64.0), "swingup": (36.0, 13.0), "jump": (18.0, 37.0)}
+PAPER_JUMP_OPTIMAL_T = 2.3  # s
+
+
+def hold_control(params: VLWIPParams) -> jax.Array:
+    """``[tau, f] = [0, m_b g]`` (2,): the leg carries the body, no torque --
+    the static equilibrium upright, and every task's naive guess. Traced from
+    ``params`` (works on batched parameters)."""
+    return jnp.stack([jnp.zeros_like(params.m_b), params.m_b * params.g], axis=-1)
+
+
+def as_data_params(params: VLWIPParams | None) -> VLWIPParams:
+    """``params`` (default: the project's) as arrays of the default float type,
+    for a problem's ``data``."""
+    params = default_params() if params is None else params
+    dtype = jnp.result_type(float)
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), params)
+
+
+def state_limit_rows(p: VLWIPParams, l, theta) -> jax.Array:
+    """``l_min <= l <= l_max``, ``theta_min <= theta <= theta_max`` as ``<= 0`` rows (4,)."""
+    return jnp.stack([p.l_min - l, l - p.l_max, p.theta_min - theta, theta - p.theta_max])
+
+
+def friction_cone_rows(p: VLWIPParams, lam) -> jax.Array:
+    """``lam_z >= 0`` and ``|lam_x| <= mu lam_z`` as ``<= 0`` rows (3,), scaled
+    by the weight so that their tolerance reads as a fraction of ``m_t g``."""
+    lam_x, lam_z = lam[0], lam[1]
+    scale = 1.0 / (p.m_t * p.g)
+    return scale * jnp.stack([-lam_z, lam_x - p.mu * lam_z, -lam_x - p.mu * lam_z])
+
+
+def control_box(p: VLWIPParams, dtype) -> tuple[jax.Array, jax.Array]:
+    """``(lower, upper)`` (2,) of ``|tau| <= tau_max``, ``|f| <= f_max``."""
+    hi = jnp.stack([jnp.asarray(p.tau_max, dtype), jnp.asarray(p.f_max, dtype)])
+    return -hi, hi

@@ -1,0 +1,165 @@
+"""T1 (paper V-B): drive 1 m upright and stop, on rigid, non-slipping flat ground.
+
+The planner's state is the reduced ground state ``y = [x, l, theta, xd, ld,
+thetad]`` (6,) (:mod:`vlwip_jax.model.state`), controls ``[tau, f]``, one RK4
+step per interval of ``dt = T / N`` with the controls held. Constraints: the
+control box (exact, in the iLQR); ``l`` and ``theta`` within their limits at
+knots ``k >= 1``; the friction cone of the ground force at every knot (rows
+scaled by ``1 / (m_t g)``); terminal ``x = x_goal``, ``theta = 0``, ``xd = ld =
+thetad = 0``. Cost ``sum_k dt u_k^T W u_k``. All numbers are in ``data``
+(:class:`DriveData`), so one compiled solver serves any robot, goal or ``T``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.model import reduced
+from vlwip_jax.model.params import VLWIPParams, default_params
+from vlwip_jax.model.state import Y, reduce_ground_state, upright_at_rest
+from vlwip_jax.ocp.integrators import rk4
+from vlwip_jax.ocp.problem import Problem
+from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
+                                    hold_control, state_limit_rows)
+
+__all__ = ["DriveTask", "DriveData", "drive_problem", "fast_drive_problem", "drive_data",
+           "drive_initial_guess", "state_limits", "zero_terminal_cost"]
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveTask:
+    """T1 (paper V-B): drive 1 m upright and stop. Ground phase throughout.
+
+    Goal at ``t = T``: ``x = x_goal``, ``theta = 0``, ``xd = zd = ld = thetad = 0``."""
+
+    x_goal: float = 1.0  # m
+    horizon: float = 3.0  # s
+    intervals: int = 50
+
+    def start_state(self, params: VLWIPParams) -> np.ndarray:
+        return upright_at_rest(params)
+
+
+class DriveData(NamedTuple):
+    """Problem data of T1 (a pytree; every leaf may carry a batch axis).
+
+    Attributes:
+      params: robot parameters.
+      dt: interval length ``T / N`` [s].
+      x_goal: goal wheel position [m].
+      W: (2, 2) cost weight [1/(N m)^2, 1/N^2].
+    """
+
+    params: VLWIPParams
+    dt: jax.Array
+    x_goal: jax.Array
+    W: jax.Array
+
+
+_rk4_kkt = jax.jit(rk4(reduced.ground_ode))  # traced once, shared by every call site
+_kkt_force = jax.jit(reduced.ground_force)
+
+
+def _dynamics(y, u, k, d: DriveData):
+    return _rk4_kkt(d.params, y, u, d.dt)
+
+
+def _stage_cost(y, u, k, d: DriveData):
+    return d.dt * u @ d.W @ u
+
+
+def zero_terminal_cost(y, d):
+    """No terminal cost (the goal is a constraint)."""
+    return 0.0 * y[0]
+
+
+def state_limits(y, p: VLWIPParams):
+    """The prismatic and pitch limits on a reduced state as ``<= 0`` rows (4,)."""
+    return state_limit_rows(p, y[Y.l], y[Y.theta])
+
+
+def _stage_ineq(y, u, k, d: DriveData):
+    p = d.params
+    # y_0 is the given start state: its limits are not decision variables.
+    limits = jnp.where(k > 0, state_limits(y, p), -1.0)
+    return jnp.concatenate([limits, friction_cone_rows(p, _kkt_force(p, y, u))])
+
+
+def _terminal_ineq(y, d: DriveData):
+    return state_limits(y, d.params)
+
+
+def _terminal_eq(y, d: DriveData):
+    return jnp.stack([y[Y.x] - d.x_goal, y[Y.theta], y[Y.xd], y[Y.ld], y[Y.thetad]])
+
+
+def _control_bounds(k, d: DriveData):
+    return control_box(d.params, d.dt.dtype)
+
+
+def drive_problem(intervals: int = DriveTask().intervals) -> Problem:
+    """The T1 :class:`Problem` with ``N = intervals`` on the KKT ground model
+    (the same object for the same ``N``: the solver compiles once)."""
+    return _drive_problem(_check_intervals(intervals), False)
+
+
+def drive_data(params: VLWIPParams | None = None, task: DriveTask = DriveTask(),
+               weights: CostWeights = CostWeights()) -> DriveData:
+    """``DriveData`` from the task definitions (float64 if x64 is enabled)."""
+    params = as_data_params(params)
+    dtype = jnp.result_type(float)
+    return DriveData(params=params, dt=jnp.asarray(task.horizon / task.intervals, dtype),
+                     x_goal=jnp.asarray(task.x_goal, dtype),
+                     W=jnp.asarray(weights.matrix(), dtype))
+
+
+def drive_initial_guess(params: VLWIPParams | None = None, task: DriveTask = DriveTask()):
+    """``(y0 (6,), U (N, 2))``: the start state (upright at rest) and the
+    initial controls ``u = [0, m_b g]`` held (the leg carries the body)."""
+    params = default_params() if params is None else params
+    dtype = jnp.result_type(float)
+    y0 = jnp.asarray(reduce_ground_state(task.start_state(params)), dtype)
+    u = jnp.asarray(hold_control(params), dtype)
+    return y0, jnp.tile(u, (task.intervals, 1))
+
+
+_rk4_closed_form = rk4(reduced.reduced_ode)
+
+
+def _fast_dynamics(y, u, k, d):
+    return _rk4_closed_form(d.params, y, u, d.dt)
+
+
+def _fast_stage_ineq(y, u, k, d):
+    p = d.params
+    limits = jnp.where(k > 0, state_limits(y, p), -1.0)
+    _, lam = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
+    return jnp.concatenate([limits, friction_cone_rows(p, lam)])
+
+
+def fast_drive_problem(intervals: int) -> Problem:
+    """T1 with ``N = intervals`` and the closed-form dynamics
+    (:func:`vlwip_jax.model.reduced.reduced_ode`): the same rows, order and
+    :class:`DriveData` as :func:`drive_problem`; the MPC's model."""
+    return _drive_problem(_check_intervals(intervals), True)
+
+
+def _check_intervals(intervals) -> int:
+    if not (isinstance(intervals, (int, np.integer)) and intervals >= 1):
+        raise ValueError(f"intervals must be an int >= 1, got {intervals!r}")
+    return int(intervals)
+
+
+@functools.cache  # a Problem compares by identity: one object per shape, one compile
+def _drive_problem(intervals: int, closed_form: bool) -> Problem:
+    return Problem(
+        dynamics=_fast_dynamics if closed_form else _dynamics, stage_cost=_stage_cost,
+        terminal_cost=zero_terminal_cost, horizon=intervals, state_dim=len(Y), control_dim=2,
+        stage_ineq=_fast_stage_ineq if closed_form else _stage_ineq,
+        terminal_ineq=_terminal_ineq, terminal_eq=_terminal_eq, control_bounds=_control_bounds)
