@@ -1,20 +1,38 @@
-# Quick start: `make demo` (simulate the pit scenario into out/demo), `make test`.
+# Quick start: `make demo` (plan the T3 jump, then jump the pit in MuJoCo: out/demo), `make test`.
 # Both create .venv with python3.11 (else python3) if it is missing and install
 # the package with its dev extras; the install is redone only when
 # pyproject.toml changes (stamp file inside .venv, so deleting .venv resets it).
+#
+# Tests: `make test` is the fast suite (every test not marked `slow`, under 10
+# minutes on 2 cores); `make test-slow` the slow ones (long closed loops, full
+# plan solves, MJX compilations); `make test-all` both in one run. CI
+# (.ci/run) runs `test` and `test-slow`.
 
 PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV := .venv
 VENV_PY := $(VENV)/bin/python
 STAMP := $(VENV)/.install.stamp
 
-.PHONY: demo test install clean
+# pytest on a selection; one that holds no test (pytest's exit status 5, e.g.
+# a renamed marker) fails with a message instead of passing unnoticed.
+define pytest
+	$(VENV_PY) -m pytest -q $(1) || { status=$$?; [ $$status -ne 5 ] || \
+	  echo "error: pytest $(1) selected no tests (exit status 5)" >&2; exit $$status; }
+endef
+
+.PHONY: demo test test-slow test-all install clean
 
 demo: $(STAMP)
 	$(VENV_PY) scripts/demo.py
 
 test: $(STAMP)
-	$(VENV_PY) -m pytest -q
+	$(call pytest,-m "not slow")
+
+test-slow: $(STAMP)
+	$(call pytest,-m slow)
+
+test-all: $(STAMP)
+	$(call pytest,)
 
 install: $(STAMP)
 

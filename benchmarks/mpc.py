@@ -1,4 +1,4 @@
-"""MPC rate for T1 and T3 in closed loop (tasks.md "MPC rate"), beside the
+"""MPC rate for T1 and T3 in closed loop (the paper's "MPC rate": 1 / wall time of one replan, one core), beside the
 paper's and beside CasADi/IPOPT re-solving the same problems warm-started.
 
 Rate = 1 / wall time of one MPC step, from the observation to the applied

@@ -6,8 +6,9 @@ over ``--repeats`` calls after compilation, iterations, cost and max violation
 of our solver; IPOPT's median solve time (solver call only; building the NLP
 is reported apart), iterations, cost, max violation and convergence, from the
 naive guess (hold still: ``u = [0, m_b g]``, the start state at every knot);
-the ratio of the solve times. T2 (swing-up) is skipped: infeasible with the
-project's numbers (``vlwip_jax.tasks.swingup_liftoff_acceleration``).
+the ratio of the solve times. T2 (swing-up, lift-off fixed at the default
+plan's 0.5 s) is ours only: the IPOPT transcription of its lying phase is not
+written yet.
 
 The max violation of both is the one of ``vlwip_jax.ocp.augmented_lagrangian
 .max_violation`` on the rollout of the controls through our dynamics (our
@@ -112,6 +113,14 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return al.solve(prob, x0, U0, d)
+    elif task == "swingup":
+        swing = ot.SwingUpTask()
+        d = ot.swingup_data(p, swing, swing.liftoff_window[1])
+        prob = ot.swingup_problem(swing)
+        x0, U0 = ot.swingup_initial_guess(p, swing, d)
+
+        def run():
+            return ot.solve_swingup(d, swing)
     else:
         d = ot.jump_data(p)
         prob = ot.jump_problem()
@@ -192,7 +201,7 @@ def _fmt(v, spec):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--tasks", default="drive,jump")
+    ap.add_argument("--tasks", default="drive,swingup,jump")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
@@ -203,7 +212,7 @@ def main() -> None:
         o = bench_ours(task, args.repeats)
         print(f"[{task}] ours: {o['solve']:.3f} s, cost {o['cost']:.6f}", file=sys.stderr)
         r = None
-        if co is not None:
+        if co is not None and task != "swingup":
             print(f"[{task}] ipopt ...", file=sys.stderr, flush=True)
             r = bench_ipopt(task, o, args.repeats)
             print(f"[{task}] ipopt: {r['solve']:.3f} s, cost {r['cost']:.6f} {r['status']}",
@@ -214,6 +223,8 @@ def main() -> None:
             lines_l.append(f"- T1 ours: {_l_drive(o['X'], dt)}.")
             if r is not None:
                 lines_l.append(f"- T1 IPOPT: {_l_drive(r['X'], dt)}.")
+        elif task == "swingup":
+            lines_l.append(f"- T2 ours: l {o['X'][:, 1].min():.3f} .. {o['X'][:, 1].max():.3f} m.")
         else:
             lines_l.append(f"- T3 ours: {_l_jump(o['X'])}.")
             if r is not None:
@@ -230,6 +241,7 @@ def main() -> None:
     load_after = _load()
 
     name = {"drive": "T1 drive (N = 50, T = 3 s)",
+            "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, continuation)",
             "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)"}
     head = ("| task | ours compile [s] | ours solve [s] | ours iterations | ours cost "
             "| ours max viol. |")
@@ -242,16 +254,14 @@ def main() -> None:
     for task, o, r in rows:
         row = (f"| {name[task]} | {o['compile']:.1f} | {o['solve']:.3f} | {o['iters']} "
                f"| {o['cost']:.6f} | {o['viol']:.1e} |")
+        if r is None and co is not None:
+            row += " IPOPT transcription not written yet |" + " |" * 6
         if r is not None:
             row += (f" {r['build']:.1f} | {r['solve']:.3f} | {r['iters']} | {r['cost']:.6f} "
                     f"| {r['viol']:.1e} | {r['converged']} ({r['status']}) "
                     f"| {r['solve'] / o['solve']:.2f} |")
         table.append(row)
-    table.append("| T2 swing-up | skipped: infeasible with the project's numbers "
-                 f"(max lift-off pitch acceleration "
-                 f"{ot.swingup_liftoff_acceleration():.2f} rad/s^2 <= 0: "
-                 "m_b g l_min = 12.3 N m > tau_max = 10 N m) |" + (" |" * 4)
-                 + (" |" * 7 if co is not None else ""))
+
 
     cmd = "python benchmarks/plan.py " + " ".join(sys.argv[1:])
     today = datetime.date.today().isoformat()

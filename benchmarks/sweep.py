@@ -9,7 +9,7 @@ Baseline: a plain Python loop over C MuJoCo (``mj_step`` per physics step, the
 jitted single-episode controller per control step) on ``--baseline-episodes``
 episodes per sweep, scaled to the sweep's episode count.
 
-MJX on a CPU is slow (notes.md: ~10x below C MuJoCo), so ``--mjx-trials``
+MJX on a CPU is slow (about 10x below C MuJoCo per physics step), so ``--mjx-trials``
 (default 2) runs one reduced MJX batch (timed twice: compile and run apart)
 and its paper-scale time is extrapolated (said so in the table).
 

@@ -3,10 +3,11 @@
     python scripts/demo.py [--out DIR] [other `vlwip mpc jump` options]
 
 Plans the jump from standing still (continuation from the naive guess, 1-3 min
-with compilation), then tracks the plan in closed loop in C MuJoCo with the real
-box-shaped body over a pit with no floor between x = 1.0 and 1.5 m, lands and
-comes to rest at x = 2.5 m. Writes ``log.npz``, ``summary.json``,
-``closed_loop.png`` and ``closed_loop.gif`` to ``DIR`` (default ``out/demo``).
+with compilation), then jumps in closed loop in C MuJoCo, the real box-shaped
+body under the receding-horizon MPC warm-started from that plan, over a pit
+with no floor between x = 1.0 and 1.5 m, lands and comes to rest at x = 2.5 m.
+Writes ``log.npz``, ``summary.json``, ``closed_loop.png`` and
+``closed_loop.gif`` to ``DIR`` (default ``out/demo``).
 A thin wrapper of ``vlwip mpc jump`` (see ``vlwip mpc --help``).
 """
 
@@ -23,7 +24,7 @@ DEMO_OUT = Path("out/demo")
 
 
 def run(argv: list[str] | None = None) -> int:
-    """Run the demo; returns the exit status of ``vlwip simulate``."""
+    """Run the demo; returns the exit status of ``vlwip mpc jump``."""
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
         epilog="Other options go to `vlwip mpc jump` (see `vlwip mpc --help`).")

@@ -1,5 +1,6 @@
-"""scripts/reproduce_paper.py: the pipeline runs its parts as CLI commands, records
-each part's exit status and headline in results.md, and goes on after a failure."""
+"""scripts/reproduce_paper.py: the pipeline runs its parts with the library functions
+of the CLI commands, records each part's exit status and headline in results.md, and
+goes on after a failure."""
 
 import importlib.util
 from pathlib import Path
@@ -16,7 +17,7 @@ def _load(name):
 
 def test_reproduce_paper_records_an_infeasible_part_and_writes_results(tmp_path):
     rp = _load("reproduce_paper")
-    keep = "plan-swingup"  # exits 2 in seconds: T2 is infeasible with the tasks.md limits
+    keep = "plan-swingup-paper"  # exits 2 in seconds: T2 from -pi/2 is infeasible
     assert rp.run(["--out", str(tmp_path), "--quick",
                    "--skip", *[p for p in rp.PARTS if p != keep]]) == 0
     text = (tmp_path / "results.md").read_text()
@@ -36,11 +37,11 @@ def test_reproduce_paper_keeps_earlier_parts_in_the_same_folder(tmp_path):
                               "status": 0, "seconds": 12.0, "sweep": None}}
     (tmp_path / "results.json").write_text(json.dumps(earlier))
     assert rp.run(["--out", str(tmp_path), "--quick",
-                   "--skip", *[p for p in rp.PARTS if p != "plan-swingup"]]) == 0
+                   "--skip", *[p for p in rp.PARTS if p != "plan-swingup-paper"]]) == 0
     text = (tmp_path / "results.md").read_text()
     lines = text.splitlines()
     # in the order of PARTS, the earlier part first
     assert lines.index(earlier["plan-drive"]["row"]) < next(
-        i for i, line in enumerate(lines) if line.startswith("| plan-swingup "))
-    assert set(json.loads((tmp_path / "results.json").read_text())) == {"plan-drive",
-                                                                      "plan-swingup"}
+        i for i, line in enumerate(lines) if line.startswith("| plan-swingup-paper "))
+    assert set(json.loads((tmp_path / "results.json").read_text())) == {
+        "plan-drive", "plan-swingup-paper"}

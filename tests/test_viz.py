@@ -6,7 +6,7 @@ from PIL import Image, ImageChops
 
 from vlwip_jax import default_params, terrain
 from vlwip_jax.sim import Trajectory
-from vlwip_jax.viz import animate_trajectory, contact_phases, plot_trajectory
+from vlwip_jax.viz import animate_trajectory, contact_phases, plot_trajectory, trajectory_figure
 
 P = default_params()
 
@@ -69,3 +69,28 @@ def test_animation_is_a_real_time_gif_of_a_moving_robot(tmp_path, camera):
 def test_animation_rejects_a_frame_rate_a_gif_cannot_store(tmp_path):
     with pytest.raises(ValueError, match="fps"):
         animate_trajectory(rolling_trajectory(), P, terrain.flat(), tmp_path / "a.gif", fps=100)
+
+
+def _panel_labels(fig):
+    return {ax.get_ylabel() for ax in fig.axes}
+
+
+CONTACT_PANELS = {"wheel force [N]", "support wheels force [N]", "wheel penetration [mm]"}
+
+
+def test_figure_has_contact_panels_only_when_forces_exist():
+    traj = rolling_trajectory()
+    assert CONTACT_PANELS <= _panel_labels(trajectory_figure(traj, P))
+    no_forces = traj._replace(wheel_force=None, support_force=None, wheel_gap=None)
+    fig = trajectory_figure(no_forces, P, phases=contact_phases(traj.wheel_gap))
+    assert not CONTACT_PANELS & _panel_labels(fig)
+    assert len(fig.axes) == 12  # 5 coordinates, 5 rates, tau, f
+    no_support = trajectory_figure(traj._replace(support_force=None), P)
+    assert _panel_labels(no_support) & CONTACT_PANELS == CONTACT_PANELS - {"support wheels force [N]"}
+
+
+def test_animation_without_recorded_forces(tmp_path):
+    traj = rolling_trajectory()._replace(wheel_force=None, support_force=None, wheel_gap=None)
+    path = animate_trajectory(traj, P, terrain.flat(), tmp_path / "a.gif", fps=20, dpi=40)
+    with Image.open(path) as gif:
+        assert gif.n_frames > 1

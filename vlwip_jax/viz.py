@@ -1,8 +1,9 @@
 """Figures and animations of VL-WIP trajectories.
 
-* :func:`plot_trajectory` -- a 3 x 5 panel PNG: the five coordinates, their
-  rates, the two controls with their limits and the contact forces against
-  time, optionally shaded by phase like the paper's Fig. 7;
+* :func:`plot_trajectory` -- a 3 x 5 panel PNG (:func:`trajectory_figure`):
+  the five coordinates, their rates, the two controls with their limits and
+  the contact forces against time, optionally shaded by phase like the
+  paper's Fig. 7; a contact panel without data (``None``) is left out;
 * :func:`animate_trajectory` -- a GIF of the planar robot on its terrain;
 * :func:`contact_phases` -- ground / flight / post-touchdown labels from the
   wheel gap, for the shading.
@@ -36,13 +37,14 @@ from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
 
 __all__ = [
-    "PHASE_NAMES", "PHASE_COLORS", "contact_phases", "plot_trajectory",
+    "PHASE_NAMES", "PHASE_COLORS", "contact_phases", "trajectory_figure", "plot_trajectory",
     "animate_trajectory",
 ]
 
 # Phase labels of the paper's Fig. 7 and their shading colours.
-PHASE_NAMES = ("ground / pre-takeoff", "flight", "post-touchdown")
-PHASE_COLORS = ("tab:blue", "tab:orange", "tab:green")
+# Label 3 is the swing-up's lying phase (on the support wheels).
+PHASE_NAMES = ("ground / pre-takeoff", "flight", "post-touchdown", "lying on the support")
+PHASE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple")
 
 _COORDS = (  # (label, unit) of q = [x, z, phi, l, theta]
     ("x", "m"), ("z", "m"), (r"\phi", "rad"), ("l", "m"), (r"\theta", "rad"),
@@ -179,7 +181,23 @@ def plot_trajectory(
     phases: Sequence[int] | np.ndarray | None = None,
     dpi: int = 110,
 ) -> Path:
-    """Save a 3 x 5 panel figure of a trajectory as a PNG.
+    """Save :func:`trajectory_figure` as a PNG at ``path`` (parent folders are
+    created); returns the path."""
+    fig = trajectory_figure(traj, params, title=title, phases=phases, dpi=dpi)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path
+
+
+def trajectory_figure(
+    traj,
+    params: VLWIPParams,
+    title: str = "VL-WIP trajectory",
+    phases: Sequence[int] | np.ndarray | None = None,
+    dpi: int = 110,
+) -> Figure:
+    """A 3 x 5 panel figure of a trajectory (off-screen, Agg canvas).
 
     Columns follow ``q = [x, z, phi, l, theta]``: the top row the coordinates
     (with the body point ``x_b``, ``z_b`` dashed and the joint limits of ``l``
@@ -188,14 +206,17 @@ def plot_trajectory(
     and prismatic force ``f`` [N] with the limits ``tau_max``, ``f_max``; the
     world-frame ground force on the wheel and on the body's support wheels
     ``[lam_x, lam_z]`` [N] (with ``+/- mu lam_z``, the friction cone on flat
-    ground); and the wheel's penetration ``max(0, -gap)`` [mm].
+    ground); and the wheel's penetration ``max(0, -gap)`` [mm]. A force or
+    gap that is ``None`` (not recorded, e.g. an MJX episode) leaves its panel
+    out rather than drawing it flat; the penetration panel needs both the
+    wheel force and the gap.
 
     Args:
       traj: :class:`vlwip_jax.sim.Trajectory` with N intervals, or a mapping
         with its fields (``t`` (N+1,) [s], ``states`` (N+1, 10), ``controls``,
-        ``wheel_force``, ``support_force`` (N, 2) and ``wheel_gap`` (N,) [m]).
+        ``wheel_force``, ``support_force`` (N, 2) and ``wheel_gap`` (N,) [m];
+        the last three may be ``None`` or missing).
       params: the robot's :class:`VLWIPParams` (limits, ``R_w``, ``mu``).
-      path: output file (PNG); parent folders are created.
       title: figure title.
       phases: optional label per interval, (N,), in {0, 1, 2}: shades ground /
         pre-takeoff blue, flight orange and post-touchdown green (Fig. 7); see
@@ -203,7 +224,7 @@ def plot_trajectory(
       dpi: resolution.
 
     Returns:
-      The path written.
+      The :class:`~matplotlib.figure.Figure`.
     """
     d = _as_numpy(traj)
     t, states, controls = d["t"], d["states"], d["controls"]
@@ -241,28 +262,35 @@ def plot_trajectory(
     _stairs(ax, controls[:, 1], t, color="tab:blue", lw=1.2)
     _limits(ax, -params.f_max, params.f_max)
     ax.set_ylabel("$f$ [N]")
+    has_data = (d["wheel_force"] is not None, d["support_force"] is not None,
+                d["wheel_force"] is not None and d["wheel_gap"] is not None)
     for ax, force, name in ((axes[2, 2], d["wheel_force"], "wheel"),
                             (axes[2, 3], d["support_force"], "support wheels")):
         if force is None:
-            ax.set_visible(False)
             continue
         _stairs(ax, force[:, 1], t, color="tab:green", lw=1.1, label=r"$\lambda_z$")
         _stairs(ax, force[:, 0], t, color="tab:brown", lw=1.1, label=r"$\lambda_x$")
         ax.set_ylabel(f"{name} force [N]")
         _clip_peaks(ax, t, force, "N", floor=2 * float(params.m_t * params.g))
-    cone = float(params.mu) * d["wheel_force"][:, 1]
-    for sign in (1, -1):
-        _stairs(axes[2, 2], sign * cone, t, color="0.5", ls=":", lw=0.9,
-                label=r"$\pm\mu\lambda_z$" if sign > 0 else None)
-    ax = axes[2, 4]
-    ax.plot(t[1:], 1e3 * np.maximum(-d["wheel_gap"], 0.0), color="tab:red", lw=1.1)
-    ax.set_ylabel("wheel penetration [mm]")
-
+    if d["wheel_force"] is not None:
+        cone = float(params.mu) * d["wheel_force"][:, 1]
+        for sign in (1, -1):
+            _stairs(axes[2, 2], sign * cone, t, color="0.5", ls=":", lw=0.9,
+                    label=r"$\pm\mu\lambda_z$" if sign > 0 else None)
+    if has_data[2]:
+        ax = axes[2, 4]
+        ax.plot(t[1:], 1e3 * np.maximum(-d["wheel_gap"], 0.0), color="tab:red", lw=1.1)
+        ax.set_ylabel("wheel penetration [mm]")
     for ax in axes[:2].flat:
         _min_span(ax, 1e-2)
     for ax in axes[2]:
         ax.set_xlabel("t [s]")
-    for ax in axes.flat:
+    for col, present in zip(range(2, 5), has_data):
+        if not present:  # not recorded: leave the panel out rather than draw it flat
+            axes[2, col].remove()
+            axes[1, col].tick_params(labelbottom=True)
+            axes[1, col].set_xlabel("t [s]")
+    for ax in fig.axes:
         if len(ax.get_legend_handles_labels()[0]) > 1:  # one curve: the y label says it
             ax.legend(fontsize=8, loc="best")
     if phases is not None:
@@ -273,10 +301,7 @@ def plot_trajectory(
             loc="outside upper right", ncol=len(present), fontsize=9, frameon=False,
         )
     fig.suptitle(title, fontsize=14)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    return path
+    return fig
 
 
 # -- the animation -------------------------------------------------------------
@@ -564,7 +589,9 @@ def animate_trajectory(
     drawn once.
 
     Args:
-      traj: :class:`vlwip_jax.sim.Trajectory` (or a mapping with its fields).
+      traj: :class:`vlwip_jax.sim.Trajectory` (or a mapping with its fields);
+        forces or gap ``None`` (not recorded): no arrows, phases from the
+        wheel's height above ``terrain``.
       params: the robot's :class:`VLWIPParams`.
       terrain: the terrain the trajectory was simulated on (``height(x)``).
       path: output file (GIF); parent folders are created.
@@ -600,12 +627,16 @@ def animate_trajectory(
     wheel = states[:, :2]
     body, com = _kinematics(params, states)
     corners = _box_corners(body, states[:, 4], body_size)
-    support_force = d["support_force"] if d["support_force"] is not None \
-        else np.zeros_like(d["wheel_force"])
-    arrows = [_force_arrows(terrain, params, centers[frames], force[interval], force_scale,
+    no_force = np.zeros((d["controls"].shape[0], 2))  # not recorded: no arrow drawn
+    arrows = [_force_arrows(terrain, params, centers[frames],
+                            (no_force if force is None else force)[interval], force_scale,
                             max_arrow)
-              for centers, force in ((wheel, d["wheel_force"]), (body, support_force))]
-    phase = contact_phases(d["wheel_gap"])[interval]
+              for centers, force in ((wheel, d["wheel_force"]), (body, d["support_force"]))]
+    gap = d["wheel_gap"]
+    if gap is None:  # not recorded: the wheel's height above the terrain profile
+        gap = states[1:, 1] - float(params.R_w) - np.asarray(
+            _height_jit(terrain, jnp.asarray(states[1:, 0])))
+    phase = contact_phases(gap)[interval]
     dt = float(t[1] - t[0])
     trail_len, trail_stride = max(round(trail / dt), 1), max(round(0.01 / dt), 1)  # ~10 ms
 

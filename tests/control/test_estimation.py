@@ -54,7 +54,7 @@ def test_filter_error_matches_its_covariance_on_the_linear_model():
     (velocities within 10 %; positions, whose errors stay correlated over
     about a thousand readings so that 18 s hold few independent samples,
     within a factor 1.6) and is below the measurement noise."""
-    from vlwip_jax.control.mpc import _lqr_cost_to_go
+    from vlwip_jax.tasks.drive import lqr_cost_to_go as _lqr_cost_to_go
 
     y_ref = np.array([0.0, float(P.l_nominal), 0, 0, 0, 0])
     u_ref = np.array([0.0, float(P.m_b * P.g)])

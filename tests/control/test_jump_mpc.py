@@ -6,18 +6,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vlwip_jax import terrain
+from vlwip_jax import tasks as ot
 from vlwip_jax.control.jump import jump_metrics
 from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller, schedule
-from vlwip_jax.model.dynamics import flight_dynamics, ground_dynamics, touchdown_impact
-from vlwip_jax import tasks as ot
-from vlwip_jax.model import reduced as rt
-from vlwip_jax.tasks import jump as jump_task
+from vlwip_jax.model.params import default_params
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values
 from vlwip_jax.ocp.ilqr import rollout, trajectory_cost
-from vlwip_jax.model.params import default_params
 from vlwip_jax.sim import closed_loop, mujoco_model
 from vlwip_jax.tasks import JumpTask
+from vlwip_jax.tasks import jump as jump_task
 
 P = default_params()
 TASK = JumpTask()

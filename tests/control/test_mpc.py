@@ -1,4 +1,4 @@
-"""MPC (vlwip_jax.control.mpc) and its real-time iteration (vlwip_jax.ocp.realtime)."""
+"""The drive MPCs (vlwip_jax.control.mpc): T1, T4 and T5 shells of the engine."""
 
 import dataclasses
 
@@ -7,13 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vlwip_jax.control.mpc import (NOISE_TRACKING, GoalTracking, MPCSettings, SpeedTracking,
-                                   goal_problem, mpc_controller, speed_problem, sweep_controller)
 from vlwip_jax import tasks as ocp_tasks
-from vlwip_jax.ocp.ilqr import box_qp
-from vlwip_jax.model.reduced import reduced_ground_dynamics
-from vlwip_jax.ocp.realtime import box_qp_enumerate
-from vlwip_jax.tasks.drive import fast_drive_problem
+from vlwip_jax.control.mpc import (NOISE_TRACKING, GoalTracking, MPCSettings, goal_problem,
+                                   mpc_controller, sweep_controller)
 from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import DriveTask
 
@@ -78,7 +74,7 @@ def test_step_is_vmappable(mpc):
 def test_bad_input():
     with pytest.raises(NotImplementedError, match="jump_mpc_controller"):
         mpc_controller("jump", P)
-    with pytest.raises(NotImplementedError, match="infeasible"):
+    with pytest.raises(NotImplementedError, match="not available yet"):
         mpc_controller("swingup", P)
     with pytest.raises(ValueError, match="task"):
         mpc_controller("fly", P)
@@ -131,24 +127,6 @@ def test_sweep_controller_kinds():
     np.testing.assert_allclose(float(s1.dt), float(s0.dt))  # receding, not shrinking
     with pytest.raises(ValueError, match="kind"):
         sweep_controller("jump", P)
-
-
-def test_speed_problem_terminal_cost_is_lqr_cost_to_go():
-    """The T5 terminal cost is the LQR cost-to-go: positive definite on
-    ``[l, theta, xd, ld, thetad]``, zero at the target, blind to ``x``; the
-    old minimum-energy / terminal-equality problem stays available."""
-    prob = speed_problem(20, 1.0, SpeedTracking(), P, 1.0)
-    assert prob.terminal_eq is None
-    d = ocp_tasks.drive_data(P)._replace(dt=jnp.asarray(0.05))
-    target = jnp.asarray([3.0, P.l_nominal, 0.0, 1.0, 0.0, 0.0])
-    assert abs(float(prob.terminal_cost(target, d))) < 1e-12
-    hess = np.asarray(jax.hessian(prob.terminal_cost)(target, d))
-    np.testing.assert_allclose(hess[0], 0.0, atol=1e-12)
-    assert np.all(np.linalg.eigvalsh(hess[1:, 1:]) > 0)
-    old = speed_problem(20, 1.0, SpeedTracking(terminal="equality"))
-    np.testing.assert_allclose(old.terminal_eq(target, d), 0.0, atol=1e-12)
-    with pytest.raises(ValueError, match="terminal"):
-        speed_problem(20, 1.0, SpeedTracking(terminal="soft"))
 
 
 @pytest.mark.slow

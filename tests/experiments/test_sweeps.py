@@ -1,4 +1,4 @@
-"""The robustness sweeps (vlwip_jax.experiments.sweeps) and ``vlwip sweep``:
+"""The robustness sweeps (vlwip_jax.experiments.sweeps):
 bad input, outputs, resume after an interruption, sharded == unsharded.
 
 Small sweeps on the C MuJoCo path (short episodes, two levels, two or three
@@ -20,7 +20,7 @@ import jax
 import numpy as np
 import pytest
 
-from vlwip_jax import cli, default_params
+from vlwip_jax import default_params
 from vlwip_jax.experiments import sweeps as sw
 
 P = default_params()
@@ -181,22 +181,6 @@ def test_sharded_equals_unsharded(tmp_path):
             np.testing.assert_allclose(float(ra[k]), float(rb[k]), atol=1e-9)
     s = json.loads((tmp_path / "sharded" / "summary.json").read_text())
     assert s["devices"] == 2
-
-
-def test_cli_sweep(tmp_path, capsys):
-    out = tmp_path / "cli"
-    status = cli.main(["sweep", "terrain", "--controllers", "pd", "--trials", "2", "--levels", "0,0.1",
-                       "--episode", "0.05", "--chunk-size", "4", "--physics", "rollout", "--out", str(out)])
-    assert status == 0, capsys.readouterr().err
-    assert len(_rows(out)) == 4
-    assert {"results.csv", "summary.json", "fig9_terrain.png", "fig10_terrains.png"} <= {
-        p.name for p in out.iterdir()}
-    assert cli.main(["sweep", "terrain", "--trials", "-1", "--out", str(tmp_path / "x")]) == 2
-    assert "trials" in capsys.readouterr().err
-    assert cli.main(["sweep", "noise", "--levels", "0,-0.1", "--out", str(tmp_path / "x")]) == 2
-    assert "sigma" in capsys.readouterr().err
-    assert cli.main(["sweep", "terrain", "--controllers", "pd,lqr", "--out", str(tmp_path / "x")]) == 2
-    assert "lqr" in capsys.readouterr().err
 
 
 @pytest.mark.slow

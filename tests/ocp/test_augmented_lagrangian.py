@@ -146,3 +146,41 @@ def test_impossible_problem_reports_infeasible():
     assert float(sol.max_violation) > 0.1
     assert np.all(np.abs(np.asarray(sol.controls)) <= 2.0 + 1e-9)
     assert int(sol.outer_iterations) < ocp.SolverOptions().max_outer_iterations
+
+
+def test_max_violation_from_a_knot():
+    """Stage rows at knots >= from_knot and every terminal row; NaN for a
+    non-finite plan."""
+    d = data(vmax=0.5)
+    U = jnp.zeros((N, 1))
+    speeds = jnp.concatenate([jnp.array([3.0]), jnp.linspace(0.7, 0.2, N)])
+    X = jnp.stack([jnp.linspace(0.0, 1.0, N + 1), speeds], axis=1)  # not a rollout: any plan
+    d = dict(d, goal=X[-1] + 0.01)
+    vals = ocp.constraint_values(PROBLEM, X, U, d)
+    speed = np.maximum(np.asarray(vals.stage_ineq), 0.0).max(axis=1)
+    goal = np.abs(np.asarray(vals.terminal_eq)).max()
+    assert speed[0] > max(speed[1:].max(), goal)  # knot 0's row is the largest
+    np.testing.assert_allclose(ocp.max_violation(PROBLEM, X, U, d), speed[0])
+    np.testing.assert_allclose(ocp.max_violation(PROBLEM, X, U, d, from_knot=1),
+                               max(speed[1:].max(), goal))
+    assert np.isnan(ocp.max_violation(PROBLEM, X.at[5, 1].set(np.nan), U, d, from_knot=1))
+    assert np.isnan(ocp.max_violation(PROBLEM, X.at[-1, 0].set(np.inf), U, d))
+
+
+def test_multiplier_update_clips_at_the_bound():
+    from vlwip_jax.ocp.augmented_lagrangian import update_multipliers
+    lam = ocp.Multipliers(jnp.array([[1.0, 2.0]]), jnp.array([[1.0]]), jnp.array([0.5]),
+                          jnp.array([-1.0]))
+    mu = jax.tree_util.tree_map(lambda a: jnp.full_like(a, 10.0), lam)
+    vals = ocp.Multipliers(jnp.array([[-1.0, 1.0]]), jnp.array([[2.0]]), jnp.array([0.1]),
+                           jnp.array([-3.0]))
+    free = update_multipliers(lam, mu, vals)  # no bound: plain PHR
+    np.testing.assert_array_equal(free.stage_ineq, [[0.0, 12.0]])
+    np.testing.assert_array_equal(free.stage_eq, [[21.0]])
+    np.testing.assert_array_equal(free.terminal_ineq, [1.5])
+    np.testing.assert_array_equal(free.terminal_eq, [-31.0])
+    capped = update_multipliers(lam, mu, vals, multiplier_max=5.0)
+    np.testing.assert_array_equal(capped.stage_ineq, [[0.0, 5.0]])
+    np.testing.assert_array_equal(capped.stage_eq, [[5.0]])
+    np.testing.assert_array_equal(capped.terminal_ineq, [1.5])
+    np.testing.assert_array_equal(capped.terminal_eq, [-5.0])

@@ -1,17 +1,14 @@
 """Box-constrained iLQR: LQ optimality (vs a numpy Riccati recursion), exact
-box limits (vs a projected-gradient reference), the box QP itself."""
+box limits (vs a projected-gradient reference), status reports."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax import ocp  # noqa: E402
 from vlwip_jax.ocp.ilqr import ilqr  # noqa: E402
-
-box_qp = jax.jit(ocp.box_qp)
 
 N, NX, NU = 40, 4, 2
 
@@ -162,45 +159,6 @@ def test_box_limits_are_exact_and_optimal():
     # the feedback gains vanish on saturated controls
     sat = np.isclose(np.abs(U), umax, atol=1e-12)
     assert np.all(np.asarray(sol.gains)[sat] == 0.0)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_box_qp_matches_enumeration(seed):
-    """Projected Newton vs brute force over all 3^m active sets (m = 3)."""
-    rng = np.random.default_rng(seed)
-    m = 3
-    M = rng.normal(size=(m, m))
-    H = M @ M.T + 0.1 * np.eye(m)
-    g = 3 * rng.normal(size=m)
-    lo, hi = -np.ones(m), np.array([1.0, 0.5, np.inf])
-    best, best_val = None, np.inf
-    import itertools
-    for sides in itertools.product((-1, 0, 1), repeat=m):
-        x = np.zeros(m)
-        free = [i for i in range(m) if sides[i] == 0]
-        fix = [i for i in range(m) if sides[i] != 0]
-        if any(not np.isfinite(hi[i]) for i in fix if sides[i] == 1):
-            continue
-        for i in fix:
-            x[i] = lo[i] if sides[i] < 0 else hi[i]
-        if free:
-            rhs = g[free] + H[np.ix_(free, fix)] @ x[fix]
-            x[free] = -np.linalg.solve(H[np.ix_(free, free)], rhs)
-        if np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12):
-            val = 0.5 * x @ H @ x + g @ x
-            if val < best_val:
-                best, best_val = x, val
-    res = box_qp(jnp.asarray(H), jnp.asarray(g), jnp.asarray(lo),
-                              jnp.asarray(hi), jnp.zeros(m))
-    assert bool(res.ok)
-    np.testing.assert_allclose(res.x, best, atol=1e-10)
-
-
-def test_box_qp_reports_indefinite_hessian():
-    H = jnp.diag(jnp.array([1.0, -1.0, 2.0]))
-    res = box_qp(H, jnp.ones(3), -jnp.ones(3) * jnp.inf,
-                              jnp.ones(3) * jnp.inf, jnp.zeros(3))
-    assert not bool(res.ok)
 
 
 def test_solve_without_constraints_is_one_outer_iteration():

@@ -1,17 +1,20 @@
-"""Closed loops in C MuJoCo and MJX (vlwip_jax.sim.closed_loop): T1 with MPC and PD.
+"""Closed loops in C MuJoCo and MJX (vlwip_jax.sim.closed_loop): T1 with MPC and
+PD, MuJoCo's contact forces in the log and the figure, bad input.
 
 The simulated robot has the real box inertia (the template's is a point mass).
 """
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from vlwip_jax.control.pd import pd_tracking_controller
 from vlwip_jax.control.mpc import drive_plan, mpc_controller
+from vlwip_jax.controller import Controller, ok_info
 from vlwip_jax.model.params import default_params
 from vlwip_jax.sim import mujoco_model as mm
 from vlwip_jax.sim.closed_loop import (drive_success, goal_error, run_mjx, run_mujoco,
-                                       substeps_of)
+                                       substeps_of, write_outputs)
 from vlwip_jax.tasks import DriveTask
 
 P = default_params()
@@ -30,6 +33,7 @@ def _report(ep):
           f"unconverged {int((~ep.converged).sum())}")
 
 
+@pytest.mark.slow
 def test_t1_mpc_mujoco_reaches_goal(flat):
     """MPC at 100 Hz, 4 s (T = 3 s, then balancing): within 5 cm, upright, still."""
     c = mpc_controller("drive", P, period=0.01)
@@ -49,6 +53,51 @@ def test_t1_pd_mujoco_reaches_goal(flat):
     ep = run_mujoco(c, flat, S0, 4.0)
     _report(ep)
     assert drive_success(ep.states[-1], 1.0)
+
+
+def _hold(period=0.01):
+    """Holds ``[0, m_b g]``: the upright robot at rest stays at rest."""
+    u = jnp.asarray([0.0, float(P.m_b * P.g)])
+    return Controller(init=lambda obs: (), step=lambda c, obs, t: (c, u, ok_info()),
+                      period=period, name="hold")
+
+
+def test_mujoco_episode_logs_contact_forces_and_plots_them(flat, tmp_path):
+    """Standing still for 0.3 s: the wheel carries the total weight m_t g
+    (MuJoCo's own contact force), nothing else touches, the wheel sinks a
+    fraction of a millimetre; log.npz holds the forces and the figure shows
+    its contact panels (an episode without forces, e.g. MJX, has none)."""
+    ep = run_mujoco(_hold(), flat, S0, 0.3)
+    S = ep.controls.shape[0]
+    assert ep.wheel_force.shape == (S, 2) and ep.support_force.shape == (S, 2)
+    assert ep.wheel_penetration.shape == (S,)
+    weight = float(P.m_t * P.g)
+    np.testing.assert_allclose(ep.wheel_force[5:, 1], weight, rtol=0.02)
+    assert np.max(np.abs(ep.wheel_force[:, 0])) < 1e-3 * weight
+    assert np.max(np.abs(ep.support_force)) == 0.0
+    assert 0.0 < ep.wheel_penetration[-1] < 1e-3
+
+    summary = {"controller": "hold"}
+    write_outputs(tmp_path / "with", ep, P, summary, gif=False)
+    log = np.load(tmp_path / "with" / "log.npz")
+    np.testing.assert_array_equal(log["wheel_force"], ep.wheel_force)
+    assert "wheel_penetration" in log and "support_force" in log
+    no_forces = ep._replace(sim="mjx", wheel_force=None, support_force=None,
+                            wheel_penetration=None)
+    write_outputs(tmp_path / "without", no_forces, P, summary, gif=False)
+    assert "wheel_force" not in np.load(tmp_path / "without" / "log.npz")
+
+    from vlwip_jax import viz
+
+    def contact_panels(episode_dir):
+        log = dict(np.load(episode_dir / "log.npz"))
+        gap = -log["wheel_penetration"] if "wheel_penetration" in log else None
+        fig = viz.trajectory_figure({**log, "wheel_gap": gap}, P)
+        return {ax.get_ylabel() for ax in fig.axes} & {
+            "wheel force [N]", "support wheels force [N]", "wheel penetration [mm]"}
+
+    assert len(contact_panels(tmp_path / "with")) == 3
+    assert not contact_panels(tmp_path / "without")
 
 
 def test_bad_input(flat):
@@ -84,55 +133,3 @@ def test_t1_mpc_mjx_full(flat):
     ep = run_mjx(c, flat, S0, 4.0)
     _report(ep)
     assert drive_success(ep.states[-1], 1.0)
-
-
-def test_cli_mpc_drive_goal_design_with_noise(tmp_path):
-    """``vlwip mpc drive --design goal --sigma 0.2``: T4's MPC (the sweep's)
-    with its Kalman filter fed every reading, 0.3 s (goal not reached: exit
-    3); the summary says which design and estimator ran; it stays upright."""
-    import json
-
-    from vlwip_jax.cli import main
-
-    out = tmp_path / "goal"
-    assert main(["mpc", "drive", "--design", "goal", "--sigma", "0.2", "--duration", "0.3",
-                 "--no-gif", "--out", str(out)]) == 3
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["design"] == "goal" and summary["estimator"] == "kalman"
-    assert summary["fallbacks"] == 0
-    log = np.load(out / "log.npz")
-    assert np.max(np.abs(log["states"][:, 4])) < 0.3
-    # the readings are noisy (sigma 0.2 on every component)
-    assert 0.1 < np.std(log["observations"][:, 4] - log["states"][:-1, 4]) < 0.3
-
-
-def test_cli_mpc_writes_outputs(tmp_path, capsys):
-    """``vlwip mpc drive --controller pd``: a 0.3 s episode (goal not reached:
-    exit 3) writes the log, the summary and the plot; swingup is not
-    available and jump has no PD (exit 2). (PD: it shares the T1 plan's compilation with the PD
-    test; the MPC path of the runner is covered above.)"""
-    import json
-
-    from vlwip_jax.cli import main
-
-    out = tmp_path / "mpc"
-    assert main(["mpc", "drive", "--controller", "pd", "--duration", "0.3", "--no-gif",
-                 "--out", str(out)]) == 3
-    log = np.load(out / "log.npz")
-    assert log["states"].shape == (301, 10) and log["controls"].shape == (300, 2)
-    assert log["observations"].shape == (300, 10) and log["t"].shape == (301,)
-    summary = json.loads((out / "summary.json").read_text())
-    for key in ("success", "final_state", "goal_error", "rate_hz_mean", "rate_hz_std",
-                "rate_hz_p05", "fallbacks", "sim", "controller"):
-        assert key in summary
-    assert summary["success"] is False and summary["controller"] == "pd"
-    assert summary["sim"] == "mujoco" and summary["rate_hz_mean"] > 0
-    assert (out / "closed_loop.png").stat().st_size > 0
-    assert main(["mpc", "swingup", "--out", str(tmp_path / "swingup")]) == 2
-    assert "not available" in capsys.readouterr().err
-    # jump: the MPC or the plan tracker (tests/control/test_jump_*.py run them), no PD
-    assert main(["mpc", "jump", "--controller", "pd", "--out", str(tmp_path / "jump")]) == 2
-    assert "PD baseline is defined for the drive" in capsys.readouterr().err
-    assert main(["mpc", "drive", "--controller", "track", "--out", str(tmp_path / "t")]) == 2
-    assert "jump only" in capsys.readouterr().err
-    assert main(["mpc", "drive", "--period", "0.0015", "--out", str(tmp_path / "x")]) == 2

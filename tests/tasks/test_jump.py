@@ -15,7 +15,7 @@ from vlwip_jax import dynamics, ocp  # noqa: E402
 from vlwip_jax import tasks
 from vlwip_jax.tasks import checks  # noqa: E402
 from vlwip_jax.model.params import default_params  # noqa: E402
-from vlwip_jax.tasks import JumpTask, SwingUpTask  # noqa: E402
+from vlwip_jax.tasks import JumpTask  # noqa: E402
 
 
 def test_jump_data_timing_is_data():
@@ -95,32 +95,6 @@ def test_jump_constraint_rows_switch_by_phase():
     np.testing.assert_allclose(c_on[60, 14], -X[60, 6] - 0.5)
 
 
-def test_swingup_support_force_holds_the_lying_body():
-    p, task = default_params(), SwingUpTask()
-    prob, d = tasks.swingup_problem(), tasks.swingup_data(p, task)
-    y0, V = tasks.swingup_initial_guess(p, task)
-    np.testing.assert_allclose(y0, [0, 0.5, -np.pi / 2, 3.0, 0, 0])
-    assert V.shape == (100, 3)
-    k0 = jnp.int32(0)
-    # without support gravity pulls theta below -pi/2 in the first step ...
-    free = prob.dynamics(y0, V[0], k0, d)
-    assert float(free[2]) < -np.pi / 2 - 1e-3
-    # ... the body's weight on the support (l s = m_b g l at theta = -pi/2) holds it
-    v = V[0].at[2].set(float(p.m_b * p.g))
-    held = tasks.swingup_ode(p, y0, v)
-    assert abs(float(held[5])) < 1e-12  # no pitch acceleration
-    # with s = 0 the dynamics are T1's ground dynamics
-    np.testing.assert_allclose(tasks.swingup_ode(p, y0, V[0]), tasks.ground_ode(p, y0, V[0, :2]),
-                               atol=1e-12)
-    # complementarity row: zero at theta = -pi/2, positive (violated) above it
-    c = prob.stage_ineq(y0, v, k0, d)
-    assert c.shape == (8,) and abs(float(c[-1])) < 1e-12
-    c1 = prob.stage_ineq(y0.at[2].add(0.1), v, jnp.int32(1), d)
-    assert float(c1[-1]) > 0.0
-    lo, hi = prob.control_bounds(k0, d)
-    assert float(lo[2]) == 0.0 and float(hi[2]) > 0.0
-
-
 # --- the T3 solve -----------------------------------------------------------
 
 GAPS = np.array([[1.0, 1.5], [0.8, 1.3], [1.2, 1.7]])  # the task's gap first
@@ -144,6 +118,7 @@ def _member(tree, i):
     return jax.tree_util.tree_map(lambda a: np.asarray(a)[i], tree)
 
 
+@pytest.mark.slow
 def test_jump_converges_for_every_gap_position(jump_batch):
     p, task, batch, res = jump_batch
     sol = res.solution
@@ -158,6 +133,7 @@ def test_jump_converges_for_every_gap_position(jump_batch):
         assert float(v) < 1e-4
 
 
+@pytest.mark.slow
 def test_jump_plan_is_physical(jump_batch):
     """Independent checks of every member: each interval re-integrated with a
     fine RK4 (50 substeps); the CoM follows the ballistic parabola in
@@ -185,6 +161,7 @@ def test_jump_plan_is_physical(jump_batch):
                                    atol=1e-4)
 
 
+@pytest.mark.slow
 def test_timing_gradient_matches_finite_differences_of_resolves(jump_batch):
     """dJ*/dD by the envelope theorem (one reverse pass through the plan's
     feedback policy) against central differences of full re-solves."""
@@ -209,21 +186,6 @@ def test_timing_gradient_matches_finite_differences_of_resolves(jump_batch):
     # along the 40/20/40 split (what the optimiser of T uses): dJ*/dT
     share = np.array([0.4, 0.2, 0.4])
     assert abs(grad @ share - fd @ share) < 0.02 * abs(fd @ share) + 1e-3
-
-
-def test_swingup_liftoff_is_impossible_with_the_task_numbers():
-    """At theta = -pi/2 with thetad = 0 the leg is horizontal: the wheel's
-    horizontal acceleration acts along it, only the motor torque lifts the
-    body: thetadd_max = (tau_max - m_b g l) / (m_b l^2), best at l = l_min.
-    With m_b g l_min = 12.26 N m > tau_max = 10 N m T2 cannot start."""
-    p = default_params()
-    for tau_max in (10.0, 15.0):
-        q = p.replace(tau_max=tau_max)
-        lift = tasks.swingup_liftoff_acceleration(q)
-        l = q.l_min
-        expected = (tau_max - q.m_b * q.g * l) / (q.m_b * l * l)
-        assert abs(lift - expected) < 1e-9, (lift, expected)
-    assert tasks.swingup_liftoff_acceleration(p) < 0.0
 
 
 @pytest.mark.slow

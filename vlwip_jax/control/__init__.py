@@ -1,4 +1,7 @@
-"""Controllers: the paper's PD baseline, the state estimators, and the MPC.
+"""Controllers: the paper's PD baseline, the state estimators, the MPC engine
+(:mod:`~vlwip_jax.control.mpc_engine`) and its task shells (drive:
+:mod:`~vlwip_jax.control.mpc`, jump: :mod:`~vlwip_jax.control.jump_mpc`), and
+the jump plan tracker (:mod:`~vlwip_jax.control.jump`).
 
 Every controller is a :class:`vlwip_jax.controller.Controller`."""
 

@@ -1,58 +1,49 @@
-"""State estimation for the MPC: a steady-state Kalman filter on the
-planner's reduced ground model, updated at the sensor rate.
+"""State estimation for the MPCs: a Kalman filter at the sensor rate on the
+planner's reduced ground model, a fixed-gain observer, or none.
 
 The reduced state is ``y = [x, l, theta, xd, ld, thetad]`` (6,) [m, m, rad,
 m/s, m/s, rad/s]; the measurement is the same six components (``xd`` fused
-with the wheel's ``R_w phid``, see :func:`fused_measurement_std`) with white
-noise. The filter is the textbook predictor-corrector with a constant gain:
+with the wheel's ``R_w phid``) with white noise. The filter predicts with RK4
+of the planner's model under the held control and corrects with the gain of
+a covariance recursion on the model linearised upright at rest, so the
+recursion does not depend on the state (:func:`kalman_update`):
 
-    y_pred = f(y_est, u, dt)               (RK4 of the planner's model)
-    P_pred = A P A^T + Q
+    y_pred = f(y_est, u, dt),              P_pred = A P A^T + Q
     L      = P_pred (P_pred + R)^-1
     y_est  = y_pred + L (z - y_pred),      P = (I - L) P_pred
 
-with ``A`` the model linearised at the operating point (upright at rest, ``u
-= [0, m_b g]``) for the step ``dt`` (the sensor period), so the covariance
-recursion does not depend on the state (:func:`kalman_update`). It starts
-from the task's start state fused with the first reading (or from the first
-reading alone, ``P = R``): the gain is large while the estimate is poor and
-settles to the steady-state gain (:func:`kalman_gain`, the dual of
-the LQR Riccati equation) within about a second. Process noise is white
-acceleration noise on the three velocities (how far the template model's
-prediction is from the simulated robot over one step), measurement noise is
-``KalmanSettings.measurement_std`` on every component.
+It starts from the task's start state fused with the first reading, so the
+gain is large while the estimate is poor and settles to the steady-state gain
+(:func:`kalman_gain`) within about a second. Why at the sensor rate: the
+robot reads its sensors once per physics step (1 ms); an MPC at 100 Hz that
+looks at one reading per period throws away nine in ten. Measurements:
+``docs/control.md``.
 
-Measured why the transient matters (T4, C MuJoCo, 20 trials per sigma): with
-the steady-state gain from the first step the position gains are about
-1e-3 per reading, so the first reading's error (sigma on ``theta``, up to
-0.4 rad) persisted for a second and the MPC fell in 1, 1, 3, 4 of 20 trials
-at sigma 0.1 .. 0.4, all within 0.8 s.
-
-Why a Kalman filter at the sensor rate: the paper adds noise "to sensor
-readings at each timestep of the simulation", i.e. the robot reads its state
-once per physics step (1 ms). A PD at 1 kHz sees every reading; an MPC at
-100 Hz that looks at one reading per period throws away nine in ten. The
-filter uses them all; its gain weighs the position readings (noisy, sigma on
-``x``) against the integral of the fused wheel speed (0.17 sigma).
+An :class:`Estimator` is what the MPC engine (:mod:`vlwip_jax.control.mpc_engine`)
+fuses its projected readings with: :func:`kalman_estimator`,
+:func:`observer_estimator` or :func:`no_estimator`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
-from typing import Any, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.model.reduced import reduced_ode
+from vlwip_jax.controller import Controller
 from vlwip_jax.model.params import VLWIPParams
-from vlwip_jax.ocp.integrators import rk4
+from vlwip_jax.model.state import S, Y, lift_ground_state, reduce_ground_state
+from vlwip_jax.tasks.common import SENSOR_PERIOD, hold_control_value
+from vlwip_jax.tasks.drive import linearize, reduced_step
 
-__all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "linearize", "fused_measurement_std",
-           "steady_state_kalman_gain", "kalman_gain", "kalman_model", "kalman_update", "predict",
-           "filter_start", "filter_update", "reduced_measurement", "kalman_filtered"]
+__all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "Estimate", "Estimator",
+           "linearize", "fused_measurement_std", "steady_state_kalman_gain", "kalman_gain",
+           "kalman_model", "kalman_update", "predict", "filter_start", "filter_update",
+           "reduced_measurement", "reduced_bounds", "kalman_estimator", "observer_estimator",
+           "no_estimator", "kalman_filtered"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +74,8 @@ class KalmanSettings:
         vals = (self.measurement_std, *self.acceleration_std, self.position_std,
                 *(() if self.prior_std is None else (self.prior_std,)))
         if len(self.acceleration_std) != 3:
-            raise ValueError(f"acceleration_std must be (x, l, theta), got {self.acceleration_std!r}")
+            raise ValueError(f"acceleration_std must be (x, l, theta), "
+                             f"got {self.acceleration_std!r}")
         if not all(np.isfinite(v) and v > 0 for v in vals):
             raise ValueError(f"Kalman noise levels must be finite and > 0, got "
                              f"measurement_std={self.measurement_std!r}, "
@@ -96,18 +88,7 @@ class KalmanSettings:
 def predict(params: VLWIPParams, y: jax.Array, u: jax.Array, dt) -> jax.Array:
     """The planner's model moved ``dt`` [s] from ``y`` (6,) under the held
     ``u`` (2,): one RK4 step."""
-    return rk4(reduced_ode)(params, y, u, dt)
-
-
-def linearize(params: VLWIPParams, y_ref, u_ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """``(A (6, 6), B (6, 2))``: the Jacobians of :func:`predict` at
-    ``(y_ref, u_ref)`` for the step ``dt`` [s], in float64 (NumPy)."""
-    with jax.enable_x64(True):
-        p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
-        f = lambda y, u: predict(p64, y, u, jnp.asarray(dt, jnp.float64))  # noqa: E731
-        y0 = jnp.asarray(y_ref, jnp.float64)
-        u0 = jnp.asarray(u_ref, jnp.float64)
-        return np.asarray(jax.jacfwd(f, 0)(y0, u0)), np.asarray(jax.jacfwd(f, 1)(y0, u0))
+    return reduced_step(params, y, u, dt)
 
 
 def fused_measurement_std(params: VLWIPParams, std: float) -> np.ndarray:
@@ -115,8 +96,8 @@ def fused_measurement_std(params: VLWIPParams, std: float) -> np.ndarray:
     raw component has ``std`` and ``xd`` is fused with ``R_w phid`` by inverse
     variance (``xd`` then has ``std R_w / sqrt(1 + R_w^2)``)."""
     R = float(params.R_w)
-    s = np.full(6, float(std))
-    s[3] = std * R / np.sqrt(1.0 + R * R)
+    s = np.full(len(Y), float(std))
+    s[Y.xd] = std * R / np.sqrt(1.0 + R * R)
     return s
 
 
@@ -164,9 +145,9 @@ def kalman_model(params: VLWIPParams, dt: float, settings: KalmanSettings = Kalm
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"sensor period dt must be a positive number of seconds, got {dt!r}")
     if y_ref is None:
-        y_ref = np.array([0.0, float(params.l_nominal), 0.0, 0.0, 0.0, 0.0])
-    u_ref = np.array([0.0, float(params.m_b) * float(params.g)])
-    A, _ = linearize(params, y_ref, u_ref, dt)
+        y_ref = np.zeros(len(Y))
+        y_ref[Y.l] = float(params.l_nominal)
+    A, _ = linearize(params, y_ref, hold_control_value(params), dt)
     q = np.concatenate([np.full(3, settings.position_std), np.asarray(settings.acceleration_std)])
     Q = np.diag(q * q * dt)
     Rv = np.diag(fused_measurement_std(params, settings.measurement_std) ** 2)
@@ -229,19 +210,125 @@ def filter_update(params: VLWIPParams, model: KalmanModel, y_est, P, t_est, u, z
 
 
 def reduced_measurement(params: VLWIPParams, obs: jax.Array, fuse_wheel: bool = True) -> jax.Array:
-    """The reduced measurement (6,) of an observation ``[q, qd]`` (10,):
-    ``[x, l, theta, xd, ld, thetad]`` with ``xd`` fused with the wheel's ``R_w
-    phid`` (no slip: the same velocity; equal noise on both gives the
-    inverse-variance weights ``1 : 1/R_w^2``, and the noise std of ``xd`` drops
-    from sigma to ``R_w sigma / sqrt(1 + R_w^2)``, 0.17 sigma)."""
-    from vlwip_jax.tasks import reduce_ground_state
-
+    """The reduced measurement (6,) of an observation ``[q, qd]`` (10,), with
+    ``xd`` fused with the wheel's ``R_w phid`` (no slip: the same velocity;
+    equal noise on both gives the inverse-variance weights ``1 : 1/R_w^2`` and
+    the std of ``xd`` drops from sigma to ``R_w sigma / sqrt(1 + R_w^2)``)."""
     y = reduce_ground_state(obs)
     if not fuse_wheel:
         return y
     R = params.R_w
     w = 1.0 / R**2
-    return y.at[3].set((y[3] + w * R * obs[7]) / (1.0 + w))
+    return y.at[Y.xd].set((y[Y.xd] + w * R * obs[S.phid]) / (1.0 + w))
+
+
+def reduced_bounds(params: VLWIPParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(lower, upper)`` (6,) of the reduced state: the leg's stops and the
+    pitch limits, the rest free. The true state is inside them (the prismatic
+    stops and the second set of wheels), so the projection of a noisy reading
+    on them is never farther from the truth than the reading itself."""
+    lo, hi = np.full(len(Y), -np.inf), np.full(len(Y), np.inf)
+    lo[Y.l], hi[Y.l] = float(params.l_min), float(params.l_max)
+    lo[Y.theta], hi[Y.theta] = float(params.theta_min), float(params.theta_max)
+    return lo, hi
+
+
+class Estimate(NamedTuple):
+    """An estimator's state (a pytree).
+
+    Attributes:
+      y: (n,) the estimate in planner coordinates (the MPC's start state).
+      P: (n, n) its covariance (the Kalman filter's; carried unchanged by the
+        others).
+      t: () its time [s].
+      u_prev: (m,) the control held since the last control step.
+    """
+
+    y: jax.Array
+    P: jax.Array
+    t: jax.Array
+    u_prev: jax.Array
+
+
+class Estimator(NamedTuple):
+    """``start(z0, u0) -> Estimate`` from the first projected reading ``z0``
+    (n,) and a control ``u0`` (m,); ``update(estimate, z, t, first) ->
+    Estimate`` by the reading ``z`` at ``t`` [s] (``first``: () bool, no
+    control step before this one); ``senses``: readings between control
+    steps are fused too (``Controller.sense``)."""
+
+    start: Callable[[jax.Array, jax.Array], Estimate]
+    update: Callable[[Estimate, jax.Array, jax.Array, jax.Array], Estimate]
+    senses: bool
+
+
+def kalman_estimator(params: VLWIPParams, settings: KalmanSettings = KalmanSettings(),
+                     sensor_period: float = SENSOR_PERIOD, lower=-np.inf, upper=np.inf,
+                     y_start=None) -> Estimator:
+    """The Kalman filter on the reduced model, fed every reading (``sensor_period``
+    [s] apart), readings and estimates projected on ``[lower, upper]`` (6,);
+    the first estimate fuses ``y_start`` (6,) (std ``settings.prior_std``) with
+    the first reading, or (``None``) is that reading."""
+    settings = settings.validate()
+    model_np = kalman_model(params, float(sensor_period), settings)
+    start_np = None if y_start is None else np.asarray(y_start, float)
+
+    def arrays(dtype):
+        model = KalmanModel(*(jnp.asarray(a, dtype) for a in model_np))
+        return model, jnp.asarray(lower, dtype), jnp.asarray(upper, dtype)
+
+    def start(z0, u0):
+        model, lo, hi = arrays(z0.dtype)
+        y_prior = None if start_np is None else jnp.asarray(start_np, z0.dtype)
+        y, P = filter_start(model, jnp.clip(z0, lo, hi), y_prior, settings.prior_std, lo, hi)
+        return Estimate(y, P, jnp.zeros((), z0.dtype), jnp.asarray(u0, z0.dtype))
+
+    def update(est: Estimate, z, t, first):
+        model, lo, hi = arrays(est.y.dtype)
+        y, P, t_est = filter_update(params, model, est.y, est.P, est.t, est.u_prev,
+                                    jnp.clip(z, lo, hi), t, float(sensor_period), lo, hi)
+        return est._replace(y=y, P=P, t=t_est)
+
+    return Estimator(start=start, update=update, senses=True)
+
+
+def observer_estimator(params: VLWIPParams, gain: float, period: float, lower=-np.inf,
+                       upper=np.inf) -> Estimator:
+    """A fixed-gain observer on one reading per control step: ``y = y_pred + gain
+    (z - y_pred)``, ``y_pred`` the last estimate moved one ``period`` [s] with
+    the applied control (not on the first step), projected on ``[lower,
+    upper]``; gain 1 passes the reading through."""
+
+    def start(z0, u0):
+        y = jnp.clip(z0, jnp.asarray(lower, z0.dtype), jnp.asarray(upper, z0.dtype))
+        return Estimate(y, jnp.eye(z0.shape[0], dtype=z0.dtype), jnp.zeros((), z0.dtype),
+                        jnp.asarray(u0, z0.dtype))
+
+    def update(est: Estimate, z, t, first):
+        dtype = est.y.dtype
+        lo, hi = jnp.asarray(lower, dtype), jnp.asarray(upper, dtype)
+        z_ok = jnp.all(jnp.isfinite(z))
+        y_pred = predict(params, est.y, est.u_prev, jnp.asarray(period, dtype))
+        y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & ~first, y_pred, est.y)
+        y_new = y_pred + float(gain) * (jnp.clip(jnp.where(z_ok, z, y_pred), lo, hi) - y_pred)
+        ok = z_ok & jnp.all(jnp.isfinite(y_new))
+        return est._replace(y=jnp.clip(jnp.where(ok, y_new, y_pred), lo, hi), t=t)
+
+    return Estimator(start=start, update=update, senses=False)
+
+
+def no_estimator() -> Estimator:
+    """The projected reading itself is the estimate."""
+
+    def start(z0, u0):
+        n = z0.shape[0]
+        return Estimate(z0, jnp.zeros((n, n), z0.dtype), jnp.zeros((), z0.dtype),
+                        jnp.asarray(u0, z0.dtype))
+
+    def update(est: Estimate, z, t, first):
+        return est._replace(y=z, t=t)
+
+    return Estimator(start=start, update=update, senses=False)
 
 
 class FilteredState(NamedTuple):
@@ -262,18 +349,13 @@ class FilteredState(NamedTuple):
     u_prev: jax.Array
 
 
-def kalman_filtered(controller, params: VLWIPParams, start_state=None,
+def kalman_filtered(controller: Controller, params: VLWIPParams, start_state=None,
                     settings: KalmanSettings = KalmanSettings(),
-                    sensor_period: float | None = None):
-    """``controller`` (a :class:`~vlwip_jax.control.base.Controller` acting
-    on ``[q, qd]``) acting on this module's Kalman estimate instead of the raw
-    reading: every reading (``sense`` between steps, and the one at each step)
-    updates the estimate, and the controller sees it lifted to ``[q, qd]``
-    (rolling without slip on flat ground:
-    :func:`~vlwip_jax.tasks.lift_ground_state`). The same filter as the
-    drive MPC's (:class:`~vlwip_jax.control.mpc.MPCSettings` ``kalman``):
-    what a controller gains from the filter alone, e.g. the paper's PD
-    (``vlwip sweep noise --controllers pd-kf``).
+                    sensor_period: float | None = None) -> Controller:
+    """``controller`` (acting on ``[q, qd]``) acting on the drive MPC's Kalman
+    estimate instead of the raw reading, lifted to ``[q, qd]`` (rolling without
+    slip on flat ground): what a controller gains from the filter alone, e.g.
+    the paper's PD (``vlwip sweep noise --controllers pd-kf``).
 
     Args:
       controller: the controller to wrap.
@@ -285,42 +367,29 @@ def kalman_filtered(controller, params: VLWIPParams, start_state=None,
       sensor_period: the period the covariance is designed for [s]
         (default: the closed loops' physics step).
     """
-    from vlwip_jax.controller import Controller
-    from vlwip_jax.tasks import lift_ground_state
-    from vlwip_jax.sim.mujoco_model import DEFAULT_TIMESTEP
-
-    settings = settings.validate()
-    sensor_period = DEFAULT_TIMESTEP if sensor_period is None else float(sensor_period)
-    km_np = kalman_model(params, sensor_period, settings)
-    y_lo = np.array([-np.inf, float(params.l_min), float(params.theta_min), -np.inf, -np.inf, -np.inf])
-    y_hi = np.array([np.inf, float(params.l_max), float(params.theta_max), np.inf, np.inf, np.inf])
+    sensor_period = SENSOR_PERIOD if sensor_period is None else float(sensor_period)
     start = None if start_state is None else np.asarray(start_state, float)
-    if start is not None and start.shape != (10,):
+    if start is not None and start.shape != (len(S),):
         raise ValueError(f"start_state must be [q, qd] (10,), got shape {start.shape}")
-    hold = np.array([0.0, float(params.m_b) * float(params.g)])
+    lo, hi = reduced_bounds(params)
+    kf = kalman_estimator(params, settings, sensor_period, lo, hi,
+                          None if start is None else reduce_ground_state(start))
+    hold = hold_control_value(params)
 
-    def arrays(dtype):
-        km = KalmanModel(*(jnp.asarray(a, dtype) for a in km_np))
-        return km, jnp.asarray(y_lo, dtype), jnp.asarray(y_hi, dtype)
+    def measure(obs):
+        return reduced_measurement(params, obs)
 
     def init(obs0):
         obs0 = jnp.asarray(obs0)
-        dtype = obs0.dtype
-        km, lo, hi = arrays(dtype)
-        z = jnp.clip(reduced_measurement(params, obs0), lo, hi)
-        y_start = None if start is None else start[[0, 3, 4, 5, 8, 9]]
-        y0, P0 = filter_start(km, z, y_start, settings.prior_std, lo, hi)
-        return FilteredState(controller.init(lift_ground_state(params, y0)), y0, P0,
-                             jnp.zeros((), dtype), jnp.asarray(hold, dtype))
+        est = kf.start(measure(obs0), jnp.asarray(hold, obs0.dtype))
+        return FilteredState(controller.init(lift_ground_state(params, est.y)), est.y, est.P,
+                             est.t, est.u_prev)
 
     def update(s: FilteredState, obs, t):
         obs = jnp.asarray(obs, s.y_est.dtype)
         t = jnp.asarray(t, s.y_est.dtype)
-        km, lo, hi = arrays(s.y_est.dtype)
-        z = jnp.clip(reduced_measurement(params, obs), lo, hi)
-        y, P, t_est = filter_update(params, km, s.y_est, s.P_est, s.t_est, s.u_prev, z, t,
-                                    sensor_period, lo, hi)
-        return s._replace(y_est=y, P_est=P, t_est=t_est)
+        est = kf.update(Estimate(s.y_est, s.P_est, s.t_est, s.u_prev), measure(obs), t, False)
+        return s._replace(y_est=est.y, P_est=est.P, t_est=est.t)
 
     def step(s: FilteredState, obs, t):
         s = update(s, obs, t)

@@ -33,7 +33,7 @@ with ``RobotGeometry(box_collision=False)`` (the base box does not collide; the
 second set of wheels and the wheels do), 1 ms steps. Physics path
 ``"rollout"`` (C MuJoCo, MuJoCo's default solver settings) is the default on a
 CPU, ``"mjx"`` (MJX, Newton solver capped at ``MJX_SOLVER``'s 4 iterations /
-8 line-search iterations, which notes.md found doubles MJX throughput) on an
+8 line-search iterations, which doubles MJX's throughput) on an
 accelerator. T5 terrains are heightfields of one elevation (the largest
 level), each episode's profile passed as data.
 
@@ -74,13 +74,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.model import terrain as terrain_lib
+from vlwip_jax.control.estimation import kalman_filtered
+from vlwip_jax.control.mpc import drive_plan as solve_drive_plan
+from vlwip_jax.control.mpc import sweep_controller
 from vlwip_jax.control.pd import pd_speed_controller, pd_tracking_controller
 from vlwip_jax.controller import Controller
+from vlwip_jax.experiments.common import RequestError
+from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
 from vlwip_jax.sim import batched as bt
 from vlwip_jax.sim import mujoco_model as mm
-from vlwip_jax.tasks import DriveTask, NoiseSweep, PDGains, TerrainSweep
+from vlwip_jax.tasks import CONTROL_PERIOD, TASKS, DriveTask, NoiseSweep, PDGains, TerrainSweep
 
 __all__ = ["KINDS", "CONTROLLERS", "METRICS", "SWEEP_GEOMETRY", "MJX_SOLVER", "SweepError",
            "SweepConfig", "make_config", "make_controller", "drive_plan", "scene_for",
@@ -88,20 +93,21 @@ __all__ = ["KINDS", "CONTROLLERS", "METRICS", "SWEEP_GEOMETRY", "MJX_SOLVER", "S
            "plot_terrain", "plot_terrains"]
 
 KINDS = ("noise", "terrain")
-CONTROLLERS = ("pd", "mpc", "pd-kf")
 METRICS = {"noise": ("final_error",), "terrain": ("mean_abs_thetad", "duration", "distance")}
+# the task field that lists a kind's levels, and what a level is
+LEVELS = {"noise": ("sigmas", "sigma"), "terrain": ("heights", "terrain height H")}
 SWEEP_GEOMETRY = mm.RobotGeometry(box_collision=False)
 MJX_SOLVER = mm.SolverSettings(iterations=4, ls_iterations=8)
 ROLLOUT_SOLVER = mm.SolverSettings()
-PD_PERIOD = 1e-3  # s, the PD's control period (every physics step)
-MPC_PERIOD = 1e-2  # s, the MPC's (vlwip_jax.control.mpc's default)
+PD_PERIOD = CONTROL_PERIOD["pd"]  # s
+MPC_PERIOD = CONTROL_PERIOD["mpc"]  # s
 DEFAULT_CHUNK = 50  # episodes per chunk (C MuJoCo: per-step overhead amortised at ~50)
 EXAMPLE_HEIGHTS = (0.1, 0.4)  # m, Fig. 10
 RESULT_COLUMNS = ("controller", "level", "trial", "seed")
 TRAILING_COLUMNS = ("terminated", "steps", "fallbacks")
 
 
-class SweepError(ValueError):
+class SweepError(RequestError):
     """Bad sweep input (unknown controller or kind, negative trials or levels,
     an output folder holding another sweep); the message names it."""
 
@@ -153,10 +159,9 @@ def make_config(kind: str, *, levels: Sequence[float] | None = None, trials: int
     :func:`~vlwip_jax.sim.batched.default_physics`)."""
     if kind not in KINDS:
         raise SweepError(f"sweep kind must be one of {KINDS}, got {kind!r}")
-    task = NoiseSweep() if kind == "noise" else TerrainSweep()
-    levels = tuple(float(v) for v in (task.sigmas if kind == "noise" else task.heights)
-                   ) if levels is None else tuple(float(v) for v in levels)
-    name = "sigma" if kind == "noise" else "terrain height H"
+    task = TASKS[kind]()
+    field, name = LEVELS[kind]
+    levels = tuple(float(v) for v in (getattr(task, field) if levels is None else levels))
     if not levels:
         raise SweepError("at least one level is needed")
     if any(not math.isfinite(v) or v < 0 for v in levels):
@@ -199,8 +204,6 @@ def drive_plan(params: VLWIPParams, task: DriveTask = DriveTask(), cache: Path |
         z = np.load(cache)
         if str(z["key"]) == key:
             return z["t"], z["states"], z["controls"]
-    from vlwip_jax.control.mpc import drive_plan as solve_drive_plan
-
     with jax.enable_x64(True):
         try:
             t, states, controls = solve_drive_plan(params, task, hold=True)
@@ -226,6 +229,32 @@ def _elevation(config: SweepConfig) -> float:
     return max(max(config.levels), mm.MIN_ELEVATION)
 
 
+def _pd(config: SweepConfig, plan, period: float, mpc_period: float) -> Controller:
+    """T4: the PD tracking the T1 ``plan``; T5: the PD at the T5 speed target."""
+    p = config.params
+    if config.kind == "terrain":
+        return pd_speed_controller(p, TerrainSweep().target_speed, PDGains(), period=period)
+    if plan is None:
+        raise SweepError("the T4 PD controller needs the T1 plan")
+    t, states, controls = plan
+    return pd_tracking_controller(p, jnp.asarray(t), jnp.asarray(states), jnp.asarray(controls),
+                                  PDGains(), period=period)
+
+
+def _mpc(config: SweepConfig, plan, period: float, mpc_period: float) -> Controller:
+    return sweep_controller(config.kind, config.params, period=mpc_period)
+
+
+def _pd_kalman(config: SweepConfig, plan, period: float, mpc_period: float) -> Controller:
+    p = config.params
+    return kalman_filtered(_pd(config, plan, period, mpc_period), p,
+                           start_state=DriveTask().start_state(p))
+
+
+_FACTORIES = {"pd": _pd, "mpc": _mpc, "pd-kf": _pd_kalman}
+CONTROLLERS = tuple(_FACTORIES)
+
+
 def make_controller(name: str, config: SweepConfig, plan=None, period: float = PD_PERIOD,
                     mpc_period: float = MPC_PERIOD) -> Controller:
     """The controller ``name`` (``"pd"``, ``"mpc"`` or ``"pd-kf"``) for a sweep.
@@ -233,43 +262,15 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
     ``"pd"``: T4 :func:`~vlwip_jax.control.pd_tracking_controller` of ``plan``
     (``(t, states, controls)`` from :func:`drive_plan`); T5
     :func:`~vlwip_jax.control.pd_speed_controller` at ``TerrainSweep.target_speed``.
-    ``"mpc"``: ``vlwip_jax.control.mpc.sweep_controller(kind, params,
-    period=mpc_period)`` if that module provides it, else for T4
-    ``mpc_controller("drive", params, period=mpc_period)``; otherwise a
-    :class:`SweepError` says it is not available. ``"pd-kf"``: the PD acting
-    on the MPC's Kalman estimate instead of the raw reading
-    (:func:`~vlwip_jax.control.estimation.kalman_filtered`, started from the
-    task's start state), to tell the filter's share of the MPC's advantage
-    from the MPC's. Periods [s]."""
-    if name not in CONTROLLERS:
+    ``"mpc"``: :func:`vlwip_jax.control.mpc.sweep_controller` of the sweep's
+    kind. ``"pd-kf"``: the PD acting on the MPC's Kalman estimate instead of
+    the raw reading (:func:`~vlwip_jax.control.estimation.kalman_filtered`,
+    started from the task's start state), to tell the filter's share of the
+    MPC's advantage from the MPC's. Periods [s]: ``period`` the PD's,
+    ``mpc_period`` the MPC's."""
+    if name not in _FACTORIES:
         raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
-    p = config.params
-    if name == "pd-kf":
-        from vlwip_jax.control.estimation import kalman_filtered
-
-        return kalman_filtered(make_controller("pd", config, plan, period, mpc_period), p,
-                               start_state=DriveTask().start_state(p))
-    if name == "pd":
-        if config.kind == "noise":
-            if plan is None:
-                raise SweepError("the T4 PD controller needs the T1 plan")
-            t, states, controls = plan
-            return pd_tracking_controller(p, jnp.asarray(t), jnp.asarray(states), jnp.asarray(controls),
-                                          PDGains(), period=period)
-        return pd_speed_controller(p, TerrainSweep().target_speed, PDGains(), period=period)
-    try:
-        from vlwip_jax.control import mpc as mpc_module
-    except ImportError as err:
-        raise SweepError(f"controller 'mpc' is not available (vlwip_jax.control.mpc: {err}); "
-                         "run --controllers pd") from None
-    factory = getattr(mpc_module, "sweep_controller", None)
-    if factory is not None:
-        return factory(config.kind, p, period=mpc_period)
-    if config.kind == "noise" and hasattr(mpc_module, "mpc_controller"):
-        return mpc_module.mpc_controller("drive", p, period=mpc_period)
-    raise SweepError(f"controller 'mpc' is not available for the {config.kind} sweep: "
-                     "vlwip_jax.control.mpc provides no controller for it yet "
-                     "(sweep_controller(kind, params, period=...)); run --controllers pd")
+    return _FACTORIES[name](config, plan, period, mpc_period)
 
 
 _perlin_batch_cache: dict = {}
@@ -319,13 +320,13 @@ def metrics_from(config: SweepConfig, outcome: bt.Outcome, state0: np.ndarray,
     steps = np.asarray(outcome.steps)
     if config.kind == "noise":
         comp = list(NoiseSweep().metric_components)
-        goal = np.zeros(10)
-        goal[0] = DriveTask().x_goal
+        goal = np.zeros(len(S))
+        goal[S.x] = DriveTask().x_goal
         return {"final_error": np.linalg.norm(final[:, comp] - goal[comp], axis=1)}
     return {
         "mean_abs_thetad": np.asarray(outcome.sum_abs_thetad) / np.maximum(steps, 1),
         "duration": steps * period,
-        "distance": final[:, 0] - np.asarray(state0)[:, 0],
+        "distance": final[:, S.x] - np.asarray(state0)[:, S.x],
     }
 
 

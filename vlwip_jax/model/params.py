@@ -1,6 +1,7 @@
 """Physical parameters of the VL-WIP robot as one validated pytree.
 
-Every model number of ``shared/tasks.md`` lives here, once. The pytree can be
+Every physical number of the robot (the paper's, and the choices the paper
+leaves open: the mass split, friction, leg range) lives here, once. The pytree can be
 ``vmap``-ed (give array-valued fields) and differentiated (``jax.grad`` with
 respect to a ``VLWIPParams``). Validation runs when a user constructs the
 object; JAX's own re-construction of the pytree (inside ``jit``, ``vmap`` or
@@ -41,6 +42,9 @@ class VLWIPParams:
         of wheels at -pi/2).
       tau_max: wheel torque limit, ``|tau| <= tau_max`` [N m].
       f_max: prismatic force limit, ``|f| <= f_max`` [N].
+      support_distance: distance [m] from the wheel axle, along the leg's
+        fixed outer tube, of the support wheels on which the robot lies and
+        drives on four wheels (they touch the ground only while it lies).
     """
 
     m_b: Any
@@ -56,6 +60,7 @@ class VLWIPParams:
     theta_max: Any
     tau_max: Any
     f_max: Any
+    support_distance: Any
 
     def __init__(
         self,
@@ -72,6 +77,7 @@ class VLWIPParams:
         theta_max=math.pi / 2,
         tau_max=10.0,
         f_max=200.0,
+        support_distance=0.5,
     ):
         if I_w is None:  # plain arithmetic: works for floats, arrays and tracers
             I_w = m_w * R_w**2
@@ -79,6 +85,7 @@ class VLWIPParams:
             m_b=m_b, m_w=m_w, R_w=R_w, I_w=I_w, g=g, mu=mu, l_min=l_min,
             l_max=l_max, l_nominal=l_nominal, theta_min=theta_min,
             theta_max=theta_max, tau_max=tau_max, f_max=f_max,
+            support_distance=support_distance,
         )
         _validate(values)
         for name, value in values.items():
@@ -127,11 +134,13 @@ jax.tree_util.register_pytree_node(VLWIPParams, _flatten, _unflatten)
 
 
 def default_params() -> VLWIPParams:
-    """The ``tasks.md`` robot: 5 kg body, 1 kg wheels, R_w = 0.17 m, ..."""
+    """The project's robot: 5 kg body, 1 kg wheels, ``R_w = 0.17`` m, ``mu = 0.8``,
+    ``l`` in [0.25, 0.75] m, ``|tau| <= 10`` N m, ``|f| <= 200`` N."""
     return VLWIPParams()
 
 
-_POSITIVE = ("m_b", "m_w", "R_w", "I_w", "l_min", "l_max", "tau_max", "f_max")
+_POSITIVE = ("m_b", "m_w", "R_w", "I_w", "l_min", "l_max", "tau_max", "f_max",
+             "support_distance")
 _NON_NEGATIVE = ("g", "mu")
 
 

@@ -23,7 +23,7 @@ from vlwip_jax.model.state import REDUCED_OF_FULL, S, Y, lift_ground_state
 __all__ = ["reduced_ground_dynamics", "flight_accelerations", "ground_accelerations_full",
            "touchdown_impact", "guard_length", "reduced_ode", "flight_ode_full",
            "ground_ode_full", "ground_force_full", "ground_ode", "ground_force",
-           "L_FLOOR_FRACTION"]
+           "lying_dynamics", "lying_ode", "lifted_pitch_acceleration", "L_FLOOR_FRACTION"]
 
 
 def reduced_ground_dynamics(params: VLWIPParams, y: jax.Array, u: jax.Array):
@@ -118,6 +118,64 @@ def touchdown_impact(params: VLWIPParams, s: jax.Array):
                     ld - (Px * sn + Pz * cs) / p.m_w,
                     thd - (Px * cs - Pz * sn) / (p.m_w * l)])
     return jnp.concatenate([s[:5], qd]), jnp.stack([Px, Pz])
+
+
+def _reduced_rhs(params: VLWIPParams, y, u):
+    """``T^T (S^T u - C qd - G)`` (3,) in the reduced coordinates ``[x, l, theta]``."""
+    l, th, ld, thd = y[Y.l], y[Y.theta], y[Y.ld], y[Y.thetad]
+    tau, f = u[0], u[1]
+    mb, R = params.m_b, params.R_w
+    s, c = jnp.sin(th), jnp.cos(th)
+    r0 = tau / R - (2.0 * mb * c * thd * ld - mb * l * s * thd**2)
+    r1 = f - (-mb * l * thd**2 + params.g * mb * c)
+    r2 = -tau - (2.0 * mb * l * thd * ld - params.g * mb * l * s)
+    return r0, r1, r2
+
+
+def lying_dynamics(params: VLWIPParams, y: jax.Array, u: jax.Array):
+    """The robot lying on its support wheels: ``theta`` held, closed form.
+
+    A vertical support force ``lambda_s`` acts at the point ``z + d cos(theta)``
+    of the leg's outer tube (``d = params.support_distance``): on the
+    generalized coordinates through that point's Jacobian, ``lambda_s [0, 1, 0,
+    0, -d sin(theta)]`` (on ``z`` and ``theta``, not on ``l``). With ``thetadd =
+    0`` the reduced equations give ``xdd``, ``ldd`` and ``lambda_s``; the body
+    slides along the leg under ``f``. The support rolls: no horizontal force.
+
+    Args:
+      y: reduced state (6,) with ``thetad = 0`` (the lying phase keeps it).
+      u: ``[tau, f]`` (2,).
+
+    Returns:
+      ``(acc (3,) = [xdd, ldd, 0], lam (2,) = ground force on the wheel [N],
+      lam_s () = support force [N], >= 0 while the body really lies)``.
+    """
+    p = params
+    y = guard_length(p, y)
+    l, th = y[Y.l], y[Y.theta]
+    mb, R = p.m_b, p.R_w
+    s, c = jnp.sin(th), jnp.cos(th)
+    r0, r1, r2 = _reduced_rhs(p, y, u)
+    xdd = (r0 - s * r1) / (p.m_t + p.I_w / R**2 - mb * s**2)
+    ldd = (r1 - mb * s * xdd) / mb
+    lam_s = (r2 - mb * l * c * xdd) / (p.support_distance * s)
+    lam_x = (u[0] - p.I_w * xdd / R) / R
+    lam_z = mb * c * ldd + p.g * p.m_t - lam_s  # the z row, thetad = thetadd = 0
+    zero = jnp.zeros_like(xdd)
+    return jnp.stack([xdd, ldd, zero]), jnp.stack([lam_x, lam_z]), lam_s
+
+
+def lying_ode(params: VLWIPParams, y: jax.Array, u: jax.Array) -> jax.Array:
+    """``dy/dt`` (6,) while lying on the support (``thetad`` stays 0)."""
+    acc, _, _ = lying_dynamics(params, y, u)
+    return jnp.concatenate([y[Y.xd:], acc]).at[Y.theta].set(0.0)
+
+
+def lifted_pitch_acceleration(params: VLWIPParams, y: jax.Array, u: jax.Array) -> jax.Array:
+    """``thetadd`` () of the free robot at ``y`` under ``u``: at the lift-off
+    from the support it must be ``>= 0``, else the body falls back on it."""
+    acc, _ = reduced_ground_dynamics(params, guard_length(params, y), u)
+    return acc[2]
 
 
 L_FLOOR_FRACTION = 0.5  # the planner's dynamics see ``l >= L_FLOOR_FRACTION * l_min``

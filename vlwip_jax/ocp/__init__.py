@@ -1,46 +1,46 @@
-"""Optimal-control problems and solvers (see the planning issue).
+"""Generic trajectory optimisation: problems in, plans out (no robot, no task).
 
-Functional trajectory optimisation in the style of trajax/optax:
+Small pure functions in the style of trajax/optax, every one jittable and
+``vmap``-able over the problem ``data``:
 
-* :mod:`vlwip_jax.ocp.problem` -- :class:`Problem` (the functions and sizes,
-  static), :class:`SolverOptions`/:class:`ILQROptions`, the result types
-  :class:`Solution`/:class:`ILQRSolution`/:class:`Multipliers` and
-  :class:`Status`;
-* :mod:`vlwip_jax.ocp.ilqr` -- iLQR with exact box control limits
-  (projected-Newton box QP in the backward pass, Levenberg-Marquardt
-  regularisation, Armijo line search), and its building blocks;
-* :mod:`vlwip_jax.ocp.augmented_lagrangian` -- :func:`solve`: PHR augmented
-  Lagrangian around the iLQR for general path/terminal constraints, with an
-  optional infeasible (state-guess) start.
+* :mod:`~vlwip_jax.ocp.problem` -- :class:`Problem` (functions and sizes,
+  static), options, result types, :class:`Status`;
+* :mod:`~vlwip_jax.ocp.box_qp` -- box-constrained QPs (projected Newton,
+  closed-form enumeration);
+* :mod:`~vlwip_jax.ocp.lqr` -- the Riccati step and recursion, box QP pluggable;
+* :mod:`~vlwip_jax.ocp.ilqr` -- box-constrained iLQR (the function
+  ``ocp.ilqr.ilqr``; modules are not shadowed by functions);
+* :mod:`~vlwip_jax.ocp.augmented_lagrangian` -- :func:`solve`: PHR augmented
+  Lagrangian around the iLQR for path and terminal constraints, optionally
+  from an infeasible state guess;
+* :mod:`~vlwip_jax.ocp.realtime` -- :func:`rti_solve`: a fixed number of
+  augmented-Lagrangian iLQR iterations from a warm start, for MPC;
+* :mod:`~vlwip_jax.ocp.continuation`, :mod:`~vlwip_jax.ocp.sensitivity`,
+  :mod:`~vlwip_jax.ocp.integrators` -- homotopy in the data, derivatives of
+  the optimal cost, fixed-step integrators as combinators.
 
-Problem builders for the paper's tasks on the VL-WIP are in
-:mod:`vlwip_jax.tasks` (not imported here, so that the solver core does
-not depend on the robot model): T1 drive so far.
-
-The unconstrained (box-only) solver is the function ``ocp.ilqr.ilqr`` (the
-module ``ocp.ilqr`` is deliberately not shadowed by it); :func:`solve` handles
-every problem, constrained or not.
-
-Everything is jittable and ``vmap``-able over the problem ``data``. Use
-float64 (``jax.config.update("jax_enable_x64", True)``): in float32 the
+Use float64 (``jax.config.update("jax_enable_x64", True)``): in float32 the
 augmented-Lagrangian penalties (up to 1e8) swamp the cost and feasible
 problems end INFEASIBLE.
 """
 
-from vlwip_jax.ocp import augmented_lagrangian, ilqr, problem
+from vlwip_jax.ocp import (augmented_lagrangian, box_qp, continuation, ilqr, integrators, lqr,
+                           problem, realtime, sensitivity)
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, max_violation, solve
-from vlwip_jax.ocp.ilqr import (
-    BackwardPassResult, BoxQPResult, LinearModel, QuadraticModel, backward_pass,
-    box_qp, forward_pass, linearize, quadratize, rollout, trajectory_cost,
-)
+from vlwip_jax.ocp.ilqr import (backward_pass, forward_pass, linearize, quadratize, rollout,
+                                trajectory_cost)
+from vlwip_jax.ocp.lqr import BackwardPassResult, LinearModel, QuadraticModel
 from vlwip_jax.ocp.problem import (
     ILQROptions, ILQRSolution, Multipliers, Problem, Solution, SolverOptions, Status,
 )
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, RTIResult, rti_solve
 
 __all__ = [
     "Problem", "Status", "ILQROptions", "SolverOptions", "ILQRSolution",
     "Solution", "Multipliers", "solve", "constraint_values", "max_violation",
-    "ilqr", "augmented_lagrangian", "problem", "rollout", "trajectory_cost",
-    "linearize", "quadratize", "box_qp", "backward_pass", "forward_pass",
-    "LinearModel", "QuadraticModel", "BoxQPResult", "BackwardPassResult",
+    "rti_solve", "RTIResult", "DEFAULT_ALPHAS",
+    "rollout", "trajectory_cost", "linearize", "quadratize", "backward_pass", "forward_pass",
+    "LinearModel", "QuadraticModel", "BackwardPassResult",
+    "augmented_lagrangian", "box_qp", "continuation", "ilqr", "integrators", "lqr", "problem",
+    "realtime", "sensitivity",
 ]

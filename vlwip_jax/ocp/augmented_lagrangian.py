@@ -10,8 +10,8 @@ with the constraint terms quadratised Gauss-Newton style (``Jc^T diag(mu) Jc``
 on the active rows, exact Hessians for the cost). After each inner solve
 (Powell-Hestenes-Rockafellar):
 
-* ``lambda <- clip(max(0, lambda + mu c), 0, lambda_max)``,
-  ``nu <- clip(nu + mu h, -lambda_max, lambda_max)``;
+* ``lambda <- clip(lambda + mu c, 0, lambda_max)``,
+  ``nu <- clip(nu + mu h, -lambda_max, lambda_max)`` (:func:`update_multipliers`);
 * a row's penalty is multiplied by ``penalty_scale`` (up to ``penalty_max``)
   only if its violation is above ``constraint_tol`` and did not fall below
   ``stall_ratio`` times its previous value.
@@ -25,24 +25,30 @@ small cost ``slack_weight |s|^2 / 2``). Once the largest defect is below
 trajectory is re-rolled out through the true dynamics and the solve goes on
 (phase 2) until the usual convergence test holds: the returned states are
 always a rollout of the returned controls. Both phases are one compiled loop.
+
+The pieces are public for other loops on the same Lagrangian (the real-time
+iteration): :func:`augmented_problem`, :func:`constraint_values`,
+:func:`violations`, :func:`update_multipliers`.
 """
 
 from __future__ import annotations
 
 import functools
 
-from typing import NamedTuple, Optional
+from typing import Callable, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 
-from vlwip_jax.ocp.ilqr import QuadraticModel, _ilqr, quadratize, tie, trajectory_cost
-from vlwip_jax.ocp.problem import (
-    Multipliers, Problem, SolverOptions, Solution, Status,
-)
+from vlwip_jax.ocp.ilqr import ilqr_core, quadratize, trajectory_cost
+from vlwip_jax.ocp.lqr import QuadraticModel
+from vlwip_jax.ocp.problem import (Multipliers, Problem, SolverOptions, Solution, Status,
+                                   control_limits)
+from vlwip_jax.ocp.pytree import all_finite, tie, tree_max
 
-__all__ = ["solve", "constraint_values", "max_violation"]
+__all__ = ["solve", "constraint_values", "violations", "max_violation", "update_multipliers",
+           "AugmentedLagrangian", "augmented_problem"]
 
 
 def _empty():
@@ -107,19 +113,38 @@ def constraint_values(problem: Problem, X: jax.Array, U: jax.Array, data) -> Mul
     return _stage_values(_user_funcs(problem), X, U, data)
 
 
-def _violations(vals: Multipliers) -> Multipliers:
-    return Multipliers(jnp.maximum(vals.stage_ineq, 0.0), jnp.abs(vals.stage_eq),
-                       jnp.maximum(vals.terminal_ineq, 0.0), jnp.abs(vals.terminal_eq))
+def violations(values: Multipliers) -> Multipliers:
+    """Per-row violations of constraint ``values``: ``max(0, c)``, ``|h|``."""
+    return Multipliers(jnp.maximum(values.stage_ineq, 0.0), jnp.abs(values.stage_eq),
+                       jnp.maximum(values.terminal_ineq, 0.0), jnp.abs(values.terminal_eq))
 
 
-def _tree_max(tree) -> jax.Array:
-    leaves = jax.tree_util.tree_leaves(tree)
-    return jnp.max(jnp.stack([jnp.max(x, initial=0.0) for x in leaves]))
+def max_violation(problem: Problem, X: jax.Array, U: jax.Array, data, *,
+                  from_knot: int = 0) -> jax.Array:
+    """Largest ``max(0, c)`` / ``|h|`` (a scalar) over the stage rows at knots
+    ``k >= from_knot`` (static int) and all terminal rows.
+
+    NaN if any of those constraint values is not finite, so that a broken
+    plan never passes a tolerance test. ``from_knot=1`` leaves out the rows
+    at the given start state, which no control can change (in an MPC they
+    measure the state estimate, not the plan)."""
+    vals = constraint_values(problem, X, U, data)
+    vals = vals._replace(stage_ineq=vals.stage_ineq[from_knot:],
+                         stage_eq=vals.stage_eq[from_knot:])
+    return jnp.where(all_finite(vals), tree_max(violations(vals)), jnp.nan)
 
 
-def max_violation(problem: Problem, X: jax.Array, U: jax.Array, data) -> jax.Array:
-    """Largest ``max(0, c)`` / ``|h|`` over all constraint rows, a scalar."""
-    return _tree_max(_violations(constraint_values(problem, X, U, data)))
+def update_multipliers(multipliers: Multipliers, penalties: Multipliers, values: Multipliers,
+                       multiplier_max: float = float("inf")) -> Multipliers:
+    """The Powell-Hestenes-Rockafellar update at constraint ``values``:
+    ``lambda <- clip(lambda + mu c, 0, lambda_max)``,
+    ``nu <- clip(nu + mu h, -lambda_max, lambda_max)``."""
+    lam, mu, cap = multipliers, penalties, multiplier_max
+    return Multipliers(
+        jnp.clip(lam.stage_ineq + mu.stage_ineq * values.stage_ineq, 0.0, cap),
+        jnp.clip(lam.stage_eq + mu.stage_eq * values.stage_eq, -cap, cap),
+        jnp.clip(lam.terminal_ineq + mu.terminal_ineq * values.terminal_ineq, 0.0, cap),
+        jnp.clip(lam.terminal_eq + mu.terminal_eq * values.terminal_eq, -cap, cap))
 
 
 def _ineq_term(c, lam, mu):
@@ -130,9 +155,27 @@ def _eq_term(h, nu, mu):
     return jnp.sum(nu * h + 0.5 * mu * h**2)
 
 
-def _augmented(fns: _Funcs):
-    """Augmented-Lagrangian costs and their Gauss-Newton quadratisation; the
-    inner data is ``(data, multipliers, penalties)``."""
+class AugmentedLagrangian(NamedTuple):
+    """The inner problem of the augmented Lagrangian, on the data
+    ``adata = (data, multipliers, penalties)``: ``dynamics(x, u, k, adata)``,
+    ``stage_cost(x, u, k, adata)`` and ``terminal_cost(x, adata)`` (``L_A``'s
+    terms), ``quadratize(X, U, adata) -> QuadraticModel`` (exact cost
+    Hessians, Gauss-Newton constraint terms)."""
+
+    dynamics: Callable
+    stage_cost: Callable
+    terminal_cost: Callable
+    quadratize: Callable
+
+
+def augmented_problem(problem: Problem) -> AugmentedLagrangian:
+    """``L_A`` of ``problem`` (module docstring) as an unconstrained (box-only)
+    problem for the iLQR."""
+    return _augmented(_user_funcs(problem))
+
+
+def _augmented(fns: _Funcs) -> AugmentedLagrangian:
+    """:func:`augmented_problem` of the (possibly slack-augmented) ``fns``."""
 
     def stage_cost(x, u, k, adata):
         data, lam, mu = adata
@@ -187,7 +230,7 @@ def _augmented(fns: _Funcs):
     def dynamics(x, u, k, adata):
         return fns.dynamics(x, u, k, adata[0])
 
-    return dynamics, stage_cost, terminal_cost, quadratize_fn
+    return AugmentedLagrangian(dynamics, stage_cost, terminal_cost, quadratize_fn)
 
 
 class _Outer(NamedTuple):
@@ -245,12 +288,7 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
                          f"{x0.shape} and {U_init.shape}")
     ks = jnp.arange(N, dtype=jnp.int32)
 
-    if problem.control_bounds is not None:
-        lo, hi = jax.vmap(problem.control_bounds, in_axes=(0, None))(ks, data)
-        lo = jnp.broadcast_to(jnp.asarray(lo, dtype), (N, m))
-        hi = jnp.broadcast_to(jnp.asarray(hi, dtype), (N, m))
-    else:
-        lo = hi = None
+    lo, hi = control_limits(problem, data, dtype)
 
     infeasible_start = X_init is not None
     if infeasible_start:
@@ -305,7 +343,7 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
         lower, upper = bounds(s.phase)
         loose = (s.viol > o.constraint_tol) & ~s.capped
         remaining = jnp.minimum(o.ilqr.max_iterations, o.max_total_iterations - s.inner)
-        res = _ilqr(
+        res = ilqr_core(
             aug_dynamics, aug_cost, aug_terminal, x0, s.U, (data, s.lam, s.mu),
             lower, upper, options=o.ilqr, quadratize_fn=aug_quad, reg=s.reg,
             max_iterations=remaining,
@@ -315,16 +353,10 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
                                o.ilqr.step_tol))
         X, U = res.states, res.controls
         vals = _stage_values(fns, X, U, data)
-        viol = _violations(vals)
-        max_viol = _tree_max(viol)
+        viol = violations(vals)
+        max_viol = tree_max(viol)
         tol = o.constraint_tol
-        cap = o.multiplier_max
-
-        lam = Multipliers(
-            jnp.clip(s.lam.stage_ineq + s.mu.stage_ineq * vals.stage_ineq, 0.0, cap),
-            jnp.clip(s.lam.stage_eq + s.mu.stage_eq * vals.stage_eq, -cap, cap),
-            jnp.clip(s.lam.terminal_ineq + s.mu.terminal_ineq * vals.terminal_ineq, 0.0, cap),
-            jnp.clip(s.lam.terminal_eq + s.mu.terminal_eq * vals.terminal_eq, -cap, cap))
+        lam = update_multipliers(s.lam, s.mu, vals, o.multiplier_max)
         stalled = jax.tree_util.tree_map(
             lambda v, pv: (v > tol) & (v > o.stall_ratio * pv), viol, s.prev_viol)
         mu = jax.tree_util.tree_map(
@@ -347,7 +379,7 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
                 "al outer {o:3d}  cost {c:.6e}  max viol {v:.3e}  inner {i:4d} (status {st})"
                 "  max penalty {mu:.1e}  reg {r:.1e}  phase {ph}",
                 o=s.outer + 1, c=res.cost, v=max_viol, i=res.iterations, st=res.status,
-                mu=_tree_max(mu), r=res.reg, ph=s.phase)
+                mu=tree_max(mu), r=res.reg, ph=s.phase)
 
         inner_total = s.inner + res.iterations
         non_finite = res.status == Status.NON_FINITE

@@ -1,23 +1,20 @@
 """Homotopy (continuation) in the problem data, with warm starts by policy.
 
-Some problems are too far from a naive initial guess to be solved directly
-(the jump: from standing still to a 0.5 m flight over a gap), but belong to
-a family ``data(s)``, ``s in [0, 1]``, whose start ``data(0)`` is easy (a
-2-3 cm hop over no gap) and whose solutions move continuously with ``s``.
-:func:`solve_continuation` walks the family from ``s = 0`` to ``s = 1``:
+A problem too far from any naive guess may belong to a family ``data(s)``,
+``s in [0, 1]``, whose start ``data(0)`` is easy and whose solutions move
+continuously with ``s``. :func:`solve_continuation` walks it from 0 to 1:
 
-* ``data(s)`` interpolates every leaf linearly between two pytrees of the
-  same structure, ``data_start`` and ``data_end`` (equal leaves stay put);
-* every solve after the first is warm-started by :func:`warm_start`: the
+* ``data(s)`` interpolates every leaf linearly between ``data_start`` and
+  ``data_end`` (pytrees of the same structure);
+* each solve after the first is warm-started by :func:`warm_start`, the
   previous solution's *feedback policy* ``u = u_k + K_k (x - x_k)`` rolled out
-  on the new data. An open-loop replay of the previous controls is useless on
-  an unstable system (the inverted pendulum falls over within the horizon
-  at the slightest change of the time step);
-* adaptive step: after a converged solve the step grows (``grow``), after a
-  failed one it shrinks (``shrink``) and the last converged solution is kept.
+  on the new data (an open-loop replay of the controls diverges on an
+  unstable system);
+* the step grows after a converged solve and shrinks after a failed one,
+  keeping the last converged solution.
 
-Everything runs in one ``lax.while_loop`` (jit- and vmap-able over the two
-data pytrees: a batch walks its paths in lock-step, each with its own steps).
+One ``lax.while_loop``, jit- and vmap-able over the two data pytrees (a batch
+walks in lock-step, each member with its own step).
 """
 
 from __future__ import annotations
@@ -31,7 +28,8 @@ from jax import lax
 
 from vlwip_jax.ocp.augmented_lagrangian import max_violation, solve
 from vlwip_jax.ocp.ilqr import forward_pass
-from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions, Status
+from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions, Status, control_limits
+from vlwip_jax.ocp.pytree import all_finite
 
 __all__ = ["ContinuationOptions", "ContinuationSolution", "interpolate_data", "warm_start",
            "solve_continuation"]
@@ -86,18 +84,10 @@ def warm_start(problem: Problem, x0: jax.Array, previous: Solution, data) -> jax
     """Controls ``(N, m)`` for a solve on ``data``: the rollout of
     ``previous``'s feedback policy ``u_k + K_k (x - x_k)`` (clipped into the
     box of ``data``); where that goes non-finite, ``previous.controls``."""
-    N = problem.horizon
-    if problem.control_bounds is not None:
-        lo, hi = jax.vmap(problem.control_bounds, in_axes=(0, None))(
-            jnp.arange(N, dtype=jnp.int32), data)
-        lo = jnp.broadcast_to(lo, previous.controls.shape).astype(previous.controls.dtype)
-        hi = jnp.broadcast_to(hi, previous.controls.shape).astype(previous.controls.dtype)
-    else:
-        lo = hi = None
+    lo, hi = control_limits(problem, data, previous.controls.dtype)
     X, U = forward_pass(problem.dynamics, x0, previous.states, previous.controls,
                         previous.gains, jnp.zeros_like(previous.controls), 0.0, lo, hi, data)
-    ok = jnp.all(jnp.isfinite(X)) & jnp.all(jnp.isfinite(U))
-    return jnp.where(ok, U, previous.controls)
+    return jnp.where(all_finite((X, U)), U, previous.controls)
 
 
 class _Walk(NamedTuple):

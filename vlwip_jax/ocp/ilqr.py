@@ -11,11 +11,11 @@ ICRA 2014 for the box):
 1. :func:`linearize` the dynamics (``A_k = df/dx``, ``B_k = df/du``, ``jacfwd``
    vmapped over time) and :func:`quadratize` the cost (``jax.hessian``
    vmapped over time) along ``(X, U)`` -- iLQR, i.e. no dynamics Hessians;
-2. :func:`backward_pass`: Riccati-like recursion of the value function; at
-   every knot the control step solves the box QP
+2. :func:`backward_pass`: the Riccati recursion (:mod:`vlwip_jax.ocp.lqr`);
+   at every knot the control step solves the box QP
    ``min_du 0.5 du^T (Q_uu + rho I) du + Q_u^T du, lower - u_k <= du <= upper - u_k``
-   by projected Newton (:func:`box_qp`, Cholesky of the free block); the
-   feedback gain acts on the free controls only. A failed Cholesky raises the
+   by projected Newton (:func:`vlwip_jax.ocp.box_qp.box_qp`); the feedback
+   gain acts on the free controls only. A failed factorisation raises the
    Levenberg-Marquardt regularisation ``rho`` and repeats the pass;
 3. :func:`forward_pass` with a line search on ``alpha``:
    ``u = clip(u_k + alpha kff_k + K_k (x - x_k), lower, upper)``; the first
@@ -35,64 +35,14 @@ from typing import Callable, NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 from jax import lax
-from jax.scipy.linalg import cho_solve
 
+from vlwip_jax.ocp.box_qp import box_qp, unconstrained_qp
+from vlwip_jax.ocp.lqr import BackwardPassResult, LinearModel, QuadraticModel, riccati_recursion
 from vlwip_jax.ocp.problem import ILQROptions, ILQRSolution, Status
+from vlwip_jax.ocp.pytree import all_finite, tie
 
-__all__ = [
-    "LinearModel", "QuadraticModel", "BoxQPResult", "BackwardPassResult",
-    "rollout", "trajectory_cost", "linearize", "quadratize", "box_qp",
-    "backward_pass", "forward_pass", "ilqr",
-]
-
-
-class LinearModel(NamedTuple):
-    """Dynamics Jacobians along a trajectory: ``A`` (N, n, n), ``B`` (N, n, m)."""
-
-    A: jax.Array
-    B: jax.Array
-
-
-class QuadraticModel(NamedTuple):
-    """Cost derivatives along a trajectory.
-
-    Stage terms ``lx`` (N, n), ``lu`` (N, m), ``lxx`` (N, n, n), ``luu``
-    (N, m, m), ``lux`` (N, m, n); terminal ``vx`` (n,), ``vxx`` (n, n).
-    """
-
-    lx: jax.Array
-    lu: jax.Array
-    lxx: jax.Array
-    luu: jax.Array
-    lux: jax.Array
-    vx: jax.Array
-    vxx: jax.Array
-
-
-class BoxQPResult(NamedTuple):
-    """Solution of a box QP: ``x`` (m,), ``free`` (m,) bool (not clamped at the
-    solution), ``chol`` (m, m) lower Cholesky factor of the Hessian's free block
-    (identity on clamped rows/columns), ``ok`` () bool (factorisation succeeded)."""
-
-    x: jax.Array
-    free: jax.Array
-    chol: jax.Array
-    ok: jax.Array
-
-
-class BackwardPassResult(NamedTuple):
-    """``K`` (N, m, n) gains, ``kff`` (N, m) feed-forward steps, expected-decrease
-    terms ``dv1 = sum kff^T Q_u`` and ``dv2 = sum kff^T Q_uu kff / 2`` (the model
-    predicts ``dJ(alpha) = alpha dv1 + alpha^2 dv2``), ``ok`` () bool and
-    ``hess_scale`` () = mean ``|diag Q_uu|`` (the curvature scale the
-    regularisation is compared with)."""
-
-    K: jax.Array
-    kff: jax.Array
-    dv1: jax.Array
-    dv2: jax.Array
-    ok: jax.Array
-    hess_scale: jax.Array
+__all__ = ["rollout", "trajectory_cost", "linearize", "quadratize", "backward_pass",
+           "forward_pass", "ilqr", "ilqr_core"]
 
 
 def _knots(U: jax.Array) -> jax.Array:
@@ -140,127 +90,21 @@ def quadratize(stage_cost: Callable, terminal_cost: Callable, X: jax.Array,
     return QuadraticModel(lx, lu, lxx, luu, lux, vx, vxx)
 
 
-def box_qp(H: jax.Array, g: jax.Array, lower: jax.Array, upper: jax.Array,
-           x_init: jax.Array, max_iterations: int = 30, min_grad: float = 1e-12,
-           min_rel_improve: float = 1e-14) -> BoxQPResult:
-    """``min_x 0.5 x^T H x + g^T x`` s.t. ``lower <= x <= upper`` (all (m,)).
-
-    Projected Newton (Tassa et al. 2014, Alg. 3; Bertsekas 1982): at each
-    iterate the clamped set is the bounds where the gradient pushes outward
-    (and every component with ``lower == upper``); a Newton step on the free
-    block (Cholesky) is followed by an Armijo search along the projected arc.
-    Exact once the active set is identified (finitely many iterations for a
-    positive-definite ``H``). ``ok`` is False if the free block of ``H`` is
-    not positive definite. Bounds may be infinite.
-    """
-    m = g.shape[0]
-    eye = jnp.eye(m, dtype=H.dtype)
-    fixed = lower >= upper
-    steps = 0.6 ** jnp.arange(40, dtype=H.dtype)
-
-    def value(x):
-        return x @ g + 0.5 * x @ (H @ x)
-
-    def clamped_set(x):
-        grad = g + H @ x
-        clamped = fixed | ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
-        return clamped, grad
-
-    def factor(free):
-        Hf = jnp.where(free[:, None] & free[None, :], H, eye)
-        L = jnp.linalg.cholesky(Hf)
-        return L, jnp.all(jnp.isfinite(L))
-
-    def body(state):
-        x, v, it, _, stop_next, _, _, _ = state
-        clamped, grad = clamped_set(x)
-        free = ~clamped
-        L, chol_ok = factor(free)
-        rhs = jnp.where(free, g + H @ jnp.where(clamped, x, 0.0), 0.0)
-        x_free = -cho_solve((L, True), rhs)
-        search = jnp.where(free, x_free - x, 0.0)
-        sdotg = search @ grad
-        gnorm = jnp.linalg.norm(jnp.where(free, grad, 0.0))
-        # Stop *before* moving, so that the factor always belongs to the final x.
-        stop = (stop_next | jnp.all(clamped) | (gnorm < min_grad) | ~(sdotg < 0)
-                | ~chol_ok | (it >= max_iterations - 1))
-        cand = jnp.clip(x[None] + steps[:, None] * search[None], lower, upper)
-        vals = jax.vmap(value)(cand)
-        good = (vals - v) <= 0.1 * steps * sdotg
-        any_good = jnp.any(good)
-        idx = jnp.argmax(good)
-        take = ~stop & any_good
-        x_new = jnp.where(take, cand[idx], x)
-        v_new = jnp.where(take, vals[idx], v)
-        small = (v - v_new) <= min_rel_improve * jnp.abs(v_new)
-        return x_new, v_new, it + 1, stop, ~any_good | small, free, L, chol_ok
-
-    def cond(state):
-        return ~state[3]
-
-    x0 = jnp.clip(x_init, lower, upper)
-    init = (x0, value(x0), 0, False, False, jnp.ones(m, bool), eye, jnp.asarray(False))
-    x, _, _, _, _, free, L, ok = lax.while_loop(cond, body, tie(init, g))
-    return BoxQPResult(x, free, L, ok)
-
-
-def _unconstrained_qp(H, g):
-    L = jnp.linalg.cholesky(H)
-    ok = jnp.all(jnp.isfinite(L))
-    return BoxQPResult(-cho_solve((L, True), g), jnp.ones(g.shape, bool), L, ok)
-
-
 def backward_pass(lin: LinearModel, quad: QuadraticModel, U: jax.Array,
                   lower: Optional[jax.Array], upper: Optional[jax.Array],
                   reg: jax.Array, k_warm: jax.Array,
                   options: ILQROptions = ILQROptions()) -> BackwardPassResult:
-    """Value-function recursion from ``V_N = l_f`` backwards.
-
-    ``Q_x = l_x + A^T V_x``, ``Q_u = l_u + B^T V_x``, ``Q_xx = l_xx + A^T V_xx A``,
-    ``Q_uu = l_uu + B^T V_xx B``, ``Q_ux = l_ux + B^T V_xx A``; the step
-    ``kff_k`` solves the box QP with Hessian ``Q_uu + reg I`` (warm-started
-    from ``k_warm`` (N, m)), bounds ``lower - u_k``, ``upper - u_k`` (``None``:
-    unbounded, plain Cholesky); ``K_k = -(Q_uu + reg I)_ff^-1 Q_ux,f`` on the
-    free rows, 0 on the clamped ones. ``ok`` is False if any Cholesky failed.
-    """
-    n = quad.vx.shape[0]
-    m = U.shape[1]
-    eye_m = jnp.eye(m, dtype=quad.vxx.dtype)
-    bounded = lower is not None
-    if not bounded:
-        lower = upper = U  # placeholders, unused
-
-    def step(carry, inp):
-        vx, vxx, ok = carry
-        A, B, lx, lu, lxx, luu, lux, u, lo, hi, kw = inp
-        qx = lx + A.T @ vx
-        qu = lu + B.T @ vx
-        qxx = lxx + A.T @ vxx @ A
-        quu = luu + B.T @ vxx @ B
-        qux = lux + B.T @ vxx @ A
-        quu = 0.5 * (quu + quu.T)
-        h = quu + reg * eye_m
-        if bounded:
-            qp = box_qp(h, qu, lo - u, hi - u, kw, options.qp_max_iterations,
-                        options.qp_min_grad, options.qp_min_rel_improve)
-        else:
-            qp = _unconstrained_qp(h, qu)
-        kff = qp.x
-        K = -cho_solve((qp.chol, True), jnp.where(qp.free[:, None], qux, 0.0))
-        K = jnp.where(qp.free[:, None], K, 0.0)
-        vx_new = qx + K.T @ quu @ kff + K.T @ qu + qux.T @ kff
-        vxx_new = qxx + K.T @ quu @ K + K.T @ qux + qux.T @ K
-        vxx_new = 0.5 * (vxx_new + vxx_new.T)
-        dv1 = kff @ qu
-        dv2 = 0.5 * kff @ quu @ kff
-        return (vx_new, vxx_new, ok & qp.ok), (K, kff, dv1, dv2, jnp.mean(jnp.abs(jnp.diag(quu))))
-
-    inputs = (lin.A, lin.B, quad.lx, quad.lu, quad.lxx, quad.luu, quad.lux, U,
-              lower, upper, k_warm)
-    (_, _, ok), (K, kff, dv1, dv2, scale) = lax.scan(
-        step, (quad.vx, quad.vxx, jnp.asarray(True)), inputs, reverse=True)
-    del n
-    return BackwardPassResult(K, kff, jnp.sum(dv1), jnp.sum(dv2), ok, jnp.mean(scale))
+    """The Riccati recursion (:func:`vlwip_jax.ocp.lqr.riccati_recursion`) with
+    the projected-Newton box QP on the step bounds ``lower - U``, ``upper - U``
+    (``None``: unbounded, plain Cholesky), warm-started from ``k_warm`` (N, m).
+    ``ok`` is False if any ``Q_uu + reg I`` (free block) is not positive definite."""
+    if lower is None:
+        inf = jnp.full_like(U, jnp.inf)
+        return riccati_recursion(lin, quad, -inf, inf, reg, unconstrained_qp, k_warm)
+    qp = functools.partial(box_qp, max_iterations=options.qp_max_iterations,
+                           min_grad=options.qp_min_grad,
+                           min_rel_improve=options.qp_min_rel_improve)
+    return riccati_recursion(lin, quad, lower - U, upper - U, reg, qp, k_warm)
 
 
 def forward_pass(dynamics: Callable, x0: jax.Array, X: jax.Array, U: jax.Array,
@@ -283,31 +127,6 @@ def forward_pass(dynamics: Callable, x0: jax.Array, X: jax.Array, U: jax.Array,
 
     _, (xs, us) = lax.scan(step, x0, (X[:-1], U, K, kff, lower, upper, _knots(U)))
     return jnp.concatenate([x0[None], xs]), us
-
-
-def tie(tree, ref):
-    """``tree`` unchanged in value, but every leaf made to depend on ``ref``.
-
-    Under ``vmap`` a ``while_loop`` whose initial carry is partly unbatched
-    is re-batched until the carry's batched-ness is stable, and every
-    re-batching re-batches the nested loops inside: with five nested loops
-    that multiplies the lowering time. Starting every carry leaf batched
-    whenever ``ref`` is avoids it (a no-op outside ``vmap``)."""
-    ref = jnp.asarray(ref)
-    false = jnp.isnan(jnp.sum(ref)) & False
-
-    def f(x):
-        x = jnp.asarray(x)
-        if x.dtype == jnp.bool_:
-            return x | false
-        return x + false.astype(x.dtype)
-
-    return jax.tree_util.tree_map(f, tree)
-
-
-def _all_finite(tree) -> jax.Array:
-    leaves = jax.tree_util.tree_leaves(tree)
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
 
 
 class _State(NamedTuple):
@@ -337,11 +156,12 @@ def _decrease(reg, delta, o: ILQROptions):
     return jnp.where(reg > o.reg_min, reg, 0.0), delta
 
 
-def _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
+def ilqr_core(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
           options: ILQROptions, quadratize_fn=None, reg=None,
           max_iterations=None, cost_tol=None, step_tol=None) -> ILQRSolution:
-    """Un-jitted core of :func:`ilqr` (for use inside other jitted solvers);
-    ``max_iterations``, ``cost_tol`` and ``step_tol`` (traced) override ``options``."""
+    """:func:`ilqr` without the ``jit`` and the argument checks, for use inside
+    other jitted solvers; ``max_iterations``, ``cost_tol`` and ``step_tol``
+    (traced) override ``options``."""
     o = options
     max_it = o.max_iterations if max_iterations is None else max_iterations
     cost_tol = o.cost_tol if cost_tol is None else cost_tol
@@ -368,7 +188,7 @@ def _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
     lin = LinearModel(z((N, n, n)), z((N, n, m)))
     quad = QuadraticModel(z((N, n)), z((N, m)), z((N, n, n)), z((N, m, m)), z((N, m, n)),
                           z((n,)), z((n, n)))
-    finite = jnp.isfinite(J) & _all_finite(X)
+    finite = jnp.isfinite(J) & all_finite(X)
     reg0 = jnp.asarray(o.reg_init if reg is None else reg, dtype)
     state = _State(
         X=X, U=U, J=J, lin=lin, quad=quad,
@@ -405,7 +225,7 @@ def _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
                                   lower, upper, data)
             Jn = cost_of(Xn, Un)
             expected = -(alpha * bp.dv1 + alpha**2 * bp.dv2)
-            ok = (jnp.isfinite(Jn) & _all_finite(Xn) & (expected > 0)
+            ok = (jnp.isfinite(Jn) & all_finite(Xn) & (expected > 0)
                   & (s.J - Jn >= o.armijo * expected))
             return Xn, Un, Jn, ok
 
@@ -431,7 +251,7 @@ def _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
     def body(s: _State) -> _State:
         lin, quad = lax.cond(s.fresh, lambda: (s.lin, s.quad), lambda: derivatives(s.X, s.U))
         s = s._replace(lin=lin, quad=quad)
-        finite = _all_finite((lin, quad))
+        finite = all_finite((lin, quad))
         reg, delta, bp = regularised_backward(s)
         tol = cost_tol * (1.0 + jnp.abs(s.J))
         expected = -(bp.dv1 + bp.dv2)
@@ -511,5 +331,5 @@ def ilqr(dynamics: Callable, stage_cost: Callable, terminal_cost: Callable,
     if lower is not None:
         lower = jnp.broadcast_to(jnp.asarray(lower, x0.dtype), U.shape)
         upper = jnp.broadcast_to(jnp.asarray(upper, x0.dtype), U.shape)
-    return _ilqr(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper,
+    return ilqr_core(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper,
                  options=options, quadratize_fn=quadratize_fn, reg=reg)

@@ -45,10 +45,11 @@ import enum
 from typing import Any, Callable, NamedTuple, Optional
 
 import jax
+import jax.numpy as jnp
 
 __all__ = [
     "Problem", "Status", "ILQROptions", "SolverOptions", "ILQRSolution",
-    "Multipliers", "Solution",
+    "Multipliers", "Solution", "control_limits",
 ]
 
 
@@ -105,6 +106,18 @@ class Problem:
             value = getattr(self, name)
             if value is not None and not callable(value):
                 raise TypeError(f"Problem.{name} must be callable or None")
+
+
+def control_limits(problem: Problem, data, dtype):
+    """The box of ``problem`` on ``data``: ``(lower, upper)``, each (N, m) in
+    ``dtype``; ``(None, None)`` if it has none."""
+    if problem.control_bounds is None:
+        return None, None
+    N, m = problem.horizon, problem.control_dim
+    lo, hi = jax.vmap(problem.control_bounds, in_axes=(0, None))(
+        jnp.arange(N, dtype=jnp.int32), data)
+    return (jnp.broadcast_to(jnp.asarray(lo, dtype), (N, m)),
+            jnp.broadcast_to(jnp.asarray(hi, dtype), (N, m)))
 
 
 class Status(enum.IntEnum):

@@ -1,31 +1,22 @@
 """Derivatives of the optimal cost with respect to the problem data.
 
-At a converged solution ``(U*, lambda*, nu*)`` of
-
-    J*(theta) = min_U  J(X(U, theta), U, theta)
-                s.t.   c(X, U, theta) <= 0,  h(X, U, theta) = 0,  box on U
-
-(``X(U, theta)`` the rollout of ``U`` through the dynamics, i.e. the dynamics
-eliminated by shooting), the envelope theorem gives
+At a converged solution ``(U*, lambda*, nu*)`` of ``J*(theta) = min_U J(X(U,
+theta), U, theta)`` s.t. ``c <= 0``, ``h = 0`` and a box on ``U`` that does
+not depend on ``theta`` (``X(U, theta)`` the rollout), the envelope theorem
+gives::
 
     dJ*/dtheta = d/dtheta [ J + lambda*^T c + nu*^T h ] (X(U*, theta), U*, theta)
 
-with ``U*`` and the multipliers held fixed: the Lagrangian is stationary in
-``U`` (the box bounds do not depend on ``theta``, so their multipliers add
-nothing). :func:`value_gradient` evaluates it with one reverse-mode pass
-through a rollout; ``theta`` is any leaf of the problem's ``data`` pytree
-(the jump's phase durations, the goal, the gap edges, the robot parameters)
-or the start state.
+with ``U*`` and the multipliers held fixed. :func:`value_gradient` evaluates
+it by one reverse-mode pass through a rollout, for every leaf of ``data`` and
+the start state at once.
 
-The rollout is the solution's *feedback policy* ``u_k = U*_k + K_k (x_k -
-X*_k)``, not the open-loop ``U*``. Both give the same derivative at an exact
-KKT point (the policy is a reparametrisation of the controls around
-``U*``), but the open-loop sensitivities of an unstable system are huge (the
-pendulum amplifies a change of the first control by about ``e^{T/0.2 s}``,
-``1e5`` over the jump): the Lagrangian's terms then cancel to within the
-multipliers' accuracy and the open-loop derivative is useless (measured on
-T3: ``dJ*/dT_pre = -1064`` open loop, ``-0.1916`` through the policy,
-``-0.1916`` by finite differences of re-solves).
+The rollout follows the solution's *feedback policy* ``u_k = U*_k + K_k (x_k
+- X*_k)``, not the open-loop ``U*``: both give the same derivative at an exact
+KKT point, but the open-loop sensitivities of an unstable system are so large
+that the Lagrangian's terms cancel to within the multipliers' accuracy and
+the open-loop derivative is useless (a measured case: ``docs/planning.md``,
+"Timing by gradient").
 """
 
 from __future__ import annotations
@@ -33,21 +24,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from vlwip_jax.ocp.augmented_lagrangian import constraint_values
 from vlwip_jax.ocp.ilqr import forward_pass, rollout, trajectory_cost
 from vlwip_jax.ocp.problem import Multipliers, Problem, Solution
 
 __all__ = ["lagrangian", "value_gradient"]
-
-
-def _rows(fn, X, U, data):
-    if fn is None:
-        return jnp.zeros((U.shape[0], 0), X.dtype)
-    ks = jnp.arange(U.shape[0], dtype=jnp.int32)
-    return jax.vmap(fn, in_axes=(0, 0, 0, None))(X[:-1], U, ks, data)
-
-
-def _terminal(fn, x, data):
-    return jnp.zeros((0,), x.dtype) if fn is None else fn(x, data)
 
 
 def lagrangian(problem: Problem, x0: jax.Array, U: jax.Array, data,
@@ -63,10 +44,9 @@ def lagrangian(problem: Problem, x0: jax.Array, U: jax.Array, data,
         X, U = forward_pass(problem.dynamics, x0, X_ref, U, gains, jnp.zeros_like(U), 0.0,
                             None, None, data)
     value = trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, data)
-    value += jnp.sum(multipliers.stage_ineq * _rows(problem.stage_ineq, X, U, data))
-    value += jnp.sum(multipliers.stage_eq * _rows(problem.stage_eq, X, U, data))
-    value += jnp.sum(multipliers.terminal_ineq * _terminal(problem.terminal_ineq, X[-1], data))
-    value += jnp.sum(multipliers.terminal_eq * _terminal(problem.terminal_eq, X[-1], data))
+    rows = constraint_values(problem, X, U, data)
+    for lam, c in zip(multipliers, rows):
+        value += jnp.sum(lam * c)
     return value
 
 

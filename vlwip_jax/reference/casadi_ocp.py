@@ -34,6 +34,10 @@ import time
 import casadi as ca
 import numpy as np
 
+from vlwip_jax.tasks import CostWeights, DriveTask, JumpTask
+
+_DRIVE, _JUMP, _W = DriveTask(), JumpTask(), CostWeights().matrix()
+
 __all__ = ["Model", "model_from_params", "DriveNLP", "JumpNLP", "IpoptResult",
            "drive_nlp", "jump_nlp"]
 
@@ -242,8 +246,8 @@ class _NLP:
 class DriveNLP(_NLP):
     """T1: reduced ground state (6,), ``N`` intervals of ``dt = T / N``."""
 
-    def __init__(self, model: Model, N: int = 50, T: float = 3.0, x_goal: float = 1.0,
-                 W=np.diag([1 / 10.0**2, 1 / 200.0**2]), ipopt_options=None):
+    def __init__(self, model: Model, N: int = _DRIVE.intervals, T: float = _DRIVE.horizon,
+                 x_goal: float = _DRIVE.x_goal, W=_W, ipopt_options=None):
         self.model, self.N, self.n = model, N, 6
         m, dt = model, T / N
         fns = step_functions(m)
@@ -277,16 +281,19 @@ class DriveNLP(_NLP):
 
 class JumpNLP(_NLP):
     """T3: full state (10,), ``(n_pre, n_flight, n_post)`` intervals with the
-    phase steps ``durations / counts``; the constraints of ``tasks._jump_fns``."""
+    phase steps ``durations / counts``; the constraints of :func:`vlwip_jax.tasks.jump_problem`."""
 
-    def __init__(self, model: Model, intervals=(40, 20, 40), durations=(0.92, 0.46, 0.92),
-                 gap=(1.0, 1.5), x_goal: float = 2.5, z_max: float = 1.0,
-                 W=np.diag([1 / 10.0**2, 1 / 200.0**2]), ipopt_options=None):
+    def __init__(self, model: Model,
+                 intervals=(_JUMP.intervals_pre, _JUMP.intervals_flight, _JUMP.intervals_post),
+                 durations=None, gap=(_JUMP.gap_start, _JUMP.gap_end), x_goal: float = _JUMP.x_goal,
+                 z_max: float = _JUMP.z_max, W=_W, ipopt_options=None):
         n_pre, n_fl, n_post = intervals
         N = n_pre + n_fl + n_post
         self.model, self.N, self.n = model, N, 10
         m = model
         k_to, k_td = n_pre, n_pre + n_fl
+        if durations is None:  # the task's T split in proportion to the interval counts
+            durations = _JUMP.horizon * np.asarray(intervals, float) / N
         dts = np.asarray(durations, float) / np.asarray(intervals, float)
         fns = step_functions(m)
         Fg, Ff, imp = fns["rk4_ground10"], fns["rk4_flight10"], fns["impact"]

@@ -10,7 +10,7 @@ physics over a batch of episodes (trials x levels), on two physics paths.
   per control step** (``jit(vmap(controller.step))``) and the physics in C
   MuJoCo through :mod:`mujoco.rollout` (one model per episode, so every episode
   can have its own heightfield; threads across the batch). On a CPU this is
-  about 10x faster than MJX per physics step (``shared/notes.md``); the
+  about 10x faster than MJX per physics step (``docs/benchmarks.md``); the
   paper-scale sweeps with the controllers in the loop, 2.7x (``docs/benchmarks.md``).
 
 Both paths run the same per-episode logic (:func:`observe`, the controller,

@@ -1,4 +1,4 @@
-"""Single-episode closed loops: any :class:`~vlwip_jax.control.base.Controller`
+"""Single-episode closed loops: any :class:`~vlwip_jax.controller.Controller`
 driving the MuJoCo robot, in C MuJoCo or in MJX.
 
 One control step ``k`` (``t_k = k * period``):
@@ -17,7 +17,8 @@ One control step ``k`` (``t_k = k * period``):
 * :func:`run_mujoco` -- a Python loop over the control steps with
   ``mujoco.mj_step`` in between; the controller step is jitted once and the
   wall time from observation to applied control is recorded per step (the
-  "MPC rate" of ``tasks.md``).
+  MPC rate). It also logs MuJoCo's own contact forces
+  (:func:`contact_reading`, ``mj_contactForce``) after every physics step.
 * :func:`run_mjx` -- the whole episode as one jitted ``lax.scan`` (controller
   and ``mjx.step``); :func:`mjx_episode` is the pure function underneath
   (vmap-able over start states, seeds and noise levels).
@@ -42,9 +43,9 @@ from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
 
-__all__ = ["Episode", "observe", "substeps_of", "run_mujoco", "run_mjx", "mjx_episode",
-           "goal_error", "drive_success", "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize",
-           "write_outputs", "STATE_NAMES"]
+__all__ = ["Episode", "ContactReading", "contact_reading", "observe", "substeps_of",
+           "run_mujoco", "run_mjx", "mjx_episode", "goal_error", "drive_success",
+           "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize", "write_outputs", "STATE_NAMES"]
 
 DRIVE_GOAL_COMPONENTS = (0, 4, 5, 8, 9)  # x, theta, xd, ld, thetad (T4's metric)
 
@@ -63,6 +64,13 @@ class Episode(NamedTuple):
       step_time: (S,) wall time of each controller step [s], observation to
         applied control (NaN for MJX, where the whole episode is one call).
       sim: ``"mujoco"`` or ``"mjx"``.
+      wheel_force: (S, 2) world-frame ground force ``[F_x, F_z]`` on the
+        wheel [N], mean over the physics steps of each control step (MuJoCo's
+        own, :func:`contact_reading`); ``None`` where not logged (MJX).
+      support_force: (S, 2) the same on the rest of the robot (the body's
+        second set of wheels, and the box if it collides); ``None`` for MJX.
+      wheel_penetration: (S,) deepest wheel penetration ``max(0, -dist)`` [m]
+        over each control step; ``None`` for MJX.
     """
 
     t: np.ndarray
@@ -74,6 +82,54 @@ class Episode(NamedTuple):
     iterations: np.ndarray
     step_time: np.ndarray
     sim: str
+    wheel_force: np.ndarray | None = None
+    support_force: np.ndarray | None = None
+    wheel_penetration: np.ndarray | None = None
+
+
+class ContactReading(NamedTuple):
+    """MuJoCo's contact forces on the robot after one physics step.
+
+    Attributes:
+      wheel_force: (2,) world-frame ``[F_x, F_z]`` of the ground on the wheel [N].
+      support_force: (2,) the same on every other robot geom (support wheels, box).
+      wheel_penetration: deepest wheel contact ``max(0, -dist)`` [m] (0 in the air).
+    """
+
+    wheel_force: np.ndarray
+    support_force: np.ndarray
+    wheel_penetration: float
+
+
+def contact_reading(model: mujoco.MjModel, data: mujoco.MjData,
+                    wheel_body: int | None = None) -> ContactReading:
+    """Sum ``mj_contactForce`` over ``data.contact`` per robot part
+    (``wheel_body``: the id of the body ``"wheel"``, looked up if not given).
+
+    After ``mj_step`` the contacts and constraint forces are those of the step
+    just taken (computed at its start), so this is the force that acted over it.
+    A contact's force acts on ``geom2`` along ``+frame`` (the normal points from
+    ``geom1`` to ``geom2``) and on ``geom1`` with the opposite sign.
+    """
+    if wheel_body is None:
+        wheel_body = model.body("wheel").id
+    wheel, support = np.zeros(3), np.zeros(3)
+    penetration = 0.0
+    local = np.zeros(6)
+    for i in range(data.ncon):
+        c = data.contact[i]
+        mujoco.mj_contactForce(model, data, i, local)
+        world = c.frame.reshape(3, 3).T @ local[:3]
+        for geom, sign in ((c.geom2, 1.0), (c.geom1, -1.0)):
+            body = model.geom_bodyid[geom]
+            if body == 0:  # the world: the terrain
+                continue
+            if body == wheel_body:
+                wheel += sign * world
+                penetration = max(penetration, -float(c.dist))
+            else:
+                support += sign * world
+    return ContactReading(wheel[[0, 2]], support[[0, 2]], penetration)
 
 
 def substeps_of(model: mujoco.MjModel, period: float) -> int:
@@ -140,6 +196,10 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     fb = np.empty(S, bool)
     its = np.empty(S, np.int64)
     wall = np.empty(S)
+    wheel_force = np.zeros((S, 2))
+    support_force = np.zeros((S, 2))
+    penetration = np.zeros(S)
+    wheel_body = model.body("wheel").id
     for k in range(S):
         s = np.asarray(mm.qpos_to_state(model, data), float)
         states[k] = s
@@ -154,19 +214,22 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
         obs_log[k] = np.asarray(obs)
         controls[k] = u
         conv[k], fb[k], its[k] = bool(info.converged), bool(info.fallback), int(info.iterations)
-        if sense is None:
-            mujoco.mj_step(model, data, nstep=sub)
-            continue
-        for i in range(1, sub):
+        for i in range(1, sub + 1):
             mujoco.mj_step(model, data)
-            s_i = jnp.asarray(np.asarray(mm.qpos_to_state(model, data), float), dtype)
-            j = k * sub + i
-            cstate = sense(cstate, obs_fn(seed, j, sigma, s_i), jnp.asarray(j * timestep, dtype))
-        mujoco.mj_step(model, data)
+            contact = contact_reading(model, data, wheel_body)
+            wheel_force[k] += contact.wheel_force / sub
+            support_force[k] += contact.support_force / sub
+            penetration[k] = max(penetration[k], contact.wheel_penetration)
+            if sense is not None and i < sub:  # the reading that ends the period is step k+1's
+                s_i = jnp.asarray(np.asarray(mm.qpos_to_state(model, data), float), dtype)
+                j = k * sub + i
+                cstate = sense(cstate, obs_fn(seed, j, sigma, s_i),
+                               jnp.asarray(j * timestep, dtype))
     states[S] = np.asarray(mm.qpos_to_state(model, data), float)
     return Episode(t=np.arange(S + 1) * period, states=states, controls=controls,
                    observations=obs_log, converged=conv, fallback=fb, iterations=its,
-                   step_time=wall, sim="mujoco")
+                   step_time=wall, sim="mujoco", wheel_force=wheel_force,
+                   support_force=support_force, wheel_penetration=penetration)
 
 
 def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: int,
@@ -290,13 +353,14 @@ def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
 
 def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
                   fps: float = 30.0, title: str = "closed loop", terrain=None) -> list:
-    """Write ``out/log.npz`` (``t``, ``states``, ``controls``, ``observations``,
-    ``converged``, ``fallback``, ``iterations``, ``step_time``),
-    ``out/summary.json``, ``out/closed_loop.png`` and (``gif``)
-    ``out/closed_loop.gif`` (2-D drawing, :mod:`vlwip_jax.viz`); returns the paths.
-    The episode does not record contact forces: the plot's force panels read 0.
-    ``terrain`` (a :mod:`vlwip_jax.model.terrain` profile, default flat) is drawn
-    under the robot and gives the wheel's height above ground."""
+    """Write ``out/log.npz`` (the :class:`Episode`'s arrays: ``t``, ``states``,
+    ``controls``, ``observations``, ``converged``, ``fallback``, ``iterations``,
+    ``step_time`` and, where logged, ``wheel_force``, ``support_force``,
+    ``wheel_penetration``), ``out/summary.json``, ``out/closed_loop.png`` and
+    (``gif``) ``out/closed_loop.gif`` (2-D drawing, :mod:`vlwip_jax.viz`);
+    returns the paths. Without logged forces (MJX) the plot leaves its contact
+    panels out. ``terrain`` (a :mod:`vlwip_jax.model.terrain` profile, default
+    flat) is drawn under the robot and gives the wheel's height above ground."""
     import json
     from pathlib import Path
 
@@ -306,17 +370,20 @@ def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    np.savez(out / "log.npz", **{k: v for k, v in ep._asdict().items() if k != "sim"})
+    arrays = {k: v for k, v in ep._asdict().items() if k != "sim" and v is not None}
+    np.savez(out / "log.npz", **arrays)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    S = ep.controls.shape[0]
     terrain = terrain_lib.flat() if terrain is None else terrain
-    ground = np.asarray(terrain_lib.height(terrain, ep.states[1:, 0]))
-    gap = np.maximum(ep.states[1:, 1] - float(params.R_w) - ground, 0.0)
-    zeros = np.zeros((S, 2))
-    traj = Trajectory(ep.t, ep.states, ep.controls, zeros, zeros, gap)
+    if ep.wheel_force is None:  # not logged (MJX): no contact panels, no force arrows
+        traj = Trajectory(ep.t, ep.states, ep.controls, None, None, None)
+    else:  # the gap: MuJoCo's penetration in contact, else the height above the profile
+        ground = np.asarray(terrain_lib.height(terrain, ep.states[1:, 0]))
+        height = np.maximum(ep.states[1:, 1] - float(params.R_w) - ground, 0.0)
+        gap = np.where(ep.wheel_penetration > 0, -ep.wheel_penetration, height)
+        traj = Trajectory(ep.t, ep.states, ep.controls, ep.wheel_force, ep.support_force, gap)
     paths = [out / "log.npz", out / "summary.json",
              viz.plot_trajectory(traj, params, out / "closed_loop.png", title=title)]
     if gif:
-        paths.append(viz.animate_trajectory(traj, params, terrain,
-                                            out / "closed_loop.gif", fps=fps, title=title))
+        paths.append(viz.animate_trajectory(traj, params, terrain, out / "closed_loop.gif",
+                                            fps=fps, title=title))
     return paths

@@ -75,7 +75,8 @@ of the pendulum's time scale ``sqrt(l/g) ~ 0.2 s``; a 2.4 m/s touchdown moves
 2.4 mm per step; the scheme's first-order error in 0.3 s of free fall is
 ``g T dt / 2 = 1.5 mm``. C MuJoCo runs this model at 20-70 k steps/s on one
 loaded core (heightfield slowest), so 1 ms costs little; for MJX batches pass
-``SolverSettings(timestep=0.002)`` (notes.md's throughput was measured there).
+``SolverSettings(timestep=0.002)`` (MJX throughput on a CPU was measured there,
+``docs/simulation.md``).
 Contacts: ``solref = (5 ms, 1)``, critically damped and 4x stiffer than
 MuJoCo's default 20 ms (``>= 2 dt`` as MuJoCo requires for ``dt <= 2.5 ms``):
 the wheel sinks 0.1 mm under the robot's weight instead of 0.5 mm, and the
@@ -85,36 +86,8 @@ friction nearly hard (MuJoCo's advice against creep): rolling slip < 0.6 mm/s
 (pyramidal cones, impratio 1, default solref: 1 cm/s). Newton solver, MuJoCo's
 default iterations. All overridable.
 
-Measured (``tests/sim/test_mujoco_model.py``, float64, C MuJoCo 4.0.1; max over
-a 0.3 s open-loop rollout, controls held 10 ms, of |MuJoCo - template| per
-component ``[x z phi l theta | xd zd phid ld thetad]``, template RK4 at 1 ms):
-
-* point-mass body (``body_inertia="point"``, box collision off):
-  flight, MuJoCo RK4 1 ms: <= 5e-9 (the same ODE); flight, shipped Euler:
-  ``[1.9e-4 1.6e-3 3.6e-3 2.8e-4 4.3e-4 | 5.2e-5 2.0e-4 0 7.0e-4 2.0e-3]``;
-  rolling on flat ground vs the rigid no-slip ``"ground"`` model, MuJoCo RK4:
-  ``[1.4e-4 7.7e-5 1.9e-4 7.8e-5 3.0e-4 | 8.9e-4 1.3e-3 4.7e-3 1.3e-3 1.8e-3]``
-  (the soft contact alone), shipped Euler:
-  ``[5.3e-4 1.1e-4 3.8e-3 3.5e-4 1.2e-3 | 2.3e-3 5.2e-3 1.4e-2 5.2e-3 5.1e-3]``.
-* **real box inertia** (``I_yy = m_b (0.1^2 + 0.3^2) / 12 = 0.042 kg m^2``, 3%
-  of ``m_b l^2`` at l = 0.5 m but 12% of the effective pitch inertia on the
-  ground with the wheel free to roll, ``m_b l^2 (1 - m_b / (m_t + I_w / R_w^2)) = 0.36``),
-  shipped settings: flight
-  ``[6.8e-3 3.1e-4 3.6e-3 3.4e-3 1.2e-2 | 4.2e-2 1.4e-2 0 1.9e-2 8.4e-2]``;
-  ground ``[3.0e-2 1.0e-4 1.8e-1 7.8e-3 6.9e-2 | 2.0e-1 5.4e-3 1.17 6.7e-2 4.1e-1]``:
-  in 0.3 s on the ground the pitch is off by 4 deg and the wheel speed by
-  1.2 rad/s (0.2 m/s) -- the model error an MPC on the template has to absorb.
-* Heightfield vs profile: exact at the columns (float32), linear in between:
-  within ``max|h''| dx^2 / 8`` = 0.17 mm (H = 0.1 m) and 0.67 mm (H = 0.4 m)
-  at the default 2 cm spacing.
-* One MJX step (float64) equals C MuJoCo's: flat scene (box colliding) 1e-16;
-  Perlin scene (box collision off), wheels 0.5 mm into a slope: 6e-9 m/s.
-  Caveat: on a heightfield C MuJoCo makes one contact per prism touched
-  (3 per wheel at 0.5 mm, ~11 at 7 mm on a slope) while MJX keeps at most 4
-  per geom pair, so deep multi-prism contacts differ (6e-4 m/s after one step
-  at 7 mm): C and MJX rollouts on rough terrain agree only statistically.
-  XLA compile of ``jit(mjx.step)`` on this 2-core machine (loaded by others):
-  flat 22-50 s, Perlin 26-90 s (box-heightfield pairs: longer, notes.md).
+How closely this model follows the template, and MJX follows C MuJoCo, is
+measured in ``docs/simulation.md``.
 
 Heightfield extent: x in ``FLOOR_X_RANGE = [-2, 10] m`` (T5 drives ~5 m);
 beyond it there is no ground. Box floors of the pit scene span the same range.
@@ -132,6 +105,7 @@ import numpy as np
 
 from vlwip_jax.model import terrain as _terrain
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.tasks.common import PHYSICS_STEP
 
 __all__ = [
     "RobotGeometry", "SolverSettings", "HFieldSpec", "SCENES",
@@ -150,7 +124,7 @@ FRAME_MASS = 1e-6  # kg: the massless chassis frame must have mass > mjMINVAL in
 FRAME_INERTIA = 1e-9  # kg m^2: ditto; ~1e-9 of the pitch inertia m_b l^2
 POINT_INERTIA = 1e-9  # kg m^2: "negligible" body rotational inertia (point-mass body)
 
-DEFAULT_TIMESTEP = 0.001  # s, see the module docstring
+DEFAULT_TIMESTEP = PHYSICS_STEP  # s, see the module docstring
 DEFAULT_SOLREF = (0.005, 1.0)  # (time constant [s], damping ratio): 4x stiffer than MuJoCo's default
 DEFAULT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default impedance
 DEFAULT_IMPRATIO = 10.0  # friction-to-normal impedance ratio (elliptic cones): near no-slip
@@ -236,7 +210,7 @@ class SolverSettings:
       impratio: friction-to-normal impedance ratio (elliptic cones).
       solver: ``"Newton"``, ``"CG"`` or ``"PGS"``.
       iterations, ls_iterations: solver and line-search iteration caps (MJX
-        unrolls up to these; 4 / 8 roughly doubled MJX throughput, notes.md).
+        unrolls up to these; 4 / 8 roughly doubled MJX throughput on a CPU).
       tolerance: solver tolerance.
       solref: contact ``(time constant [s], damping ratio)``.
       solimp: contact impedance (MuJoCo's five numbers).

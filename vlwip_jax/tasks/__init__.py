@@ -2,8 +2,9 @@
 
 Each task module holds its dataclass of numbers (goal, horizon, intervals,
 limits; every field overridable with ``dataclasses.replace``), its start
-state, and the :class:`~vlwip_jax.ocp.problem.Problem` builders, data and
-initial guesses of its planning problem:
+state, the :class:`~vlwip_jax.ocp.problem.Problem` builders, data and
+initial guesses of its planning problem, and its MPC's numbers and problem
+(the mechanisms are in :mod:`vlwip_jax.control`):
 
 * :mod:`~vlwip_jax.tasks.drive` -- T1, drive 1 m upright and stop;
 * :mod:`~vlwip_jax.tasks.swingup` -- T2, swing up from lying on the support;
@@ -15,22 +16,27 @@ initial guesses of its planning problem:
 :data:`TASKS` maps each task's name to its dataclass.
 """
 
-from vlwip_jax.tasks.common import (PAPER_JUMP_OPTIMAL_T, PAPER_MPC_RATE_HZ, CostWeights,
-                                    PDGains, control_box, friction_cone_rows, hold_control,
+from vlwip_jax.tasks.common import (CONTROL_PERIOD, PAPER_JUMP_OPTIMAL_T, PAPER_MPC_RATE_HZ,
+                                    PHYSICS_STEP, SENSOR_PERIOD, CostWeights, PDGains,
+                                    control_box, friction_cone_rows, hold_control,
                                     state_limit_rows)
 from vlwip_jax.tasks.drive import (DriveData, DriveTask, drive_data, drive_initial_guess,
                                    drive_problem, fast_drive_problem, state_limits,
                                    zero_terminal_cost)
-from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS, JumpData,
-                                  JumpScheduleData, JumpTask, fast_jump_schedule_problem,
-                                  jump_data, jump_homotopy_start, jump_initial_guess,
-                                  jump_interval_dts, jump_phase_labels, jump_problem,
+from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS, JumpContact,
+                                  JumpData, JumpMPCSettings, JumpScheduleData, JumpTask,
+                                  fast_jump_schedule_problem, jump_data, jump_homotopy_start,
+                                  jump_initial_guess, jump_interval_dts, jump_phase_labels,
+                                  jump_problem,
                                   jump_schedule_data, jump_schedule_problem, solve_jump)
-from vlwip_jax.tasks.noise import NoiseSweep
-from vlwip_jax.tasks.rough_terrain import TerrainSweep
-from vlwip_jax.tasks.swingup import (SwingUpData, SwingUpTask, swingup_data,
-                                     swingup_ground_force, swingup_initial_guess,
-                                     swingup_liftoff_acceleration, swingup_ode, swingup_problem)
+from vlwip_jax.tasks.drive import DriveMPC, linearize, lqr_cost_to_go, reduced_step
+from vlwip_jax.tasks.noise import GoalTracking, NoiseSweep, goal_problem
+from vlwip_jax.tasks.rough_terrain import SpeedTracking, TerrainSweep, speed_problem
+from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpData, SwingUpTask,
+                                     liftoff_capability, liftoff_gradient, optimize_liftoff,
+                                     solve_swingup, support_forces, swingup_data,
+                                     swingup_initial_guess, swingup_interval_dts,
+                                     swingup_phase_labels, swingup_problem)
 from vlwip_jax.model.reduced import ground_force, ground_ode
 from vlwip_jax.model.state import lift_ground_state, reduce_ground_state
 
@@ -39,14 +45,19 @@ TASKS = {"drive": DriveTask, "swingup": SwingUpTask, "jump": JumpTask,
 
 __all__ = [
     "TASKS", "CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
+    "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD",
     "hold_control", "state_limit_rows", "friction_cone_rows", "control_box",
     "DriveTask", "DriveData", "drive_problem", "fast_drive_problem", "drive_data",
     "drive_initial_guess", "state_limits", "zero_terminal_cost",
     "SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data", "swingup_initial_guess",
-    "swingup_liftoff_acceleration", "swingup_ode", "swingup_ground_force",
+    "solve_swingup", "liftoff_gradient", "optimize_liftoff", "liftoff_capability",
+    "support_forces", "swingup_phase_labels", "swingup_interval_dts", "SUPPORT_PHASE",
     "JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_schedule_problem",
     "fast_jump_schedule_problem", "jump_schedule_data", "jump_data", "jump_initial_guess",
     "jump_phase_labels", "jump_interval_dts", "jump_homotopy_start", "solve_jump",
-    "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION", "NoiseSweep", "TerrainSweep",
+    "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION", "JumpContact", "JumpMPCSettings",
+    "DriveMPC", "reduced_step", "linearize", "lqr_cost_to_go",
+    "NoiseSweep", "GoalTracking", "goal_problem",
+    "TerrainSweep", "SpeedTracking", "speed_problem",
     "ground_ode", "ground_force", "lift_ground_state", "reduce_ground_state",
 ]

@@ -39,6 +39,7 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.ocp.integrators import rk4_step
 
 __all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
+           "SwingUpCheck", "check_swingup_plan",
            "touchdown_intervals"]
 
 
@@ -199,3 +200,105 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
         gapv = max(float(np.max(inside, initial=0.0)), 0.0)
     return PlanCheck(float(np.max(defects)), defects, ctrl, lim, zv, goal_err, ffm, com_err,
                      lz_min, fric, gce, gapv, lam)
+
+
+# -- T2: the swing-up from the support wheels -----------------------------------------
+
+def _support_force_kkt(params, s, u):
+    """The vertical support force that holds ``thetadd = 0`` (the generic KKT
+    ground model with the force through the Jacobian of ``z + d cos theta``;
+    ``thetadd`` is affine in it), and the accelerations and ground force."""
+    q, qd = _dyn.split_state(s)
+    jac = jnp.stack([0.0 * q[4], 1.0 + 0.0 * q[4], 0.0 * q[4], 0.0 * q[4],
+                     -params.support_distance * jnp.sin(q[4])])
+    a0 = _dyn.ground_dynamics(params, q, qd, u, 0.0 * jac).qdd[4]
+    a1 = _dyn.ground_dynamics(params, q, qd, u, jac).qdd[4]
+    lam_s = -a0 / (a1 - a0)
+    sol = _dyn.ground_dynamics(params, q, qd, u, lam_s * jac)
+    return lam_s, sol.qdd, sol.lam
+
+
+@jax.jit
+def _integrate_swingup(params, s, u, dt, lying, substeps_arr):
+    """Fine RK4 of one interval (full state): lying (support force solved at
+    every stage) or free (no support); returns the end state and the lowest
+    support force / pitch over the sub-steps."""
+    h = dt / substeps_arr.shape[0]
+
+    def ode(s_, u_):
+        lam_s, qdd_l, _ = _support_force_kkt(params, s_, u_)
+        qdd_f = _dyn.ground_dynamics(params, s_[:5], s_[5:], u_).qdd
+        return jnp.concatenate([s_[5:], jnp.where(lying, qdd_l, qdd_f)])
+
+    def step(s, _):
+        s_next = rk4_step(ode, s, u, h)
+        return s_next, (_support_force_kkt(params, s_next, u)[0], s_next[4])
+
+    s_end, (lam_s, theta) = jax.lax.scan(step, s, None, length=substeps_arr.shape[0])
+    return s_end, jnp.min(lam_s), jnp.min(theta)
+
+
+class SwingUpCheck(NamedTuple):
+    """Results of :func:`check_swingup_plan` (floats; violations are ``>= 0``)."""
+
+    defect_max: float  # max |fine re-integration - next knot| over intervals and states
+    defects: np.ndarray  # (N,) per interval
+    support_min: float  # [N], lowest support force inside the lying intervals (>= 0)
+    theta_drop: float  # [rad], max(theta0 - theta) inside the free intervals (<= 0: never back)
+    lambda_z_min: float  # [N], ground normal force, every interval start
+    friction_violation: float  # [N], max(|lam_x| - mu lam_z)
+    control_violation: float  # box [N m, N]
+    limit_violation: float  # l [m] and theta [rad] on knots 1..N
+    goal_error: float  # max |[theta, xd, ld, thetad]| at knot N
+    support: np.ndarray  # (N,) support force at each interval start [N], 0 once free
+    lam: np.ndarray  # (N, 2) ground force at each interval start [N]
+
+
+def check_swingup_plan(params: VLWIPParams, states, controls, lying: Sequence[bool], dts,
+                       theta0: float, substeps: int = 50) -> SwingUpCheck:
+    """Check a swing-up plan against the generic model, not the planner's
+    closed form: every interval re-integrated exactly (fine RK4, ``substeps``)
+    from its start knot with its control -- lying intervals with the support
+    force that holds the pitch, solved at every stage from the KKT model,
+    free intervals with no support at all -- must land on the next knot; the
+    support force must stay ``>= 0`` inside every lying interval (the body
+    never leaves it mid-interval) and the pitch ``>= theta0`` inside every free
+    one (it never falls back on it).
+
+    Args:
+      states: (N+1, 10) full knots; controls: (N, 2); lying: (N,) bool; dts: (N,) [s].
+      theta0: the pitch on the support [rad].
+    """
+    S_ = np.asarray(states, float)
+    U_ = np.asarray(controls, float)
+    lying = np.asarray(lying, bool)
+    dts = np.asarray(dts, float)
+    p = params
+    ends, lam_min, th_min = jax.vmap(
+        lambda s, u, dt, ly: _integrate_swingup(p, s, u, dt, ly, jnp.zeros(substeps)))(
+        jnp.asarray(S_[:-1]), jnp.asarray(U_), jnp.asarray(dts), jnp.asarray(lying))
+    defects = np.max(np.abs(np.asarray(ends) - S_[1:]), axis=1)
+    lam_s, _, lam = jax.vmap(lambda s, u: _support_force_kkt(p, s, u))(
+        jnp.asarray(S_[:-1]), jnp.asarray(U_))
+    lam_free = np.asarray(jax.vmap(lambda s, u: _dyn.ground_dynamics(p, s[:5], s[5:], u).lam)(
+        jnp.asarray(S_[:-1]), jnp.asarray(U_)))
+    support = np.where(lying, np.asarray(lam_s), 0.0)
+    lam = np.where(lying[:, None], np.asarray(lam), lam_free)
+    mu = float(p.mu)
+    ctrl = max(float(np.max(np.abs(U_[:, 0]) - float(p.tau_max))),
+               float(np.max(np.abs(U_[:, 1]) - float(p.f_max))), 0.0)
+    l, th = S_[1:, 3], S_[1:, 4]
+    lim = max(float(np.max(p.l_min - l)), float(np.max(l - p.l_max)),
+              float(np.max(p.theta_min - th)), float(np.max(th - p.theta_max)), 0.0)
+    end = S_[-1]
+    free = ~lying
+    # the first free interval starts on the support: its pitch starts at theta0
+    drop = float(np.max(theta0 - np.asarray(th_min)[free], initial=-np.inf))
+    return SwingUpCheck(
+        defect_max=float(np.max(defects)), defects=defects,
+        support_min=float(np.min(np.asarray(lam_min)[lying], initial=np.inf)),
+        theta_drop=drop, lambda_z_min=float(np.min(lam[:, 1])),
+        friction_violation=max(float(np.max(np.abs(lam[:, 0]) - mu * lam[:, 1])), 0.0),
+        control_violation=ctrl, limit_violation=lim,
+        goal_error=float(np.max(np.abs([end[4], end[5], end[8], end[9]]))),
+        support=support, lam=lam)

@@ -13,8 +13,9 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 
 __all__ = ["CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
-           "hold_control", "state_limit_rows", "friction_cone_rows", "control_box",
-           "as_data_params"]
+           "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control",
+           "hold_control_value", "param_key", "params_of_key", "state_limit_rows",
+           "friction_cone_rows", "control_box", "as_data_params"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +42,14 @@ class PDGains:
     kd_x: float = 2.0
 
 
+PHYSICS_STEP = 1e-3  # s, the closed loops' simulator step (C MuJoCo and MJX)
+# The sensors are read once per physics step (the paper adds noise "to sensor
+# readings at each timestep of the simulation"): the Kalman filters' period.
+SENSOR_PERIOD = PHYSICS_STEP
+# Control periods [s]: the PD acts on every reading, the MPCs re-plan at 100 Hz,
+# the T3 plan tracker runs at their rate.
+CONTROL_PERIOD = {"pd": 1e-3, "mpc": 1e-2, "track": 1e-2}
+
 # Paper Sec. VII, Intel Core i9-9980HK, CasADi + KNITRO: (mean, std) in Hz.
 PAPER_MPC_RATE_HZ = {"drive": (109.0, 64.0), "swingup": (36.0, 13.0), "jump": (18.0, 37.0)}
 PAPER_JUMP_OPTIMAL_T = 2.3  # s
@@ -51,6 +60,22 @@ def hold_control(params: VLWIPParams) -> jax.Array:
     the static equilibrium upright, and every task's naive guess. Traced from
     ``params`` (works on batched parameters)."""
     return jnp.stack([jnp.zeros_like(params.m_b), params.m_b * params.g], axis=-1)
+
+
+def hold_control_value(params: VLWIPParams) -> np.ndarray:
+    """:func:`hold_control` of concrete parameters, float64 NumPy (2,)."""
+    return np.array([0.0, float(params.m_b) * float(params.g)])
+
+
+def param_key(params: VLWIPParams) -> tuple[float, ...]:
+    """Concrete parameters as a hashable tuple: the cache key of a problem
+    whose numbers are baked into its functions."""
+    return tuple(float(v) for v in jax.tree_util.tree_leaves(params))
+
+
+def params_of_key(key: tuple[float, ...]) -> VLWIPParams:
+    """The parameters of :func:`param_key`."""
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(default_params()), key)
 
 
 def as_data_params(params: VLWIPParams | None) -> VLWIPParams:

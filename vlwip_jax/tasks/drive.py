@@ -28,8 +28,9 @@ from vlwip_jax.ocp.problem import Problem
 from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
                                     hold_control, state_limit_rows)
 
-__all__ = ["DriveTask", "DriveData", "drive_problem", "fast_drive_problem", "drive_data",
-           "drive_initial_guess", "state_limits", "zero_terminal_cost"]
+__all__ = ["DriveTask", "DriveMPC", "DriveData", "drive_problem", "fast_drive_problem",
+           "drive_data", "drive_initial_guess", "state_limits", "zero_terminal_cost",
+           "reduced_step", "linearize", "lqr_cost_to_go"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +45,17 @@ class DriveTask:
 
     def start_state(self, params: VLWIPParams) -> np.ndarray:
         return upright_at_rest(params)
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveMPC:
+    """T1's MPC: ``intervals`` knots over the shrinking horizon ``max(T - t,
+    horizon_min)``, ``iterations`` real-time iterations per control step (the
+    T4 and T5 MPCs use the same knots on their receding horizons)."""
+
+    intervals: int = 20
+    horizon_min: float = 1.0  # s: 20 knots of 50 ms once the horizon stops shrinking
+    iterations: int = 1
 
 
 class DriveData(NamedTuple):
@@ -129,11 +141,46 @@ def drive_initial_guess(params: VLWIPParams | None = None, task: DriveTask = Dri
     return y0, jnp.tile(u, (task.intervals, 1))
 
 
-_rk4_closed_form = rk4(reduced.reduced_ode)
+reduced_step = rk4(reduced.reduced_ode)
+"""``reduced_step(params, y (6,), u (2,), dt) -> y+``: one RK4 step of the
+planner's closed-form ground model, controls held (the MPC's model)."""
 
 
 def _fast_dynamics(y, u, k, d):
-    return _rk4_closed_form(d.params, y, u, d.dt)
+    return reduced_step(d.params, y, u, d.dt)
+
+
+def linearize(params: VLWIPParams, y_ref, u_ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A (6, 6), B (6, 2))``: the Jacobians of :data:`reduced_step` at
+    ``(y_ref, u_ref)`` for the step ``dt`` [s], in float64 (NumPy)."""
+    with jax.enable_x64(True):
+        p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
+        f = lambda y, u: reduced_step(p64, y, u, jnp.asarray(dt, jnp.float64))  # noqa: E731
+        y0 = jnp.asarray(y_ref, jnp.float64)
+        u0 = jnp.asarray(u_ref, jnp.float64)
+        return np.asarray(jax.jacfwd(f, 0)(y0, u0)), np.asarray(jax.jacfwd(f, 1)(y0, u0))
+
+
+def lqr_cost_to_go(params: VLWIPParams, y_ref, u_ref, dt: float, Q, W,
+                   iterations: int = 20000, tol: float = 1e-11) -> np.ndarray:
+    """``P`` (6, 6) of the discrete algebraic Riccati equation of
+    :data:`reduced_step` (``dt`` [s]) linearised at ``(y_ref, u_ref)``, stage
+    cost ``dt (dy^T Q dy + du^T W du)`` (NumPy, value iteration; an unweighted
+    ``x``, which does not enter the dynamics, keeps a zero row and column)."""
+    A, B = linearize(params, y_ref, u_ref, dt)
+    Qd, Rd = dt * np.asarray(Q, float), dt * np.asarray(W, float)
+    P = Qd.copy()
+    for _ in range(iterations):
+        K = np.linalg.solve(Rd + B.T @ P @ B, B.T @ P @ A)
+        P_new = Qd + A.T @ P @ (A - B @ K)
+        P_new = 0.5 * (P_new + P_new.T)
+        done = np.max(np.abs(P_new - P)) <= tol * max(1.0, np.max(np.abs(P_new)))
+        P = P_new
+        if done:
+            break
+    if not np.all(np.isfinite(P)):
+        raise RuntimeError("the LQR terminal cost did not converge")
+    return P
 
 
 def _fast_stage_ineq(y, u, k, d):

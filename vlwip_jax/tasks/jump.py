@@ -32,6 +32,7 @@ from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolutio
                                         solve_continuation)
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem, SolverOptions
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
 from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
                                     hold_control, state_limit_rows)
 from vlwip_jax.tasks.drive import zero_terminal_cost
@@ -39,7 +40,8 @@ from vlwip_jax.tasks.drive import zero_terminal_cost
 __all__ = ["JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_schedule_problem",
            "fast_jump_schedule_problem", "jump_schedule_data", "jump_data",
            "jump_initial_guess", "jump_phase_labels", "jump_interval_dts",
-           "jump_homotopy_start", "solve_jump", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION"]
+           "jump_homotopy_start", "solve_jump", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION",
+           "JumpContact", "JumpMPCSettings"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,6 +71,76 @@ class JumpTask:
     def terrain(self) -> _terrain.Pit:
         """The gap as the physics simulators' pit: no ground between the edges."""
         return _terrain.pit(self.gap_start, self.gap_end, self.pit_depth)
+
+
+@dataclasses.dataclass(frozen=True)
+class JumpContact:
+    """How T3's controllers see the flight in the observed wheel height ``z - R_w``.
+
+    Gated in time because noise on ``z`` fakes contacts: a lift counts only
+    from ``takeoff_window`` before the plan's take-off, a touchdown only
+    ``min_flight`` after the lift."""
+
+    airborne_height: float = 0.02  # m: above it the wheel is in the air
+    contact_height: float = 0.005  # m: below it the wheel is down again
+    takeoff_window: float = 0.1  # s
+    min_flight: float = 0.2  # s
+
+
+@dataclasses.dataclass(frozen=True)
+class JumpMPCSettings:
+    """T3's MPC (:func:`vlwip_jax.control.jump_mpc.jump_mpc_controller`), static.
+
+    Attributes:
+      intervals: the constant number of knots ``N`` of every re-solve (the
+        plan's 40 + 20 + 40).
+      iterations: real-time iLQR iterations per control step.
+      alphas: line-search step sizes tried in parallel.
+      reg: regularisation added to ``Q_uu``.
+      post_min: shortest post-touchdown horizon [s] (after ``T`` the horizon
+        recedes at this length: balancing at the goal).
+      penalty_min: floor of every penalty taken from the initial plan.
+      airborne_height, contact_height, takeoff_window, min_flight: contact
+        detection (:class:`JumpContact`).
+      update_multipliers: one PHR multiplier update per step (else the
+        initial plan's multipliers, re-sampled in time, are kept).
+      converged_violation: ``StepInfo.converged`` threshold on the plan's
+        largest constraint violation.
+    """
+
+    intervals: int = 100
+    iterations: int = 1
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    reg: float = 1e-6
+    post_min: float = 1.0
+    penalty_min: float = 1.0
+    airborne_height: float = JumpContact.airborne_height
+    contact_height: float = JumpContact.contact_height
+    takeoff_window: float = JumpContact.takeoff_window
+    min_flight: float = JumpContact.min_flight
+    update_multipliers: bool = True
+    converged_violation: float = 1e-2
+
+    def validate(self) -> "JumpMPCSettings":
+        if not (isinstance(self.intervals, int) and self.intervals >= 3):
+            raise ValueError(f"intervals must be an int >= 3, got {self.intervals!r}")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        for name in ("post_min", "airborne_height", "contact_height", "min_flight",
+                     "converged_violation"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        if self.contact_height >= self.airborne_height:
+            raise ValueError(f"contact_height {self.contact_height} must be below "
+                             f"airborne_height {self.airborne_height}")
+        if not (np.isfinite(self.reg) and self.reg >= 0):
+            raise ValueError(f"reg must be >= 0, got {self.reg!r}")
+        return self
+
+    def contact(self) -> JumpContact:
+        return JumpContact(self.airborne_height, self.contact_height, self.takeoff_window,
+                           self.min_flight)
 
 
 class JumpData(NamedTuple):

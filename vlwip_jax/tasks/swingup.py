@@ -1,8 +1,26 @@
-"""T2 (paper V-A): swing up from lying on the support wheels while driving.
+"""T2 (paper V-A): from driving on four wheels to balancing on two.
 
-The planner's state is T1's reduced ground state; the controls are ``[tau,
-f, s]`` with ``s >= 0`` a vertical support force on the body (see
-:func:`swingup_problem`).
+The robot starts lying on its support wheels (on the leg's fixed outer tube,
+``params.support_distance`` from the axle), tilted at ``theta0``, driving at
+``speed``. Two phases on the reduced ground state ``y = [x, l, theta, xd, ld,
+thetad]`` (:mod:`vlwip_jax.model.state`), controls ``[tau, f]``:
+
+* lying, intervals ``0 .. N_lie-1`` over ``t_liftoff``: ``theta = theta0``,
+  ``thetad = 0`` held by the unilateral support force
+  (:func:`vlwip_jax.model.reduced.lying_dynamics`), ``lambda_s >= 0`` at both
+  ends of every interval;
+* free, intervals ``N_lie .. N-1`` over ``T - t_liftoff``: the wheel on the
+  ground (:func:`vlwip_jax.model.reduced.reduced_ode`), ``theta >= theta0``
+  at every knot, and at the lift-off knot ``thetadd >= 0`` (the body leaves
+  the support; it does not fall back on it).
+
+Lift-off happens at a knot, so no interval mixes the two modes: a body
+cannot leave the support mid-interval. The phase durations are data
+(:class:`SwingUpData`), so ``dJ*/dt_liftoff`` comes from the envelope theorem
+(:func:`liftoff_gradient`) and the lift-off time is optimised by projected
+gradient descent inside its window (:func:`optimize_liftoff`). Goal at ``T``:
+``theta = 0``, ``thetad = xd = ld = 0``; ``x`` and ``l`` free within bounds.
+Cost: the paper's effort ``sum dt u^T W u``.
 """
 
 from __future__ import annotations
@@ -10,38 +28,58 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import NamedTuple
+import time
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 
-from vlwip_jax.model import dynamics as _dyn
+from vlwip_jax.model import reduced
 from vlwip_jax.model.params import VLWIPParams, default_params
-from vlwip_jax.model.state import S, Y, lift_ground_state, reduce_ground_state, upright_at_rest
+from vlwip_jax.model.state import S, Y, reduce_ground_state, upright_at_rest
+from vlwip_jax.ocp.augmented_lagrangian import solve
+from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
+                                        solve_continuation, warm_start)
 from vlwip_jax.ocp.integrators import rk4
-from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import (CostWeights, as_data_params, friction_cone_rows,
-                                    hold_control)
-from vlwip_jax.tasks.drive import _terminal_ineq as _drive_terminal_ineq
-from vlwip_jax.tasks.drive import state_limits, zero_terminal_cost
+from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
+from vlwip_jax.ocp.sensitivity import value_gradient
+from vlwip_jax.tasks.common import (CostWeights, PDGains, as_data_params, control_box,
+                                    friction_cone_rows, state_limit_rows)
+from vlwip_jax.tasks.drive import zero_terminal_cost
 
 __all__ = ["SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data",
-           "swingup_initial_guess", "swingup_liftoff_acceleration", "swingup_ode",
-           "swingup_ground_force"]
+           "swingup_initial_guess", "guess_policy", "solve_swingup", "SWINGUP_CONTINUATION", "liftoff_gradient", "optimize_liftoff",
+           "LiftoffRecord", "swingup_phase_labels", "swingup_interval_dts", "support_forces",
+           "LIFTOFF_PHASE", "SUPPORT_PHASE", "liftoff_capability", "SWINGUP_SOLVER_OPTIONS"]
+
+SUPPORT_PHASE = 3  # phase label of an interval lying on the support (0: ground, free)
+LIFTOFF_PHASE = 0
 
 
 @dataclasses.dataclass(frozen=True)
 class SwingUpTask:
-    """T2 (paper V-A): swing up from lying behind the wheel while driving.
+    """T2's numbers.
 
-    Goal at ``t = T``: ``theta = 0``, ``thetad = xd = ld = 0``. The paper used 20
-    intervals; 100 is the default (see ``tasks.md``)."""
+    Attributes:
+      speed: initial forward speed ``xd`` [m/s] (``phid = speed / R_w``).
+      theta0: pitch lying on the support [rad] (``-pi/2 + 0.4``: the leg 23 deg
+        above the horizontal; ``-pi/2`` is infeasible, :func:`liftoff_capability`).
+      horizon: ``T`` [s].
+      intervals: ``N`` in all; ``intervals_lying`` of them on the support.
+      liftoff_window: ``[t_min, t_max]`` [s] of the lift-off time.
+      liftoff_time: the lift-off time of a fixed-time plan [s]; ``None``: the
+        middle of the window is the first guess and the time is optimised.
+    """
 
-    speed: float = 3.0  # m/s, initial xd (and phid = speed / R_w)
-    theta0: float = -math.pi / 2
+    speed: float = 3.0  # m/s
+    theta0: float = -math.pi / 2 + 0.4  # rad
     horizon: float = 5.0  # s
     intervals: int = 100
+    intervals_lying: int = 20
+    liftoff_window: tuple[float, float] = (0.0, 0.5)  # s
+    liftoff_time: float | None = None  # s
 
     def start_state(self, params: VLWIPParams) -> np.ndarray:
         s = upright_at_rest(params, theta=self.theta0)
@@ -49,166 +87,373 @@ class SwingUpTask:
         s[S.phid] = self.speed / float(params.R_w)
         return s
 
+    @property
+    def intervals_free(self) -> int:
+        return self.intervals - self.intervals_lying
+
+    def validate(self, params: VLWIPParams | None = None) -> "SwingUpTask":
+        params = default_params() if params is None else params
+        lo, hi = self.liftoff_window
+        if not (0 < self.intervals_lying < self.intervals):
+            raise ValueError(f"intervals_lying must lie in (0, intervals = {self.intervals}), "
+                             f"got {self.intervals_lying!r}")
+        if not (np.isfinite(self.horizon) and self.horizon > 0):
+            raise ValueError(f"horizon must be a positive number of seconds, got {self.horizon!r}")
+        if not (0 <= lo <= hi < self.horizon):
+            raise ValueError(f"liftoff_window must satisfy 0 <= start <= end < T = "
+                             f"{self.horizon:g} s, got {self.liftoff_window!r}")
+        if self.liftoff_time is not None and not lo <= self.liftoff_time <= hi:
+            raise ValueError(f"liftoff_time {self.liftoff_time!r} s lies outside the window "
+                             f"{self.liftoff_window!r}")
+        if not float(params.theta_min) <= self.theta0 < 0:
+            raise ValueError(f"theta0 must lie in [theta_min = {float(params.theta_min):.4f}, 0) "
+                             f"rad, got {self.theta0!r}")
+        return self
+
+    def first_liftoff_time(self) -> float:
+        lo, hi = self.liftoff_window
+        return float(self.liftoff_time) if self.liftoff_time is not None else 0.5 * (lo + hi)
+
 
 class SwingUpData(NamedTuple):
     """Problem data of T2 (a pytree).
 
     Attributes:
       params: robot parameters.
-      dt: interval length ``T / N`` [s].
-      W: (2, 2) cost weight on ``[tau, f]``.
-      support_max: upper box limit of the support force ``s`` [N].
-      support_weight: tiny regularising weight on ``(s / (m_t g))^2`` (keeps
-        the iLQR's ``Q_uu`` positive definite; the support does no work).
+      durations: (2,) ``[t_liftoff, T - t_liftoff]`` [s]; each phase has a
+        uniform step.
+      theta0: () pitch on the support [rad].
+      W: (2, 2) cost weight.
     """
 
     params: VLWIPParams
-    dt: jax.Array
+    durations: jax.Array
+    theta0: jax.Array
     W: jax.Array
-    support_max: jax.Array
-    support_weight: jax.Array
-
-
-def _support_gen_force(p, y, s):
-    """Generalised force of a vertical force ``s`` on the body point
-    (``J_b^T [0, s]``, ``J_b = d z_b / d q``) in full coordinates (5,)."""
-    l, th = y[Y.l], y[Y.theta]
-    zero = 0.0 * l
-    return s * jnp.stack([zero, 1.0 + zero, zero, jnp.cos(th), -l * jnp.sin(th)])
-
-
-def _swing_kkt(p, y, v):
-    q, qd = _dyn.split_state(lift_ground_state(p, y))
-    return _dyn.ground_dynamics(p, q, qd, v[:2], _support_gen_force(p, y, v[2]))
-
-
-def swingup_ode(params: VLWIPParams, y: jax.Array, v: jax.Array) -> jax.Array:
-    """``dy/dt`` (6,) of the reduced ground state under ``v = [tau, f, s]``
-    (``s``: support force on the body, see :func:`swingup_problem`)."""
-    qdd, _ = _swing_kkt(params, y, v)
-    return jnp.concatenate([y[Y.xd:], qdd[jnp.array([S.x, S.l, S.theta])]])
-
-
-_swing_rk4 = jax.jit(rk4(swingup_ode))
-
-
-def swingup_ground_force(params: VLWIPParams, y: jax.Array, v: jax.Array) -> jax.Array:
-    """Ground force on the wheel ``[lambda_x, lambda_z]`` [N] in T2, with the
-    support force ``v[2]`` acting on the body."""
-    return _swing_kkt(params, y, v).lam
-
-
-_swing_force = jax.jit(swingup_ground_force)
-
-
-def _swing_dynamics(y, v, k, d: SwingUpData):
-    return _swing_rk4(d.params, y, v, d.dt)
-
-
-def _swing_stage_cost(y, v, k, d: SwingUpData):
-    p = d.params
-    s = v[2] / (p.m_t * p.g)
-    return d.dt * (v[:2] @ d.W @ v[:2] + d.support_weight * s * s)
-
-
-def _swing_stage_ineq(y, v, k, d: SwingUpData):
-    p = d.params
-    limits = jnp.where(k > 0, state_limits(y, p), -1.0)
-    contact = friction_cone_rows(p, _swing_force(p, y, v))
-    # complementarity: the support pushes only while the body lies on it
-    comp = v[2] * (y[Y.theta] - p.theta_min) / (p.m_t * p.g)
-    return jnp.concatenate([limits, contact, comp[None]])
-
-
-def _swing_terminal_eq(y, d):
-    return jnp.stack([y[Y.theta], y[Y.xd], y[Y.ld], y[Y.thetad]])
-
-
-def _swing_control_bounds(k, d: SwingUpData):
-    p = d.params
-    dtype = d.dt.dtype
-    hi = jnp.stack([jnp.asarray(p.tau_max, dtype), jnp.asarray(p.f_max, dtype),
-                    jnp.asarray(d.support_max, dtype)])
-    lo = jnp.stack([-hi[0], -hi[1], jnp.zeros((), dtype)])
-    return lo, hi
-
-
-def swingup_problem(intervals: int = SwingUpTask().intervals) -> Problem:
-    """The T2 :class:`Problem` (reduced ground state as T1, cached per ``N``).
-
-    Goal ``theta = 0``, ``xd = ld = thetad = 0`` at ``T`` (``x`` free); the T1
-    limits (``theta >= -pi/2`` on every knot ``k >= 1`` and ``y_N``) and
-    contact rows otherwise.
-
-    The pitch bound at the start. The start lies exactly on ``theta_min =
-    -pi/2``, where the body rests on its second set of wheels, which the
-    template model lacks (an explicit RK4 step would let gravity pull
-    ``theta`` below ``-pi/2`` in the first step whatever the bounded
-    controls). We model **the support force the bound stands for**: a third
-    control ``s >= 0`` [N], a vertical, frictionless force on the body point
-    (generalised force ``J_b^T [0, s]``, ``J_b = d z_b / dq``; at ``theta = -pi/2``
-    it is a pure pitch torque ``l s``), entering the KKT dynamics, with the
-    complementarity row ``s_k (theta_k - theta_min) <= 0`` (scaled by
-    ``1/(m_t g)``; with ``s >= 0`` and ``theta >= theta_min`` it means ``s = 0``
-    unless the body lies on its wheels at the interval's start). Controls are
-    ``[tau, f, s]``; the cost is the T1 cost on ``[tau, f]`` plus
-    ``support_weight dt (s / (m_t g))^2`` (1e-6 by default, regularisation only).
-    """
-    return _swingup_problem(int(intervals))
-
-
-@functools.cache  # one Problem object per N: one compilation
-def _swingup_problem(intervals: int) -> Problem:
-    return Problem(
-        dynamics=_swing_dynamics, stage_cost=_swing_stage_cost,
-        terminal_cost=zero_terminal_cost, horizon=intervals, state_dim=len(Y), control_dim=3,
-        stage_ineq=_swing_stage_ineq, terminal_ineq=_drive_terminal_ineq,
-        terminal_eq=_swing_terminal_eq, control_bounds=_swing_control_bounds)
-
-
-def swingup_liftoff_acceleration(params: VLWIPParams | None = None,
-                                  task: SwingUpTask = SwingUpTask(), samples: int = 11) -> float:
-    """The largest pitch acceleration ``thetadd`` [rad/s^2] the controls can
-    give the body lying on its support (``theta = theta0``, ``thetad = 0``,
-    support force off), over ``l`` in ``[l_min, l_max]`` (``samples`` values)
-    and the control box (``thetadd`` is affine in ``u``: its corners suffice).
-
-    ``<= 0`` means the body can never lift off: with the leg horizontal the
-    wheel's horizontal acceleration acts along the leg (no pitch torque), so
-    only the motor torque lifts it, against gravity's ``m_b g l``. With the
-    project's numbers ``m_b g l_min = 12.3 N m > tau_max = 10 N m``: T2 as
-    specified is infeasible, whatever the planner.
-    """
-    params = default_params() if params is None else params
-    y = np.asarray(reduce_ground_state(task.start_state(params)), float)
-    corners = [(t, f) for t in (-params.tau_max, params.tau_max)
-               for f in (-params.f_max, params.f_max)]
-    best = -np.inf
-    for l in np.linspace(params.l_min, params.l_max, samples):
-        yl = jnp.asarray(y).at[Y.l].set(l).at[Y.thetad].set(0.0)
-        for t, f in corners:
-            acc = swingup_ode(params, yl, jnp.array([t, f, 0.0]))[Y.thetad]
-            best = max(best, float(acc))
-    return best
 
 
 def swingup_data(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpTask(),
-                 weights: CostWeights = CostWeights(), support_weight: float = 1e-6
-                 ) -> SwingUpData:
-    """``SwingUpData`` from the task definitions (support box ``[0, 3 m_t g]``)."""
+                 liftoff_time: float | None = None,
+                 weights: CostWeights = CostWeights()) -> SwingUpData:
+    """:class:`SwingUpData` with the lift-off at ``liftoff_time`` [s] (default
+    :meth:`SwingUpTask.first_liftoff_time`)."""
     params = as_data_params(params)
     dtype = jnp.result_type(float)
-    return SwingUpData(params=params, dt=jnp.asarray(task.horizon / task.intervals, dtype),
-                       W=jnp.asarray(weights.matrix(), dtype),
-                       support_max=jnp.asarray(3.0 * params.m_t * params.g, dtype),
-                       support_weight=jnp.asarray(support_weight, dtype))
+    t_lo = task.first_liftoff_time() if liftoff_time is None else float(liftoff_time)
+    return SwingUpData(params=params,
+                       durations=jnp.asarray([t_lo, task.horizon - t_lo], dtype),
+                       theta0=jnp.asarray(task.theta0, dtype),
+                       W=jnp.asarray(weights.matrix(), dtype))
 
 
-def swingup_initial_guess(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpTask()):
-    """``(y0 (6,), V (N, 3))``: the lying, driving start and ``[tau, f, s] =
-    [0, m_b g, 0]`` held (no support force in the guess)."""
+_lying_step = rk4(reduced.lying_ode)
+_free_step = rk4(reduced.reduced_ode)
+
+
+def _scaled_support(p, y, u):
+    """``lambda_s / (m_t g)`` (): the support force as a fraction of the weight."""
+    return reduced.lying_dynamics(p, y, u)[2] / (p.m_t * p.g)
+
+
+@functools.cache  # one Problem object per split: one compilation
+def _problem(n_lying: int, n_free: int) -> Problem:
+    counts = (n_lying, n_free)
+
+    def lying(k):
+        return k < n_lying
+
+    def dt_of(k, d):
+        dts = d.durations / jnp.asarray(counts, d.durations.dtype)
+        return jnp.where(lying(k), dts[0], dts[1])
+
+    def on_support(y, k, d):
+        # the lying model divides by sin(theta): evaluate it at theta0 where it
+        # is not selected, so that no inf reaches a derivative through a select
+        return jnp.where(lying(k), y, y.at[Y.theta].set(d.theta0))
+
+    def dynamics(y, u, k, d):
+        dt = dt_of(k, d)
+        return jax.lax.cond(lying(k), lambda y: _lying_step(d.params, on_support(y, k, d), u, dt),
+                            lambda y: _free_step(d.params, y, u, dt), y)
+
+    def stage_cost(y, u, k, d):
+        return dt_of(k, d) * u @ d.W @ u
+
+    def stage_ineq(y, u, k, d):
+        p, off = d.params, -1.0
+        is_lying = lying(k)
+        y_s = on_support(y, k, d)
+        lam_start = _scaled_support(p, y_s, u)
+        lam_end = _scaled_support(p, _lying_step(p, y_s, u, dt_of(k, d)), u)
+        support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
+        _, lam_lying, _ = reduced.lying_dynamics(p, y_s, u)
+        _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
+        cone = friction_cone_rows(p, jnp.where(is_lying, lam_lying, lam_free))
+        # the first free interval starts at the lift-off: the body must rise
+        rise = jnp.where(k == n_lying, -reduced.lifted_pitch_acceleration(p, y, u)
+                         / (p.g / p.l_nominal), off)
+        # state rows at knots k >= 1 (knot 0 is the given start)
+        limits = jnp.where(k > 0, state_limit_rows(p, y[Y.l], y[Y.theta]), off)
+        above = jnp.where(k > n_lying, d.theta0 - y[Y.theta], off)
+        return jnp.concatenate([support, cone, rise[None], limits, above[None]])
+
+    def terminal_ineq(y, d):
+        p = d.params
+        return jnp.concatenate([state_limit_rows(p, y[Y.l], y[Y.theta]),
+                                (d.theta0 - y[Y.theta])[None]])
+
+    def terminal_eq(y, d):
+        return jnp.stack([y[Y.theta], y[Y.xd], y[Y.ld], y[Y.thetad]])
+
+    def control_bounds(k, d):
+        return control_box(d.params, d.W.dtype)
+
+    return Problem(dynamics=dynamics, stage_cost=stage_cost, terminal_cost=zero_terminal_cost,
+                   horizon=n_lying + n_free, state_dim=len(Y), control_dim=2,
+                   stage_ineq=stage_ineq, terminal_ineq=terminal_ineq, terminal_eq=terminal_eq,
+                   control_bounds=control_bounds)
+
+
+def swingup_problem(task: SwingUpTask = SwingUpTask()) -> Problem:
+    """T2's :class:`Problem` for the task's split of intervals (cached)."""
+    return _problem(int(task.intervals_lying), int(task.intervals_free))
+
+
+def swingup_phase_labels(task: SwingUpTask = SwingUpTask()) -> np.ndarray:
+    """(N,) int: :data:`SUPPORT_PHASE` while lying, 0 (ground, free) after."""
+    return np.repeat([SUPPORT_PHASE, LIFTOFF_PHASE], [task.intervals_lying, task.intervals_free])
+
+
+def swingup_interval_dts(data: SwingUpData, task: SwingUpTask = SwingUpTask()) -> jax.Array:
+    """(N,) step of every interval [s]."""
+    n = (task.intervals_lying, task.intervals_free)
+    dts = data.durations / jnp.asarray(n, data.durations.dtype)
+    return jnp.repeat(dts, np.asarray(n), axis=-1, total_repeat_length=sum(n))
+
+
+def guess_policy(params: VLWIPParams, y: jax.Array, gains: PDGains = PDGains()) -> jax.Array:
+    """The paper's PD balance law toward the goal (upright, at rest, ``l``
+    nominal; ``x`` free) on the reduced state, clipped to the actuator box:
+    the rollout that seeds the solver. It knows nothing of how to swing up."""
+    e = -y  # desired minus measured, desired = 0 for theta and the rates
+    tau = -gains.kp_theta * e[Y.theta] - gains.kd_theta * e[Y.thetad] - gains.kd_x * e[Y.xd]
+    f = params.m_b * params.g + gains.kp_f * (params.l_nominal - y[Y.l]) + gains.kd_f * e[Y.ld]
+    lo, hi = control_box(params, y.dtype)
+    return jnp.clip(jnp.stack([tau, f]), lo, hi)
+
+
+def swingup_initial_guess(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpTask(),
+                          data: SwingUpData | None = None):
+    """``(y0 (6,), U (N, 2))``: the lying, driving start and the controls of
+    :func:`guess_policy` rolled out on the planner's own model over ``data``'s
+    schedule (default :func:`swingup_data`)."""
     params = default_params() if params is None else params
+    data = swingup_data(params, task) if data is None else data
     dtype = jnp.result_type(float)
     y0 = jnp.asarray(reduce_ground_state(task.start_state(params)), dtype)
-    u = jnp.concatenate([jnp.asarray(hold_control(params), dtype), jnp.zeros(1, dtype)])
-    return y0, jnp.tile(u, (task.intervals, 1))
+    return y0, _guess_rollout(swingup_problem(task), y0, data)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _guess_rollout(problem: Problem, y0, data):
+    def step(y, k):
+        u = guess_policy(data.params, y)
+        return problem.dynamics(y, u, k, data), u
+    return jax.lax.scan(step, y0, jnp.arange(problem.horizon))[1]
+
+
+SWINGUP_SOLVER_OPTIONS = SolverOptions(constraint_tol=1e-5, max_outer_iterations=30,
+                                       max_total_iterations=1500)
+
+
+SWINGUP_CONTINUATION = ContinuationOptions(initial_step=0.05, max_step=0.15, grow=1.3)
+GUESS_FREE_TIME = 0.75  # s: the free phase of the first, short solve (converges from the guess)
+
+
+def solve_swingup(data: SwingUpData, task: SwingUpTask = SwingUpTask(),
+                  warm: Solution | None = None,
+                  options: SolverOptions = SWINGUP_SOLVER_OPTIONS,
+                  continuation: ContinuationOptions = SWINGUP_CONTINUATION):
+    """Solve T2 on ``data``; returns a
+    :class:`~vlwip_jax.ocp.continuation.ContinuationSolution`.
+
+    ``warm`` (a converged neighbour, e.g. at a nearby lift-off time): one
+    solve from its feedback policy rolled out on ``data``. Default: by continuation in the free phase's duration,
+    from :data:`GUESS_FREE_TIME` (a swing-up that the solver finds from
+    :func:`guess_policy`'s rollout) to ``data``'s: over a long horizon the
+    rollout of the unstable pendulum is too far from any plan to start from.
+    """
+    problem = swingup_problem(task)
+    y0 = jnp.asarray(reduce_ground_state(task.start_state(data.params)), data.W.dtype)
+    if warm is not None:
+        return _solve_warm(problem, y0, warm_start(problem, y0, warm, data), data, options)
+    free = jnp.minimum(data.durations[1], GUESS_FREE_TIME)
+    start = data._replace(durations=data.durations.at[1].set(free))
+    U = _guess_rollout(problem, y0, start)
+    return _solve_walk(problem, y0, U, start, data, options, continuation)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _solve_warm(problem, y0, U, data, options):
+    sol = solve(problem, y0, U, data, options=options)
+    one = jnp.asarray(1, jnp.int32)
+    return ContinuationSolution(sol, jnp.where(sol.converged, 1.0, -1.0).astype(y0.dtype),
+                                one, (~sol.converged).astype(jnp.int32), sol.inner_iterations)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 5, 6))
+def _solve_walk(problem, y0, U, start, data, options, continuation):
+    return solve_continuation(problem, y0, U, start, data, options=options,
+                              continuation=continuation)
+
+
+def support_forces(params: VLWIPParams, states, controls, task: SwingUpTask = SwingUpTask()):
+    """(N,) support force at the start of every interval [N]; 0 once free."""
+    lam = jax.vmap(lambda y, u: reduced.lying_dynamics(params, y, u)[2])(
+        jnp.asarray(states)[:-1], jnp.asarray(controls))
+    return np.where(swingup_phase_labels(task) == SUPPORT_PHASE, np.asarray(lam), 0.0)
+
+
+def liftoff_gradient(data: SwingUpData, solution: Solution, task: SwingUpTask = SwingUpTask()):
+    """``dJ*/dt_liftoff`` () [1/s] at a converged ``solution`` (envelope theorem:
+    the derivative of the Lagrangian in the data, ``T`` held)."""
+    y0, _ = swingup_initial_guess(data.params, task)
+    _, g = value_gradient(swingup_problem(task), y0, solution, data)
+    return g.durations[0] - g.durations[1]
+
+
+class LiftoffRecord(NamedTuple):
+    """One visited lift-off time of :func:`optimize_liftoff`."""
+
+    liftoff_time: float
+    cost: float
+    gradient: float
+    converged: bool
+    max_violation: float
+    seconds: float
+
+
+def optimize_liftoff(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpTask(),
+                     steps: int = 12, learning_rate: float | None = None, tol: float = 1e-4,
+                     progress: Callable[[str], None] | None = None):
+    """Optimise the lift-off time inside ``task.liftoff_window`` by projected
+    gradient descent (optax Adam on ``t_liftoff``, the gradient from
+    :func:`liftoff_gradient`, each re-solve warm-started from the last
+    converged one; ``progress`` gets a line per step). ``learning_rate``
+    [s] defaults to a tenth of the window (Adam's steps are about that long).
+
+    Returns ``(history [LiftoffRecord], (data, solution))`` of the cheapest
+    converged plan visited.
+    """
+    params = default_params() if params is None else params
+    task = task.validate(params)
+    lo, hi = task.liftoff_window
+    t = jnp.asarray(task.first_liftoff_time())
+    if learning_rate is None:
+        learning_rate = 0.1 * max(hi - lo, 1e-3)
+    opt = optax.adam(learning_rate)
+    state = opt.init(t)
+    history, best, warm = [], None, None
+    for i in range(steps):
+        t0 = time.perf_counter()
+        data = swingup_data(params, task, float(t))
+        res = solve_swingup(data, task, warm)
+        if warm is not None and not bool(res.solution.converged):
+            res = solve_swingup(data, task)  # the warm start failed: the full walk
+        sol = res.solution
+        ok = bool(sol.converged)
+        g = float(liftoff_gradient(data, sol, task)) if ok else float("nan")
+        rec = LiftoffRecord(float(t), float(sol.cost), g, ok, float(sol.max_violation),
+                            time.perf_counter() - t0)
+        history.append(rec)
+        if progress is not None:
+            progress(f"lift-off step {i + 1}/{steps}: t = {rec.liftoff_time:.4f} s, "
+                     f"J = {rec.cost:.5f}, dJ/dt = {g:+.4f}, converged {ok}")
+        if not ok:
+            break
+        warm = sol
+        if best is None or rec.cost < float(best[1].cost):
+            best = (data, sol)
+        update, state = opt.update(jnp.asarray(g), state, t)
+        t_new = jnp.clip(optax.apply_updates(t, update), lo, hi)
+        if abs(float(t_new - t)) < tol:
+            break
+        t = t_new
+    return history, best
+
+
+def liftoff_capability(params: VLWIPParams | None = None, theta0: float = -math.pi / 2,
+                       samples: int = 11) -> dict:
+    """Can the body lift off its support at ``theta0`` at all?
+
+    Over ``l`` in ``[l_min, l_max]`` (``samples`` values), at rest on the
+    support (``thetad = 0``), with the wheel inside its friction cone:
+
+    * ``thetadd_max``: the largest pitch acceleration the actuator box gives
+      (``<= 0``: the body never lifts, whatever the planner);
+    * ``tau_needed``: the smallest ``|tau|`` that gives ``thetadd >= 0``
+      ignoring the torque limit (at ``theta0 = -pi/2`` the wheel's
+      acceleration does not enter the pitch equation: ``m_b g l``);
+    * ``ldd_best``: with any torque, the best leg acceleration ``ldd`` compatible
+      with lift-off and friction (negative: the leg collapses onto its stop,
+      so a larger motor would not help either).
+
+    Each value is the best over ``l`` (the most favourable leg length).
+    """
+    params = default_params() if params is None else params
+    p = params
+    best_thdd, best_tau, best_ldd = -np.inf, np.inf, -np.inf
+    ode = jax.jit(lambda y, u: reduced.reduced_ground_dynamics(p, y, u))
+    for l in np.linspace(float(p.l_min), float(p.l_max), samples):
+        y = jnp.asarray([0.0, l, theta0, 0.0, 0.0, 0.0])
+
+        def affine(u):  # accelerations and ground force, affine in u at fixed y
+            acc, lam = ode(y, jnp.asarray(u, float))
+            return np.concatenate([np.asarray(acc), np.asarray(lam)])
+
+        v0 = affine([0.0, 0.0])
+        A = np.stack([affine([1.0, 0.0]) - v0, affine([0.0, 1.0]) - v0])  # (2, 5): d(.)/du
+        _, a_ldd, a_thdd, a_lx, a_lz = A.T
+        _, c_ldd, c_thdd, c_lx, c_lz = v0
+        mu = float(p.mu)
+        # rows a.u <= b: friction cone (lam_z >= 0, |lam_x| <= mu lam_z), |f| <= f_max
+        physics = [(a_lx - mu * a_lz, mu * c_lz - c_lx), (-a_lx - mu * a_lz, mu * c_lz + c_lx),
+                   (-a_lz, c_lz), (np.array([0.0, 1.0]), float(p.f_max)),
+                   (np.array([0.0, -1.0]), float(p.f_max))]
+        box = [(np.array([1.0, 0.0]), float(p.tau_max)), (np.array([-1.0, 0.0]), float(p.tau_max))]
+        unlimited = [(np.array([1.0, 0.0]), 1e6), (np.array([-1.0, 0.0]), 1e6)]
+        lift = [(-a_thdd, c_thdd)]  # thetadd >= 0
+        best_thdd = max(best_thdd, _lp_max(a_thdd, c_thdd, physics + box))
+        best_ldd = max(best_ldd, _lp_max(a_ldd, c_ldd, physics + unlimited + lift))
+        for sign in (1.0, -1.0):  # min |tau| = min over tau >= 0 and tau <= 0 of sign tau
+            half = [(np.array([-sign, 0.0]), 0.0)]
+            t = -_lp_max(np.array([-sign, 0.0]), 0.0, physics + unlimited + lift + half)
+            best_tau = min(best_tau, t)
+    return {"thetadd_max": float(best_thdd), "tau_needed": float(best_tau),
+            "ldd_best": float(best_ldd), "theta0": float(theta0)}
+
+
+def _vertices(rows):
+    """Vertices of the 2-D polygon ``{u : a.u <= b for (a, b) in rows}``."""
+    out = []
+    for i in range(len(rows)):
+        for j in range(i + 1, len(rows)):
+            M = np.stack([rows[i][0], rows[j][0]])
+            if abs(np.linalg.det(M)) < 1e-12:
+                continue
+            u = np.linalg.solve(M, [rows[i][1], rows[j][1]])
+            if all(a @ u <= b + 1e-9 * (1 + abs(b)) for a, b in rows):
+                out.append(u)
+    return out
+
+
+def _lp_max(c, c0, rows) -> float:
+    """``max c.u + c0`` over the polygon (``-inf`` if empty)."""
+    vs = _vertices(rows)
+    return max((float(c @ u + c0) for u in vs), default=-np.inf)
+
+
+def _min_abs_tau(a, a0, rows) -> float:
+    """Smallest ``|tau|`` with ``a.u + a0 >= 0`` inside the polygon (``inf`` if none)."""
+    vs = _vertices(rows + [(-a, a0)])
+    return min((abs(float(u[0])) for u in vs), default=np.inf)

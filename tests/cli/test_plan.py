@@ -1,79 +1,15 @@
-"""The `vlwip` command line: help, the simulate outputs, and bad input."""
+"""`vlwip plan`: the outputs of a converged plan, and infeasible requests."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
 from vlwip_jax import default_params
-from vlwip_jax.cli import DROP_HEIGHT, main
+from vlwip_jax.cli import main
 
 P = default_params()
-DROP_DURATION = 0.3  # s: free fall from DROP_HEIGHT takes ~0.25 s, then ~50 ms on the ground
-
-
-def console_script() -> list[str]:
-    """The installed `vlwip` next to this interpreter, else `python -m`."""
-    exe = Path(sys.executable).with_name("vlwip")
-    return [str(exe)] if exe.exists() else [sys.executable, "-m", "vlwip_jax.cli"]
-
-
-def test_help_exits_0_and_lists_simulate_and_plan():
-    result = subprocess.run([*console_script(), "--help"], capture_output=True, text=True,
-                            timeout=120)
-    assert result.returncode == 0, result.stderr
-    assert "simulate" in result.stdout and "plan" in result.stdout
-
-
-@pytest.fixture(scope="module")
-def drop_run(tmp_path_factory):
-    """One short `simulate --scenario drop` shared by the tests below."""
-    out = tmp_path_factory.mktemp("drop")
-    status = main(["simulate", "--scenario", "drop", "--duration", str(DROP_DURATION),
-                   "--no-gif", "--out", str(out)])
-    assert status == 0
-    return out
-
-
-def test_simulate_writes_npz_json_png_with_the_right_shapes(drop_run):
-    n = round(DROP_DURATION / 1e-3)
-    with np.load(drop_run / "trajectory.npz") as data:
-        shapes = {k: data[k].shape for k in data.files}
-    assert shapes["t"] == (n + 1,)
-    assert shapes["states"] == (n + 1, 10)
-    assert shapes["controls"] == (n, 2)
-    assert shapes["wheel_force"] == (n, 2)
-    assert shapes["wheel_gap"] == (n,)
-
-    summary = json.loads((drop_run / "summary.json").read_text())
-    assert summary["scenario"] == "drop"
-    assert summary["params"] == P.as_dict()
-    assert set(summary["final_state"]) == {"x", "z", "phi", "l", "theta",
-                                           "xd", "zd", "phid", "ld", "thetad"}
-    assert summary["max_penetration_m"] >= 0 and summary["sim_wall_time_s"] > 0
-
-    with Image.open(drop_run / "trajectory.png") as png:
-        assert png.format == "PNG" and png.width > 1000
-    assert not (drop_run / "animation.gif").exists()  # --no-gif
-
-
-def test_drop_ends_with_the_wheel_resting_on_the_ground(drop_run):
-    with np.load(drop_run / "trajectory.npz") as data:
-        states, gap, force = data["states"], data["wheel_gap"], data["wheel_force"]
-    x, z, _, _, theta, _, zd = states[-1, :7]
-    assert states[0, 1] == pytest.approx(P.R_w + DROP_HEIGHT)  # released in the air
-    assert z == pytest.approx(P.R_w, abs=2e-3)  # landed: neither bouncing nor sunk
-    assert abs(zd) < 0.05  # [m/s], at rest vertically
-    assert abs(gap[-1]) < 1e-3
-    assert -gap.min() < 5e-3  # the impact at ~2.3 m/s does not sink the wheel
-    assert force[-1, 1] > P.m_w * P.g  # the ground carries the wheel and more
-    assert abs(theta) < 0.01 and abs(x) < 1e-3  # dropped upright, stays upright
-    summary = json.loads((drop_run / "summary.json").read_text())
-    assert summary["final_state"]["z"] == pytest.approx(z)
 
 
 @pytest.mark.slow
@@ -95,25 +31,6 @@ def test_plan_jump_converges_from_the_naive_guess_and_writes_gif(tmp_path):
         assert gif.format == "GIF" and gif.n_frames > 10
 
 
-@pytest.mark.parametrize("args, named", [
-    (["--duration", "-1"], "-1"),
-    (["--scenario", "moon"], "moon"),
-    (["--dt", "fast"], "fast"),
-    (["--param", "mu=-0.5"], "mu"),
-    (["--param", "wings=2"], "wings"),
-])
-def test_bad_input_exits_2_with_a_message_naming_it(args, named, tmp_path, capsys):
-    out = tmp_path / "out"
-    status = main(["simulate", *args, "--no-gif", "--out", str(out)])
-    err = capsys.readouterr().err
-    assert status == 2
-    assert named in err and "error" in err
-    assert "Traceback" not in err
-    assert not out.exists()  # failed before writing anything
-
-
-# -- plan ------------------------------------------------------------------------
-
 PLAN_INTERVALS = 50
 
 
@@ -126,6 +43,7 @@ def drive_plan(tmp_path_factory):
     return status, out
 
 
+@pytest.mark.slow
 def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
     status, out = drive_plan
     assert status == 0
@@ -164,7 +82,9 @@ def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
     (["drive", "--horizon", "0"], "0"),
     (["drive", "--x-goal", "1000"], "1000"),
     (["swingup", "--x-goal", "1"], "x-goal"),
-    (["swingup"], "tau_max = 10"),  # T2 is infeasible with the task's numbers
+    (["swingup", "--theta0", "-1.5707963"], "tau_max = 10"),  # the paper's start: infeasible
+    (["swingup", "--liftoff-time", "0.6"], "outside the window"),
+    (["drive", "--liftoff-time", "0.2"], "swingup task only"),
     (["jump", "--optimize-time", "--x-goal", "1.2"], "1.2"),
     (["drive", "--optimize-time"], "optimize-time"),
     (["fly"], "fly"),
@@ -177,3 +97,13 @@ def test_plan_infeasible_request_exits_2_naming_the_value(args, named, tmp_path,
     assert named in err and "error" in err
     assert "Traceback" not in err
     assert not out.exists()  # failed before writing anything
+
+
+def test_plan_refuses_an_unwritable_out_before_solving(tmp_path, capsys):
+    """--out below a file: exit 2 at once (no solve), nothing created."""
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    status = main(["plan", "drive", "--no-gif", "--out", str(blocker / "plan")])
+    err = capsys.readouterr().err
+    assert status == 2 and "error" in err and "not a folder" in err
+    assert "Traceback" not in err and blocker.is_file()

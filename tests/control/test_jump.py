@@ -1,4 +1,4 @@
-"""T3 in closed loop (vlwip_jax.control.jump): the converged jump plan tracked
+"""The T3 plan tracker (vlwip_jax.control.jump): the converged jump plan tracked
 with its LQR feedback in C MuJoCo's pit scene (no floor between g- = 1.0 and
 g+ = 1.5, 1 m deep), the simulated robot with the real box inertia.
 
@@ -10,7 +10,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vlwip_jax import terrain
 from vlwip_jax.control.jump import jump_controller, jump_metrics
 from vlwip_jax.model.params import default_params
 from vlwip_jax.sim import closed_loop, mujoco_model

@@ -1,0 +1,74 @@
+"""The MPC engine (vlwip_jax.control.mpc_engine): the warm start's re-sampling
+and the engine's settings. The engine's steps run in every shell's tests
+(tests/control/test_mpc.py, test_jump_mpc.py)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vlwip_jax.control.mpc_engine import Plan, RTISettings, resample
+from vlwip_jax.ocp.problem import Multipliers
+
+N, n, m = 5, 3, 2
+
+
+def _plan(t0=0.0, dt=0.1):
+    rng = np.random.default_rng(0)
+    t = t0 + dt * np.arange(N + 1)
+    mult = Multipliers(jnp.asarray(rng.normal(size=(N, 4))), jnp.asarray(rng.normal(size=(N, 1))),
+                       jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=2)))
+    return Plan(jnp.asarray(t), jnp.asarray(rng.normal(size=(N + 1, n))),
+                jnp.asarray(rng.normal(size=(N, m))), jnp.asarray(rng.normal(size=(N, m, n))),
+                mult, mult._replace(stage_ineq=mult.stage_ineq + 10.0))
+
+
+def test_resample_on_its_own_knots_is_the_plan():
+    plan = _plan()
+    tail_u, tail_K = jnp.zeros(m), jnp.zeros((m, n))
+    r = resample(plan, plan.t, tail_u, tail_K)
+    held = (r.U, r.K, r.multipliers, r.penalties)
+    for x, y in zip(jax.tree_util.tree_leaves(held),
+                    jax.tree_util.tree_leaves((plan.U, plan.K, plan.multipliers, plan.penalties))):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_allclose(r.X, plan.X, atol=1e-12)
+    np.testing.assert_array_equal(r.t, plan.t)
+
+
+def test_resample_holds_interval_values_interpolates_states_and_applies_the_tail():
+    """Knots shifted by 0.25 of an interval and stretched past the old end:
+    each new interval takes the old interval that holds its start, states are
+    interpolated (held past the end), and past the end come the tail's
+    control and gain; terminal multipliers are kept."""
+    plan = _plan()
+    t_new = jnp.asarray(0.025 + 0.12 * np.arange(N + 1))  # starts 0.025 .. 0.505, end 0.625
+    tail_u, tail_K = jnp.full(m, 7.0), jnp.full((m, n), -3.0)
+    r = resample(plan, t_new, tail_u, tail_K)
+    starts = np.asarray(t_new[:-1])
+    j = np.floor(starts / 0.1 + 1e-9).astype(int)  # the old interval of each new start
+    past = starts >= float(plan.t[-1])
+    assert past.tolist() == [False] * 4 + [True]  # 0.505 > 0.5
+    np.testing.assert_array_equal(r.U[~past], np.asarray(plan.U)[j[~past]])
+    np.testing.assert_array_equal(r.K[~past], np.asarray(plan.K)[j[~past]])
+    np.testing.assert_array_equal(r.U[past], np.broadcast_to(tail_u, (1, m)))
+    np.testing.assert_array_equal(r.K[past], np.broadcast_to(tail_K, (1, m, n)))
+    np.testing.assert_array_equal(r.multipliers.stage_ineq,
+                                  np.asarray(plan.multipliers.stage_ineq)[np.minimum(j, N - 1)])
+    np.testing.assert_array_equal(r.multipliers.terminal_eq, plan.multipliers.terminal_eq)
+    for c in range(n):
+        np.testing.assert_allclose(r.X[:, c], np.interp(t_new, plan.t, plan.X[:, c]),
+                                   atol=1e-12)
+    np.testing.assert_allclose(r.X[-1], plan.X[-1], atol=1e-12)  # held past the end
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(iterations=0), "iterations"),
+    (dict(alphas=(1.5,)), "alphas"),
+    (dict(multiplier_update="sometimes"), "multiplier_update"),
+    (dict(reg=-1.0), "reg"),
+    (dict(fallback_violation=0.0), "fallback_violation"),
+    (dict(violation_from_knot=2), "violation_from_knot"),
+])
+def test_settings_are_validated(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RTISettings(**kwargs).validate()

@@ -1,0 +1,21 @@
+"""experiments.episodes: requests refused before any simulation."""
+
+import pytest
+
+from vlwip_jax import default_params
+from vlwip_jax.experiments import episodes
+from vlwip_jax.experiments.common import RequestError
+
+P = default_params()
+
+
+@pytest.mark.parametrize("name, options, named", [
+    ("fly", episodes.EpisodeOptions(), "fly"),
+    ("swingup", episodes.EpisodeOptions(), "not available"),
+    ("drive", episodes.EpisodeOptions(controller="track"), "jump only"),
+    ("jump", episodes.EpisodeOptions(controller="pd"), "PD baseline"),
+    ("drive", episodes.EpisodeOptions(sim="gazebo"), "gazebo"),
+])
+def test_bad_requests_are_refused(name, options, named):
+    with pytest.raises(RequestError, match=named):
+        episodes.run_episode(name, P, options)

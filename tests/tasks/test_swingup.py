@@ -1,0 +1,129 @@
+"""T2, the swing-up from the support wheels (vlwip_jax.tasks.swingup): the
+lying phase's physics against the generic KKT model, the feasibility analysis
+of the paper's start, and the plan (slow: a continuation of solves)."""
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vlwip_jax import tasks
+from vlwip_jax.model import dynamics, reduced
+from vlwip_jax.model.params import default_params
+from vlwip_jax.model.state import Y, lift_ground_state
+from vlwip_jax.tasks.checks import check_swingup_plan
+
+P = default_params()
+TASK = tasks.SwingUpTask()
+
+
+def test_lying_dynamics_hold_the_pitch_with_the_kkt_support_force():
+    """With the support force lambda_s through the Jacobian of z + d cos(theta),
+    the KKT ground model gives thetadd = 0 and the closed form's xdd, ldd and
+    ground force; the support does not act on l."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        y = jnp.asarray([rng.normal(), rng.uniform(0.25, 0.75), rng.uniform(-1.4, -0.3),
+                         rng.normal() * 3, rng.normal(), 0.0])
+        u = jnp.asarray([rng.normal() * 5, rng.normal() * 80])
+        acc, lam, lam_s = reduced.lying_dynamics(P, y, u)
+        q, qd = dynamics.split_state(lift_ground_state(P, y))
+        force = lam_s * jnp.asarray([0, 1, 0, 0, -P.support_distance * jnp.sin(y[Y.theta])])
+        ref = dynamics.ground_dynamics(P, q, qd, u, force)
+        assert abs(float(ref.qdd[4])) < 1e-9  # the pitch is held
+        np.testing.assert_allclose(acc[:2], ref.qdd[jnp.array([0, 3])], atol=1e-9)
+        np.testing.assert_allclose(lam, ref.lam, atol=1e-9)
+        assert float(acc[2]) == 0.0
+    # lying at rest in pitch the body presses on the support: lambda_s > 0
+    y0, U0 = tasks.swingup_initial_guess(P, TASK)
+    np.testing.assert_allclose(y0, [0, 0.5, TASK.theta0, 3.0, 0, 0])
+    assert float(reduced.lying_dynamics(P, y0, tasks.hold_control(P))[2]) > 0.0
+    assert U0.shape == (TASK.intervals, 2)
+
+
+def test_the_papers_start_is_infeasible_and_a_larger_motor_would_not_help():
+    """At theta = -pi/2 (leg horizontal) only the motor lifts the body:
+    thetadd_max = (tau_max - m_b g l) / (m_b l^2), best at l = l_min, and the
+    torque needed is m_b g l_min = 12.26 N m > 10 N m. With any torque,
+    lifting inside the friction cone leaves the leg collapsing: the best ldd
+    is about 1.4 mu m_t g - 1.2 m_b g l_min / R_w < 0."""
+    for tau_max in (10.0, 11.0):
+        q = P.replace(tau_max=tau_max)
+        cap = tasks.liftoff_capability(q, -math.pi / 2)
+        l = float(q.l_min)
+        expected = (tau_max - float(q.m_b * q.g) * l) / (float(q.m_b) * l * l)
+        assert cap["thetadd_max"] == pytest.approx(expected, abs=1e-9)
+        assert cap["thetadd_max"] < 0.0
+        assert cap["tau_needed"] == pytest.approx(float(q.m_b * q.g * q.l_min), rel=1e-9)
+    for tau_max in (10.0, 100.0):
+        cap = tasks.liftoff_capability(P.replace(tau_max=tau_max), -math.pi / 2)
+        approx = (1.4 * float(P.mu * P.m_t * P.g)
+                  - 1.2 * float(P.m_b * P.g * P.l_min) / float(P.R_w))
+        assert cap["ldd_best"] < 0.0 and cap["ldd_best"] == pytest.approx(approx, abs=0.5)
+    # tilted 0.4 rad above the horizontal the body can lift
+    assert tasks.liftoff_capability(P, TASK.theta0)["thetadd_max"] > 0.0
+
+
+def test_task_numbers_are_validated():
+    for bad in (dict(liftoff_window=(0.0, 6.0)), dict(liftoff_time=0.7),
+                dict(intervals_lying=0), dict(theta0=0.2)):
+        with pytest.raises(ValueError):
+            dataclasses.replace(TASK, **bad).validate(P)
+
+
+@pytest.fixture(scope="module")
+def plan():
+    with jax.enable_x64(True):
+        data = tasks.swingup_data(P, TASK, 0.25)
+        res = tasks.solve_swingup(data, TASK)
+    return data, res.solution
+
+
+@pytest.mark.slow
+def test_plan_converges_and_passes_the_independent_check(plan):
+    """From the guess policy's rollout, by continuation in the horizon: the
+    plan converges, and re-integrated exactly with the generic KKT model it
+    lands on its knots, the support pushes (>= 0) inside every lying interval
+    and the body never falls back on it."""
+    data, sol = plan
+    assert bool(sol.converged) and float(sol.max_violation) <= 1e-4
+    states = np.asarray(lift_ground_state(data.params, sol.states))
+    controls = np.asarray(sol.controls)
+    lying = tasks.swingup_phase_labels(TASK) == tasks.SUPPORT_PHASE
+    dts = np.asarray(tasks.swingup_interval_dts(data, TASK))
+    check = check_swingup_plan(P, states, controls, lying, dts, TASK.theta0)
+    assert check.defect_max < 0.05  # one RK4 step per interval against the fine one
+    assert check.support_min >= 0.0
+    assert check.theta_drop <= 1e-6  # theta >= theta0 inside every free interval
+    assert check.goal_error <= 1e-4 and check.limit_violation <= 1e-4
+    assert check.friction_violation <= 1e-3 and check.lambda_z_min > 0.0
+    # lying: theta held, the support force positive; free: no support force
+    k = TASK.intervals_lying
+    np.testing.assert_allclose(states[:k + 1, 4], TASK.theta0, atol=1e-12)
+    np.testing.assert_allclose(states[:k + 1, 9], 0.0, atol=1e-12)
+    support = tasks.support_forces(data.params, sol.states, sol.controls, TASK)
+    assert np.all(support[:k] > 0.0) and np.all(support[k:] == 0.0)
+    np.testing.assert_allclose(support, check.support, rtol=1e-8, atol=1e-8)
+    # upright at the end
+    assert abs(states[-1, 4]) < 1e-4 and abs(states[-1, 5]) < 1e-4
+
+
+@pytest.mark.slow
+def test_liftoff_gradient_matches_central_differences_of_resolves(plan):
+    """dJ*/dt_liftoff by the envelope theorem against central differences of
+    full re-solves at t_liftoff +- 0.01 s."""
+    data, sol = plan
+    grad = float(tasks.liftoff_gradient(data, sol, TASK))
+    eps = 0.01
+    costs = []
+    with jax.enable_x64(True):
+        for t in (0.25 - eps, 0.25 + eps):
+            res = tasks.solve_swingup(tasks.swingup_data(P, TASK, t), TASK)
+            assert bool(res.solution.converged)
+            costs.append(float(res.solution.cost))
+    fd = (costs[1] - costs[0]) / (2 * eps)
+    assert np.sign(grad) == np.sign(fd)
+    assert abs(grad - fd) <= 0.3 * abs(fd) + 1e-3, (grad, fd)

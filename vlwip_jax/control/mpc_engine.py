@@ -1,0 +1,323 @@
+"""One real-time MPC engine; the task MPCs are thin shells over it.
+
+A control step is one pure function of ``(state, observation, t)`` (jit- and
+vmap-able, a :class:`~vlwip_jax.controller.Controller`):
+
+1. **schedule**: the shell updates its events from the observation (e.g. a
+   detected touchdown) and gives the knot times ``t_k`` (N+1,) and the
+   problem data at ``t``;
+2. **warm start**: the previous plan re-sampled at the new knots
+   (:func:`resample`: controls, gains, stage multipliers and penalties of
+   the old interval holding each new knot; states interpolated; past its end
+   the shell's hold control and tail gain);
+3. **estimate**: the observation projected into planner coordinates by the
+   shell, fused by the :class:`~vlwip_jax.control.estimation.Estimator`
+   (which may also fuse the readings between steps, ``Controller.sense``);
+   the warm plan's start state where the estimate is not finite;
+4. **solve**: :func:`vlwip_jax.ocp.realtime.rti_solve`, a fixed number of
+   AL-iLQR iterations from the warm plan's feedback rollout (real-time
+   iteration, Diehl et al. 2005: a fixed cost per step);
+5. **accept or fall back**: the fresh first control if the reading, the
+   plan and the control are finite and the plan's violation is at most
+   ``fallback_violation``; else the warm plan's feedback policy at ``t``,
+   ``U_0 + K_0 (x - X_0)`` (no feedback on a non-finite reading; the hold
+   control if even that is not finite). Never a NaN; a fallback keeps the
+   warm plan and is counted (``StepInfo.fallback``, ``MPCState.fallbacks``).
+
+A new task's MPC is a :class:`Shell` -- its problem, a schedule, a state
+projection, the first plan -- plus an estimator and :class:`RTISettings`,
+passed to :func:`realtime_mpc`. A swing-up shell, say: the swing-up problem
+on the full state, T1's shrinking-horizon schedule, a projection that puts
+the reading on the model's manifold with
+:func:`~vlwip_jax.control.estimation.no_estimator`, and a full solve as the
+first plan (``_drive_shell`` in :mod:`vlwip_jax.control.mpc` and
+``_jump_shell`` in :mod:`vlwip_jax.control.jump_mpc` are complete shells).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.control.estimation import Estimate, Estimator
+from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
+from vlwip_jax.ocp.augmented_lagrangian import max_violation
+from vlwip_jax.ocp.problem import Multipliers, Problem
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, rti_solve
+
+__all__ = ["Plan", "Schedule", "Shell", "RTISettings", "MPCState", "resample", "realtime_mpc"]
+
+MULTIPLIER_UPDATES = ("always", "gated", "never")
+
+
+class Plan(NamedTuple):
+    """A plan on its knots: the MPC's warm start (``N`` intervals, state
+    dimension ``n``, ``m`` controls).
+
+    Attributes:
+      t: (N+1,) absolute knot times [s].
+      X: (N+1, n) states; U: (N, m) controls (zero-order hold); K: (N, m, n)
+        feedback gains.
+      multipliers, penalties: the augmented Lagrangian's, per constraint row
+        (stage rows per interval).
+    """
+
+    t: jax.Array
+    X: jax.Array
+    U: jax.Array
+    K: jax.Array
+    multipliers: Multipliers
+    penalties: Multipliers
+
+
+class Schedule(NamedTuple):
+    """The plan's grid at one control step: ``t`` (N+1,) knot times [s],
+    ``data`` the problem data, ``mode`` what the projection needs to know of
+    the schedule (e.g. the first interval's phase; any pytree or ``None``)."""
+
+    t: jax.Array
+    data: Any
+    mode: Any
+
+
+class Shell(NamedTuple):
+    """What a task supplies to the engine.
+
+    Attributes:
+      problem: the planner's :class:`~vlwip_jax.ocp.problem.Problem` (N, n, m).
+      dtype: the float type of the plan and of the problem data.
+      events0: the schedule's state at the start (a pytree; ``()`` if none).
+      observe: ``(events, obs (10,), t) -> events``: e.g. contact detection.
+      schedule: ``(events, t) -> Schedule`` at time ``t`` [s].
+      project: ``(obs (10,), mode) -> z (n,)``: the observation in planner
+        coordinates (non-finite where the reading is not usable).
+      first_plan: ``(x0 (n,), Schedule) -> (Plan, violation ())``: the plan
+        ``init`` starts from (a full solve, or a given plan re-sampled).
+      hold: (m,) the control held past a plan's end and when nothing else is
+        finite (the static equilibrium).
+      tail_gain: ``Plan -> (m, n)``: the feedback gain past its end.
+    """
+
+    problem: Problem
+    dtype: Any
+    events0: Any
+    observe: Callable
+    schedule: Callable
+    project: Callable
+    first_plan: Callable
+    hold: Any
+    tail_gain: Callable
+
+
+@dataclasses.dataclass(frozen=True)
+class RTISettings:
+    """The engine's settings (static: changing them recompiles).
+
+    Attributes:
+      iterations: AL-iLQR iterations per control step.
+      alphas: line-search step sizes tried in parallel.
+      reg: constant regularisation of ``Q_uu``.
+      penalty_min: floor on every penalty of the first plan.
+      multiplier_update: ``"always"`` (one PHR update per step), ``"gated"``
+        (only when the fresh plan's violation is ``<= multiplier_gate``) or
+        ``"never"`` (the first plan's multipliers, re-sampled in time).
+      multiplier_gate: the violation threshold of ``"gated"``.
+      multiplier_bound: clip the multipliers to ``[-bound, bound]`` after an
+        update (``inf``: no clip).
+      fallback_violation: a fresh plan violating a constraint by more than
+        this falls back (``inf``: only non-finite plans do).
+      converged_violation: ``StepInfo.converged`` threshold on the violation.
+      violation_from_knot: 1: the violation leaves out knot 0's stage rows
+        (at the observed start they measure the reading's noise, not the
+        plan); 0: every row, as ``rti_solve`` reports it.
+      anchor_start: the warm plan's first knot is moved to the estimated
+        start, so its feedback rollout applies no feedback on the first
+        interval (and the fallback is the warm control itself).
+    """
+
+    iterations: int = 1
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    reg: float = 0.0
+    penalty_min: float = 1.0
+    multiplier_update: str = "never"
+    multiplier_gate: float = 1e-2
+    multiplier_bound: float = np.inf
+    fallback_violation: float = np.inf
+    converged_violation: float = 1e-2
+    violation_from_knot: int = 1
+    anchor_start: bool = False
+
+    def validate(self) -> "RTISettings":
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
+            raise ValueError(f"alphas must be step sizes in (0, 1], got {self.alphas!r}")
+        if self.multiplier_update not in MULTIPLIER_UPDATES:
+            raise ValueError(f"multiplier_update must be one of {MULTIPLIER_UPDATES}, got "
+                             f"{self.multiplier_update!r}")
+        if not (self.multiplier_bound > 0 and self.multiplier_gate > 0 and self.reg >= 0):
+            raise ValueError("multiplier_bound and multiplier_gate must be positive, reg >= 0")
+        if not (self.fallback_violation > 0 and self.converged_violation > 0):
+            raise ValueError("fallback_violation and converged_violation must be positive")
+        if self.violation_from_knot not in (0, 1):
+            raise ValueError(f"violation_from_knot must be 0 or 1, "
+                             f"got {self.violation_from_knot!r}")
+        return self
+
+
+class MPCState(NamedTuple):
+    """The engine's state between steps (a pytree; leading batch axes under vmap).
+
+    Attributes:
+      plan: the current :class:`Plan` (the next step's warm start).
+      estimate: the estimator's :class:`~vlwip_jax.control.estimation.Estimate`
+        (``y``: the start state of the last plan).
+      events: the shell's schedule state (e.g. detected contacts).
+      fallbacks, steps: () int32 counters.
+      violation: () largest constraint violation of the last fresh plan
+        (accepted or not; ``inf`` if not finite).
+    """
+
+    plan: Plan
+    estimate: Estimate
+    events: Any
+    fallbacks: jax.Array
+    steps: jax.Array
+    violation: jax.Array
+
+    # the plan's and the estimate's fields, by their old names
+    t_knots = property(lambda self: self.plan.t)
+    X = property(lambda self: self.plan.X)
+    U = property(lambda self: self.plan.U)
+    K = property(lambda self: self.plan.K)
+    multipliers = property(lambda self: self.plan.multipliers)
+    penalties = property(lambda self: self.plan.penalties)
+    t_plan = property(lambda self: self.plan.t[..., 0], doc="() start time of the plan [s]")
+    dt = property(lambda self: self.plan.t[..., 1] - self.plan.t[..., 0],
+                  doc="() its first interval [s]")
+    y_est = property(lambda self: self.estimate.y)
+    P_est = property(lambda self: self.estimate.P)
+    t_est = property(lambda self: self.estimate.t)
+    u_prev = property(lambda self: self.estimate.u_prev)
+
+
+def resample(plan: Plan, t_new: jax.Array, u_tail: jax.Array, K_tail: jax.Array) -> Plan:
+    """``plan`` on the knots ``t_new`` (N+1,) [s]: each new interval takes the
+    controls, gains and stage multipliers/penalties of the old interval that
+    contains its start (``u_tail`` (m,) and ``K_tail`` (m, n) past the old
+    end); states linearly interpolated (held past the ends); terminal
+    multipliers kept."""
+    N = plan.U.shape[0]
+    starts = t_new[:-1]
+    j = jnp.clip(jnp.searchsorted(plan.t, starts + 1e-9, side="right") - 1, 0, N - 1)
+    past = starts >= plan.t[-1]
+    U = jnp.where(past[:, None], u_tail[None, :], plan.U[j])
+    K = jnp.where(past[:, None, None], K_tail[None], plan.K[j])
+    X = jax.vmap(lambda c: jnp.interp(t_new, plan.t, c), in_axes=1, out_axes=1)(plan.X)
+
+    def per_interval(m: Multipliers) -> Multipliers:
+        return m._replace(stage_ineq=m.stage_ineq[j], stage_eq=m.stage_eq[j])
+
+    return Plan(t_new, X, U, K, per_interval(plan.multipliers), per_interval(plan.penalties))
+
+
+def _all_finite(x) -> jax.Array:
+    return jnp.all(jnp.isfinite(x))
+
+
+def _where(c, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+def _next_multipliers(settings: RTISettings, fresh: Multipliers, warm: Multipliers,
+                      violation) -> Multipliers:
+    if settings.multiplier_update == "gated":
+        fresh = _where(violation <= settings.multiplier_gate, fresh, warm)
+    bound = settings.multiplier_bound
+    if np.isfinite(bound):
+        fresh = jax.tree_util.tree_map(lambda a: jnp.clip(a, -bound, bound), fresh)
+    return fresh
+
+
+def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
+                 params: VLWIPParams, period: float, name: str = "mpc") -> Controller:
+    """The MPC of ``shell`` as a :class:`~vlwip_jax.controller.Controller`
+    with control period ``period`` [s] (see the module docstring); ``params``
+    sets the actuator limits the control is clipped to. ``init(obs0 (10,))``
+    builds the first plan (the shell's ``first_plan``); ``step`` is the
+    real-time step (jit it once); ``sense`` exists if the estimator senses."""
+    settings = settings.validate()
+    if not (isinstance(period, (int, float)) and np.isfinite(period) and period > 0):
+        raise ValueError(f"period must be a positive number of seconds, got {period!r}")
+    problem, dtype = shell.problem, shell.dtype
+    hold = jnp.asarray(shell.hold, dtype)
+
+    def init(obs0) -> MPCState:
+        obs0 = jnp.asarray(obs0, dtype)
+        if obs0.shape != (len(S),):
+            raise ValueError(f"obs0 must be the state [q, qd] ({len(S)},), got shape "
+                             f"{obs0.shape}")
+        sched = shell.schedule(shell.events0, jnp.zeros((), dtype))
+        estimate = estimator.start(shell.project(obs0, sched.mode), hold)
+        plan, violation = shell.first_plan(estimate.y, sched)
+        plan = plan._replace(penalties=jax.tree_util.tree_map(
+            lambda m: jnp.maximum(m, settings.penalty_min), plan.penalties))
+        zero = jnp.zeros((), jnp.int32)
+        return MPCState(plan=plan, estimate=estimate._replace(u_prev=plan.U[0]),
+                        events=shell.events0, fallbacks=zero, steps=zero,
+                        violation=jnp.asarray(violation, dtype))
+
+    def sense(state: MPCState, obs, t) -> MPCState:
+        obs, t = jnp.asarray(obs, dtype), jnp.asarray(t, dtype)
+        mode = shell.schedule(state.events, t).mode
+        estimate = estimator.update(state.estimate, shell.project(obs, mode), t,
+                                    jnp.asarray(False))
+        return state._replace(estimate=estimate)
+
+    def step(state: MPCState, obs, t):
+        obs, t = jnp.asarray(obs, dtype), jnp.asarray(t, dtype)
+        events = shell.observe(state.events, obs, t)
+        sched = shell.schedule(events, t)
+        warm = resample(state.plan, sched.t, hold, shell.tail_gain(state.plan))
+        z = shell.project(obs, sched.mode)
+        reading_ok = _all_finite(z)
+        estimate = estimator.update(state.estimate, z, t, state.steps == 0)
+        x0 = jnp.where(_all_finite(estimate.y), estimate.y, warm.X[0])
+        if settings.anchor_start:
+            warm = warm._replace(X=warm.X.at[0].set(x0))
+        res = rti_solve(problem, x0, warm.U, warm.multipliers, warm.penalties, sched.data,
+                        iterations=settings.iterations, alphas=settings.alphas,
+                        X_warm=warm.X, K_warm=warm.K, reg=settings.reg,
+                        update_multipliers=settings.multiplier_update != "never")
+        if settings.violation_from_knot == 0:
+            violation = res.max_violation
+        else:
+            violation = max_violation(problem, res.states, res.controls, sched.data,
+                                      from_knot=settings.violation_from_knot)
+        u_fresh = res.controls[0]
+        good = (reading_ok & res.finite & _all_finite(u_fresh)
+                & (violation <= settings.fallback_violation))
+        u_fallback = warm.U[0] + jnp.where(reading_ok, warm.K[0] @ (x0 - warm.X[0]), 0.0)
+        u_fallback = jnp.where(_all_finite(u_fallback), u_fallback, hold)
+        u = clip_to_limits(params, jnp.where(good, u_fresh, u_fallback))
+        fresh = Plan(sched.t, res.states, res.controls, res.gains,
+                     _next_multipliers(settings, res.multipliers, warm.multipliers, violation),
+                     warm.penalties)
+        new = MPCState(plan=_where(good, fresh, warm),
+                       estimate=estimate._replace(y=x0, u_prev=u), events=events,
+                       fallbacks=state.fallbacks + (~good).astype(jnp.int32),
+                       steps=state.steps + 1,
+                       violation=jnp.where(jnp.isfinite(violation), violation, jnp.inf))
+        info = StepInfo(converged=good & (violation <= settings.converged_violation),
+                        fallback=~good,
+                        iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32))
+        return new, u, info
+
+    return Controller(init=init, step=step, period=float(period), name=name,
+                      sense=sense if estimator.senses else None)

@@ -1,0 +1,301 @@
+"""``vlwip mpc``: one closed-loop episode of a planning task in C MuJoCo or
+MJX, with the simulated robot's own body (box or point inertia).
+
+:data:`EPISODES` holds each task's runner: ``drive`` (T1 on flat ground: the
+MPC in its T1 minimum-energy design or T4's goal-tracking design, or the
+paper's PD tracking the T1 plan) and ``jump`` (T3 over the pit, from the
+converged T3 plan: the re-solving jump MPC or the plan's LQR tracker);
+``swingup`` is refused: it is planned (``vlwip plan swingup``) but not yet closed in MuJoCo.
+Outputs (:func:`write_episode`): ``log.npz``, ``summary.json``,
+``closed_loop.png`` and ``closed_loop.gif``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+from vlwip_jax.control.jump_mpc import JumpMPCSettings
+from vlwip_jax.control.mpc import MPCSettings
+from vlwip_jax.experiments.common import (PlanFailed, Progress, RequestError, check_writable,
+                                          quiet)
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep
+
+__all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
+           "DESIGNS", "ESTIMATORS", "INERTIAS", "run_episode", "write_episode",
+           "episode_task"]
+
+CONTROLLERS = ("mpc", "pd", "track")
+SIMULATORS = ("mujoco", "mjx")
+DESIGNS = ("energy", "goal")
+ESTIMATORS = ("kalman", "observer")
+INERTIAS = ("box", "point")
+
+
+class EpisodeOptions(NamedTuple):
+    """How to run an episode (``None``: the task's or controller's default).
+
+    Attributes:
+      controller: ``"mpc"``, ``"pd"`` (drive) or ``"track"`` (jump).
+      sim: ``"mujoco"`` (C MuJoCo, a Python loop with timed steps) or
+        ``"mjx"`` (one jitted scan).
+      duration: episode length [s].
+      period: control period [s], a multiple of the MuJoCo step
+        (default: :data:`~vlwip_jax.tasks.CONTROL_PERIOD` of the controller).
+      sigma: observation noise standard deviation [state units].
+      seed: noise seed.
+      intervals, iterations: MPC knots and iLQR iterations per step.
+      design: drive MPC: ``"energy"`` (T1's minimum energy with the terminal
+        goal) or ``"goal"`` (T4's goal tracking, LQR terminal cost, receding
+        1 s horizon).
+      estimator: drive MPC: ``"kalman"`` (fed every reading) or
+        ``"observer"`` (fixed gain, one reading per step).
+      horizon_min: drive MPC shortest horizon ``T_min`` [s].
+      inertia: the simulated body's rotational inertia, ``"box"`` or ``"point"``.
+    """
+
+    controller: str = "mpc"
+    sim: str = "mujoco"
+    duration: float = NoiseSweep().episode
+    period: float | None = None
+    sigma: float = 0.0
+    seed: int = 0
+    intervals: int | None = None
+    iterations: int | None = None
+    design: str = "energy"
+    estimator: str = "kalman"
+    horizon_min: float = MPCSettings().horizon_min
+    inertia: str = "box"
+
+
+class EpisodeResult(NamedTuple):
+    """One episode and its summary.
+
+    Attributes:
+      task: the task's name in :data:`EPISODES`.
+      episode: the :class:`~vlwip_jax.sim.closed_loop.Episode`.
+      summary: what ``summary.json`` holds (``success`` among it).
+      terrain: the ground drawn under the robot (``None``: flat).
+      title: the figures' title.
+      failure: why the goal was not reached, one line (``""`` on success).
+    """
+
+    task: str
+    episode: object
+    summary: dict
+    terrain: object
+    title: str
+    failure: str
+
+    @property
+    def success(self) -> bool:
+        return bool(self.summary["success"])
+
+
+def _simulate(options: EpisodeOptions, controller, model, task, params):
+    """The episode from the task's start: ``(episode, wall time [s], summary)``."""
+    from vlwip_jax.sim import closed_loop
+
+    run = {"mujoco": closed_loop.run_mujoco, "mjx": closed_loop.run_mjx}[options.sim]
+    start = time.perf_counter()
+    ep = run(controller, model, task.start_state(params), options.duration,
+             sigma=options.sigma, seed=options.seed)
+    wall = time.perf_counter() - start
+    return ep, wall, closed_loop.summarize(ep, task.x_goal, options.controller)
+
+
+def _title(name: str, options: EpisodeOptions) -> str:
+    return f"vlwip mpc {name} --controller {options.controller} --sim {options.sim}"
+
+
+def _rate(summary: dict) -> str:
+    """The controller's step rate for a progress line (none on MJX)."""
+    if summary["rate_hz_mean"] is None:
+        return ""
+    return (f", rate {summary['rate_hz_mean']:.0f} +- {summary['rate_hz_std']:.0f} Hz "
+            f"(p05 {summary['rate_hz_p05']:.0f})")
+
+
+# -- drive (T1) ----------------------------------------------------------------------
+
+def _drive_mpc(params, task, options: EpisodeOptions, period: float):
+    from vlwip_jax.control.mpc import NOISE_SETTINGS, mpc_controller, sweep_controller
+
+    base = MPCSettings() if options.design == "energy" else NOISE_SETTINGS
+    overrides = dict(horizon_min=options.horizon_min)
+    if options.intervals is not None:
+        overrides["intervals"] = options.intervals
+    if options.iterations is not None:
+        overrides["iterations"] = options.iterations
+    if options.estimator == "observer":
+        overrides["kalman"] = None
+    settings = dataclasses.replace(base, **overrides)
+    if options.design == "energy":
+        return mpc_controller("drive", params, period=period, settings=settings,
+                              drive_task=task)
+    return sweep_controller("noise", params, period=period, settings=settings)
+
+
+def _drive_pd(params, task, options: EpisodeOptions, period: float):
+    from vlwip_jax.control import pd_tracking_controller
+    from vlwip_jax.control.mpc import drive_plan
+
+    try:
+        t, X, U = drive_plan(params, task)
+    except RuntimeError as err:
+        raise PlanFailed(str(err)) from None
+    return pd_tracking_controller(params, t, X, U, period=period)
+
+
+_DRIVE_CONTROLLERS = {"mpc": _drive_mpc, "pd": _drive_pd}
+
+
+def _drive(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> EpisodeResult:
+    """T1 on flat ground; success: within 5 cm of the goal, upright and still."""
+    from vlwip_jax.sim import closed_loop, mujoco_model
+
+    if options.controller not in _DRIVE_CONTROLLERS:
+        raise RequestError("--controller track is the jump plan's tracker: jump only")
+    task = DriveTask()
+    period = CONTROL_PERIOD[options.controller] if options.period is None else options.period
+    model = mujoco_model.make_scene(
+        params, "flat", geometry=mujoco_model.RobotGeometry(body_inertia=options.inertia))
+    try:
+        closed_loop.substeps_of(model, period)
+        controller = _DRIVE_CONTROLLERS[options.controller](params, task, options, period)
+    except ValueError as err:
+        raise RequestError(str(err)) from None
+    progress(f"mpc drive: {options.controller} at {1 / period:g} Hz in {options.sim}, "
+             f"{options.duration:g} s, sigma {options.sigma:g}")
+    ep, wall, summary = _simulate(options, controller, model, task, params)
+    summary.update(task="drive", wall_time_s=wall, sigma=options.sigma, seed=options.seed,
+                   inertia=options.inertia, params=params.as_dict())
+    if options.controller == "mpc":
+        summary.update(design=options.design, estimator=options.estimator)
+    progress(f"episode in {wall:.1f} s: goal error {summary['goal_error']:.4g}, "
+             f"fallbacks {summary['fallbacks']}{_rate(summary)}")
+    failure = "" if summary["success"] else (
+        f"goal not reached: goal error {summary['goal_error']:.3g}")
+    return EpisodeResult("drive", ep, summary, None, _title("drive", options), failure)
+
+
+# -- jump (T3) -----------------------------------------------------------------------
+
+def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> EpisodeResult:
+    """T3 in the pit scene (no floor between the gap's edges,
+    ``JumpTask.pit_depth`` deep), from the converged T3 plan:
+
+    * ``mpc``: :mod:`vlwip_jax.control.jump_mpc`, a real-time re-solve at
+      every step with a constant number of knots and phase limits that shift
+      with time and with the detected contacts;
+    * ``track``: :mod:`vlwip_jax.control.jump`, the plan's time-varying LQR,
+      phases switched on the simulated touchdown, LQR balancing at ``x_goal``.
+
+    Success: the pit cleared, upright, within 10 cm of the goal
+    (:func:`~vlwip_jax.control.jump.jump_metrics`). Raises :class:`PlanFailed`
+    if the T3 plan does not converge."""
+    from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan
+    from vlwip_jax.control.jump_mpc import jump_mpc_controller
+    from vlwip_jax.sim import closed_loop, mujoco_model
+
+    if options.controller == "pd":
+        raise RequestError("jump: --controller mpc (re-solving) or track (the plan's LQR); "
+                           "the paper's PD baseline is defined for the drive (T4) only")
+    task = JumpTask()
+    pit = task.terrain()
+    # the tracker runs at the MPC's rate
+    period = CONTROL_PERIOD["mpc"] if options.period is None else options.period
+    model = mujoco_model.make_scene(
+        params, "pit", terrain=pit,
+        geometry=mujoco_model.RobotGeometry(body_inertia=options.inertia))
+    settings = JumpMPCSettings()
+    try:
+        closed_loop.substeps_of(model, period)
+        if options.intervals is not None:
+            settings = dataclasses.replace(settings, intervals=options.intervals)
+        if options.iterations is not None:
+            settings = dataclasses.replace(settings, iterations=options.iterations)
+        settings = settings.validate()
+    except ValueError as err:
+        raise RequestError(str(err)) from None
+    progress("mpc jump: solving the T3 plan (continuation, ~1-3 min) ...")
+    start = time.perf_counter()
+    try:
+        plan = jump_plan(params, task)
+    except RuntimeError as err:
+        raise PlanFailed(str(err)) from None
+    plan_wall = time.perf_counter() - start
+    if options.controller == "mpc":
+        controller = jump_mpc_controller(params, plan, period=period, task=task,
+                                         settings=settings)
+        replanning = (f"real-time re-solve every step: {settings.intervals} knots, "
+                      f"{settings.iterations} iLQR iteration(s), shifting phase limits")
+    else:
+        controller = jump_controller(params, plan, period=period, task=task)
+        replanning = "none (plan tracking with the plan's LQR gains)"
+    progress(f"plan in {plan_wall:.1f} s; {options.controller} at {1 / period:g} Hz in "
+             f"{options.sim}, {options.duration:g} s, sigma {options.sigma:g}")
+    ep, wall, summary = _simulate(options, controller, model, task, params)
+    metrics = jump_metrics(ep.states, params, task)
+    summary.update(metrics, task="jump", wall_time_s=wall, plan_wall_time_s=plan_wall,
+                   sigma=options.sigma, seed=options.seed, inertia=options.inertia,
+                   replanning=replanning, params=params.as_dict())
+    progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
+             f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
+             f"max |theta| {metrics['max_abs_theta']:.3g} rad, fallbacks {summary['fallbacks']}"
+             + _rate(summary))
+    failure = "" if summary["success"] else (
+        f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
+    return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
+
+
+def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress):
+    raise RequestError("MPC for 'swingup' is not available yet: the swing-up is planned "
+                       "(vlwip plan swingup) but not yet closed in MuJoCo")
+
+
+EpisodeRunner = Callable[[VLWIPParams, EpisodeOptions, Progress], EpisodeResult]
+EPISODES: dict[str, EpisodeRunner] = {"drive": _drive, "swingup": _swingup, "jump": _jump}
+
+
+def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = EpisodeOptions(), *,
+                progress: Progress = quiet) -> EpisodeResult:
+    """One episode of task ``name``; raises :class:`RequestError` for a
+    request that cannot run and :class:`PlanFailed` if the plan it needs
+    does not converge."""
+    if name not in EPISODES:
+        raise RequestError(f"unknown task {name!r}; choose from {', '.join(EPISODES)}")
+    for field, allowed in (("controller", CONTROLLERS), ("sim", SIMULATORS),
+                           ("design", DESIGNS), ("estimator", ESTIMATORS),
+                           ("inertia", INERTIAS)):
+        if getattr(options, field) not in allowed:
+            raise RequestError(f"--{field} {getattr(options, field)!r}: choose from "
+                               f"{', '.join(allowed)}")
+    return EPISODES[name](params, options, progress)
+
+
+def write_episode(out: Path, result: EpisodeResult, params: VLWIPParams, *, gif: bool = True,
+                  fps: float = 30.0, progress: Progress = quiet) -> list[Path]:
+    """``log.npz``, ``summary.json``, ``closed_loop.png`` and (``gif``)
+    ``closed_loop.gif`` in ``out``; returns the paths."""
+    from vlwip_jax.sim import closed_loop
+
+    paths = closed_loop.write_outputs(out, result.episode, params, result.summary, gif=gif,
+                                      fps=fps, title=result.title, terrain=result.terrain)
+    for path in paths:
+        progress(f"wrote {path}")
+    return paths
+
+
+def episode_task(name: str, params: VLWIPParams, options: EpisodeOptions, out: Path, *,
+                 gif: bool = True, fps: float = 30.0,
+                 progress: Progress = quiet) -> EpisodeResult:
+    """``vlwip mpc``: refuse an unwritable ``out`` before any work, run the
+    episode and write its outputs (whether or not it reached the goal)."""
+    check_writable(out)
+    result = run_episode(name, params, options, progress=progress)
+    write_episode(out, result, params, gif=gif, fps=fps, progress=progress)
+    return result
