@@ -705,7 +705,7 @@ def _add_sweep(subparsers) -> None:
     p.add_argument("kind", choices=("noise", "terrain"), help="which sweep")
     p.add_argument("--controllers", type=_name_list, default=["pd"], metavar="NAMES",
                    help="comma-separated controllers: pd, mpc, pd-kf (the PD on the MPC's "
-                   "Kalman estimate) (default: pd)")
+                   "Kalman estimate), pd-tuned (needs --tuned) (default: pd)")
     p.add_argument("--trials", type=int, default=None,
                    help=f"episodes per level (default: {noise.trials})")
     p.add_argument("--levels", type=_float_list, default=None, metavar="VALUES",
@@ -726,6 +726,8 @@ def _add_sweep(subparsers) -> None:
                    help="mujoco.rollout threads (default: all cores)")
     p.add_argument("--fresh", action="store_true", help="discard finished chunks in --out")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--tuned", type=Path, default=None, metavar="DIR",
+                   help="output of `vlwip tune pd` (for controller pd-tuned)")
     p.add_argument("--out", type=Path, default=None,
                    help=f"output folder (default: {DEFAULT_SWEEP_OUT})")
     _add_params_option(p)
@@ -749,7 +751,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                   f"{list(config.levels)}, {config.trials} trials, {config.episode:g} s episodes, "
                   f"physics {config.physics}, out {out}")
         summary = sweeps.run_sweep(config, args.controllers, out, nthread=args.threads,
-                                   fresh=args.fresh, figures=not args.no_figures)
+                                   fresh=args.fresh, figures=not args.no_figures,
+                                   tuned=args.tuned)
     except sweeps.SweepError as err:
         raise UsageError(str(err)) from None
     rate = summary["episodes_per_s"]
@@ -979,7 +982,10 @@ def _cmd_mpc_jump(args: argparse.Namespace) -> int:
 
 # -- the parser and the entry point -----------------------------------------------
 
-COMMANDS: tuple[Callable, ...] = (_add_simulate, _add_plan, _add_sweep, _add_mpc)
+from vlwip_jax.tuning import cli as _tuning_cli  # noqa: E402  (vlwip tune)
+
+COMMANDS: tuple[Callable, ...] = (_add_simulate, _add_plan, _add_sweep, _add_mpc,
+                                  _tuning_cli.add_parser)
 
 
 def build_parser() -> argparse.ArgumentParser:

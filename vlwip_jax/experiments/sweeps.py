@@ -87,7 +87,7 @@ __all__ = ["KINDS", "CONTROLLERS", "METRICS", "SWEEP_GEOMETRY", "MJX_SOLVER", "S
            "plot_terrain", "plot_terrains"]
 
 KINDS = ("noise", "terrain")
-CONTROLLERS = ("pd", "mpc", "pd-kf")
+CONTROLLERS = ("pd", "mpc", "pd-kf", "pd-tuned")
 METRICS = {"noise": ("final_error",), "terrain": ("mean_abs_thetad", "duration", "distance")}
 SWEEP_GEOMETRY = mm.RobotGeometry(box_collision=False)
 MJX_SOLVER = mm.SolverSettings(iterations=4, ls_iterations=8)
@@ -226,7 +226,7 @@ def _elevation(config: SweepConfig) -> float:
 
 
 def make_controller(name: str, config: SweepConfig, plan=None, period: float = PD_PERIOD,
-                    mpc_period: float = MPC_PERIOD) -> Controller:
+                    mpc_period: float = MPC_PERIOD, tuned=None) -> Controller:
     """The controller ``name`` (``"pd"``, ``"mpc"`` or ``"pd-kf"``) for a sweep.
 
     ``"pd"``: T4 :func:`~vlwip_jax.control.pd_tracking_controller` of ``plan``
@@ -239,7 +239,8 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
     on the MPC's Kalman estimate instead of the raw reading
     (:func:`~vlwip_jax.control.estimation.kalman_filtered`, started from the
     task's start state), to tell the filter's share of the MPC's advantage
-    from the MPC's. Periods [s]."""
+    from the MPC's. ``"pd-tuned"``: the PD with the gains of ``tuned/params.json``
+    (:func:`vlwip_jax.tuning.controllers.read_tuned_gains`). Periods [s]."""
     if name not in CONTROLLERS:
         raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
     p = config.params
@@ -248,14 +249,15 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
 
         return kalman_filtered(make_controller("pd", config, plan, period, mpc_period), p,
                                start_state=DriveTask().start_state(p))
-    if name == "pd":
+    if name in ("pd", "pd-tuned"):
+        gains = PDGains() if name == "pd" else _tuned_gains(tuned, config.kind)
         if config.kind == "noise":
             if plan is None:
                 raise SweepError("the T4 PD controller needs the T1 plan")
             t, states, controls = plan
             return pd_tracking_controller(p, jnp.asarray(t), jnp.asarray(states), jnp.asarray(controls),
-                                          PDGains(), period=period)
-        return pd_speed_controller(p, TerrainSweep().target_speed, PDGains(), period=period)
+                                          gains, period=period)
+        return pd_speed_controller(p, TerrainSweep().target_speed, gains, period=period)
     try:
         from vlwip_jax.control import mpc as mpc_module
     except ImportError as err:
@@ -269,6 +271,15 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
     raise SweepError(f"controller 'mpc' is not available for the {config.kind} sweep: "
                      "vlwip_jax.control.mpc provides no controller for it yet "
                      "(sweep_controller(kind, params, period=...)); run --controllers pd")
+
+
+def _tuned_gains(tuned, kind: str) -> PDGains:
+    from vlwip_jax.tuning.controllers import read_tuned_gains
+
+    try:
+        return read_tuned_gains(tuned, kind)
+    except ValueError as err:
+        raise SweepError(str(err)) from None
 
 
 _perlin_batch_cache: dict = {}
@@ -421,7 +432,7 @@ def _check_out(out: Path, config: SweepConfig, fresh: bool) -> None:
 def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, *,
               devices: Sequence | None = None, nthread: int | None = None,
               progress=sys.stderr, fresh: bool = False, figures: bool = True,
-              on_chunk: Callable[[str, int], None] | None = None) -> dict:
+              on_chunk: Callable[[str, int], None] | None = None, tuned=None) -> dict:
     """Run (or resume) a sweep; writes the outputs described in the module
     docstring and returns the summary dict.
 
@@ -437,6 +448,9 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
       figures: draw the PNG figures.
       on_chunk: ``callback(controller, chunk_index)`` after each chunk is
         written (tests use it to interrupt a sweep).
+      tuned: folder of a tuning's ``params.json`` (controller ``"pd-tuned"``;
+        chunks resume by name: use ``fresh`` or another ``out`` for other
+        tuned parameters).
     """
     controllers = list(dict.fromkeys(controllers))
     if not controllers:
@@ -454,7 +468,7 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
             print("sweep noise: solving the T1 plan (about a minute on 2 CPU cores, "
                   f"cached in {out / 'plan_t1.npz'})", file=progress, flush=True)
         plan = drive_plan(config.params, cache=out / "plan_t1.npz")
-    ctrls = {name: make_controller(name, config, plan) for name in controllers}  # errors before work
+    ctrls = {name: make_controller(name, config, plan, tuned=tuned) for name in controllers}  # errors before work
     model = scene_for(config)
     chunks = _chunks(config)
     columns = _columns(config)

@@ -1,0 +1,156 @@
+"""Gradient quality, memory and step time of the closed-loop tuning
+(``vlwip_jax.tuning``), for ``docs/tuning.md``.
+
+Parts (``--parts``, comma-separated), each written to ``OUT/<part>.json`` as
+it finishes:
+
+* ``gradients`` -- T5 at the paper's gains, ``--seeds`` episodes (seeds
+  1000.., heights 0.1-0.4 m cycled) per horizon in ``--horizons``: the
+  per-episode gradients of the smooth loss w.r.t. the six log-gains (their
+  mean is the batch gradient), their spread across seeds, and the batch
+  gradient against central differences (``--fd-steps``) per gain; the same
+  with truncated backprop (``--truncate`` segments of 0.1 s).
+* ``memory`` -- the compiled memory (``memory_analysis``) of the gradient of
+  a ``--batch`` batch of ``--episode`` s episodes, checkpointed segments vs
+  one segment (no inner remat), and peak RSS; the wall time of one such
+  step after compilation (a tuning step).
+
+    python benchmarks/tuning.py --out out/tuning-bench [--parts gradients,memory]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from vlwip_jax.params import VLWIPParams  # noqa: E402
+from vlwip_jax.tuning import gains as gains_lib  # noqa: E402
+from vlwip_jax.tuning.episode import EpisodeConfig, run_episode  # noqa: E402
+from vlwip_jax.tuning.losses import episode_loss  # noqa: E402
+from vlwip_jax.tuning.settings import TuneSettings  # noqa: E402
+from vlwip_jax.tuning.tasks import make_batch, pd_factory  # noqa: E402
+
+ROBOT = VLWIPParams()
+S = TuneSettings()
+
+
+def _log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _per_episode(config, task="terrain"):
+    factory = pd_factory(task, ROBOT, period=S.pd_period)
+
+    def one(theta, d):
+        rec = run_episode(factory(gains_lib.gains_from(theta)), ROBOT, d, config)
+        return episode_loss(task, rec, S.fall_weight), rec.fell
+    return one
+
+
+def gradients(args, out):
+    res = []
+    names = gains_lib.GAIN_NAMES
+    theta = gains_lib.zero_theta(jnp.float64)
+    batch = make_batch("terrain", ROBOT, range(1000, 1000 + args.seeds), S.resolved_levels())
+    for horizon in args.horizons:
+        for trunc in (None, args.truncate):
+            cfg = EpisodeConfig(duration=horizon, segment_steps=S.segment_steps, truncate_segments=trunc)
+            one = _per_episode(cfg)
+            t0 = time.perf_counter()
+            per = jax.jit(jax.vmap(jax.grad(lambda th, d: one(th, d)[0]), in_axes=(None, 0)))(theta, batch)
+            G = np.stack([np.asarray(per[n]) for n in names], 1)  # (B, 6)
+            tg = time.perf_counter() - t0
+            row = {"horizon_s": horizon, "truncate_s": None if trunc is None else trunc * S.segment_steps * S.dt,
+                   "seeds": args.seeds, "grad_time_s": tg}
+            mean = G.mean(0)
+            row["batch_grad"] = dict(zip(names, mean.tolist()))
+            row["batch_grad_norm"] = float(np.linalg.norm(mean))
+            # spread across seeds: per-episode gradient norms, and the standard error of the mean
+            norms = np.linalg.norm(G, axis=1)
+            row["episode_grad_norm_median"] = float(np.median(norms))
+            row["episode_grad_norm_max"] = float(np.max(norms))
+            row["episode_grad_std"] = dict(zip(names, G.std(0).tolist()))
+            se = G.std(0) / np.sqrt(G.shape[0])
+            row["rel_std_error"] = float(np.linalg.norm(se) / max(np.linalg.norm(mean), 1e-300))
+            if trunc is None:
+                fwd = jax.jit(lambda th: jnp.mean(jax.vmap(one, in_axes=(None, 0))(th, batch)[0]))
+                row["falls"] = int(np.sum(jax.jit(jax.vmap(one, in_axes=(None, 0)))(theta, batch)[1]))
+                fd = {}
+                for h in args.fd_steps:
+                    fd[repr(h)] = {}
+                    for i, n in enumerate(names):
+                        up = dict(theta, **{n: theta[n] + h})
+                        dn = dict(theta, **{n: theta[n] - h})
+                        fd[repr(h)][n] = (float(fwd(up)) - float(fwd(dn))) / (2 * h)
+                    v = np.array([fd[repr(h)][n] for n in names])
+                    fd[repr(h)]["rel_error"] = float(np.linalg.norm(mean - v) / max(np.linalg.norm(v), 1e-300))
+                    fd[repr(h)]["cosine"] = float(mean @ v / max(np.linalg.norm(mean) * np.linalg.norm(v), 1e-300))
+                row["central_differences"] = fd
+            else:
+                full = next(r for r in res if r["horizon_s"] == horizon and r["truncate_s"] is None)
+                g_full = np.array([full["batch_grad"][n] for n in names])
+                row["cosine_to_full"] = float(mean @ g_full / max(np.linalg.norm(mean) * np.linalg.norm(g_full), 1e-300))
+                fdv = np.array([full["central_differences"][repr(args.fd_steps[0])][n] for n in names])
+                row["cosine_to_fd"] = float(mean @ fdv / max(np.linalg.norm(mean) * np.linalg.norm(fdv), 1e-300))
+            res.append(row)
+            _log(json.dumps(row))
+            (out / "gradients.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
+def memory(args, out):
+    batch = make_batch("terrain", ROBOT, range(1000, 1000 + args.batch), S.resolved_levels())
+    theta = gains_lib.zero_theta(jnp.float64)
+    res = {"batch": args.batch, "episode_s": args.episode, "dt": S.dt}
+    for label, seg in (("checkpointed", S.segment_steps), ("one_segment", int(round(args.episode / S.dt)))):
+        one = _per_episode(EpisodeConfig(duration=args.episode, segment_steps=seg))
+        f = jax.value_and_grad(lambda th: jnp.mean(jax.vmap(one, in_axes=(None, 0))(th, batch)[0]))
+        t0 = time.perf_counter()
+        compiled = jax.jit(f).lower(theta).compile()
+        ma = compiled.memory_analysis()
+        row = {"segment_steps": seg, "compile_s": time.perf_counter() - t0}
+        for k in ("temp_size_in_bytes", "argument_size_in_bytes", "output_size_in_bytes",
+                  "generated_code_size_in_bytes"):
+            row[k] = int(getattr(ma, k, -1))
+        if label == "checkpointed":
+            compiled(theta)[0].block_until_ready()
+            times = []
+            for _ in range(args.repeats):
+                t0 = time.perf_counter()
+                jax.block_until_ready(compiled(theta))
+                times.append(time.perf_counter() - t0)
+            row["step_s"] = times
+        row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        res[label] = row
+        _log(f"{label}: {row}")
+        (out / "memory.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", type=Path, default=Path("out/tuning-bench"))
+    p.add_argument("--parts", default="gradients,memory")
+    p.add_argument("--horizons", type=lambda s: [float(v) for v in s.split(",")], default=[0.5, 1, 2, 5])
+    p.add_argument("--seeds", type=int, default=16)
+    p.add_argument("--fd-steps", type=lambda s: [float(v) for v in s.split(",")], default=[1e-4, 1e-2])
+    p.add_argument("--truncate", type=int, default=3, help="truncation window in 0.1 s segments")
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--episode", type=float, default=5.0)
+    p.add_argument("--repeats", type=int, default=1)
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    for part in args.parts.split(","):
+        {"gradients": gradients, "memory": memory}[part](args, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""``vlwip tune``: bad input is one line and exit 2; a tiny run writes its
+files; ``pd-tuned`` in the sweeps reads them back."""
+
+import json
+
+import pytest
+
+from vlwip_jax.cli import main
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["tune", "pd", "--steps", "-3"], "steps"),
+    (["tune", "pd", "--task", "swamp"], "swamp"),
+    (["tune", "pd", "--train-seeds", "0"], "train_seeds"),
+    (["tune", "lqr"], "lqr"),
+    (["tune", "mpc"], "mpc"),
+    (["tune", "pd", "--episode", "-1"], "episode"),
+])
+def test_bad_input_is_refused_with_one_line(tmp_path, capsys, argv, needle):
+    assert main(argv + ["--out", str(tmp_path / "t")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and err[0].startswith("vlwip tune: error:")
+
+
+def test_sweep_pd_tuned_needs_a_tuned_folder(tmp_path, capsys):
+    assert main(["sweep", "terrain", "--controllers", "pd-tuned", "--trials", "1",
+                 "--levels", "0.1", "--out", str(tmp_path / "s")]) == 2
+    assert "--tuned" in capsys.readouterr().err
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "params.json").write_text(json.dumps(
+        {"controller": "pd", "task": "noise", "tuned": {}}))
+    assert main(["sweep", "terrain", "--controllers", "pd-tuned", "--trials", "1", "--levels",
+                 "0.1", "--tuned", str(tmp_path / "t"), "--out", str(tmp_path / "s")]) == 2
+    assert "'noise' task" in capsys.readouterr().err
+
+
+def test_read_tuned_gains_checks_every_gain(tmp_path):
+    from vlwip_jax.tuning.controllers import read_tuned_gains
+    from vlwip_jax.tuning.settings import TuningError
+
+    good = {"kp_theta": 20.0, "kd_theta": 3.0, "kp_f": 900.0, "kd_f": 90.0, "kp_x": 1.0, "kd_x": 1.5}
+    (tmp_path / "params.json").write_text(json.dumps(
+        {"controller": "pd", "task": "terrain", "tuned": good}))
+    assert read_tuned_gains(tmp_path, "terrain").kp_theta == 20.0
+    (tmp_path / "params.json").write_text(json.dumps(
+        {"controller": "pd", "task": "terrain", "tuned": dict(good, kd_x=-1.0)}))
+    with pytest.raises(TuningError, match="kd_x"):
+        read_tuned_gains(tmp_path, "terrain")

@@ -1,0 +1,86 @@
+"""The differentiable episode: gradients match central differences; the
+record agrees with a plain rollout; checkpointed segments change nothing."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vlwip_jax import terrain as terrain_lib
+from vlwip_jax.control.base import pd_speed_controller
+from vlwip_jax.sim import rollout_policy, SimConfig
+from vlwip_jax.tuning import gains as gains_lib
+from vlwip_jax.tuning.episode import EpisodeConfig, EpisodeData, run_episode
+from vlwip_jax.tuning.tasks import make_batch
+
+CFG = EpisodeConfig(duration=0.2, segment_steps=20)
+
+
+def _data(robot, sigma=0.05, seed=3):
+    return make_batch("noise", robot, [seed], [sigma])
+
+
+def _loss(robot, data, config=CFG):
+    def f(theta):
+        ctrl = pd_speed_controller(robot, 1.0, gains_lib.gains_from(theta))
+        rec = jax.vmap(lambda d: run_episode(ctrl, robot, d, config))(data)
+        return jnp.mean(rec.sum_thetad2 / rec.steps + rec.final_state[0])
+    return f
+
+
+def test_gradient_matches_central_differences(robot):
+    f = _loss(robot, _data(robot))
+    theta = {k: jnp.asarray(0.1 * i - 0.2) for i, k in enumerate(gains_lib.GAIN_NAMES)}
+    g = jax.jit(jax.grad(f))(theta)
+    fj = jax.jit(f)
+    h = 1e-5
+    for k in gains_lib.GAIN_NAMES:
+        up = dict(theta, **{k: theta[k] + h})
+        dn = dict(theta, **{k: theta[k] - h})
+        fd = (float(fj(up)) - float(fj(dn))) / (2 * h)
+        assert abs(float(g[k]) - fd) <= 1e-5 * max(1.0, abs(fd)), (k, float(g[k]), fd)
+    assert max(abs(float(v)) for v in g.values()) > 1e-3  # informative
+
+
+def test_record_matches_a_plain_rollout_without_noise(robot):
+    gains = gains_lib.gains_from(gains_lib.zero_theta())
+    ctrl = pd_speed_controller(robot, 1.0, gains)
+    data = jax.tree.map(lambda a: a[0], _data(robot, sigma=0.0))
+    rec = run_episode(ctrl, robot, data, CFG)
+    x0 = float(data.state0[0])
+    traj = rollout_policy(robot, terrain_lib.flat(), data.state0,
+                          lambda s, t: ctrl.step(x0, s, t)[1], 200, SimConfig())
+    np.testing.assert_allclose(rec.final_state, traj.states[-1], atol=1e-10)
+    np.testing.assert_allclose(rec.sum_thetad2, jnp.sum(traj.states[1:, 9] ** 2), rtol=1e-9)
+    assert int(rec.steps) == 200 and not bool(rec.fell)
+
+
+def test_segments_and_checkpointing_do_not_change_the_gradient(robot):
+    data = _data(robot)
+    theta = gains_lib.zero_theta()
+    g1 = jax.jit(jax.grad(_loss(robot, data, CFG)))(theta)
+    g2 = jax.jit(jax.grad(_loss(robot, data, EpisodeConfig(duration=0.2, segment_steps=200))))(theta)
+    for k in g1:
+        np.testing.assert_allclose(g1[k], g2[k], rtol=1e-9, atol=1e-12)
+
+
+def test_truncation_cuts_the_gradient_through_the_state(robot):
+    data = _data(robot)
+    theta = gains_lib.zero_theta()
+    full = jax.jit(jax.grad(_loss(robot, data, CFG)))(theta)
+    cut = jax.jit(jax.grad(_loss(robot, data, EpisodeConfig(duration=0.2, segment_steps=20,
+                                                            truncate_segments=1))))(theta)
+    assert any(abs(float(full[k] - cut[k])) > 1e-6 for k in full)
+    assert all(np.isfinite(float(v)) for v in cut.values())
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(segment_steps=0), "segment_steps"),
+    (dict(duration=-1.0), "duration"),
+    (dict(truncate_segments=0), "truncate_segments"),
+])
+def test_bad_config_is_named(robot, kwargs, match):
+    ctrl = pd_speed_controller(robot, 1.0)
+    data = jax.tree.map(lambda a: a[0], _data(robot))
+    with pytest.raises(ValueError, match=match):
+        run_episode(ctrl, robot, data, EpisodeConfig(**kwargs))

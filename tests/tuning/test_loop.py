@@ -1,0 +1,81 @@
+"""The tuning loop: a step lowers the loss on a fixed batch; a rerun resumes
+from the checkpoint exactly; what is read back is checked; the box holds."""
+
+import json
+
+import numpy as np
+import pytest
+
+from vlwip_jax.tuning import gains as gains_lib
+from vlwip_jax.tuning.loop import load_checkpoint, optimizer, tune
+from vlwip_jax.tuning.settings import TuneSettings, TuningError
+
+# T4-like: flat ground, noisy readings, the hand-made plan (fast to compile)
+SETTINGS = TuneSettings(task="noise", train_seeds=2, steps=2, episode=0.3, segment_steps=30,
+                        levels=(0.05,), learning_rate=0.05)
+
+
+def test_one_step_lowers_the_loss_on_a_fixed_batch(tmp_path, robot, plan):
+    r = tune(SETTINGS, tmp_path, robot, plan, progress=None)
+    assert len(r.history) == 2
+    assert r.history[1]["loss"] < r.history[0]["loss"]
+    assert r.history[0]["grad_norm"] > 0
+    paper = gains_lib.gains_dict(gains_lib.gains_from(gains_lib.zero_theta()))
+    assert {k: r.history[0][k] for k in paper} == pytest.approx(paper)  # starts at the paper's
+
+
+def test_a_rerun_resumes_where_it_stopped(tmp_path, robot, plan):
+    import dataclasses
+
+    whole = tune(SETTINGS, tmp_path / "whole", robot, plan, progress=None)
+    one = dataclasses.replace(SETTINGS, steps=1)
+    tune(one, tmp_path / "split", robot, plan, progress=None)
+    (tmp_path / "split" / "marker").write_text("")
+    resumed = tune(SETTINGS, tmp_path / "split", robot, plan, progress=None)
+    assert len(resumed.step_times) == 1  # only the missing step ran
+    for k in whole.theta:
+        np.testing.assert_allclose(resumed.theta[k], whole.theta[k], rtol=1e-12)
+    assert [h["loss"] for h in resumed.history] == pytest.approx([h["loss"] for h in whole.history])
+    # what is read back is what was written
+    opt = optimizer(SETTINGS)
+    template = (gains_lib.zero_theta(), opt.init(gains_lib.zero_theta()), gains_lib.zero_theta())
+    step, theta, _, best, best_loss, best_step = load_checkpoint(tmp_path / "split", template)
+    assert step == 2 and best_step in (0, 1)
+    for k in theta:
+        np.testing.assert_allclose(theta[k], whole.theta[k], rtol=1e-12)
+
+
+def test_a_corrupt_checkpoint_or_other_settings_are_refused(tmp_path, robot, plan):
+    import dataclasses
+
+    one = dataclasses.replace(SETTINGS, steps=1)
+    tune(one, tmp_path, robot, plan, progress=None)
+    with pytest.raises(TuningError, match="learning_rate"):
+        tune(dataclasses.replace(one, learning_rate=0.2), tmp_path, robot, plan, progress=None)
+    path = tmp_path / "checkpoint.npz"
+    z = dict(np.load(path))
+    z["leaf000"] = z["leaf000"] + 1.0
+    np.savez(path, **z)
+    with pytest.raises(TuningError, match="checksum"):
+        tune(SETTINGS, tmp_path, robot, plan, progress=None)
+
+
+def test_gains_stay_positive_and_inside_the_box():
+    theta = {n: np.asarray(v) for n, v in zip(gains_lib.GAIN_NAMES, [-50, 50, 0, 1, -1, 3])}
+    g = gains_lib.gains_dict(gains_lib.gains_from(gains_lib.project(theta, np.log(10.0))))
+    paper = gains_lib.gains_dict(gains_lib.gains_from(gains_lib.zero_theta()))
+    for n in g:
+        assert paper[n] / 10 * (1 - 1e-12) <= g[n] <= paper[n] * 10 * (1 + 1e-12)
+    assert g["kp_theta"] == pytest.approx(paper["kp_theta"] / 10)
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(steps=-1), "steps"), (dict(task="swamp"), "task"), (dict(train_seeds=0), "train_seeds"),
+    (dict(learning_rate=float("nan")), "learning_rate"), (dict(controller="mpc"), "mpc"),
+    (dict(levels=(-0.1,)), "levels"),
+])
+def test_bad_settings_are_named(change, match):
+    import dataclasses
+
+    with pytest.raises(TuningError, match=match):
+        dataclasses.replace(SETTINGS, **change).validate()

@@ -1,0 +1,158 @@
+"""``vlwip tune {pd,mpc} --task {terrain,noise} --train-seeds N --steps K --out DIR``.
+
+Tunes the controller's parameters by gradient descent through closed-loop
+episodes in the JAX contact simulator (:mod:`vlwip_jax.tuning.loop`) and writes
+to ``DIR``: ``params.json`` (tuned gains beside the paper's), ``history.csv``,
+``loss.png``, ``summary.json`` (and ``settings.json``, ``checkpoint.npz``; a
+rerun resumes). Validate with ``vlwip sweep terrain --controllers pd,pd-tuned
+--tuned DIR`` (C MuJoCo, the sweeps' seeds 0-19). Bad input: a one-line
+message, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from vlwip_jax.tasks import PDGains
+from vlwip_jax.tuning import gains as gains_lib
+from vlwip_jax.tuning.controllers import PARAMS_FILE
+from vlwip_jax.tuning.settings import TuneSettings, TuningError
+
+__all__ = ["add_parser", "run", "DEFAULT_OUT"]
+
+DEFAULT_OUT = "out/tune-{controller}-{task}"
+PROG = "vlwip tune"
+
+
+def _levels(text: str):
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    d = TuneSettings()
+    p = subparsers.add_parser(
+        "tune", help="tune a controller by gradient descent through closed-loop episodes",
+        description=__doc__.split("\n\n")[1].replace("\n", " "))
+    p.add_argument("controller", help="pd (mpc: not yet)")
+    p.add_argument("--task", default=d.task, help=f"terrain (T5) or noise (T4) (default: {d.task})")
+    p.add_argument("--train-seeds", type=int, default=d.train_seeds,
+                   help=f"training episodes, seeds FIRST.. (default: {d.train_seeds})")
+    p.add_argument("--first-seed", type=int, default=d.first_seed,
+                   help=f"first training seed (default: {d.first_seed}; the sweeps test on 0-19)")
+    p.add_argument("--steps", type=int, default=d.steps, help=f"optimiser steps (default: {d.steps})")
+    p.add_argument("--episode", type=float, default=d.episode,
+                   help=f"training horizon [s] (default: {d.episode:g})")
+    p.add_argument("--levels", type=_levels, default=None, metavar="VALUES",
+                   help="training heights H [m] (terrain) or sigmas (noise), cycled over the "
+                   "batch (default: the task's non-zero levels)")
+    p.add_argument("--lr", type=float, default=d.learning_rate,
+                   help=f"Adam step size, log-gain units (default: {d.learning_rate:g})")
+    p.add_argument("--truncate-segments", type=int, default=None, metavar="M",
+                   help=f"truncated backprop every M segments of {d.segment_steps} steps "
+                   "(default: off)")
+    p.add_argument("--fresh", action="store_true", help="discard a checkpoint in --out")
+    p.add_argument("--out", type=Path, default=None, help=f"output folder (default: {DEFAULT_OUT})")
+    p.set_defaults(func=run)
+    return p
+
+
+def _settings(args) -> TuneSettings:
+    if args.controller not in ("pd", "mpc"):
+        raise TuningError(f"controller must be 'pd' or 'mpc', got {args.controller!r}")
+    if not (math.isfinite(args.episode) and args.episode > 0):
+        raise TuningError(f"--episode must be a positive number of seconds, got {args.episode!r}")
+    return TuneSettings(controller=args.controller, task=args.task, train_seeds=args.train_seeds,
+                        first_seed=args.first_seed, steps=args.steps, episode=args.episode,
+                        levels=args.levels, learning_rate=args.lr,
+                        truncate_segments=args.truncate_segments).validate()
+
+
+def plot_history(history: list, path: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = [r["step"] for r in history]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    ax[0].plot(steps, [r["loss"] for r in history], "o-")
+    ax[0].set_xlabel("step")
+    ax[0].set_ylabel("training loss")
+    ax[0].grid(alpha=0.3)
+    ax[1].semilogy(steps, [r["grad_norm"] for r in history], "o-", color="C1")
+    ax[1].set_xlabel("step")
+    ax[1].set_ylabel("gradient norm")
+    ax[1].grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(args) -> int:
+    """Run ``vlwip tune``; returns the exit status (0 done, 2 bad input)."""
+    import jax
+
+    from vlwip_jax.params import VLWIPParams
+    from vlwip_jax.tuning.loop import tune
+
+    try:
+        settings = _settings(args)
+        out = args.out or Path(DEFAULT_OUT.format(controller=settings.controller, task=settings.task))
+        robot = VLWIPParams()
+        plan = None
+        wall0 = time.perf_counter()
+        with jax.enable_x64(True):
+            if settings.task == "noise":
+                from vlwip_jax.experiments.sweeps import drive_plan
+
+                print(f"{PROG}: the T1 plan (cached in {out / 'plan_t1.npz'})", file=sys.stderr,
+                      flush=True)
+                plan = drive_plan(robot, cache=Path(out) / "plan_t1.npz")
+            print(f"{PROG} {settings.controller} --task {settings.task}: {settings.train_seeds} "
+                  f"episodes of {settings.episode:g} s (seeds {settings.first_seed}..), levels "
+                  f"{list(settings.resolved_levels())}, {settings.steps} steps, out {out}",
+                  file=sys.stderr, flush=True)
+            result = tune(settings, out, robot, plan, fresh=args.fresh)
+        wall = time.perf_counter() - wall0
+    except (TuningError, OSError) as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    best = gains_lib.gains_from(gains_lib.project(result.best_theta, settings.log_bound))
+    params = {
+        "controller": settings.controller, "task": settings.task,
+        "paper": gains_lib.gains_dict(PDGains()), "tuned": gains_lib.gains_dict(best),
+        "log_ratio": {k: float(v) for k, v in result.best_theta.items()},
+        "best_step": result.best_step, "best_loss": result.best_loss,
+        "settings": settings.to_json(),
+    }
+    (out / PARAMS_FILE).write_text(json.dumps(params, indent=2) + "\n")
+    hist = result.history
+    times = result.step_times
+    summary = {
+        "controller": settings.controller, "task": settings.task,
+        "steps": len(hist), "initial_loss": hist[0]["loss"], "best_loss": result.best_loss,
+        "best_step": result.best_step, "final_loss": hist[-1]["loss"],
+        "initial_falls": hist[0]["falls"], "best_falls": hist[result.best_step]["falls"],
+        "initial_metric": hist[0]["metric"], "best_metric": hist[result.best_step]["metric"],
+        "metric": "mean_abs_thetad" if settings.task == "terrain" else "final_error",
+        "wall_time_s": wall, "steps_run_here": len(times),
+        "first_step_s": times[0] if times else None,
+        "median_step_s": float(np.median(times[1:])) if len(times) > 1 else None,
+        "backend": jax.default_backend(), "settings": settings.to_json(),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    plot_history(hist, out / "loss.png", f"tune {settings.controller} ({settings.task})")
+    print(f"{PROG}: wrote {out / PARAMS_FILE}, history.csv, loss.png, summary.json: loss "
+          f"{hist[0]['loss']:.4g} -> {result.best_loss:.4g} (step {result.best_step}) in "
+          f"{wall:.0f} s", file=sys.stderr, flush=True)
+    return 0

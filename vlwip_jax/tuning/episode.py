@@ -1,0 +1,207 @@
+"""A differentiable closed-loop episode in the JAX contact simulator.
+
+One episode: a :class:`~vlwip_jax.control.Controller` stepped at its control
+period, the contact simulator (:func:`vlwip_jax.sim.step`, model
+``"contact"``) at its physics step ``dt`` in between (zero-order hold), the
+sensors read once per physics step with noise ``sigma * N(0, I_10)`` from
+``fold_in(key, j)`` (``j`` the physics step; the convention of
+:func:`vlwip_jax.sim.batched.observe`). Everything is one ``lax.scan``; the
+episode keeps running sums in its carry (:class:`Record`), never the
+trajectory, and the scan is cut into segments of ``segment_steps`` control
+steps, each rematerialised (``jax.checkpoint``) on the backward pass: memory
+is one carry per segment plus one segment's residuals.
+
+``truncate_segments = m`` cuts the gradient through the state every ``m``
+segments (truncated backprop through time); ``None`` keeps it whole.
+
+Shapes: states (10,) ``[x, z, phi, l, theta, xd, zd, phid, ld, thetad]`` [m,
+rad, m/s, rad/s], controls (2,) ``[tau, f]`` [N m, N]; vmap
+:func:`run_episode` over :class:`EpisodeData` for a batch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from vlwip_jax.contact import ContactParams
+from vlwip_jax.control.base import Controller
+from vlwip_jax.params import VLWIPParams
+from vlwip_jax.sim import SimConfig, clip_controls, step as physics_step
+
+__all__ = ["EpisodeConfig", "EpisodeData", "Record", "run_episode", "smooth_abs", "fall_excess"]
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeConfig:
+    """Static settings of a differentiable episode (hashable).
+
+    Attributes:
+      duration: episode length [s].
+      dt: physics step [s].
+      segment_steps: control steps per rematerialised segment.
+      truncate_segments: cut the gradient through the state every this many
+        segments (``None``: never).
+      fall_angle: ``|theta|`` [rad] counted as a fall (the sweeps' 85 deg).
+      fall_threshold: ``|theta|`` [rad] where the smooth fall cost starts.
+      fall_width: softness of the fall cost [rad].
+    """
+
+    duration: float = 5.0
+    dt: float = 1e-3
+    segment_steps: int = 100
+    truncate_segments: int | None = None
+    fall_angle: float = math.radians(85.0)
+    fall_threshold: float = 0.6
+    fall_width: float = 0.05
+
+    def substeps(self, controller: Controller) -> int:
+        n = int(round(controller.period / self.dt))
+        if n < 1 or abs(n * self.dt - controller.period) > 1e-9 * controller.period:
+            raise ValueError(f"control period {controller.period} s is not a whole multiple of "
+                             f"the physics step dt = {self.dt} s")
+        return n
+
+    def control_steps(self, controller: Controller) -> int:
+        """Control steps per episode, rounded up to whole segments."""
+        n = max(1, int(round(self.duration / controller.period)))
+        return -(-n // self.segment_steps) * self.segment_steps
+
+    def validate(self) -> "EpisodeConfig":
+        if not (self.duration > 0 and self.dt > 0):
+            raise ValueError(f"duration and dt must be positive, got {self.duration!r}, {self.dt!r}")
+        if not (isinstance(self.segment_steps, int) and self.segment_steps >= 1):
+            raise ValueError(f"segment_steps must be an int >= 1, got {self.segment_steps!r}")
+        if self.truncate_segments is not None and not (
+                isinstance(self.truncate_segments, int) and self.truncate_segments >= 1):
+            raise ValueError(f"truncate_segments must be None or an int >= 1, "
+                             f"got {self.truncate_segments!r}")
+        return self
+
+
+class EpisodeData(NamedTuple):
+    """Per-episode inputs (add a leading batch axis to vmap).
+
+    Attributes:
+      state0: start state (10,).
+      key: observation-noise key (a ``jax.random.key``).
+      sigma: observation-noise standard deviation () [state units].
+      terrain: a terrain pytree (:mod:`vlwip_jax.terrain`).
+    """
+
+    state0: jax.Array
+    key: jax.Array
+    sigma: jax.Array
+    terrain: Any
+
+
+class Record(NamedTuple):
+    """Running sums of an episode (per control step, true state after it).
+
+    Attributes:
+      final_state: state at the episode's end (10,).
+      sum_thetad2: sum of ``thetad^2`` [rad^2/s^2].
+      sum_abs_thetad_alive: sum of ``|thetad|`` over steps before a fall (the
+        sweeps' metric) [rad/s].
+      fall_cost: sum of ``width * softplus((|theta| - threshold) / width)`` [rad].
+      alive_steps: steps before the first fall (); ``fell``: () bool.
+      fall_state: state at the first fall, or the final one if none (10,).
+      steps: control steps run ().
+    """
+
+    final_state: jax.Array
+    sum_thetad2: jax.Array
+    sum_abs_thetad_alive: jax.Array
+    fall_cost: jax.Array
+    alive_steps: jax.Array
+    fell: jax.Array
+    fall_state: jax.Array
+    steps: jax.Array
+
+
+def smooth_abs(x, eps=1e-3):
+    """``sqrt(x^2 + eps^2)``: ``|x|`` with a finite gradient at 0."""
+    return jnp.sqrt(x * x + eps * eps)
+
+
+def fall_excess(theta, config: EpisodeConfig):
+    """Smooth ``max(|theta| - threshold, 0)`` [rad]."""
+    w = config.fall_width
+    return w * jax.nn.softplus((smooth_abs(theta) - config.fall_threshold) / w)
+
+
+def _observe(key, j, sigma, state):
+    noise = jax.random.normal(jax.random.fold_in(key, j), state.shape, state.dtype)
+    return state + sigma * noise
+
+
+def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
+                config: EpisodeConfig = EpisodeConfig(),
+                contact: ContactParams | None = None) -> Record:
+    """Run one episode; returns its :class:`Record` (differentiable in any
+    array the ``controller`` closes over, e.g. its gains)."""
+    config = config.validate()
+    contact = ContactParams() if contact is None else contact
+    sim = SimConfig(dt=config.dt, substeps=1, model="contact")
+    substeps = config.substeps(controller)
+    n_steps = config.control_steps(controller)
+    n_seg = n_steps // config.segment_steps
+    state0 = jnp.asarray(data.state0)
+    dtype = state0.dtype
+    period = jnp.asarray(controller.period, dtype)
+
+    def control_step(carry, k):
+        state, cstate, rec = carry
+        obs = _observe(data.key, k * substeps, data.sigma, state)
+        cstate, u, _ = controller.step(cstate, obs, k * period)
+        u = clip_controls(robot, jnp.asarray(u, dtype))
+
+        def physics(c, i):
+            s, cs = c
+            s = physics_step(robot, data.terrain, s, u, sim, contact)[0]
+            if controller.sense is not None:
+                j = k * substeps + i + 1
+                sensed = controller.sense(cs, _observe(data.key, j, data.sigma, s), j * config.dt)
+                cs = jax.tree.map(lambda a, b: jnp.where(i < substeps - 1, a, b), sensed, cs)
+            return (s, cs), None
+
+        (state, cstate), _ = jax.lax.scan(physics, (state, cstate), jnp.arange(substeps))
+        theta, thetad = state[4], state[9]
+        alive = ~rec.fell
+        fell_now = alive & (jnp.abs(theta) > config.fall_angle)
+        rec = Record(
+            final_state=state,
+            sum_thetad2=rec.sum_thetad2 + thetad**2,
+            sum_abs_thetad_alive=rec.sum_abs_thetad_alive
+            + jnp.where(alive, jax.lax.stop_gradient(jnp.abs(thetad)), 0.0),
+            fall_cost=rec.fall_cost + fall_excess(theta, config),
+            alive_steps=rec.alive_steps + alive.astype(jnp.int32),
+            fell=rec.fell | fell_now,
+            fall_state=jnp.where(alive, jax.lax.stop_gradient(state), rec.fall_state),
+            steps=rec.steps + 1,
+        )
+        return (state, cstate, rec), None
+
+    @jax.checkpoint
+    def segment(carry, ks):
+        return jax.lax.scan(control_step, carry, ks)[0]
+
+    def outer(carry, seg):
+        if config.truncate_segments is not None:
+            state, cstate, rec = carry
+            cut = (seg % config.truncate_segments) == 0
+            state = jnp.where(cut, jax.lax.stop_gradient(state), state)
+            carry = (state, cstate, rec)
+        ks = seg * config.segment_steps + jnp.arange(config.segment_steps)
+        return segment(carry, ks), None
+
+    zero = jnp.zeros((), dtype)
+    rec0 = Record(state0, zero, zero, zero, jnp.zeros((), jnp.int32), jnp.asarray(False), state0,
+                  jnp.zeros((), jnp.int32))
+    cstate0 = controller.init(_observe(data.key, 0, data.sigma, state0))
+    (_, _, rec), _ = jax.lax.scan(outer, (state0, cstate0, rec0), jnp.arange(n_seg))
+    return rec

@@ -1,0 +1,232 @@
+"""The tuning loop: optax (clip + Adam) on the log-gains, one progress line
+per step, a checkpoint after every step, resume on rerun.
+
+Files in ``out``:
+
+* ``settings.json`` -- the :class:`~vlwip_jax.tuning.settings.TuneSettings`
+  (a rerun with other settings is refused);
+* ``checkpoint.npz`` -- step, theta, optimiser state, best theta so far, and
+  a checksum of them (checked when read back);
+* ``history.csv`` -- one row per step (at the parameters *before* its update):
+  ``step, loss, grad_norm, falls, metric, wall_s`` and the six gains.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from vlwip_jax.params import VLWIPParams
+from vlwip_jax.tuning import gains as gains_lib
+from vlwip_jax.tuning.losses import batch_metrics
+from vlwip_jax.tuning.objective import objective, training_batch
+from vlwip_jax.tuning.settings import TuneSettings, TuningError
+
+__all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMNS"]
+
+_norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
+HISTORY_COLUMNS = ("step", "loss", "grad_norm", "falls", "metric", "wall_s") + gains_lib.GAIN_NAMES
+
+
+class TuneResult(NamedTuple):
+    """``theta``: final log-gains; ``best_theta``/``best_loss``/``best_step``:
+    the lowest training loss seen; ``history``: rows of ``history.csv``;
+    ``step_times``: wall time of each step run here [s] (the first includes
+    compilation)."""
+
+    theta: dict
+    best_theta: dict
+    best_loss: float
+    best_step: int
+    history: list
+    step_times: list
+
+
+def optimizer(settings: TuneSettings) -> optax.GradientTransformation:
+    return optax.chain(optax.clip_by_global_norm(settings.clip_norm),
+                       optax.adam(settings.learning_rate))
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _checksum(leaves) -> str:
+    h = hashlib.sha256()
+    for a in leaves:
+        h.update(np.ascontiguousarray(np.asarray(a, np.float64)).tobytes())
+    return h.hexdigest()
+
+
+def _save_checkpoint(out: Path, step: int, theta, opt_state, best_theta, best_loss, best_step):
+    leaves = jax.tree.leaves((theta, opt_state, best_theta))
+    arrays = {f"leaf{i:03d}": np.asarray(a) for i, a in enumerate(leaves)}
+    meta = dict(step=step, best_loss=best_loss, best_step=best_step, n_leaves=len(leaves),
+                checksum=_checksum(leaves))
+    buf = io.BytesIO()
+    np.savez(buf, meta=json.dumps(meta), **arrays)
+    _write_atomic(out / "checkpoint.npz", buf.getvalue())
+
+
+def load_checkpoint(out: Path, template):
+    """``(step, theta, opt_state, best_theta, best_loss, best_step)`` from
+    ``out/checkpoint.npz``, shaped like ``template = (theta, opt_state,
+    best_theta)``; :class:`TuningError` if its structure or checksum does not match."""
+    z = np.load(Path(out) / "checkpoint.npz")
+    meta = json.loads(str(z["meta"]))
+    treedef = jax.tree.structure(template)
+    tleaves = jax.tree.leaves(template)
+    if meta["n_leaves"] != len(tleaves):
+        raise TuningError(f"{out}/checkpoint.npz has {meta['n_leaves']} arrays, expected "
+                          f"{len(tleaves)}: another optimiser? use another --out or --fresh")
+    leaves = [z[f"leaf{i:03d}"] for i in range(len(tleaves))]
+    if _checksum(leaves) != meta["checksum"]:
+        raise TuningError(f"{out}/checkpoint.npz fails its checksum (corrupt); use --fresh")
+    for a, t in zip(leaves, tleaves):
+        if np.shape(a) != np.shape(t):
+            raise TuningError(f"{out}/checkpoint.npz array shape {np.shape(a)} != {np.shape(t)}")
+    leaves = [jnp.asarray(a, jnp.asarray(t).dtype) for a, t in zip(leaves, tleaves)]
+    theta, opt_state, best_theta = jax.tree.unflatten(treedef, leaves)
+    return meta["step"], theta, opt_state, best_theta, meta["best_loss"], meta["best_step"]
+
+
+def _read_history(out: Path) -> list[dict]:
+    path = out / "history.csv"
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        return [{k: float(v) if k != "step" else int(v) for k, v in r.items()}
+                for r in csv.DictReader(f)]
+
+
+def _write_history(out: Path, rows: list[dict]) -> None:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(HISTORY_COLUMNS), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (repr(float(v)) if k != "step" else int(v)) for k, v in r.items()})
+    _write_atomic(out / "history.csv", buf.getvalue().encode())
+
+
+def _prepare_out(out: Path, settings: TuneSettings, fresh: bool) -> bool:
+    """Create ``out``; returns whether a checkpoint of the same settings is there to resume."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "settings.json"
+    want = json.loads(json.dumps(settings.to_json()))
+    if fresh:
+        for name in ("checkpoint.npz", "history.csv"):
+            (out / name).unlink(missing_ok=True)
+    elif path.exists():
+        have = json.loads(path.read_text())
+        # ``steps`` may grow: a resumed run can go further
+        diff = sorted(k for k in set(have) | set(want) if k != "steps" and have.get(k) != want.get(k))
+        if diff:
+            raise TuningError(f"{out} holds a tuning with other settings (differ: {', '.join(diff)}); "
+                              "use another --out or --fresh")
+    _write_atomic(path, (json.dumps(want, indent=2) + "\n").encode())
+    return (out / "checkpoint.npz").exists()
+
+
+_GRAD_FNS: dict = {}
+
+
+def _grad_fn(settings: TuneSettings, robot: VLWIPParams, plan):
+    """The jitted ``value_and_grad`` of the objective, reused across calls
+    with the same settings (but ``steps``), robot and plan object."""
+    import dataclasses
+
+    key = (dataclasses.replace(settings, steps=1), robot, id(plan))
+    try:
+        hash(key)
+    except TypeError:  # array-valued robot parameters: no reuse
+        return jax.jit(jax.value_and_grad(objective(settings, robot, plan), has_aux=True))
+    if key not in _GRAD_FNS:
+        f = objective(settings, robot, plan)
+        _GRAD_FNS.clear()  # one at a time: each holds a compiled episode
+        _GRAD_FNS[key] = (jax.jit(jax.value_and_grad(f, has_aux=True)), plan)
+    return _GRAD_FNS[key][0]
+
+
+def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = None, plan=None,
+         progress=sys.stderr, fresh: bool = False, theta0: dict | None = None) -> TuneResult:
+    """Run (or resume) a tuning; writes ``settings.json``, ``checkpoint.npz``
+    and ``history.csv`` in ``out`` after every step.
+
+    Args:
+      settings: validated here.
+      out: output folder.
+      robot: robot parameters (default :class:`VLWIPParams`).
+      plan: the T1 plan ``(t, states, controls)`` (T4 only).
+      progress: a text stream for the progress lines, or ``None``.
+      fresh: discard a checkpoint in ``out``.
+      theta0: start log-gains (default: the paper's, all 0).
+    """
+    settings = settings.validate()
+    robot = VLWIPParams() if robot is None else robot
+    out = Path(out)
+    resume = _prepare_out(out, settings, fresh)
+    opt = optimizer(settings)
+    theta = gains_lib.zero_theta(jnp.result_type(float)) if theta0 is None else theta0
+    theta = {k: jnp.asarray(v, jnp.result_type(float)) for k, v in theta.items()}
+    opt_state = opt.init(theta)
+    best_theta, best_loss, best_step, start = theta, math.inf, -1, 0
+    history = []
+    if resume:
+        start, theta, opt_state, best_theta, best_loss, best_step = load_checkpoint(
+            out, (theta, opt_state, best_theta))
+        history = _read_history(out)[:start]
+        if len(history) != start:
+            raise TuningError(f"{out}/history.csv has {len(history)} rows, the checkpoint "
+                              f"{start} steps; use --fresh")
+        if progress is not None:
+            print(f"tune {settings.task}: resuming at step {start} from {out / 'checkpoint.npz'} "
+                  f"(best loss {best_loss:.4g} at step {best_step})", file=progress, flush=True)
+    batch = training_batch(settings, robot)
+    grad_fn = _grad_fn(settings, robot, plan)
+    metric = "mean_abs_thetad" if settings.task == "terrain" else "final_error"
+    step_times = []
+    for step in range(start, settings.steps):
+        t0 = time.perf_counter()
+        (loss, recs), grads = grad_fn(theta, batch)
+        loss = float(loss)
+        gnorm = float(_norm(grads))
+        wall = time.perf_counter() - t0
+        step_times.append(wall)
+        m = batch_metrics(settings.task, recs)
+        falls = int(np.sum(m["fell"]))
+        gains = gains_lib.gains_dict(gains_lib.gains_from(gains_lib.project(theta, settings.log_bound)))
+        finite = math.isfinite(loss) and math.isfinite(gnorm)
+        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls,
+                   metric=float(np.mean(m[metric])), wall_s=wall, **gains)
+        history.append(row)
+        if finite and loss < best_loss:
+            best_theta, best_loss, best_step = theta, loss, step
+        if finite:
+            updates, opt_state = opt.update(grads, opt_state, theta)
+            theta = gains_lib.project(optax.apply_updates(theta, updates), settings.log_bound)
+        elif step == 0:
+            raise TuningError(f"the loss or its gradient is not finite at the start "
+                              f"(loss {loss}, grad norm {gnorm})")
+        if progress is not None:
+            print(f"tune {settings.task} step {step + 1}/{settings.steps}: loss {loss:.4f}, "
+                  f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, {metric} "
+                  f"{row['metric']:.4f}, {wall:.1f} s"
+                  + ("" if finite else " (not finite: update skipped)"), file=progress, flush=True)
+        _write_history(out, history)
+        _save_checkpoint(out, step + 1, theta, opt_state, best_theta, best_loss, best_step)
+    return TuneResult(theta, best_theta, best_loss, best_step, history, step_times)

@@ -1,0 +1,47 @@
+"""The training objective: ``theta -> (loss, records)`` over a fixed batch.
+
+``theta`` is the log-gain pytree of :mod:`vlwip_jax.tuning.gains`; the batch
+is :func:`vlwip_jax.tuning.tasks.make_batch` of the settings' seeds and
+levels; the loss :func:`vlwip_jax.tuning.losses.batch_loss`.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+
+from vlwip_jax.params import VLWIPParams
+from vlwip_jax.tuning import gains as gains_lib
+from vlwip_jax.tuning.episode import EpisodeConfig, EpisodeData, run_episode
+from vlwip_jax.tuning.losses import batch_loss
+from vlwip_jax.tuning.settings import TuneSettings
+from vlwip_jax.tuning.tasks import make_batch, pd_factory
+
+__all__ = ["episode_config", "objective", "training_batch"]
+
+
+def episode_config(settings: TuneSettings, duration: float | None = None) -> EpisodeConfig:
+    return EpisodeConfig(duration=settings.episode if duration is None else duration,
+                         dt=settings.dt, segment_steps=settings.segment_steps,
+                         truncate_segments=settings.truncate_segments,
+                         fall_threshold=settings.fall_threshold, fall_width=settings.fall_width)
+
+
+def training_batch(settings: TuneSettings, robot: VLWIPParams) -> EpisodeData:
+    seeds = range(settings.first_seed, settings.first_seed + settings.train_seeds)
+    return make_batch(settings.task, robot, seeds, settings.resolved_levels())
+
+
+def objective(settings: TuneSettings, robot: VLWIPParams, plan=None,
+              config: EpisodeConfig | None = None) -> Callable:
+    """``f(theta, batch) -> (loss, records)`` (pure; jit and grad it)."""
+    factory = pd_factory(settings.task, robot, plan, period=settings.pd_period)
+    config = episode_config(settings) if config is None else config
+
+    def f(theta, batch: EpisodeData):
+        controller = factory(gains_lib.gains_from(gains_lib.project(theta, settings.log_bound)))
+        recs = jax.vmap(lambda d: run_episode(controller, robot, d, config))(batch)
+        return batch_loss(settings.task, recs, settings.fall_weight), recs
+
+    return f

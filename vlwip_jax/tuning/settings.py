@@ -1,0 +1,102 @@
+"""Every default of the tuning in one place (:class:`TuneSettings`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from vlwip_jax.tasks import NoiseSweep, TerrainSweep
+
+__all__ = ["TuneSettings", "TuningError", "CONTROLLERS"]
+
+CONTROLLERS = ("pd", "mpc")
+
+
+class TuningError(ValueError):
+    """Bad tuning input; the message names the value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TuneSettings:
+    """A tuning run (JSON-able; a rerun with other settings is refused).
+
+    Attributes:
+      controller: ``"pd"`` (``"mpc"`` is not tunable yet).
+      task: ``"terrain"`` (T5) or ``"noise"`` (T4).
+      train_seeds: episodes in the fixed training batch (seeds
+        ``first_seed ..``; the sweeps' test seeds are 0-19).
+      first_seed: first training seed.
+      steps: optimiser steps.
+      episode: training horizon [s] (shorter than the sweeps' 5 s: see
+        ``docs/tuning.md``).
+      levels: T5 heights H [m] or T4 sigmas, cycled over the batch;
+        ``None``: the task's non-zero levels.
+      learning_rate: Adam step size in log-gain units.
+      clip_norm: global-norm gradient clipping.
+      log_bound: gains stay within ``exp(+-log_bound)`` of the paper's.
+      fall_weight: weight of the time-integrated fall cost [1/(rad s^2)].
+      fall_threshold, fall_width: the fall cost's softplus [rad].
+      segment_steps: control steps per rematerialised segment.
+      truncate_segments: truncated backprop every this many segments, or ``None``.
+      dt: physics step [s].
+      pd_period: the PD's control period [s] (the sweeps': every physics step).
+    """
+
+    controller: str = "pd"
+    task: str = "terrain"
+    train_seeds: int = 32
+    first_seed: int = 1000
+    steps: int = 30
+    episode: float = 2.0
+    levels: tuple[float, ...] | None = None
+    learning_rate: float = 0.1
+    clip_norm: float = 1.0
+    log_bound: float = math.log(10.0)
+    fall_weight: float = 20.0
+    fall_threshold: float = 0.6
+    fall_width: float = 0.05
+    segment_steps: int = 100
+    truncate_segments: int | None = None
+    dt: float = 1e-3
+    pd_period: float = 1e-3
+
+    def resolved_levels(self) -> tuple[float, ...]:
+        if self.levels is not None:
+            return tuple(float(v) for v in self.levels)
+        task = TerrainSweep().heights if self.task == "terrain" else NoiseSweep().sigmas
+        return tuple(float(v) for v in task if v > 0)
+
+    def validate(self) -> "TuneSettings":
+        if self.controller not in CONTROLLERS:
+            raise TuningError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.controller == "mpc":
+            raise TuningError("controller 'mpc' cannot be tuned yet (its RTI step is not "
+                              "differentiated); tune 'pd'")
+        if self.task not in ("terrain", "noise"):
+            raise TuningError(f"task must be 'terrain' or 'noise', got {self.task!r}")
+        for name in ("train_seeds", "steps", "segment_steps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise TuningError(f"{name} must be a positive integer, got {v!r}")
+        if isinstance(self.first_seed, bool) or not isinstance(self.first_seed, int) or not (
+                0 <= self.first_seed and self.first_seed + self.train_seeds < 2**31):
+            raise TuningError(f"first_seed must be an integer in [0, 2^31 - train_seeds), "
+                              f"got {self.first_seed!r}")
+        for name in ("episode", "learning_rate", "clip_norm", "log_bound", "fall_weight",
+                     "fall_threshold", "fall_width", "dt", "pd_period"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise TuningError(f"{name} must be a positive number, got {v!r}")
+        if self.truncate_segments is not None and (
+                not isinstance(self.truncate_segments, int) or self.truncate_segments < 1):
+            raise TuningError(f"truncate_segments must be a positive integer or None, "
+                              f"got {self.truncate_segments!r}")
+        levels = self.resolved_levels()
+        if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
+            raise TuningError(f"levels must be finite and non-negative, got {list(levels)}")
+        return self
+
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["levels"] = list(self.resolved_levels())
+        return d
