@@ -10,6 +10,8 @@ it finishes:
   mean is the batch gradient), their spread across seeds, and the batch
   gradient against central differences (``--fd-steps``) per gain; the same
   with truncated backprop (``--truncate`` segments of 0.1 s).
+* ``simgap`` -- the sweeps' metrics of the paper's and the ``--tuned`` PD in
+  the JAX simulator on the sweeps' seeds and levels (beside C MuJoCo's).
 * ``memory`` -- the compiled memory (``memory_analysis``) of the gradient of
   a ``--batch`` batch of ``--episode`` s episodes, checkpointed segments vs
   one segment (no inner remat), and peak RSS; the wall time of one such
@@ -51,31 +53,40 @@ def _log(msg):
 def _per_episode(config, task="terrain"):
     factory = pd_factory(task, ROBOT, period=S.pd_period)
 
-    def one(theta, d):
-        rec = run_episode(factory(gains_lib.gains_from(theta)), ROBOT, d, config)
+    def one(theta, d, steps=None):
+        rec = run_episode(factory(gains_lib.gains_from(theta)), ROBOT, d, config, record_steps=steps)
         return episode_loss(task, rec, S.fall_weight), rec.fell
     return one
 
 
 def gradients(args, out):
+    """One compiled episode of the longest horizon; shorter horizons record
+    only their first steps (``record_steps``)."""
     res = []
     names = gains_lib.GAIN_NAMES
     theta = gains_lib.zero_theta(jnp.float64)
     batch = make_batch("terrain", ROBOT, range(1000, 1000 + args.seeds), S.resolved_levels())
+    longest = max(args.horizons)
+    fns = {}
+    for trunc in (None, args.truncate):
+        one = _per_episode(EpisodeConfig(duration=longest, segment_steps=S.segment_steps,
+                                         truncate_segments=trunc))
+        fns[trunc] = jax.jit(jax.vmap(jax.grad(lambda th, d, n: one(th, d, n)[0]),
+                                      in_axes=(None, 0, None)))
+        if trunc is None:
+            fwd_all = jax.jit(jax.vmap(one, in_axes=(None, 0, None)))
     for horizon in args.horizons:
+        n = jnp.asarray(int(round(horizon / S.pd_period)))
         for trunc in (None, args.truncate):
-            cfg = EpisodeConfig(duration=horizon, segment_steps=S.segment_steps, truncate_segments=trunc)
-            one = _per_episode(cfg)
             t0 = time.perf_counter()
-            per = jax.jit(jax.vmap(jax.grad(lambda th, d: one(th, d)[0]), in_axes=(None, 0)))(theta, batch)
-            G = np.stack([np.asarray(per[n]) for n in names], 1)  # (B, 6)
+            per = jax.block_until_ready(fns[trunc](theta, batch, n))
+            G = np.stack([np.asarray(per[k]) for k in names], 1)  # (B, 6)
             tg = time.perf_counter() - t0
             row = {"horizon_s": horizon, "truncate_s": None if trunc is None else trunc * S.segment_steps * S.dt,
                    "seeds": args.seeds, "grad_time_s": tg}
             mean = G.mean(0)
             row["batch_grad"] = dict(zip(names, mean.tolist()))
             row["batch_grad_norm"] = float(np.linalg.norm(mean))
-            # spread across seeds: per-episode gradient norms, and the standard error of the mean
             norms = np.linalg.norm(G, axis=1)
             row["episode_grad_norm_median"] = float(np.median(norms))
             row["episode_grad_norm_max"] = float(np.max(norms))
@@ -83,25 +94,25 @@ def gradients(args, out):
             se = G.std(0) / np.sqrt(G.shape[0])
             row["rel_std_error"] = float(np.linalg.norm(se) / max(np.linalg.norm(mean), 1e-300))
             if trunc is None:
-                fwd = jax.jit(lambda th: jnp.mean(jax.vmap(one, in_axes=(None, 0))(th, batch)[0]))
-                row["falls"] = int(np.sum(jax.jit(jax.vmap(one, in_axes=(None, 0)))(theta, batch)[1]))
+                fwd = lambda th: float(np.mean(fwd_all(th, batch, n)[0]))
+                row["falls"] = int(np.sum(fwd_all(theta, batch, n)[1]))
                 fd = {}
                 for h in args.fd_steps:
                     fd[repr(h)] = {}
-                    for i, n in enumerate(names):
-                        up = dict(theta, **{n: theta[n] + h})
-                        dn = dict(theta, **{n: theta[n] - h})
-                        fd[repr(h)][n] = (float(fwd(up)) - float(fwd(dn))) / (2 * h)
-                    v = np.array([fd[repr(h)][n] for n in names])
+                    for k in names:
+                        fd[repr(h)][k] = (fwd(dict(theta, **{k: theta[k] + h}))
+                                          - fwd(dict(theta, **{k: theta[k] - h}))) / (2 * h)
+                    v = np.array([fd[repr(h)][k] for k in names])
                     fd[repr(h)]["rel_error"] = float(np.linalg.norm(mean - v) / max(np.linalg.norm(v), 1e-300))
                     fd[repr(h)]["cosine"] = float(mean @ v / max(np.linalg.norm(mean) * np.linalg.norm(v), 1e-300))
                 row["central_differences"] = fd
             else:
                 full = next(r for r in res if r["horizon_s"] == horizon and r["truncate_s"] is None)
-                g_full = np.array([full["batch_grad"][n] for n in names])
+                g_full = np.array([full["batch_grad"][k] for k in names])
                 row["cosine_to_full"] = float(mean @ g_full / max(np.linalg.norm(mean) * np.linalg.norm(g_full), 1e-300))
-                fdv = np.array([full["central_differences"][repr(args.fd_steps[0])][n] for n in names])
-                row["cosine_to_fd"] = float(mean @ fdv / max(np.linalg.norm(mean) * np.linalg.norm(fdv), 1e-300))
+                for h in args.fd_steps:
+                    fdv = np.array([full["central_differences"][repr(h)][k] for k in names])
+                    row[f"cosine_to_fd_{h!r}"] = float(mean @ fdv / max(np.linalg.norm(mean) * np.linalg.norm(fdv), 1e-300))
             res.append(row)
             _log(json.dumps(row))
             (out / "gradients.json").write_text(json.dumps(res, indent=2) + "\n")
@@ -135,21 +146,54 @@ def memory(args, out):
         (out / "memory.json").write_text(json.dumps(res, indent=2) + "\n")
 
 
+def simgap(args, out):
+    """The sweeps' metrics in the JAX simulator on the sweeps' own seeds
+    (0..trials-1) and levels, for the paper's and the tuned gains."""
+    from vlwip_jax.tasks import NoiseSweep, PDGains, TerrainSweep
+    from vlwip_jax.tuning.controllers import read_tuned_gains
+    from vlwip_jax.tuning.losses import batch_metrics
+
+    task = args.task
+    plan = None
+    if task == "noise":
+        from vlwip_jax.experiments.sweeps import drive_plan
+        plan = drive_plan(ROBOT, cache=Path(args.tuned) / "plan_t1.npz")
+    levels = TerrainSweep().heights if task == "terrain" else NoiseSweep().sigmas
+    factory = pd_factory(task, ROBOT, plan, period=S.pd_period)
+    cfg = EpisodeConfig(duration=args.episode, segment_steps=S.segment_steps)
+    metric = "mean_abs_thetad" if task == "terrain" else "final_error"
+    res = {"task": task, "episode_s": args.episode, "trials": args.trials, "results": {}}
+    for name, gains in (("pd", PDGains()), ("pd-tuned", read_tuned_gains(args.tuned, task))):
+        run = jax.jit(lambda d, g=gains: jax.vmap(lambda e: run_episode(factory(g), ROBOT, e, cfg))(d))
+        res["results"][name] = {}
+        for level in levels:
+            batch = make_batch(task, ROBOT, range(args.trials), [level])
+            m = batch_metrics(task, run(batch))
+            res["results"][name][repr(float(level))] = {
+                metric: float(np.mean(m[metric])), "std": float(np.std(m[metric])),
+                "falls": int(np.sum(m["fell"]))}
+            _log(f"{name} {level}: {res['results'][name][repr(float(level))]}")
+        (out / f"simgap-{task}.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", type=Path, default=Path("out/tuning-bench"))
     p.add_argument("--parts", default="gradients,memory")
     p.add_argument("--horizons", type=lambda s: [float(v) for v in s.split(",")], default=[0.5, 1, 2, 5])
     p.add_argument("--seeds", type=int, default=16)
-    p.add_argument("--fd-steps", type=lambda s: [float(v) for v in s.split(",")], default=[1e-4, 1e-2])
+    p.add_argument("--fd-steps", type=lambda s: [float(v) for v in s.split(",")], default=[1e-3, 3e-2])
     p.add_argument("--truncate", type=int, default=3, help="truncation window in 0.1 s segments")
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--episode", type=float, default=5.0)
     p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--task", default="terrain", help="simgap: terrain or noise")
+    p.add_argument("--tuned", type=Path, default=None, help="simgap: a tuning's output folder")
+    p.add_argument("--trials", type=int, default=20, help="simgap: seeds 0..trials-1")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     for part in args.parts.split(","):
-        {"gradients": gradients, "memory": memory}[part](args, args.out)
+        {"gradients": gradients, "memory": memory, "simgap": simgap}[part](args, args.out)
 
 
 if __name__ == "__main__":

@@ -23,9 +23,9 @@ import numpy as np
 from vlwip_jax.tasks import PDGains
 from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.controllers import PARAMS_FILE
-from vlwip_jax.tuning.settings import TuneSettings, TuningError
+from vlwip_jax.tuning.settings import TASK_DEFAULTS, TuneSettings, TuningError
 
-__all__ = ["add_parser", "run", "DEFAULT_OUT"]
+__all__ = ["add_parser", "run", "write_outputs", "DEFAULT_OUT"]
 
 DEFAULT_OUT = "out/tune-{controller}-{task}"
 PROG = "vlwip tune"
@@ -50,8 +50,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--first-seed", type=int, default=d.first_seed,
                    help=f"first training seed (default: {d.first_seed}; the sweeps test on 0-19)")
     p.add_argument("--steps", type=int, default=d.steps, help=f"optimiser steps (default: {d.steps})")
-    p.add_argument("--episode", type=float, default=d.episode,
-                   help=f"training horizon [s] (default: {d.episode:g})")
+    per_task = ", ".join(f"{k}: {v}" for k, v in TASK_DEFAULTS.items())
+    p.add_argument("--episode", type=float, default=None,
+                   help=f"training horizon [s] (per-task defaults: {per_task})")
     p.add_argument("--levels", type=_levels, default=None, metavar="VALUES",
                    help="training heights H [m] (terrain) or sigmas (noise), cycled over the "
                    "batch (default: the task's non-zero levels)")
@@ -59,7 +60,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"Adam step size, log-gain units (default: {d.learning_rate:g})")
     p.add_argument("--truncate-segments", type=int, default=None, metavar="M",
                    help=f"truncated backprop every M segments of {d.segment_steps} steps "
-                   "(default: off)")
+                   "(0: off; default per task)")
+    p.add_argument("--episode-clip", type=float, default=None, metavar="NORM",
+                   help="clip each episode's gradient to NORM before the batch mean "
+                   "(0: off; default per task)")
     p.add_argument("--fresh", action="store_true", help="discard a checkpoint in --out")
     p.add_argument("--out", type=Path, default=None, help=f"output folder (default: {DEFAULT_OUT})")
     p.set_defaults(func=run)
@@ -69,12 +73,24 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _settings(args) -> TuneSettings:
     if args.controller not in ("pd", "mpc"):
         raise TuningError(f"controller must be 'pd' or 'mpc', got {args.controller!r}")
-    if not (math.isfinite(args.episode) and args.episode > 0):
+    if args.episode is not None and not (math.isfinite(args.episode) and args.episode > 0):
         raise TuningError(f"--episode must be a positive number of seconds, got {args.episode!r}")
-    return TuneSettings(controller=args.controller, task=args.task, train_seeds=args.train_seeds,
-                        first_seed=args.first_seed, steps=args.steps, episode=args.episode,
-                        levels=args.levels, learning_rate=args.lr,
-                        truncate_segments=args.truncate_segments).validate()
+    if args.truncate_segments is not None and args.truncate_segments < 0:
+        raise TuningError(f"--truncate-segments must be positive (0: off), got {args.truncate_segments}")
+    if args.episode_clip is not None and args.episode_clip < 0:
+        raise TuningError(f"--episode-clip must be positive (0: off), got {args.episode_clip}")
+    settings = TuneSettings.for_task(
+        args.task, controller=args.controller, train_seeds=args.train_seeds,
+        first_seed=args.first_seed, steps=args.steps, episode=args.episode, levels=args.levels,
+        learning_rate=args.lr, truncate_segments=args.truncate_segments,
+        episode_clip=args.episode_clip)
+    # 0 switches an option off
+    import dataclasses
+
+    settings = dataclasses.replace(
+        settings, truncate_segments=settings.truncate_segments or None,
+        episode_clip=settings.episode_clip or None)
+    return settings.validate()
 
 
 def plot_history(history: list, path: Path, title: str) -> None:
@@ -127,6 +143,20 @@ def run(args) -> int:
     except (TuningError, OSError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
+    write_outputs(out, settings, result, wall)
+    hist = result.history
+    print(f"{PROG}: wrote {out / PARAMS_FILE}, history.csv, loss.png, summary.json: loss "
+          f"{hist[0]['loss']:.4g} -> {result.best_loss:.4g} (step {result.best_step}) in "
+          f"{wall:.0f} s", file=sys.stderr, flush=True)
+    return 0
+
+
+def write_outputs(out: Path, settings: TuneSettings, result, wall: float) -> None:
+    """``params.json`` (the best gains beside the paper's), ``summary.json``
+    and ``loss.png`` of a finished :func:`~vlwip_jax.tuning.loop.tune`."""
+    import jax
+
+    out = Path(out)
     best = gains_lib.gains_from(gains_lib.project(result.best_theta, settings.log_bound))
     params = {
         "controller": settings.controller, "task": settings.task,
@@ -152,7 +182,3 @@ def run(args) -> int:
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     plot_history(hist, out / "loss.png", f"tune {settings.controller} ({settings.task})")
-    print(f"{PROG}: wrote {out / PARAMS_FILE}, history.csv, loss.png, summary.json: loss "
-          f"{hist[0]['loss']:.4g} -> {result.best_loss:.4g} (step {result.best_step}) in "
-          f"{wall:.0f} s", file=sys.stderr, flush=True)
-    return 0

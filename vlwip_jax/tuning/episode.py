@@ -141,9 +141,11 @@ def _observe(key, j, sigma, state):
 
 def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
                 config: EpisodeConfig = EpisodeConfig(),
-                contact: ContactParams | None = None) -> Record:
+                contact: ContactParams | None = None, record_steps=None) -> Record:
     """Run one episode; returns its :class:`Record` (differentiable in any
-    array the ``controller`` closes over, e.g. its gains)."""
+    array the ``controller`` closes over, e.g. its gains). ``record_steps``
+    (an int, may be traced): record only the first that many control steps
+    (a shorter horizon without recompiling; the rest is still simulated)."""
     config = config.validate()
     contact = ContactParams() if contact is None else contact
     sim = SimConfig(dt=config.dt, substeps=1, model="contact")
@@ -173,7 +175,7 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
         theta, thetad = state[4], state[9]
         alive = ~rec.fell
         fell_now = alive & (jnp.abs(theta) > config.fall_angle)
-        rec = Record(
+        new = Record(
             final_state=state,
             sum_thetad2=rec.sum_thetad2 + thetad**2,
             sum_abs_thetad_alive=rec.sum_abs_thetad_alive
@@ -184,7 +186,10 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
             fall_state=jnp.where(alive, jax.lax.stop_gradient(state), rec.fall_state),
             steps=rec.steps + 1,
         )
-        return (state, cstate, rec), None
+        if record_steps is not None:
+            on = k < record_steps
+            new = jax.tree.map(lambda a, b: jnp.where(on, a, b), new, rec)
+        return (state, cstate, new), None
 
     @jax.checkpoint
     def segment(carry, ks):

@@ -32,7 +32,7 @@ import optax
 from vlwip_jax.params import VLWIPParams
 from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.losses import batch_metrics
-from vlwip_jax.tuning.objective import objective, training_batch
+from vlwip_jax.tuning.objective import loss_and_grad, training_batch
 from vlwip_jax.tuning.settings import TuneSettings, TuningError
 
 __all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMNS"]
@@ -154,11 +154,10 @@ def _grad_fn(settings: TuneSettings, robot: VLWIPParams, plan):
     try:
         hash(key)
     except TypeError:  # array-valued robot parameters: no reuse
-        return jax.jit(jax.value_and_grad(objective(settings, robot, plan), has_aux=True))
+        return jax.jit(loss_and_grad(settings, robot, plan))
     if key not in _GRAD_FNS:
-        f = objective(settings, robot, plan)
         _GRAD_FNS.clear()  # one at a time: each holds a compiled episode
-        _GRAD_FNS[key] = (jax.jit(jax.value_and_grad(f, has_aux=True)), plan)
+        _GRAD_FNS[key] = (jax.jit(loss_and_grad(settings, robot, plan)), plan)
     return _GRAD_FNS[key][0]
 
 

@@ -10,15 +10,16 @@ from __future__ import annotations
 from typing import Callable
 
 import jax
+import jax.numpy as jnp
 
 from vlwip_jax.params import VLWIPParams
 from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.episode import EpisodeConfig, EpisodeData, run_episode
-from vlwip_jax.tuning.losses import batch_loss
+from vlwip_jax.tuning.losses import batch_loss, episode_loss
 from vlwip_jax.tuning.settings import TuneSettings
 from vlwip_jax.tuning.tasks import make_batch, pd_factory
 
-__all__ = ["episode_config", "objective", "training_batch"]
+__all__ = ["episode_config", "objective", "training_batch", "loss_and_grad"]
 
 
 def episode_config(settings: TuneSettings, duration: float | None = None) -> EpisodeConfig:
@@ -45,3 +46,30 @@ def objective(settings: TuneSettings, robot: VLWIPParams, plan=None,
         return batch_loss(settings.task, recs, settings.fall_weight), recs
 
     return f
+
+
+def loss_and_grad(settings: TuneSettings, robot: VLWIPParams, plan=None,
+                  config: EpisodeConfig | None = None) -> Callable:
+    """``g(theta, batch) -> ((loss, records), grads)``: the batch loss and its
+    gradient; with ``settings.episode_clip`` each episode's gradient is first
+    clipped to that norm (then the mean is taken)."""
+    if settings.episode_clip is None:
+        return jax.value_and_grad(objective(settings, robot, plan, config), has_aux=True)
+    factory = pd_factory(settings.task, robot, plan, period=settings.pd_period)
+    config = episode_config(settings) if config is None else config
+    clip = settings.episode_clip
+
+    def one(theta, d):
+        controller = factory(gains_lib.gains_from(gains_lib.project(theta, settings.log_bound)))
+        rec = run_episode(controller, robot, d, config)
+        return episode_loss(settings.task, rec, settings.fall_weight), rec
+
+    def g(theta, batch):
+        (losses, recs), grads = jax.vmap(jax.value_and_grad(one, has_aux=True),
+                                         in_axes=(None, 0))(theta, batch)
+        norm = jnp.sqrt(sum(jnp.square(v) for v in grads.values()))  # (B,)
+        scale = jnp.minimum(1.0, clip / jnp.maximum(norm, 1e-30))
+        grads = {k: jnp.mean(v * scale) for k, v in grads.items()}
+        return (jnp.mean(losses), recs), grads
+
+    return g

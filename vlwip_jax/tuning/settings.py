@@ -7,9 +7,17 @@ import math
 
 from vlwip_jax.tasks import NoiseSweep, TerrainSweep
 
-__all__ = ["TuneSettings", "TuningError", "CONTROLLERS"]
+__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS"]
 
 CONTROLLERS = ("pd", "mpc")
+# Per-task defaults over the dataclass's (docs/tuning.md says why): T5 on rough
+# terrain explodes beyond ~0.5 s and is trained with truncated backprop over
+# 3 s episodes; T4's loss is the final state only (5 s, the sweep's horizon),
+# trained with the whole gradient and per-episode clipping.
+TASK_DEFAULTS = {
+    "terrain": dict(episode=3.0, truncate_segments=3, episode_clip=None),
+    "noise": dict(episode=5.0, truncate_segments=None, episode_clip=2.0),
+}
 
 
 class TuningError(ValueError):
@@ -38,6 +46,8 @@ class TuneSettings:
       fall_threshold, fall_width: the fall cost's softplus [rad].
       segment_steps: control steps per rematerialised segment.
       truncate_segments: truncated backprop every this many segments, or ``None``.
+      episode_clip: clip each episode's gradient to this norm before the
+        batch mean (``None``: off), so a few exploding episodes cannot steer.
       dt: physics step [s].
       pd_period: the PD's control period [s] (the sweeps': every physics step).
     """
@@ -47,9 +57,9 @@ class TuneSettings:
     train_seeds: int = 32
     first_seed: int = 1000
     steps: int = 30
-    episode: float = 2.0
+    episode: float = 3.0
     levels: tuple[float, ...] | None = None
-    learning_rate: float = 0.1
+    learning_rate: float = 0.05
     clip_norm: float = 1.0
     log_bound: float = math.log(10.0)
     fall_weight: float = 20.0
@@ -57,8 +67,17 @@ class TuneSettings:
     fall_width: float = 0.05
     segment_steps: int = 100
     truncate_segments: int | None = None
+    episode_clip: float | None = None
     dt: float = 1e-3
     pd_period: float = 1e-3
+
+    @classmethod
+    def for_task(cls, task: str, **overrides) -> "TuneSettings":
+        """The settings of ``task`` (:data:`TASK_DEFAULTS`), then ``overrides``
+        (``None`` values are ignored)."""
+        kw = dict(TASK_DEFAULTS.get(task, {}))
+        kw.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(task=task, **kw)
 
     def resolved_levels(self) -> tuple[float, ...]:
         if self.levels is not None:
@@ -91,6 +110,10 @@ class TuneSettings:
                 not isinstance(self.truncate_segments, int) or self.truncate_segments < 1):
             raise TuningError(f"truncate_segments must be a positive integer or None, "
                               f"got {self.truncate_segments!r}")
+        if self.episode_clip is not None and not (
+                isinstance(self.episode_clip, (int, float)) and self.episode_clip > 0):
+            raise TuningError(f"episode_clip must be a positive number or None, "
+                              f"got {self.episode_clip!r}")
         levels = self.resolved_levels()
         if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
             raise TuningError(f"levels must be finite and non-negative, got {list(levels)}")
