@@ -71,7 +71,7 @@ def gradients(args, out):
     for trunc in (None, args.truncate):
         one = _per_episode(EpisodeConfig(duration=longest, segment_steps=S.segment_steps,
                                          truncate_segments=trunc))
-        fns[trunc] = jax.jit(jax.vmap(jax.grad(lambda th, d, n: one(th, d, n)[0]),
+        fns[trunc] = jax.jit(jax.vmap(jax.grad(lambda th, d, n, one=one: one(th, d, n)[0]),
                                       in_axes=(None, 0, None)))
         if trunc is None:
             fwd_all = jax.jit(jax.vmap(one, in_axes=(None, 0, None)))

@@ -28,10 +28,20 @@ def _loss(robot, data, config=CFG):
     return f
 
 
+_GRADS = {}
+
+
+def _grad(robot, config=CFG):
+    """The jitted gradient on the default batch, compiled once per config."""
+    if config not in _GRADS:
+        _GRADS[config] = jax.jit(jax.grad(_loss(robot, _data(robot), config)))
+    return _GRADS[config]
+
+
 def test_gradient_matches_central_differences(robot):
     f = _loss(robot, _data(robot))
     theta = {k: jnp.asarray(0.1 * i - 0.2) for i, k in enumerate(gains_lib.GAIN_NAMES)}
-    g = jax.jit(jax.grad(f))(theta)
+    g = _grad(robot)(theta)
     fj = jax.jit(f)
     h = 1e-5
     for k in gains_lib.GAIN_NAMES:
@@ -56,20 +66,17 @@ def test_record_matches_a_plain_rollout_without_noise(robot):
 
 
 def test_segments_and_checkpointing_do_not_change_the_gradient(robot):
-    data = _data(robot)
     theta = gains_lib.zero_theta()
-    g1 = jax.jit(jax.grad(_loss(robot, data, CFG)))(theta)
-    g2 = jax.jit(jax.grad(_loss(robot, data, EpisodeConfig(duration=0.2, segment_steps=200))))(theta)
+    g1 = _grad(robot)(theta)
+    g2 = _grad(robot, EpisodeConfig(duration=0.2, segment_steps=200))(theta)
     for k in g1:
         np.testing.assert_allclose(g1[k], g2[k], rtol=1e-9, atol=1e-12)
 
 
 def test_truncation_cuts_the_gradient_through_the_state(robot):
-    data = _data(robot)
     theta = gains_lib.zero_theta()
-    full = jax.jit(jax.grad(_loss(robot, data, CFG)))(theta)
-    cut = jax.jit(jax.grad(_loss(robot, data, EpisodeConfig(duration=0.2, segment_steps=20,
-                                                            truncate_segments=1))))(theta)
+    full = _grad(robot)(theta)
+    cut = _grad(robot, EpisodeConfig(duration=0.2, segment_steps=20, truncate_segments=1))(theta)
     assert any(abs(float(full[k] - cut[k])) > 1e-6 for k in full)
     assert all(np.isfinite(float(v)) for v in cut.values())
 

@@ -79,3 +79,14 @@ def test_bad_settings_are_named(change, match):
 
     with pytest.raises(TuningError, match=match):
         dataclasses.replace(SETTINGS, **change).validate()
+
+
+def test_task_defaults_and_overrides():
+    from vlwip_jax.tuning.settings import TASK_DEFAULTS
+
+    t5 = TuneSettings.for_task("terrain", steps=7, episode=None)
+    assert t5.steps == 7 and t5.episode == TASK_DEFAULTS["terrain"]["episode"]
+    assert t5.truncate_segments == TASK_DEFAULTS["terrain"]["truncate_segments"]
+    t4 = TuneSettings.for_task("noise")
+    assert t4.episode_clip == TASK_DEFAULTS["noise"]["episode_clip"] and t4.truncate_segments is None
+    assert all(v > 0 for v in t4.resolved_levels())  # sigma 0 is not trained on
