@@ -122,13 +122,16 @@ def memory(args, out):
     batch = make_batch("terrain", ROBOT, range(1000, 1000 + args.batch), S.resolved_levels())
     theta = gains_lib.zero_theta(jnp.float64)
     res = {"batch": args.batch, "episode_s": args.episode, "dt": S.dt}
-    for label, seg in (("checkpointed", S.segment_steps), ("one_segment", int(round(args.episode / S.dt)))):
-        one = _per_episode(EpisodeConfig(duration=args.episode, segment_steps=seg))
+    variants = [("checkpointed", S.segment_steps, args.episode),
+                ("one_segment", int(round(args.episode / S.dt)), args.episode)]
+    variants += [(f"checkpointed_{h:g}s", S.segment_steps, h) for h in args.memory_horizons]
+    for label, seg, horizon in variants:
+        one = _per_episode(EpisodeConfig(duration=horizon, segment_steps=seg))
         f = jax.value_and_grad(lambda th: jnp.mean(jax.vmap(one, in_axes=(None, 0))(th, batch)[0]))
         t0 = time.perf_counter()
         compiled = jax.jit(f).lower(theta).compile()
         ma = compiled.memory_analysis()
-        row = {"segment_steps": seg, "compile_s": time.perf_counter() - t0}
+        row = {"segment_steps": seg, "episode_s": horizon, "compile_s": time.perf_counter() - t0}
         for k in ("temp_size_in_bytes", "argument_size_in_bytes", "output_size_in_bytes",
                   "generated_code_size_in_bytes"):
             row[k] = int(getattr(ma, k, -1))
@@ -187,6 +190,8 @@ def main(argv=None):
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--episode", type=float, default=5.0)
     p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--memory-horizons", type=lambda s: [float(v) for v in s.split(",") if v],
+                   default=[1.0], help="memory: further checkpointed horizons [s] (compile only)")
     p.add_argument("--task", default="terrain", help="simgap: terrain or noise")
     p.add_argument("--tuned", type=Path, default=None, help="simgap: a tuning's output folder")
     p.add_argument("--trials", type=int, default=20, help="simgap: seeds 0..trials-1")

@@ -6,6 +6,8 @@ import json
 import pytest
 
 from vlwip_jax.cli import main
+# imported before any capsys test: run_sweep binds its progress stream (sys.stderr) at import
+from vlwip_jax.experiments import sweeps  # noqa: F401
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -46,3 +48,19 @@ def test_read_tuned_gains_checks_every_gain(tmp_path):
         {"controller": "pd", "task": "terrain", "tuned": dict(good, kd_x=-1.0)}))
     with pytest.raises(TuningError, match="kd_x"):
         read_tuned_gains(tmp_path, "terrain")
+
+
+def test_sweep_runs_pd_tuned_beside_pd(tmp_path):
+    """``params.json`` with the paper's gains: ``pd-tuned`` is ``pd`` exactly."""
+    from vlwip_jax.tasks import PDGains
+    from vlwip_jax.tuning.gains import gains_dict
+
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "params.json").write_text(json.dumps(
+        {"controller": "pd", "task": "terrain", "tuned": gains_dict(PDGains())}))
+    assert main(["sweep", "terrain", "--controllers", "pd,pd-tuned", "--trials", "1", "--levels",
+                 "0.1", "--episode", "0.2", "--no-figures", "--threads", "1",
+                 "--tuned", str(tmp_path / "t"), "--out", str(tmp_path / "s")]) == 0
+    res = json.loads((tmp_path / "s" / "summary.json").read_text())["results"]
+    assert res["pd"]["0.1"]["mean_abs_thetad"]["mean"] > 0
+    assert res["pd-tuned"]["0.1"] == res["pd"]["0.1"]
