@@ -4,7 +4,7 @@
 Parts (``--parts``, comma-separated), each written to ``OUT/<part>.json`` as
 it finishes:
 
-* ``gradients`` -- T5 at the paper's gains, ``--seeds`` episodes (seeds
+* ``gradients`` -- T5 (or ``--task noise``: T4, sigma 0.1-0.4) at the paper's gains, ``--seeds`` episodes (seeds
   1000.., heights 0.1-0.4 m cycled) per horizon in ``--horizons``: the
   per-episode gradients of the smooth loss w.r.t. the six log-gains (their
   mean is the batch gradient), their spread across seeds, and the batch
@@ -50,8 +50,15 @@ def _log(msg):
     print(msg, file=sys.stderr, flush=True)
 
 
-def _per_episode(config, task="terrain"):
-    factory = pd_factory(task, ROBOT, period=S.pd_period)
+def _plan(args):
+    if args.task != "noise":
+        return None
+    from vlwip_jax.experiments.sweeps import drive_plan
+    return drive_plan(ROBOT, cache=(args.tuned or args.out) / "plan_t1.npz")
+
+
+def _per_episode(config, task="terrain", plan=None):
+    factory = pd_factory(task, ROBOT, plan, period=S.pd_period)
 
     def one(theta, d, steps=None):
         rec = run_episode(factory(gains_lib.gains_from(theta)), ROBOT, d, config, record_steps=steps)
@@ -65,12 +72,14 @@ def gradients(args, out):
     res = []
     names = gains_lib.GAIN_NAMES
     theta = gains_lib.zero_theta(jnp.float64)
-    batch = make_batch("terrain", ROBOT, range(1000, 1000 + args.seeds), S.resolved_levels())
+    task, plan = args.task, _plan(args)
+    levels = TuneSettings(task=task).resolved_levels()
+    batch = make_batch(task, ROBOT, range(1000, 1000 + args.seeds), levels)
     longest = max(args.horizons)
     fns = {}
     for trunc in (None, args.truncate):
         one = _per_episode(EpisodeConfig(duration=longest, segment_steps=S.segment_steps,
-                                         truncate_segments=trunc))
+                                         truncate_segments=trunc), task, plan)
         fns[trunc] = jax.jit(jax.vmap(jax.grad(lambda th, d, n, one=one: one(th, d, n)[0]),
                                       in_axes=(None, 0, None)))
         if trunc is None:
@@ -115,7 +124,8 @@ def gradients(args, out):
                     row[f"cosine_to_fd_{h!r}"] = float(mean @ fdv / max(np.linalg.norm(mean) * np.linalg.norm(fdv), 1e-300))
             res.append(row)
             _log(json.dumps(row))
-            (out / "gradients.json").write_text(json.dumps(res, indent=2) + "\n")
+            name = "gradients.json" if task == "terrain" else f"gradients-{task}.json"
+            (out / name).write_text(json.dumps(res, indent=2) + "\n")
 
 
 def memory(args, out):
@@ -192,7 +202,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--memory-horizons", type=lambda s: [float(v) for v in s.split(",") if v],
                    default=[1.0], help="memory: further checkpointed horizons [s] (compile only)")
-    p.add_argument("--task", default="terrain", help="simgap: terrain or noise")
+    p.add_argument("--task", default="terrain", help="gradients, simgap: terrain or noise")
     p.add_argument("--tuned", type=Path, default=None, help="simgap: a tuning's output folder")
     p.add_argument("--trials", type=int, default=20, help="simgap: seeds 0..trials-1")
     args = p.parse_args(argv)
