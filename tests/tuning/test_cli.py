@@ -64,3 +64,23 @@ def test_sweep_runs_pd_tuned_beside_pd(tmp_path):
     res = json.loads((tmp_path / "s" / "summary.json").read_text())["results"]
     assert res["pd"]["0.1"]["mean_abs_thetad"]["mean"] > 0
     assert res["pd-tuned"]["0.1"] == res["pd"]["0.1"]
+
+
+@pytest.mark.slow
+def test_tune_writes_params_history_plot_summary_and_resumes(tmp_path, capsys):
+    out = tmp_path / "t"
+    argv = ["tune", "pd", "--task", "terrain", "--train-seeds", "2", "--steps", "2",
+            "--episode", "0.1", "--out", str(out)]
+    assert main(argv) == 0
+    for name in ("params.json", "history.csv", "loss.png", "summary.json", "checkpoint.npz"):
+        assert (out / name).exists(), name
+    params = json.loads((out / "params.json").read_text())
+    assert params["paper"]["kp_theta"] == 15.0 and set(params["tuned"]) == set(params["paper"])
+    assert all(v > 0 for v in params["tuned"].values())
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 2 and summary["best_loss"] <= summary["initial_loss"]
+    err = capsys.readouterr().err
+    assert err.count("tune terrain step") == 2  # one progress line per step
+    assert main(argv[:7] + ["3", "--episode", "0.1", "--out", str(out)]) == 0
+    assert "resuming at step 2" in capsys.readouterr().err
+    assert json.loads((out / "summary.json").read_text())["steps"] == 3
