@@ -90,3 +90,17 @@ def test_task_defaults_and_overrides():
     t4 = TuneSettings.for_task("noise")
     assert t4.episode_clip == TASK_DEFAULTS["noise"]["episode_clip"] and t4.truncate_segments is None
     assert all(v > 0 for v in t4.resolved_levels())  # sigma 0 is not trained on
+
+
+def test_speed_term_prices_the_speed_error():
+    import jax.numpy as jnp
+
+    from vlwip_jax.tuning.episode import Record
+    from vlwip_jax.tuning.losses import episode_loss
+
+    z = jnp.zeros(())
+    # 10 steps at xd = 1.5 m/s against the 1 m/s target: mean squared error 0.25
+    rec = Record(jnp.zeros(10), z, jnp.asarray(15.0), jnp.asarray(22.5), z, z,
+                 jnp.asarray(0), jnp.asarray(False), jnp.zeros(10), jnp.asarray(10))
+    assert float(episode_loss("terrain", rec, 20.0)) == pytest.approx(0.0)
+    assert float(episode_loss("terrain", rec, 20.0, speed_weight=2.0)) == pytest.approx(0.5)

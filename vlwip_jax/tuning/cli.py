@@ -64,6 +64,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--episode-clip", type=float, default=None, metavar="NORM",
                    help="clip each episode's gradient to NORM before the batch mean "
                    "(0: off; default per task)")
+    p.add_argument("--speed-weight", type=float, default=None, metavar="W",
+                   help="terrain: add W * mean (xd - target speed)^2 to the loss (default: "
+                   f"{d.speed_weight:g}, the task's loss)")
     p.add_argument("--fresh", action="store_true", help="discard a checkpoint in --out")
     p.add_argument("--out", type=Path, default=None, help=f"output folder (default: {DEFAULT_OUT})")
     p.set_defaults(func=run)
@@ -83,7 +86,7 @@ def _settings(args) -> TuneSettings:
         args.task, controller=args.controller, train_seeds=args.train_seeds,
         first_seed=args.first_seed, steps=args.steps, episode=args.episode, levels=args.levels,
         learning_rate=args.lr, truncate_segments=args.truncate_segments,
-        episode_clip=args.episode_clip)
+        episode_clip=args.episode_clip, speed_weight=args.speed_weight)
     # 0 switches an option off
     import dataclasses
 

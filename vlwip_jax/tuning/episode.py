@@ -105,6 +105,7 @@ class Record(NamedTuple):
     Attributes:
       final_state: state at the episode's end (10,).
       sum_thetad2: sum of ``thetad^2`` [rad^2/s^2].
+      sum_xd, sum_xd2: sums of ``xd`` [m/s] and ``xd^2`` [m^2/s^2] (speed tracking).
       sum_abs_thetad_alive: sum of ``|thetad|`` over steps before a fall (the
         sweeps' metric) [rad/s].
       fall_cost: sum of ``width * softplus((|theta| - threshold) / width)`` [rad].
@@ -115,6 +116,8 @@ class Record(NamedTuple):
 
     final_state: jax.Array
     sum_thetad2: jax.Array
+    sum_xd: jax.Array
+    sum_xd2: jax.Array
     sum_abs_thetad_alive: jax.Array
     fall_cost: jax.Array
     alive_steps: jax.Array
@@ -178,6 +181,8 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
         new = Record(
             final_state=state,
             sum_thetad2=rec.sum_thetad2 + thetad**2,
+            sum_xd=rec.sum_xd + state[5],
+            sum_xd2=rec.sum_xd2 + state[5] ** 2,
             sum_abs_thetad_alive=rec.sum_abs_thetad_alive
             + jnp.where(alive, jax.lax.stop_gradient(jnp.abs(thetad)), 0.0),
             fall_cost=rec.fall_cost + fall_excess(theta, config),
@@ -205,8 +210,8 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
         return segment(carry, ks), None
 
     zero = jnp.zeros((), dtype)
-    rec0 = Record(state0, zero, zero, zero, jnp.zeros((), jnp.int32), jnp.asarray(False), state0,
-                  jnp.zeros((), jnp.int32))
+    rec0 = Record(state0, zero, zero, zero, zero, zero, jnp.zeros((), jnp.int32),
+                  jnp.asarray(False), state0, jnp.zeros((), jnp.int32))
     cstate0 = controller.init(_observe(data.key, 0, data.sigma, state0))
     (_, _, rec), _ = jax.lax.scan(outer, (state0, cstate0, rec0), jnp.arange(n_seg))
     return rec

@@ -14,6 +14,7 @@ Files in ``out``:
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -134,7 +135,10 @@ def _prepare_out(out: Path, settings: TuneSettings, fresh: bool) -> bool:
     elif path.exists():
         have = json.loads(path.read_text())
         # ``steps`` may grow: a resumed run can go further
-        diff = sorted(k for k in set(have) | set(want) if k != "steps" and have.get(k) != want.get(k))
+        # a key the folder predates counts as its default value
+        default = json.loads(json.dumps(dataclasses.asdict(TuneSettings())))
+        diff = sorted(k for k in set(have) | set(want)
+                      if k != "steps" and have.get(k, default.get(k)) != want.get(k))
         if diff:
             raise TuningError(f"{out} holds a tuning with other settings (differ: {', '.join(diff)}); "
                               "use another --out or --fresh")
@@ -148,8 +152,6 @@ _GRAD_FNS: dict = {}
 def _grad_fn(settings: TuneSettings, robot: VLWIPParams, plan):
     """The jitted ``value_and_grad`` of the objective, reused across calls
     with the same settings (but ``steps``), robot and plan object."""
-    import dataclasses
-
     key = (dataclasses.replace(settings, steps=1), robot, id(plan))
     try:
         hash(key)

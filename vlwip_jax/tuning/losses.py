@@ -18,7 +18,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.tasks import DriveTask, NoiseSweep
+from vlwip_jax.tasks import DriveTask, NoiseSweep, TerrainSweep
 from vlwip_jax.tuning.episode import Record
 
 __all__ = ["episode_loss", "batch_loss", "batch_metrics", "goal_vector"]
@@ -31,12 +31,17 @@ def goal_vector(dtype=float):
     return jnp.asarray(g, dtype)
 
 
-def episode_loss(task: str, rec: Record, fall_weight: float, error_eps: float = 1e-3):
-    """Smooth loss of one episode (see module doc); () array."""
+def episode_loss(task: str, rec: Record, fall_weight: float, error_eps: float = 1e-3,
+                 speed_weight: float = 0.0):
+    """Smooth loss of one episode (see module doc); () array. T5 with
+    ``speed_weight`` > 0 adds ``speed_weight * mean_t (xd - target_speed)^2``
+    (units: (rad/s)^2 per (m/s)^2; 0, the default, is the task's own loss)."""
     steps = rec.steps.astype(rec.sum_thetad2.dtype)
     fall = fall_weight * rec.fall_cost / steps
     if task == "terrain":
-        return rec.sum_thetad2 / steps + fall
+        v = TerrainSweep().target_speed
+        speed = (rec.sum_xd2 - 2.0 * v * rec.sum_xd) / steps + v * v
+        return rec.sum_thetad2 / steps + fall + speed_weight * speed
     if task == "noise":
         comp = jnp.asarray(NoiseSweep().metric_components)
         e = (rec.final_state - goal_vector(rec.final_state.dtype))[comp]
@@ -44,11 +49,13 @@ def episode_loss(task: str, rec: Record, fall_weight: float, error_eps: float = 
     raise ValueError(f"task must be 'terrain' or 'noise', got {task!r}")
 
 
-def batch_loss(task: str, recs: Record, fall_weight: float, error_eps: float = 1e-3):
+def batch_loss(task: str, recs: Record, fall_weight: float, error_eps: float = 1e-3,
+               speed_weight: float = 0.0):
     """Mean :func:`episode_loss` over a batch of records (leading axis B)."""
     import jax
 
-    return jnp.mean(jax.vmap(lambda r: episode_loss(task, r, fall_weight, error_eps))(recs))
+    return jnp.mean(jax.vmap(lambda r: episode_loss(task, r, fall_weight, error_eps,
+                                                    speed_weight))(recs))
 
 
 def batch_metrics(task: str, recs: Record) -> dict:

@@ -43,7 +43,8 @@ def objective(settings: TuneSettings, robot: VLWIPParams, plan=None,
     def f(theta, batch: EpisodeData):
         controller = factory(gains_lib.gains_from(gains_lib.project(theta, settings.log_bound)))
         recs = jax.vmap(lambda d: run_episode(controller, robot, d, config))(batch)
-        return batch_loss(settings.task, recs, settings.fall_weight), recs
+        return batch_loss(settings.task, recs, settings.fall_weight,
+                          speed_weight=settings.speed_weight), recs
 
     return f
 
@@ -62,7 +63,8 @@ def loss_and_grad(settings: TuneSettings, robot: VLWIPParams, plan=None,
     def one(theta, d):
         controller = factory(gains_lib.gains_from(gains_lib.project(theta, settings.log_bound)))
         rec = run_episode(controller, robot, d, config)
-        return episode_loss(settings.task, rec, settings.fall_weight), rec
+        return episode_loss(settings.task, rec, settings.fall_weight,
+                            speed_weight=settings.speed_weight), rec
 
     def g(theta, batch):
         (losses, recs), grads = jax.vmap(jax.value_and_grad(one, has_aux=True),

@@ -43,6 +43,8 @@ class TuneSettings:
       clip_norm: global-norm gradient clipping.
       log_bound: gains stay within ``exp(+-log_bound)`` of the paper's.
       fall_weight: weight of the time-integrated fall cost [1/(rad s^2)].
+      speed_weight: T5 only, weight of the mean squared speed error (0: the
+        task's loss, which does not price the speed).
       fall_threshold, fall_width: the fall cost's softplus [rad].
       segment_steps: control steps per rematerialised segment.
       truncate_segments: truncated backprop every this many segments, or ``None``.
@@ -63,6 +65,7 @@ class TuneSettings:
     clip_norm: float = 1.0
     log_bound: float = math.log(10.0)
     fall_weight: float = 20.0
+    speed_weight: float = 0.0
     fall_threshold: float = 0.6
     fall_width: float = 0.05
     segment_steps: int = 100
@@ -114,6 +117,9 @@ class TuneSettings:
                 isinstance(self.episode_clip, (int, float)) and self.episode_clip > 0):
             raise TuningError(f"episode_clip must be a positive number or None, "
                               f"got {self.episode_clip!r}")
+        if not (isinstance(self.speed_weight, (int, float)) and math.isfinite(self.speed_weight)
+                and self.speed_weight >= 0):
+            raise TuningError(f"speed_weight must be a non-negative number, got {self.speed_weight!r}")
         levels = self.resolved_levels()
         if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
             raise TuningError(f"levels must be finite and non-negative, got {list(levels)}")
