@@ -164,7 +164,7 @@ def _grad_fn(settings: TuneSettings, robot: VLWIPParams, plan):
 
 
 def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = None, plan=None,
-         progress=sys.stderr, fresh: bool = False, theta0: dict | None = None) -> TuneResult:
+         progress="stderr", fresh: bool = False, theta0: dict | None = None) -> TuneResult:
     """Run (or resume) a tuning; writes ``settings.json``, ``checkpoint.npz``
     and ``history.csv`` in ``out`` after every step.
 
@@ -173,11 +173,14 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
       out: output folder.
       robot: robot parameters (default :class:`VLWIPParams`).
       plan: the T1 plan ``(t, states, controls)`` (T4 only).
-      progress: a text stream for the progress lines, or ``None``.
+      progress: a text stream for the progress lines, ``None``, or
+        ``"stderr"`` (``sys.stderr`` at the time of the call).
       fresh: discard a checkpoint in ``out``.
       theta0: start log-gains (default: the paper's, all 0).
     """
     settings = settings.validate()
+    if isinstance(progress, str) and progress == "stderr":
+        progress = sys.stderr
     robot = VLWIPParams() if robot is None else robot
     out = Path(out)
     resume = _prepare_out(out, settings, fresh)
