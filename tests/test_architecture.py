@@ -17,6 +17,7 @@ LAYERS = (
     ("vlwip_jax.tasks",),
     ("vlwip_jax.controller", "vlwip_jax.viz"),
     ("vlwip_jax.sim", "vlwip_jax.control"),
+    ("vlwip_jax.tuning",),
     ("vlwip_jax.experiments", "vlwip_jax.reference"),
     ("vlwip_jax.cli",),
 )

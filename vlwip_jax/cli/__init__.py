@@ -24,12 +24,12 @@ from typing import Sequence
 import jax
 
 from vlwip_jax import __version__
-from vlwip_jax.cli import mpc, plan, simulate, sweep
+from vlwip_jax.cli import mpc, plan, simulate, sweep, tune
 from vlwip_jax.cli.common import BAD_INPUT, EXIT_USAGE
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
-COMMANDS = (simulate, plan, sweep, mpc)
+COMMANDS = (simulate, plan, sweep, mpc, tune)
 
 
 def build_parser() -> argparse.ArgumentParser:

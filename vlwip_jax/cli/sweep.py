@@ -55,6 +55,8 @@ def add(subparsers) -> None:
                    help="mujoco.rollout threads (default: all cores)")
     p.add_argument("--fresh", action="store_true", help="discard finished chunks in --out")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--tuned", type=Path, default=None, metavar="DIR",
+                   help="output folder of `vlwip tune pd` (for controller pd-tuned)")
     p.add_argument("--out", type=Path, default=None,
                    help=f"output folder (default: {DEFAULT_OUT})")
     common.add_params_option(p)
@@ -75,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
                     f"{list(config.levels)}, {config.trials} trials, {config.episode:g} s "
                     f"episodes, physics {config.physics}, out {out}")
     summary = sweeps.run_sweep(config, args.controllers, out, nthread=args.threads,
-                               fresh=args.fresh, figures=not args.no_figures)
+                               fresh=args.fresh, figures=not args.no_figures,
+                               tuned=args.tuned)
     rate = summary["episodes_per_s"]
     common.progress(f"wrote {out / 'results.csv'} and {out / 'summary.json'}: "
                     f"{summary['episodes_run']} episodes in {summary['wall_time_s']:.1f} s"

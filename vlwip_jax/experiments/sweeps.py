@@ -229,34 +229,40 @@ def _elevation(config: SweepConfig) -> float:
     return max(max(config.levels), mm.MIN_ELEVATION)
 
 
-def _pd(config: SweepConfig, plan, period: float, mpc_period: float) -> Controller:
+def _pd(config: SweepConfig, plan, period: float, mpc_period: float, tuned=None,
+        gains: PDGains = PDGains()) -> Controller:
     """T4: the PD tracking the T1 ``plan``; T5: the PD at the T5 speed target."""
     p = config.params
     if config.kind == "terrain":
-        return pd_speed_controller(p, TerrainSweep().target_speed, PDGains(), period=period)
+        return pd_speed_controller(p, TerrainSweep().target_speed, gains, period=period)
     if plan is None:
         raise SweepError("the T4 PD controller needs the T1 plan")
     t, states, controls = plan
     return pd_tracking_controller(p, jnp.asarray(t), jnp.asarray(states), jnp.asarray(controls),
-                                  PDGains(), period=period)
+                                  gains, period=period)
 
 
-def _mpc(config: SweepConfig, plan, period: float, mpc_period: float) -> Controller:
+def _pd_tuned(config: SweepConfig, plan, period: float, mpc_period: float, tuned=None):
+    return _pd(config, plan, period, mpc_period, gains=_tuned_gains(tuned, config.kind))
+
+
+def _mpc(config: SweepConfig, plan, period: float, mpc_period: float, tuned=None) -> Controller:
     return sweep_controller(config.kind, config.params, period=mpc_period)
 
 
-def _pd_kalman(config: SweepConfig, plan, period: float, mpc_period: float) -> Controller:
+def _pd_kalman(config: SweepConfig, plan, period: float, mpc_period: float,
+               tuned=None) -> Controller:
     p = config.params
     return kalman_filtered(_pd(config, plan, period, mpc_period), p,
                            start_state=DriveTask().start_state(p))
 
 
-_FACTORIES = {"pd": _pd, "mpc": _mpc, "pd-kf": _pd_kalman}
+_FACTORIES = {"pd": _pd, "mpc": _mpc, "pd-kf": _pd_kalman, "pd-tuned": _pd_tuned}
 CONTROLLERS = tuple(_FACTORIES)
 
 
 def make_controller(name: str, config: SweepConfig, plan=None, period: float = PD_PERIOD,
-                    mpc_period: float = MPC_PERIOD) -> Controller:
+                    mpc_period: float = MPC_PERIOD, tuned=None) -> Controller:
     """The controller ``name`` (``"pd"``, ``"mpc"`` or ``"pd-kf"``) for a sweep.
 
     ``"pd"``: T4 :func:`~vlwip_jax.control.pd_tracking_controller` of ``plan``
@@ -266,11 +272,22 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
     kind. ``"pd-kf"``: the PD acting on the MPC's Kalman estimate instead of
     the raw reading (:func:`~vlwip_jax.control.estimation.kalman_filtered`,
     started from the task's start state), to tell the filter's share of the
-    MPC's advantage from the MPC's. Periods [s]: ``period`` the PD's,
-    ``mpc_period`` the MPC's."""
+    MPC's advantage from the MPC's. ``"pd-tuned"``: the PD with the gains of
+    ``tuned/params.json`` (the output of ``vlwip tune pd``,
+    :func:`vlwip_jax.tuning.controllers.read_tuned_gains`). Periods [s]:
+    ``period`` the PD's, ``mpc_period`` the MPC's."""
     if name not in _FACTORIES:
         raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
-    return _FACTORIES[name](config, plan, period, mpc_period)
+    return _FACTORIES[name](config, plan, period, mpc_period, tuned)
+
+
+def _tuned_gains(tuned, kind: str) -> PDGains:
+    from vlwip_jax.tuning.controllers import read_tuned_gains
+
+    try:
+        return read_tuned_gains(tuned, kind)
+    except ValueError as err:
+        raise SweepError(str(err)) from None
 
 
 _perlin_batch_cache: dict = {}
@@ -423,7 +440,7 @@ def _check_out(out: Path, config: SweepConfig, fresh: bool) -> None:
 def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, *,
               devices: Sequence | None = None, nthread: int | None = None,
               progress=sys.stderr, fresh: bool = False, figures: bool = True,
-              on_chunk: Callable[[str, int], None] | None = None) -> dict:
+              on_chunk: Callable[[str, int], None] | None = None, tuned=None) -> dict:
     """Run (or resume) a sweep; writes the outputs described in the module
     docstring and returns the summary dict.
 
@@ -439,6 +456,9 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
       figures: draw the PNG figures.
       on_chunk: ``callback(controller, chunk_index)`` after each chunk is
         written (tests use it to interrupt a sweep).
+      tuned: folder of a tuning's ``params.json`` (controller ``"pd-tuned"``;
+        chunks resume by name: use ``fresh`` or another ``out`` for other
+        tuned parameters).
     """
     controllers = list(dict.fromkeys(controllers))
     if not controllers:
@@ -456,7 +476,7 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
             print("sweep noise: solving the T1 plan (about a minute on 2 CPU cores, "
                   f"cached in {out / 'plan_t1.npz'})", file=progress, flush=True)
         plan = drive_plan(config.params, cache=out / "plan_t1.npz")
-    ctrls = {name: make_controller(name, config, plan) for name in controllers}  # errors before work
+    ctrls = {name: make_controller(name, config, plan, tuned=tuned) for name in controllers}  # errors before work
     model = scene_for(config)
     chunks = _chunks(config)
     columns = _columns(config)

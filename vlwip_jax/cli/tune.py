@@ -1,0 +1,130 @@
+"""``vlwip tune {pd,mpc} --task {terrain,noise} --train-seeds N --steps K --out DIR``.
+
+Tunes the controller's parameters by gradient descent through closed-loop
+episodes in the JAX contact simulator (:mod:`vlwip_jax.tuning.loop`) and writes
+to ``DIR``: ``params.json`` (tuned gains beside the paper's), ``history.csv``,
+``loss.png``, ``summary.json`` (and ``settings.json``, ``checkpoint.npz``; a
+rerun resumes). Validate with ``vlwip sweep terrain --controllers pd,pd-tuned
+--tuned DIR`` (C MuJoCo, the sweeps' seeds 0-19). Bad input: a one-line
+message, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+
+from vlwip_jax.tuning import outputs
+from vlwip_jax.tuning.controllers import PARAMS_FILE
+from vlwip_jax.tuning.settings import TASK_DEFAULTS, TuneSettings, TuningError
+
+__all__ = ["add_parser", "run", "write_outputs", "DEFAULT_OUT"]
+
+DEFAULT_OUT = "out/tune-{controller}-{task}"
+PROG = "vlwip tune"
+
+
+def _levels(text: str):
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def add(subparsers) -> argparse.ArgumentParser:
+    d = TuneSettings()
+    p = subparsers.add_parser(
+        "tune", help="tune a controller by gradient descent through closed-loop episodes",
+        description=__doc__.split("\n\n")[1].replace("\n", " "))
+    p.add_argument("controller", help="pd (mpc: not yet)")
+    p.add_argument("--task", default=d.task, help=f"terrain (T5) or noise (T4) (default: {d.task})")
+    p.add_argument("--train-seeds", type=int, default=d.train_seeds,
+                   help=f"training episodes, seeds FIRST.. (default: {d.train_seeds})")
+    p.add_argument("--first-seed", type=int, default=d.first_seed,
+                   help=f"first training seed (default: {d.first_seed}; the sweeps test on 0-19)")
+    p.add_argument("--steps", type=int, default=d.steps, help=f"optimiser steps (default: {d.steps})")
+    per_task = ", ".join(f"{k}: {v}" for k, v in TASK_DEFAULTS.items())
+    p.add_argument("--episode", type=float, default=None,
+                   help=f"training horizon [s] (per-task defaults: {per_task})")
+    p.add_argument("--levels", type=_levels, default=None, metavar="VALUES",
+                   help="training heights H [m] (terrain) or sigmas (noise), cycled over the "
+                   "batch (default: the task's non-zero levels)")
+    p.add_argument("--lr", type=float, default=d.learning_rate,
+                   help=f"Adam step size, log-gain units (default: {d.learning_rate:g})")
+    p.add_argument("--truncate-segments", type=int, default=None, metavar="M",
+                   help=f"truncated backprop every M segments of {d.segment_steps} steps "
+                   "(0: off; default per task)")
+    p.add_argument("--episode-clip", type=float, default=None, metavar="NORM",
+                   help="clip each episode's gradient to NORM before the batch mean "
+                   "(0: off; default per task)")
+    p.add_argument("--speed-weight", type=float, default=None, metavar="W",
+                   help="terrain: add W * mean (xd - target speed)^2 to the loss (default: "
+                   f"{d.speed_weight:g}, the task's loss)")
+    p.add_argument("--fresh", action="store_true", help="discard a checkpoint in --out")
+    p.add_argument("--out", type=Path, default=None, help=f"output folder (default: {DEFAULT_OUT})")
+    p.set_defaults(func=run)
+    return p
+
+
+def _settings(args) -> TuneSettings:
+    if args.controller not in ("pd", "mpc"):
+        raise TuningError(f"controller must be 'pd' or 'mpc', got {args.controller!r}")
+    if args.episode is not None and not (math.isfinite(args.episode) and args.episode > 0):
+        raise TuningError(f"--episode must be a positive number of seconds, got {args.episode!r}")
+    if args.truncate_segments is not None and args.truncate_segments < 0:
+        raise TuningError(f"--truncate-segments must be positive (0: off), got {args.truncate_segments}")
+    if args.episode_clip is not None and args.episode_clip < 0:
+        raise TuningError(f"--episode-clip must be positive (0: off), got {args.episode_clip}")
+    settings = TuneSettings.for_task(
+        args.task, controller=args.controller, train_seeds=args.train_seeds,
+        first_seed=args.first_seed, steps=args.steps, episode=args.episode, levels=args.levels,
+        learning_rate=args.lr, truncate_segments=args.truncate_segments,
+        episode_clip=args.episode_clip, speed_weight=args.speed_weight)
+    # 0 switches an option off
+    import dataclasses
+
+    settings = dataclasses.replace(
+        settings, truncate_segments=settings.truncate_segments or None,
+        episode_clip=settings.episode_clip or None)
+    return settings.validate()
+
+
+def run(args) -> int:
+    """Run ``vlwip tune``; returns the exit status (0 done, 2 bad input)."""
+    import jax
+
+    from vlwip_jax.model.params import VLWIPParams
+    from vlwip_jax.tuning.loop import tune
+
+    try:
+        settings = _settings(args)
+        out = args.out or Path(DEFAULT_OUT.format(controller=settings.controller, task=settings.task))
+        robot = VLWIPParams()
+        plan = None
+        wall0 = time.perf_counter()
+        with jax.enable_x64(True):
+            if settings.task == "noise":
+                from vlwip_jax.experiments.sweeps import drive_plan
+
+                print(f"{PROG}: the T1 plan (cached in {out / 'plan_t1.npz'})", file=sys.stderr,
+                      flush=True)
+                plan = drive_plan(robot, cache=Path(out) / "plan_t1.npz")
+            print(f"{PROG} {settings.controller} --task {settings.task}: {settings.train_seeds} "
+                  f"episodes of {settings.episode:g} s (seeds {settings.first_seed}..), levels "
+                  f"{list(settings.resolved_levels())}, {settings.steps} steps, out {out}",
+                  file=sys.stderr, flush=True)
+            result = tune(settings, out, robot, plan, fresh=args.fresh)
+        wall = time.perf_counter() - wall0
+    except (TuningError, OSError) as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    outputs.write_outputs(out, settings, result, wall)
+    hist = result.history
+    print(f"{PROG}: wrote {out / PARAMS_FILE}, history.csv, loss.png, summary.json: loss "
+          f"{hist[0]['loss']:.4g} -> {result.best_loss:.4g} (step {result.best_step}) in "
+          f"{wall:.0f} s", file=sys.stderr, flush=True)
+    return 0
