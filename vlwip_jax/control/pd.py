@@ -13,6 +13,7 @@ import jax.numpy as jnp
 
 from vlwip_jax.controller import Controller, clip_to_limits, ok_info
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S, U
 from vlwip_jax.tasks.common import PDGains, hold_control
 
 __all__ = ["pd_control", "speed_reference", "pd_tracking_controller", "pd_speed_controller"]
@@ -34,11 +35,11 @@ def pd_control(
     """
     e = desired - measured
     tau = (
-        feedforward[0]
-        - gains.kp_theta * e[4] - gains.kd_theta * e[9]
-        - gains.kp_x * e[0] - gains.kd_x * e[5]
+        feedforward[U.tau]
+        - gains.kp_theta * e[S.theta] - gains.kd_theta * e[S.thetad]
+        - gains.kp_x * e[S.x] - gains.kd_x * e[S.xd]
     )
-    f = feedforward[1] + gains.kp_f * e[3] + gains.kd_f * e[8]
+    f = feedforward[U.f] + gains.kp_f * e[S.l] + gains.kd_f * e[S.ld]
     return jnp.stack([tau, f])
 
 
@@ -49,11 +50,18 @@ def speed_reference(params: VLWIPParams, t, speed, x0=0.0):
     Returns ``(desired (10,), feedforward (2,))``."""
     t = jnp.asarray(t)
     zero = jnp.zeros_like(t, dtype=jnp.result_type(float))
-    desired = jnp.stack([
-        x0 + speed * t, params.R_w + zero, zero, params.l_nominal + zero, zero,
-        speed + zero, zero, speed / params.R_w + zero, zero, zero,
-    ])
+    desired = {S.x: x0 + speed * t, S.z: params.R_w + zero, S.l: params.l_nominal + zero,
+               S.xd: speed + zero, S.phid: speed / params.R_w + zero}
+    desired = jnp.stack([desired.get(i, zero) for i in S])
     return desired, jnp.stack([zero, params.m_b * params.g + zero])
+
+
+def _feedback_or_feedforward(params: VLWIPParams, u: jax.Array, ff: jax.Array):
+    """``(u, StepInfo)``: the PD's control clipped to the limits, or, where a
+    reading made it non-finite, the feed-forward alone, flagged as a fallback."""
+    ok = jnp.all(jnp.isfinite(u))
+    info = ok_info()._replace(converged=ok, fallback=~ok)
+    return clip_to_limits(params, jnp.where(ok, u, ff)), info
 
 
 def pd_tracking_controller(params: VLWIPParams, t_plan: jax.Array, states: jax.Array,
@@ -74,9 +82,7 @@ def pd_tracking_controller(params: VLWIPParams, t_plan: jax.Array, states: jax.A
         k = jnp.clip(jnp.searchsorted(t_plan, t, side="right") - 1, 0, controls.shape[0] - 1)
         hold = hold_control(params).astype(controls.dtype)
         ff = jnp.where(t >= t_plan[-1], hold, controls[k])
-        u = pd_control(gains, desired, ff, obs)
-        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
-        return state, clip_to_limits(params, u), ok_info()
+        return (state, *_feedback_or_feedforward(params, pd_control(gains, desired, ff, obs), ff))
 
     return Controller(init=lambda obs0: (), step=step, period=period, name="pd")
 
@@ -87,12 +93,10 @@ def pd_speed_controller(params: VLWIPParams, speed: float, gains: PDGains = PDGa
     holds the start position ``x0``; desired ``x* = x0 + speed t``."""
 
     def init(obs0):
-        return jnp.asarray(obs0)[0]
+        return jnp.asarray(obs0)[S.x]
 
     def step(x0, obs, t):
         desired, ff = speed_reference(params, t, speed, x0)
-        u = pd_control(gains, desired, ff, obs)
-        u = jnp.where(jnp.all(jnp.isfinite(u)), u, ff)
-        return x0, clip_to_limits(params, u), ok_info()
+        return (x0, *_feedback_or_feedforward(params, pd_control(gains, desired, ff, obs), ff))
 
     return Controller(init=init, step=step, period=period, name="pd")
