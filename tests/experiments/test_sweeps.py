@@ -123,6 +123,37 @@ def test_terrain_sweep_resumes_after_interruption(tmp_path):
         sw.run_sweep(_tiny(trials=4), ["pd"], tmp_path / "a", progress=None)
 
 
+@pytest.mark.parametrize("damage", ["cut at a row", "cut mid-row", "emptied", "garbage",
+                                    "another chunk"])
+def test_a_damaged_chunk_is_named_and_recomputed(tmp_path, damage, capsys):
+    """Resume trusts no chunk file that cannot prove it is whole: a file cut at
+    a row boundary or mid-row, emptied, holding garbage, or another chunk's
+    is named and recomputed, and the results are those of an undamaged run."""
+    config = _tiny()
+    out = tmp_path / "a"
+    sw.run_sweep(config, ["pd"], out, progress=None, figures=False)
+    good = _rows(out)
+    chunk = out / "chunks" / "pd-00000.csv"
+    text = chunk.read_text()
+    lines = text.splitlines(keepends=True)
+    chunk.write_bytes({
+        "cut at a row": "".join(lines[:2]).encode(),
+        "cut mid-row": text[: len(text) // 2].encode(),
+        "emptied": b"",
+        "garbage": b"\xff\xfe\x00 not a csv \x81",
+        "another chunk": (out / "chunks" / "pd-00001.csv").read_bytes(),
+    }[damage])
+    with pytest.raises(sw.SweepError, match="pd-00000.csv"):
+        sw.read_results(out)
+    import io
+    log = io.StringIO()
+    summary = sw.run_sweep(config, ["pd"], out, progress=log, figures=False)
+    assert "pd-00000.csv" in log.getvalue() and "recomputing" in log.getvalue()
+    assert summary["episodes_run"] == 2  # the damaged chunk alone
+    assert _rows(out) == good
+    assert sw.read_chunk(chunk)  # whole again
+
+
 def test_noise_sweep_metric_and_figure(tmp_path):
     """T4 with a hold-still plan: at sigma 0 the robot stays at x = 0, so the
     final error is the distance to the goal x = 1 (plus small motions);

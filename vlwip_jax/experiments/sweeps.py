@@ -42,10 +42,13 @@ Chunks, resume, outputs (``out`` folder):
 * the trials of one controller, level-major ``(level, trial)``, are cut into
   chunks of ``chunk_size`` episodes (the last one padded, so every chunk has
   one compiled shape); each finished chunk is written at once as
-  ``chunks/<controller>-<index>.csv`` (atomically) and ``results.csv`` is
-  rebuilt from all chunk files. A rerun with the same arguments skips the
-  chunks already written (``config.json`` records the arguments; a rerun with
-  other arguments is refused).
+  ``chunks/<controller>-<index>.csv`` (atomically, sealed by a last line with
+  its controller, index, row count, the arguments' digest and a SHA-256) and
+  ``results.csv`` is rebuilt from all chunk files. A rerun with the same
+  arguments skips the chunks already written and whole; a chunk that is cut
+  short, emptied, garbled or another sweep's is named and recomputed
+  (``config.json`` records the arguments; a rerun with other arguments is
+  refused), and no summary is written over fewer episodes than asked.
 * ``results.csv``: one row per episode: ``controller, level, trial, seed``,
   the metrics, ``terminated, steps, fallbacks``.
 * ``summary.json``: per controller and level, per metric ``mean, std, n``;
@@ -61,6 +64,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import io
 import json
 import math
@@ -407,17 +411,87 @@ def _columns(config: SweepConfig) -> tuple[str, ...]:
     return RESULT_COLUMNS + config.metrics + TRAILING_COLUMNS
 
 
+CHUNK_SEAL = "# chunk"  # the last line of a chunk file: what it holds, and its checksum
+
+
+def _config_digest(config: SweepConfig) -> str:
+    return hashlib.sha256(json.dumps(config.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _seal(body: str, name: str, index: int, rows: int, config: SweepConfig) -> str:
+    """``body`` (the CSV text) with its seal: controller, chunk index, row
+    count, the sweep's arguments (digest) and the SHA-256 of the body."""
+    digest = hashlib.sha256(body.encode()).hexdigest()
+    return (f"{body}{CHUNK_SEAL} controller={name} index={index} rows={rows} "
+            f"config={_config_digest(config)} sha256={digest}\n")
+
+
+def _typed(r: dict) -> dict:
+    return {k: (v if k == "controller" else (v == "True") if k == "terminated" else
+                int(v) if k in ("trial", "seed", "steps", "fallbacks") else float(v))
+            for k, v in r.items()}
+
+
+def read_chunk(path: Path, expect: dict | None = None) -> list[dict]:
+    """The typed rows of one chunk file, after proving it whole: its seal
+    line is there, the SHA-256 of the rest matches, the row count is the
+    sealed one, and (``expect``: ``controller``, ``index``, ``rows``,
+    ``config``) it is the chunk that was asked for. Raises
+    :class:`SweepError` naming the file and what is wrong."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        raise SweepError(f"chunk file {path} is corrupt: not UTF-8 text") from None
+    body, _, seal = text.rstrip("\n").rpartition("\n")
+    if not seal.startswith(CHUNK_SEAL):
+        raise SweepError(f"chunk file {path} is incomplete: no seal line (cut short, emptied "
+                         "or written by an older version)")
+    fields = dict(f.split("=", 1) for f in seal[len(CHUNK_SEAL):].split() if "=" in f)
+    body += "\n"
+    if fields.get("sha256") != hashlib.sha256(body.encode()).hexdigest():
+        raise SweepError(f"chunk file {path} is corrupt: its checksum does not match")
+    for key, want in (expect or {}).items():
+        if fields.get(key) != str(want):
+            raise SweepError(f"chunk file {path} holds {key} {fields.get(key)}, expected {want}")
+    try:
+        rows = [_typed(r) for r in csv.DictReader(io.StringIO(body))]
+    except (ValueError, TypeError) as err:
+        raise SweepError(f"chunk file {path} is corrupt: {err}") from None
+    if str(len(rows)) != fields.get("rows"):
+        raise SweepError(f"chunk file {path} holds {len(rows)} rows, sealed with "
+                         f"{fields.get('rows')}")
+    return rows
+
+
 def read_results(out: Path) -> list[dict]:
-    """All rows of the chunk files in ``out/chunks`` (typed), in chunk order."""
+    """All rows of the chunk files in ``out/chunks`` (typed), in chunk order;
+    every file is checked whole (:func:`read_chunk`)."""
     rows = []
     for f in sorted((Path(out) / "chunks").glob("*.csv")):
-        with open(f, newline="") as fh:
-            for r in csv.DictReader(fh):
-                rows.append({k: (v if k == "controller" else
-                                 (v == "True") if k == "terminated" else
-                                 int(v) if k in ("trial", "seed", "steps", "fallbacks") else float(v))
-                             for k, v in r.items()})
+        name, _, index = f.stem.rpartition("-")  # <controller>-<index>.csv
+        rows += read_chunk(f, {"controller": name, "index": int(index) if index.isdigit()
+                               else index})
     return rows
+
+
+def _chunk_expectation(name: str, index: int, chunk, config: SweepConfig) -> dict:
+    return {"controller": name, "index": index, "rows": chunk[0].size,
+            "config": _config_digest(config)}
+
+
+def _chunk_is_whole(path: Path, expect: dict, progress) -> bool:
+    """Whether a finished chunk can be kept; a bad one is removed (and named)."""
+    if not path.exists():
+        return False
+    try:
+        read_chunk(path, expect)
+        return True
+    except SweepError as err:
+        if progress is not None:
+            print(f"sweep: {err}; recomputing it", file=progress, flush=True)
+        path.unlink()
+        return False
 
 
 def _check_out(out: Path, config: SweepConfig, fresh: bool) -> None:
@@ -485,7 +559,9 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
     ran = 0
     with jax.enable_x64(True):
         for name, ctrl in ctrls.items():
-            todo = [i for i in range(len(chunks)) if not (out / "chunks" / f"{name}-{i:05d}.csv").exists()]
+            todo = [i for i in range(len(chunks)) if not _chunk_is_whole(
+                out / "chunks" / f"{name}-{i:05d}.csv",
+                _chunk_expectation(name, i, chunks[i], config), progress)]
             if not todo:
                 continue
             n_eps = sum(chunks[i][0].size for i in todo)
@@ -519,7 +595,8 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
                         row.update(terminated=bool(outcome.terminated[j]), steps=int(outcome.steps[j]),
                                    fallbacks=int(outcome.fallbacks[j]))
                         rows.append(row)
-                    _write_atomic(out / "chunks" / f"{name}-{i:05d}.csv", _rows_csv(rows, columns))
+                    _write_atomic(out / "chunks" / f"{name}-{i:05d}.csv",
+                                  _seal(_rows_csv(rows, columns), name, i, li.size, config))
                     _write_results(out, config)
                     done += li.size
                     ran += li.size
@@ -530,7 +607,13 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
                 if closer is not None:
                     closer()
     wall = time.perf_counter() - wall0
-    summary = summarize(config, read_results(out))
+    results = read_results(out)
+    for name in controllers:  # never a summary over fewer episodes than asked
+        n = sum(r["controller"] == name for r in results)
+        if n != len(config.levels) * config.trials:
+            raise SweepError(f"{out}: {n} episodes of {name} on disk, "
+                             f"{len(config.levels) * config.trials} asked; rerun to complete")
+    summary = summarize(config, results)
     summary.update(
         wall_time_s=wall, episodes_run=ran, episodes_per_s=ran / wall if ran else None,
         backend=jax.default_backend(), physics=config.physics, devices=len(devices),
