@@ -16,7 +16,8 @@ problem our MPC solves there (T1: ``N`` knots over its shrinking horizon; T3:
 the knot schedule of :func:`vlwip_jax.control.jump_mpc.schedule`) from the
 same observed state, warm-started from IPOPT's previous solution, solved to
 convergence; its rate is 1 / IPOPT's solver-call time (building the NLP not
-counted). T2 is not measured: its plan is infeasible with the tasks.md limits.
+counted). T2 is not measured yet: it is planned (``vlwip plan swingup``) but has no MPC
+shell and the simulated robot no support wheels on its leg's outer tube.
 
     python benchmarks/mpc.py [--tasks drive,jump] [--duration 5] [--period 0.01] [--no-doc]
 """
@@ -243,8 +244,9 @@ def main() -> None:
                               "steps"))
             print(f"T3 IPOPT warm re-solve: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} "
                   f"Hz ({len(t_ip)} solves, {fails} failed)")
-    table.append("| T2 swing-up | | | | | | | | not measured: infeasible with the tasks.md "
-                 f"limits (docs/planning.md) | {PAPER_MPC_RATE_HZ['swingup'][0]:.0f} +- "
+    table.append("| T2 swing-up | | | | | | | | not measured yet: planned (docs/planning.md), "
+                 "no MPC shell or MuJoCo support wheels yet | "
+                 f"{PAPER_MPC_RATE_HZ['swingup'][0]:.0f} +- "
                  f"{PAPER_MPC_RATE_HZ['swingup'][1]:.0f} |")
     if args.no_doc:
         return
