@@ -35,6 +35,7 @@ from PIL import Image
 from vlwip_jax.model import contact, dynamics
 from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
 
 __all__ = [
     "PHASE_NAMES", "PHASE_COLORS", "contact_phases", "trajectory_figure", "plot_trajectory",
@@ -249,9 +250,9 @@ def trajectory_figure(
         mid.set_ylabel(rf"$\dot{{{name}}}$ [{unit}/s]")
     axes[0, 0].plot(t, body[:, 0], color="tab:red", ls="--", lw=1.0, label="$x_b$ (body)")
     axes[0, 1].plot(t, body[:, 1], color="tab:red", ls="--", lw=1.0, label="$z_b$ (body)")
-    _limits(axes[0, 3], params.l_min, params.l_max, states[:, 3])
-    _limits(axes[0, 4], params.theta_min, params.theta_max, states[:, 4])
-    axes[1, 0].plot(t, float(params.R_w) * states[:, 7], color="tab:gray", ls=":", lw=1.2,
+    _limits(axes[0, 3], params.l_min, params.l_max, states[:, S.l])
+    _limits(axes[0, 4], params.theta_min, params.theta_max, states[:, S.theta])
+    axes[1, 0].plot(t, float(params.R_w) * states[:, S.phid], color="tab:gray", ls=":", lw=1.2,
                     label=r"$R_w\dot\phi$ (no slip)")
 
     ax = axes[2, 0]
@@ -626,7 +627,7 @@ def animate_trajectory(
 
     wheel = states[:, :2]
     body, com = _kinematics(params, states)
-    corners = _box_corners(body, states[:, 4], body_size)
+    corners = _box_corners(body, states[:, S.theta], body_size)
     no_force = np.zeros((d["controls"].shape[0], 2))  # not recorded: no arrow drawn
     arrows = [_force_arrows(terrain, params, centers[frames],
                             (no_force if force is None else force)[interval], force_scale,

@@ -33,7 +33,7 @@ from vlwip_jax import tasks as task_lib
 from vlwip_jax.experiments.common import Progress, RequestError, check_writable, quiet
 from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
-from vlwip_jax.model.state import STATE_NAMES, lift_ground_state
+from vlwip_jax.model.state import STATE_NAMES, S, lift_ground_state
 from vlwip_jax.tasks import DriveTask, JumpTask, SwingUpTask
 from vlwip_jax.tasks.checks import PlanCheck, check_plan, check_swingup_plan
 
@@ -273,11 +273,11 @@ def _check_swingup(spec: PlanSpec, params: VLWIPParams, states, controls):
     entries = {"defect_max": check.defect_max, "support_force_min_n": check.support_min,
                "theta_below_theta0_rad": check.theta_drop,
                "falls_back_on_support": bool(check.theta_drop > 1e-6),
-               "liftoff_time_s": t_lo, "liftoff_leg_m": float(states[k_lo, 3]),
+               "liftoff_time_s": t_lo, "liftoff_leg_m": float(states[k_lo, S.l]),
                "peak_braking_torque_nm": float(-np.min(controls[:, 0])),
-               "leg_length_m": {"min": float(np.min(states[:, 3])),
-                                "max": float(np.max(states[:, 3])),
-                                "final": float(states[-1, 3])},
+               "leg_length_m": {"min": float(np.min(states[:, S.l])),
+                                "max": float(np.max(states[:, S.l])),
+                                "final": float(states[-1, S.l])},
                "theta0_rad": float(task.theta0),
                "liftoff_window_s": list(task.liftoff_window)}
     return check, entries, {"support_forces": check.support}

@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 
 from vlwip_jax.controller import Controller
+from vlwip_jax.model.state import S
 from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
@@ -188,19 +189,19 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     if sense is not None:
         jax.block_until_ready(sense(cstate, obs0, jnp.zeros((), dtype)))
     period = float(controller.period)
-    S = steps
-    states = np.empty((S + 1, 10))
-    obs_log = np.empty((S, 10))
-    controls = np.empty((S, 2))
-    conv = np.empty(S, bool)
-    fb = np.empty(S, bool)
-    its = np.empty(S, np.int64)
-    wall = np.empty(S)
-    wheel_force = np.zeros((S, 2))
-    support_force = np.zeros((S, 2))
-    penetration = np.zeros(S)
+    n_steps = steps
+    states = np.empty((n_steps + 1, 10))
+    obs_log = np.empty((n_steps, 10))
+    controls = np.empty((n_steps, 2))
+    conv = np.empty(n_steps, bool)
+    fb = np.empty(n_steps, bool)
+    its = np.empty(n_steps, np.int64)
+    wall = np.empty(n_steps)
+    wheel_force = np.zeros((n_steps, 2))
+    support_force = np.zeros((n_steps, 2))
+    penetration = np.zeros(n_steps)
     wheel_body = model.body("wheel").id
-    for k in range(S):
+    for k in range(n_steps):
         s = np.asarray(mm.qpos_to_state(model, data), float)
         states[k] = s
         obs = obs_fn(seed, k * sub, sigma, jnp.asarray(s, dtype))
@@ -225,8 +226,8 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
                 j = k * sub + i
                 cstate = sense(cstate, obs_fn(seed, j, sigma, s_i),
                                jnp.asarray(j * timestep, dtype))
-    states[S] = np.asarray(mm.qpos_to_state(model, data), float)
-    return Episode(t=np.arange(S + 1) * period, states=states, controls=controls,
+    states[n_steps] = np.asarray(mm.qpos_to_state(model, data), float)
+    return Episode(t=np.arange(n_steps + 1) * period, states=states, controls=controls,
                    observations=obs_log, converged=conv, fallback=fb, iterations=its,
                    step_time=wall, sim="mujoco", wheel_force=wheel_force,
                    support_force=support_force, wheel_penetration=penetration)
@@ -307,9 +308,9 @@ def drive_success(state, x_goal: float, position_tol: float = 0.05,
     angle_tol`` [rad] and still: ``|xd|, |ld|`` [m/s] and ``|thetad|`` [rad/s]
     ``<= speed_tol``."""
     s = np.asarray(state, float)
-    return bool(np.all(np.isfinite(s)) and abs(s[0] - x_goal) <= position_tol
-                and abs(s[4]) <= angle_tol
-                and max(abs(s[5]), abs(s[8]), abs(s[9])) <= speed_tol)
+    return bool(np.all(np.isfinite(s)) and abs(s[S.x] - x_goal) <= position_tol
+                and abs(s[S.theta]) <= angle_tol
+                and max(abs(s[S.xd]), abs(s[S.ld]), abs(s[S.thetad])) <= speed_tol)
 
 
 def rate_stats(step_time) -> dict:
@@ -345,7 +346,7 @@ def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
         "steps": int(ep.controls.shape[0]),
         "period_s": float(ep.t[1] - ep.t[0]),
         "duration_s": float(ep.t[-1]),
-        "max_abs_theta": float(np.max(np.abs(ep.states[:, 4]))),
+        "max_abs_theta": float(np.max(np.abs(ep.states[:, S.theta]))),
         "sim": ep.sim,
         "controller": controller,
     }

@@ -36,6 +36,7 @@ import numpy as np
 
 from vlwip_jax.model import dynamics as _dyn
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
 from vlwip_jax.ocp.integrators import rk4_step
 
 __all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
@@ -137,7 +138,7 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
       z_max: flight height limit of the wheel centre [m].
       substeps: RK4 substeps of the re-integration.
     """
-    S = np.asarray(states, float)
+    Xk = np.asarray(states, float)
     U = np.asarray(controls, float)
     flight = np.asarray(flight, bool)
     dts = np.asarray(dts, float)
@@ -147,13 +148,13 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
     R, mu = float(p.R_w), float(p.mu)
 
     fine = jax.vmap(lambda s, u, dt, f, i: _integrate(p, s, u, dt, f, i, jnp.zeros(substeps)))(
-        jnp.asarray(S[:-1]), jnp.asarray(U), jnp.asarray(dts), jnp.asarray(flight),
+        jnp.asarray(Xk[:-1]), jnp.asarray(U), jnp.asarray(dts), jnp.asarray(flight),
         jnp.asarray(td))
-    defects = np.max(np.abs(np.asarray(fine) - S[1:]), axis=1)
+    defects = np.max(np.abs(np.asarray(fine) - Xk[1:]), axis=1)
 
     ctrl = max(float(np.max(np.abs(U[:, 0]) - float(p.tau_max))),
                float(np.max(np.abs(U[:, 1]) - float(p.f_max))), 0.0)
-    l, th = S[1:, 3], S[1:, 4]
+    l, th = Xk[1:, 3], Xk[1:, 4]
     lim = max(float(np.max(p.l_min - l)), float(np.max(l - p.l_max)),
               float(np.max(p.theta_min - th)), float(np.max(th - p.theta_max)), 0.0)
 
@@ -162,40 +163,40 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
     fl_knot = np.zeros(N + 1, bool)
     fl_knot[1:][flight] = True  # knot k+1 ends a flight interval
     fl_knot[:-1] |= flight & np.concatenate([[False], flight[:-1]])
-    z_fl = S[fl_knot, 1]
+    z_fl = Xk[fl_knot, 1]
     zv = max(float(np.max(R - z_fl, initial=0.0)), float(np.max(z_fl - z_max, initial=0.0)), 0.0)
     ground_knot = ~fl_knot
 
-    end = S[-1]
-    goal = [end[4], end[5], end[6], end[8], end[9]]
+    end = Xk[-1]
+    goal = [end[S.theta], end[S.xd], end[S.zd], end[S.ld], end[S.thetad]]
     if x_goal is not None:
-        goal.append(end[0] - x_goal)
+        goal.append(end[S.x] - x_goal)
     goal_err = float(np.max(np.abs(goal)))
 
     # flight: net external force from the CoM's velocity change
     vcom = np.asarray(jax.vmap(lambda s: _dyn.center_of_mass_velocity(p, s[:5], s[5:]))(
-        jnp.asarray(S)))
+        jnp.asarray(Xk)))
     mt, g = float(p.m_t), float(p.g)
     F = mt * (vcom[1:] - vcom[:-1]) / dts[:, None] + np.array([0.0, mt * g])
     ffm = float(np.max(np.abs(F[flight]), initial=0.0))
-    com_err = com_flight_error(p, S, flight, dts)
+    com_err = com_flight_error(p, Xk, flight, dts)
 
     # ground: contact force at the (post-impact) interval start
     starts = jnp.where(jnp.asarray(td)[:, None], jax.vmap(lambda s: _dyn.touchdown_impact(p, s)[0])(
-        jnp.asarray(S[:-1])), jnp.asarray(S[:-1]))
+        jnp.asarray(Xk[:-1])), jnp.asarray(Xk[:-1]))
     lam = np.array(jax.vmap(lambda s, u: _dyn.ground_dynamics(p, s[:5], s[5:], u).lam)(
         starts, jnp.asarray(U)))
     lam[flight] = 0.0
     gr = ~flight
     lz_min = float(np.min(lam[gr, 1], initial=np.inf))
     fric = max(float(np.max(np.abs(lam[gr, 0]) - mu * lam[gr, 1], initial=0.0)), 0.0)
-    Sg = S[ground_knot]
+    Sg = Xk[ground_knot]
     gce = float(np.max(np.abs(np.concatenate(
-        [Sg[:, 1] - R, Sg[:, 6], Sg[:, 5] - R * Sg[:, 7]])), initial=0.0))
+        [Sg[:, S.z] - R, Sg[:, S.zd], Sg[:, S.xd] - R * Sg[:, S.phid]])), initial=0.0))
     gapv = 0.0
     if gap is not None:
         gm, gp = gap
-        x = S[ground_knot | np.concatenate([td, [False]]), 0]
+        x = Xk[ground_knot | np.concatenate([td, [False]]), 0]
         inside = np.minimum(x - gm, gp - x)  # > 0 inside the gap
         gapv = max(float(np.max(inside, initial=0.0)), 0.0)
     return PlanCheck(float(np.max(defects)), defects, ctrl, lim, zv, goal_err, ffm, com_err,
@@ -300,5 +301,5 @@ def check_swingup_plan(params: VLWIPParams, states, controls, lying: Sequence[bo
         theta_drop=drop, lambda_z_min=float(np.min(lam[:, 1])),
         friction_violation=max(float(np.max(np.abs(lam[:, 0]) - mu * lam[:, 1])), 0.0),
         control_violation=ctrl, limit_violation=lim,
-        goal_error=float(np.max(np.abs([end[4], end[5], end[8], end[9]]))),
+        goal_error=float(np.max(np.abs([end[S.theta], end[S.xd], end[S.ld], end[S.thetad]]))),
         support=support, lam=lam)

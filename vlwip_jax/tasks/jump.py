@@ -495,8 +495,8 @@ def jump_initial_guess(params: VLWIPParams | None = None, task: JumpTask = JumpT
     X[fl, 1] = R + vz * tf - 0.5 * g * tf**2
     X[~fl, 1] = R
     X[post, 0] = hermite(t[post] - t2, x2, V, xg, 0.0, T - t2)
-    X[:, 2] = X[:, 0] / R
-    X[:, 3] = float(params.l_nominal)
+    X[:, S.phi] = X[:, S.x] / R
+    X[:, S.l] = float(params.l_nominal)
     vel = np.gradient(X[:, :5], t, axis=0)
     X[:, 5:] = vel
     X[fl, 6] = vz - g * tf

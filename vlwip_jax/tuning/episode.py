@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from vlwip_jax.model.contact import ContactParams
 from vlwip_jax.controller import Controller
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
 from vlwip_jax.sim import SimConfig, clip_controls, step as physics_step
 
 __all__ = ["EpisodeConfig", "EpisodeData", "Record", "run_episode", "smooth_abs", "fall_excess"]
@@ -175,14 +176,14 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
             return (s, cs), None
 
         (state, cstate), _ = jax.lax.scan(physics, (state, cstate), jnp.arange(substeps))
-        theta, thetad = state[4], state[9]
+        theta, thetad = state[S.theta], state[S.thetad]
         alive = ~rec.fell
         fell_now = alive & (jnp.abs(theta) > config.fall_angle)
         new = Record(
             final_state=state,
             sum_thetad2=rec.sum_thetad2 + thetad**2,
-            sum_xd=rec.sum_xd + state[5],
-            sum_xd2=rec.sum_xd2 + state[5] ** 2,
+            sum_xd=rec.sum_xd + state[S.xd],
+            sum_xd2=rec.sum_xd2 + state[S.xd] ** 2,
             sum_abs_thetad_alive=rec.sum_abs_thetad_alive
             + jnp.where(alive, jax.lax.stop_gradient(jnp.abs(thetad)), 0.0),
             fall_cost=rec.fall_cost + fall_excess(theta, config),
