@@ -6,9 +6,9 @@ over ``--repeats`` calls after compilation, iterations, cost and max violation
 of our solver; IPOPT's median solve time (solver call only; building the NLP
 is reported apart), iterations, cost, max violation and convergence, from the
 naive guess (hold still: ``u = [0, m_b g]``, the start state at every knot);
-the ratio of the solve times. T2 (swing-up, lift-off fixed at the default
-plan's 0.5 s) is ours only: the IPOPT transcription of its lying phase is not
-written yet.
+the ratio of the solve times. T2 (swing-up) with the lift-off fixed at the
+default plan's 0.5 s; IPOPT's guess there is the start state at every knot
+with the controls of our guess (the paper's PD rolled out).
 
 The max violation of both is the one of ``vlwip_jax.ocp.augmented_lagrangian
 .max_violation`` on the rollout of the controls through our dynamics (our
@@ -150,7 +150,9 @@ def bench_ours(task: str, repeats: int):
 def bench_ipopt(task: str, ours: dict, repeats: int):
     p = default_params()
     t0 = time.perf_counter()
-    nlp = co.drive_nlp(p) if task == "drive" else co.jump_nlp(p)
+    nlp = {"drive": lambda: co.drive_nlp(p), "jump": lambda: co.jump_nlp(p),
+           "swingup": lambda: co.swingup_nlp(p, ot.SwingUpTask(),
+                                             ot.SwingUpTask().liftoff_window[1])}[task]()
     build = time.perf_counter() - t0
     x0 = np.asarray(ours["x0"])
     X0 = np.tile(x0, (nlp.N + 1, 1))
@@ -212,7 +214,7 @@ def main() -> None:
         o = bench_ours(task, args.repeats)
         print(f"[{task}] ours: {o['solve']:.3f} s, cost {o['cost']:.6f}", file=sys.stderr)
         r = None
-        if co is not None and task != "swingup":
+        if co is not None:
             print(f"[{task}] ipopt ...", file=sys.stderr, flush=True)
             r = bench_ipopt(task, o, args.repeats)
             print(f"[{task}] ipopt: {r['solve']:.3f} s, cost {r['cost']:.6f} {r['status']}",
@@ -254,8 +256,6 @@ def main() -> None:
     for task, o, r in rows:
         row = (f"| {name[task]} | {o['compile']:.1f} | {o['solve']:.3f} | {o['iters']} "
                f"| {o['cost']:.6f} | {o['viol']:.1e} |")
-        if r is None and co is not None:
-            row += " IPOPT transcription not written yet |" + " |" * 6
         if r is not None:
             row += (f" {r['build']:.1f} | {r['solve']:.3f} | {r['iters']} | {r['cost']:.6f} "
                     f"| {r['viol']:.1e} | {r['converged']} ({r['status']}) "
@@ -272,7 +272,9 @@ def main() -> None:
                     "cost and constraint rows (`vlwip_jax.reference.casadi_ocp`; the model "
                     "there is written independently and matches ours to 1e-10 per RK4 step, "
                     "`tests/reference/test_casadi_ocp.py`). Initial guess for IPOPT: the same "
-                    "naive one as ours (u = [0, m_b g], the start state at every knot). "
+                    "naive one as ours (u = [0, m_b g], the start state at every knot; T2: the start "
+                    "state at every knot with the controls of our guess, the paper's PD rolled "
+                    "out). "
                     "IPOPT solve = the solver call only (median of the same repeats); "
                     "build = constructing the symbolic NLP and its derivatives once.")
     else:

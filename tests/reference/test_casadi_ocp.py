@@ -72,3 +72,26 @@ def test_drive_nlp_converges_from_naive_guess():
     r = nlp.solve(X0, np.asarray(U))
     assert r.success, r.status
     assert abs(r.cost - 0.1905) < 2e-3
+
+
+@pytest.mark.slow  # a T2 solve and an IPOPT solve
+def test_swingup_lying_phase_and_ipopt_agree_with_ours():
+    """The CasADi lying phase (a 4 x 4 KKT solve) equals the closed form, and
+    IPOPT on the same T2 transcription from the start state at every knot
+    reaches our plan's cost."""
+    p = default_params()
+    task = ot.SwingUpTask()
+    d = ot.swingup_data(p, task, 0.5)
+    y0, U0 = ot.swingup_initial_guess(p, task, d)
+    from vlwip_jax.model import reduced
+    m = co.model_from_params(p)
+    for u in ([1.0, 30.0], [-4.0, 80.0]):
+        _, lam, lam_s = m.lying(ca.DM(np.asarray(y0)), ca.DM(u))
+        _, lam_ref, lam_s_ref = reduced.lying_dynamics(p, y0, jnp.asarray(u))
+        np.testing.assert_allclose(float(lam_s), float(lam_s_ref), rtol=1e-10)
+        np.testing.assert_allclose(np.asarray(lam).ravel(), lam_ref, rtol=1e-10, atol=1e-10)
+    r = co.swingup_nlp(p, task, 0.5).solve(np.tile(np.asarray(y0), (task.intervals + 1, 1)),
+                                           np.asarray(U0))
+    assert r.success
+    ours = ot.solve_swingup(d, task).solution
+    assert abs(r.cost - float(ours.cost)) < 1e-4 * float(ours.cost)

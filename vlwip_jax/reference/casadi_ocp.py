@@ -38,8 +38,8 @@ from vlwip_jax.tasks import CostWeights, DriveTask, JumpTask
 
 _DRIVE, _JUMP, _W = DriveTask(), JumpTask(), CostWeights().matrix()
 
-__all__ = ["Model", "model_from_params", "DriveNLP", "JumpNLP", "IpoptResult",
-           "drive_nlp", "jump_nlp"]
+__all__ = ["Model", "model_from_params", "DriveNLP", "JumpNLP", "SwingUpNLP", "IpoptResult",
+           "drive_nlp", "jump_nlp", "swingup_nlp"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,6 +59,7 @@ class Model:
     theta_max: float
     tau_max: float
     f_max: float
+    support_distance: float
 
     @property
     def m_t(self) -> float:
@@ -142,6 +143,23 @@ class Model:
     def ground_force_reduced(self, y, u):
         q, qd = self.lift(y)
         return self.ground(q, qd, u)[1]
+
+    def lying(self, y, u):
+        """On the support wheels, ``thetadd = 0``: ``(qdd (5,), lam (2,), lam_s)``
+        from the KKT system of the ground constraints plus the support force
+        ``lam_s`` through the Jacobian of ``z + d cos(theta)``."""
+        q, qd = self.lift(y)
+        P, M, f = self.P(), self.M(q), self.rhs(q, qd, u)
+        Js = ca.vertcat(0, 1, 0, 0, -self.support_distance * ca.sin(q[4]))
+        A = ca.vertcat(ca.horzcat(P.T @ M @ P, -P.T @ Js), ca.DM([[0, 0, 1, 0]]))
+        sol = ca.solve(A, ca.vertcat(P.T @ f, 0))
+        qdd = P @ sol[:3]
+        res = M @ qdd - f - Js * sol[3]
+        return qdd, res[:2], sol[3]
+
+    def lying_ode_reduced(self, y, u):
+        qdd, _, _ = self.lying(y, u)
+        return ca.vertcat(y[3], y[4], 0, qdd[0], qdd[3], 0)
 
     def ground_ode10(self, s, u):
         return ca.vertcat(s[5:], self.ground(s[:5], s[5:], u)[0])
@@ -338,6 +356,76 @@ class JumpNLP(_NLP):
         w = ca.vertcat(*X, *U)
         self._build(w, f, g, lbg, ubg, np.concatenate([lbx.ravel(), lbu.ravel()]),
                     np.concatenate([ubx.ravel(), -lbu.ravel()]), ipopt_options)
+
+
+class SwingUpNLP(_NLP):
+    """T2: reduced ground state (6,), ``n_lying`` intervals on the support over
+    ``durations[0]`` then ``n_free`` free ones over ``durations[1]``; the rows
+    of :func:`vlwip_jax.tasks.swingup_problem` (support force >= 0 at both ends
+    of every lying interval, the body rising at the lift-off knot, ``theta >=
+    theta0`` after it, the friction cone, the goal)."""
+
+    def __init__(self, model: Model, n_lying: int, n_free: int, durations, theta0: float,
+                 W=_W, ipopt_options=None):
+        N = n_lying + n_free
+        self.model, self.N, self.n = model, N, 6
+        m = model
+        y_, u_, dt_ = ca.SX.sym("y", 6), ca.SX.sym("u", 2), ca.SX.sym("dt")
+        F_lie = ca.Function("lie", [y_, u_, dt_], [rk4(m.lying_ode_reduced, y_, u_, dt_)])
+        F_free = ca.Function("free", [y_, u_, dt_], [rk4(m.ground_ode_reduced, y_, u_, dt_)])
+        lam_lie = ca.Function("lam_lie", [y_, u_], list(m.lying(y_, u_)[1:]))
+        lam_free = ca.Function("lam_free", [y_, u_], [m.ground_force_reduced(y_, u_)])
+        thdd_free = ca.Function("thdd", [y_, u_], [m.ground_ode_reduced(y_, u_)[5]])
+        dts = np.repeat(np.asarray(durations, float) / [n_lying, n_free], [n_lying, n_free])
+        X = [ca.SX.sym(f"x{k}", 6) for k in range(N + 1)]
+        U = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
+        Wd = ca.DM(np.asarray(W, float))
+        wg = m.m_t * m.g
+        f = 0
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            g.append(expr)
+            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
+            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+
+        for k in range(N):
+            dt = float(dts[k])
+            f += dt * ca.mtimes([U[k].T, Wd, U[k]])
+            if k < n_lying:
+                nxt = F_lie(X[k], U[k], dt)
+                lam, lam_s = lam_lie(X[k], U[k])
+                _, lam_s_end = lam_lie(X[k + 1], U[k])
+                add(ca.vertcat(lam_s, lam_s_end) / wg, 0.0, np.inf)
+            else:
+                nxt = F_free(X[k], U[k], dt)
+                lam = lam_free(X[k], U[k])
+                if k == n_lying:
+                    add(thdd_free(X[k], U[k]), 0.0, np.inf)
+                if k > n_lying:
+                    add(X[k][2] - theta0, 0.0, np.inf)
+            add(m.cone(lam), -np.inf, 0.0)
+            add(nxt - X[k + 1], 0.0, 0.0)
+        add(ca.vertcat(X[N][2], X[N][3], X[N][4], X[N][5]), 0.0, 0.0)
+        lbx = np.full((N + 1, 6), -np.inf)
+        ubx = np.full((N + 1, 6), np.inf)
+        lbx[:, 1], ubx[:, 1] = m.l_min, m.l_max
+        lbx[:, 2], ubx[:, 2] = max(m.theta_min, theta0), m.theta_max
+        lbu = np.tile([-m.tau_max, -m.f_max], (N, 1))
+        w = ca.vertcat(*X, *U)
+        self._build(w, f, g, lbg, ubg, np.concatenate([lbx.ravel(), lbu.ravel()]),
+                    np.concatenate([ubx.ravel(), -lbu.ravel()]), ipopt_options)
+
+
+def swingup_nlp(params, task=None, liftoff_time: float | None = None, **kw) -> SwingUpNLP:
+    """T2's NLP for ``task`` (default :class:`vlwip_jax.tasks.SwingUpTask`) with
+    the lift-off at ``liftoff_time`` [s] (default the task's first guess)."""
+    from vlwip_jax.tasks import SwingUpTask
+
+    task = SwingUpTask() if task is None else task
+    t_lo = task.first_liftoff_time() if liftoff_time is None else float(liftoff_time)
+    return SwingUpNLP(model_from_params(params), task.intervals_lying, task.intervals_free,
+                      (t_lo, task.horizon - t_lo), task.theta0, **kw)
 
 
 def drive_nlp(params, **kw) -> DriveNLP:
