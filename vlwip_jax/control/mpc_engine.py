@@ -49,6 +49,7 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.augmented_lagrangian import max_violation
 from vlwip_jax.ocp.problem import Multipliers, Problem
+from vlwip_jax.ocp.pytree import all_finite
 from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, rti_solve
 
 __all__ = ["Plan", "Schedule", "Shell", "RTISettings", "MPCState", "resample", "realtime_mpc"]
@@ -227,10 +228,6 @@ def resample(plan: Plan, t_new: jax.Array, u_tail: jax.Array, K_tail: jax.Array)
     return Plan(t_new, X, U, K, per_interval(plan.multipliers), per_interval(plan.penalties))
 
 
-def _all_finite(x) -> jax.Array:
-    return jnp.all(jnp.isfinite(x))
-
-
 def _where(c, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
 
@@ -286,9 +283,9 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
         sched = shell.schedule(events, t)
         warm = resample(state.plan, sched.t, hold, shell.tail_gain(state.plan))
         z = shell.project(obs, sched.mode)
-        reading_ok = _all_finite(z)
+        reading_ok = all_finite(z)
         estimate = estimator.update(state.estimate, z, t, state.steps == 0)
-        x0 = jnp.where(_all_finite(estimate.y), estimate.y, warm.X[0])
+        x0 = jnp.where(all_finite(estimate.y), estimate.y, warm.X[0])
         if settings.anchor_start:
             warm = warm._replace(X=warm.X.at[0].set(x0))
         res = rti_solve(problem, x0, warm.U, warm.multipliers, warm.penalties, sched.data,
@@ -301,10 +298,10 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
             violation = max_violation(problem, res.states, res.controls, sched.data,
                                       from_knot=settings.violation_from_knot)
         u_fresh = res.controls[0]
-        good = (reading_ok & res.finite & _all_finite(u_fresh)
+        good = (reading_ok & res.finite & all_finite(u_fresh)
                 & (violation <= settings.fallback_violation))
         u_fallback = warm.U[0] + jnp.where(reading_ok, warm.K[0] @ (x0 - warm.X[0]), 0.0)
-        u_fallback = jnp.where(_all_finite(u_fallback), u_fallback, hold)
+        u_fallback = jnp.where(all_finite(u_fallback), u_fallback, hold)
         u = clip_to_limits(params, jnp.where(good, u_fresh, u_fallback))
         fresh = Plan(sched.t, res.states, res.controls, res.gains,
                      _next_multipliers(settings, res.multipliers, warm.multipliers, violation),

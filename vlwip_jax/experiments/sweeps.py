@@ -62,10 +62,7 @@ Chunks, resume, outputs (``out`` folder):
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import hashlib
-import io
 import json
 import math
 import os
@@ -83,7 +80,9 @@ from vlwip_jax.control.mpc import drive_plan as solve_drive_plan
 from vlwip_jax.control.mpc import sweep_controller
 from vlwip_jax.control.pd import pd_speed_controller, pd_tracking_controller
 from vlwip_jax.controller import Controller
-from vlwip_jax.experiments.common import RequestError
+from vlwip_jax.experiments import sweep_store as store
+from vlwip_jax.experiments.sweep_figures import plot_noise, plot_terrain
+from vlwip_jax.experiments.sweep_store import SweepError, read_chunk, read_results
 from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
@@ -109,11 +108,6 @@ DEFAULT_CHUNK = 50  # episodes per chunk (C MuJoCo: per-step overhead amortised 
 EXAMPLE_HEIGHTS = (0.1, 0.4)  # m, Fig. 10
 RESULT_COLUMNS = ("controller", "level", "trial", "seed")
 TRAILING_COLUMNS = ("terminated", "steps", "fallbacks")
-
-
-class SweepError(RequestError):
-    """Bad sweep input (unknown controller or kind, negative trials or levels,
-    an output folder holding another sweep); the message names it."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -392,123 +386,8 @@ def _chunks(config: SweepConfig) -> list[tuple[np.ndarray, np.ndarray]]:
     return [(li[i:i + cs], tr[i:i + cs]) for i in range(0, li.size, cs)]
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _rows_csv(rows: list[dict], columns: Sequence[str]) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow(r)
-    return buf.getvalue()
-
-
 def _columns(config: SweepConfig) -> tuple[str, ...]:
     return RESULT_COLUMNS + config.metrics + TRAILING_COLUMNS
-
-
-CHUNK_SEAL = "# chunk"  # the last line of a chunk file: what it holds, and its checksum
-
-
-def _config_digest(config: SweepConfig) -> str:
-    return hashlib.sha256(json.dumps(config.to_json(), sort_keys=True).encode()).hexdigest()[:16]
-
-
-def _seal(body: str, name: str, index: int, rows: int, config: SweepConfig) -> str:
-    """``body`` (the CSV text) with its seal: controller, chunk index, row
-    count, the sweep's arguments (digest) and the SHA-256 of the body."""
-    digest = hashlib.sha256(body.encode()).hexdigest()
-    return (f"{body}{CHUNK_SEAL} controller={name} index={index} rows={rows} "
-            f"config={_config_digest(config)} sha256={digest}\n")
-
-
-def _typed(r: dict) -> dict:
-    return {k: (v if k == "controller" else (v == "True") if k == "terminated" else
-                int(v) if k in ("trial", "seed", "steps", "fallbacks") else float(v))
-            for k, v in r.items()}
-
-
-def read_chunk(path: Path, expect: dict | None = None) -> list[dict]:
-    """The typed rows of one chunk file, after proving it whole: its seal
-    line is there, the SHA-256 of the rest matches, the row count is the
-    sealed one, and (``expect``: ``controller``, ``index``, ``rows``,
-    ``config``) it is the chunk that was asked for. Raises
-    :class:`SweepError` naming the file and what is wrong."""
-    path = Path(path)
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError:
-        raise SweepError(f"chunk file {path} is corrupt: not UTF-8 text") from None
-    body, _, seal = text.rstrip("\n").rpartition("\n")
-    if not seal.startswith(CHUNK_SEAL):
-        raise SweepError(f"chunk file {path} is incomplete: no seal line (cut short, emptied "
-                         "or written by an older version)")
-    fields = dict(f.split("=", 1) for f in seal[len(CHUNK_SEAL):].split() if "=" in f)
-    body += "\n"
-    if fields.get("sha256") != hashlib.sha256(body.encode()).hexdigest():
-        raise SweepError(f"chunk file {path} is corrupt: its checksum does not match")
-    for key, want in (expect or {}).items():
-        if fields.get(key) != str(want):
-            raise SweepError(f"chunk file {path} holds {key} {fields.get(key)}, expected {want}")
-    try:
-        rows = [_typed(r) for r in csv.DictReader(io.StringIO(body))]
-    except (ValueError, TypeError) as err:
-        raise SweepError(f"chunk file {path} is corrupt: {err}") from None
-    if str(len(rows)) != fields.get("rows"):
-        raise SweepError(f"chunk file {path} holds {len(rows)} rows, sealed with "
-                         f"{fields.get('rows')}")
-    return rows
-
-
-def read_results(out: Path) -> list[dict]:
-    """All rows of the chunk files in ``out/chunks`` (typed), in chunk order;
-    every file is checked whole (:func:`read_chunk`)."""
-    rows = []
-    for f in sorted((Path(out) / "chunks").glob("*.csv")):
-        name, _, index = f.stem.rpartition("-")  # <controller>-<index>.csv
-        rows += read_chunk(f, {"controller": name, "index": int(index) if index.isdigit()
-                               else index})
-    return rows
-
-
-def _chunk_expectation(name: str, index: int, chunk, config: SweepConfig) -> dict:
-    return {"controller": name, "index": index, "rows": chunk[0].size,
-            "config": _config_digest(config)}
-
-
-def _chunk_is_whole(path: Path, expect: dict, progress) -> bool:
-    """Whether a finished chunk can be kept; a bad one is removed (and named)."""
-    if not path.exists():
-        return False
-    try:
-        read_chunk(path, expect)
-        return True
-    except SweepError as err:
-        if progress is not None:
-            print(f"sweep: {err}; recomputing it", file=progress, flush=True)
-        path.unlink()
-        return False
-
-
-def _check_out(out: Path, config: SweepConfig, fresh: bool) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "chunks").mkdir(exist_ok=True)
-    path = out / "config.json"
-    want = config.to_json()
-    if path.exists() and not fresh:
-        have = json.loads(path.read_text())
-        if have != json.loads(json.dumps(want)):
-            diff = sorted(k for k in set(have) | set(want) if have.get(k) != json.loads(json.dumps(want)).get(k))
-            raise SweepError(f"{out} holds a sweep with other arguments (differ: {', '.join(diff)}); "
-                             "use another --out or --fresh")
-    if fresh:
-        for f in (out / "chunks").glob("*.csv"):
-            f.unlink()
-    _write_atomic(path, json.dumps(want, indent=2) + "\n")
 
 
 def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, *,
@@ -541,7 +420,7 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
         if name not in CONTROLLERS:
             raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")
     out = Path(out)
-    _check_out(out, config, fresh)
+    store.check_out(out, config, fresh)
     devices = list(jax.devices() if devices is None else devices)
     sharding = bt.batch_sharding(devices)
     plan = None
@@ -559,9 +438,9 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
     ran = 0
     with jax.enable_x64(True):
         for name, ctrl in ctrls.items():
-            todo = [i for i in range(len(chunks)) if not _chunk_is_whole(
+            todo = [i for i in range(len(chunks)) if not store.chunk_is_whole(
                 out / "chunks" / f"{name}-{i:05d}.csv",
-                _chunk_expectation(name, i, chunks[i], config), progress)]
+                store.chunk_expectation(name, i, chunks[i], config), progress)]
             if not todo:
                 continue
             n_eps = sum(chunks[i][0].size for i in todo)
@@ -595,9 +474,9 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
                         row.update(terminated=bool(outcome.terminated[j]), steps=int(outcome.steps[j]),
                                    fallbacks=int(outcome.fallbacks[j]))
                         rows.append(row)
-                    _write_atomic(out / "chunks" / f"{name}-{i:05d}.csv",
-                                  _seal(_rows_csv(rows, columns), name, i, li.size, config))
-                    _write_results(out, config)
+                    store.write_atomic(out / "chunks" / f"{name}-{i:05d}.csv",
+                                  store.seal(store.rows_csv(rows, columns), name, i, li.size, config))
+                    store.write_results(out, columns)
                     done += li.size
                     ran += li.size
                     bar(done, force=True)
@@ -607,7 +486,7 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
                 if closer is not None:
                     closer()
     wall = time.perf_counter() - wall0
-    results = read_results(out)
+    results = store.read_results(out)
     for name in controllers:  # never a summary over fewer episodes than asked
         n = sum(r["controller"] == name for r in results)
         if n != len(config.levels) * config.trials:
@@ -620,7 +499,7 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
         nthread=nthread or os.cpu_count(), config=config.to_json(),
         chunks_total=total,
     )
-    _write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    store.write_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     if figures:
         if config.kind == "noise":
             plot_noise(summary, out / "fig8_noise.png")
@@ -628,13 +507,6 @@ def run_sweep(config: SweepConfig, controllers: Sequence[str], out: Path | str, 
             plot_terrain(summary, out / "fig9_terrain.png")
             plot_terrains(config, out / "fig10_terrains.png")
     return summary
-
-
-def _write_results(out: Path, config: SweepConfig) -> None:
-    rows = read_results(out)
-    _write_atomic(out / "results.csv", _rows_csv(
-        [{k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()} for r in rows],
-        _columns(config)))
 
 
 def summarize(config: SweepConfig, rows: list[dict]) -> dict:
@@ -657,61 +529,7 @@ def summarize(config: SweepConfig, rows: list[dict]) -> dict:
     return {"kind": config.kind, "metrics": list(config.metrics), "results": out}
 
 
-# -- figures ------------------------------------------------------------------------------
-
-_LABELS = {"final_error": "final state error (L2)", "mean_abs_thetad": r"mean $|\dot\theta|$ [rad/s]",
-           "duration": "episode duration [s]", "distance": "distance travelled [m]"}
-
-
-def _series(summary: dict, ctrl: str, metric: str):
-    levels = sorted(summary["results"][ctrl], key=float)
-    x = np.array([float(v) for v in levels])
-    m = np.array([summary["results"][ctrl][v][metric]["mean"] for v in levels])
-    s = np.array([summary["results"][ctrl][v][metric]["std"] for v in levels])
-    return x, m, s
-
-
-def _line(ax, summary, metric, xlabel):
-    for ctrl in summary["results"]:
-        x, m, s = _series(summary, ctrl, metric)
-        line, = ax.plot(x, m, "o-", label=ctrl)
-        ax.fill_between(x, m - s, m + s, color=line.get_color(), alpha=0.2)
-        ax.errorbar(x, m, yerr=s, fmt="none", ecolor=line.get_color(), capsize=3)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(_LABELS[metric])
-    ax.grid(alpha=0.3)
-    ax.legend()
-
-
-def plot_noise(summary: dict, path: Path) -> None:
-    """Paper Fig. 8: final error vs sigma (mean, std band and bars), one line per controller."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    _line(ax, summary, "final_error", r"observation noise $\sigma$")
-    ax.set_title("T4: sensor-noise robustness")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def plot_terrain(summary: dict, path: Path) -> None:
-    """Paper Fig. 9: (a) mean |thetad| and (b) duration and distance vs H."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
-    for ax, metric, tag in zip(axes, ("mean_abs_thetad", "duration", "distance"), "abc"):
-        _line(ax, summary, metric, "terrain height H [m]")
-        ax.set_title(f"({tag})")
-    fig.suptitle("T5: rough terrain")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
+# -- figures (Fig. 8 and 9 from the summary: experiments/sweep_figures.py) ---------------
 
 def plot_terrains(config: SweepConfig, path: Path, heights: Sequence[float] = EXAMPLE_HEIGHTS,
                   trial: int = 0) -> None:

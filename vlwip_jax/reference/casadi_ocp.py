@@ -229,6 +229,18 @@ class _NLP:
     n: int
     N: int
 
+    @staticmethod
+    def _rows():
+        """``(g, lbg, ubg, add)``: the constraint rows and ``add(expr, lo, hi)``."""
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            g.append(expr)
+            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
+            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+
+        return g, lbg, ubg, add
+
     def _build(self, w, f, g, lbg, ubg, lbw, ubw, ipopt_options):
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.max_iter": 3000,
                 "ipopt.tol": 1e-8, "ipopt.constr_viol_tol": 1e-8}
@@ -274,12 +286,7 @@ class DriveNLP(_NLP):
         U = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
         Wd = ca.DM(np.asarray(W, float))
         f = 0
-        g, lbg, ubg = [], [], []
-
-        def add(expr, lo, hi):
-            g.append(expr)
-            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
-            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+        g, lbg, ubg, add = self._rows()
 
         for k in range(N):
             f += dt * ca.mtimes([U[k].T, Wd, U[k]])
@@ -321,12 +328,7 @@ class JumpNLP(_NLP):
         U = [ca.SX.sym(f"u{k}", 2) for k in range(N)]
         Wd = ca.DM(np.asarray(W, float))
         f = 0
-        g, lbg, ubg = [], [], []
-
-        def add(expr, lo, hi):
-            g.append(expr)
-            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
-            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+        g, lbg, ubg, add = self._rows()
 
         lbx = np.full((N + 1, 10), -np.inf)
         ubx = np.full((N + 1, 10), np.inf)
@@ -382,12 +384,7 @@ class SwingUpNLP(_NLP):
         Wd = ca.DM(np.asarray(W, float))
         wg = m.m_t * m.g
         f = 0
-        g, lbg, ubg = [], [], []
-
-        def add(expr, lo, hi):
-            g.append(expr)
-            lbg.append(np.broadcast_to(lo, expr.shape[0]).astype(float))
-            ubg.append(np.broadcast_to(hi, expr.shape[0]).astype(float))
+        g, lbg, ubg, add = self._rows()
 
         for k in range(N):
             dt = float(dts[k])
