@@ -44,7 +44,7 @@ from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
 
-__all__ = ["Episode", "ContactReading", "contact_reading", "observe", "substeps_of",
+__all__ = ["Episode", "ContactReading", "contact_reading", "observe", "substeps_of", "settled_state",
            "run_mujoco", "run_mjx", "mjx_episode", "goal_error", "drive_success",
            "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize", "write_outputs", "STATE_NAMES"]
 
@@ -131,6 +131,22 @@ def contact_reading(model: mujoco.MjModel, data: mujoco.MjData,
             else:
                 support += sign * world
     return ContactReading(wheel[[0, 2]], support[[0, 2]], penetration)
+
+
+def settled_state(model: mujoco.MjModel, state0, control, duration: float) -> np.ndarray:
+    """The template state (10,) after ``duration`` [s] of C MuJoCo from
+    ``state0`` (10,) under the constant ``control`` ``[tau, f]``: e.g. the
+    robot put down at rest on its support wheels and left to settle into
+    its contacts before an episode starts from there."""
+    state0 = np.asarray(state0, dtype=float)
+    if state0.shape != (10,) or not np.all(np.isfinite(state0)):
+        raise ValueError(f"state0 must be a finite template state [q, qd] (10,), got {state0!r}")
+    data = mujoco.MjData(model)
+    mm.state_from_template(model, data, state0)
+    mm.apply_control(data, np.asarray(control, float))
+    for _ in range(int(round(duration / float(model.opt.timestep)))):
+        mujoco.mj_step(model, data)
+    return np.asarray(mm.qpos_to_state(model, data), float)
 
 
 def substeps_of(model: mujoco.MjModel, period: float) -> int:

@@ -110,7 +110,7 @@ from vlwip_jax.tasks.common import PHYSICS_STEP
 __all__ = [
     "RobotGeometry", "SolverSettings", "HFieldSpec", "SCENES",
     "robot_xml", "make_scene_xml", "make_scene", "hfield_data", "set_hfield_terrain",
-    "template_from_mj", "mj_from_template", "qpos_to_state", "state_from_template",
+    "tube_support_position", "template_from_mj", "mj_from_template", "qpos_to_state", "state_from_template",
     "apply_control", "check_layout", "JOINTS", "ACTUATORS",
     "FRAME_MASS", "FRAME_INERTIA", "POINT_INERTIA",
 ]
@@ -169,6 +169,11 @@ class RobotGeometry:
         box-heightfield pairs are ~10x slower in MJX).
       wheel_collision: ``"sphere"`` (works everywhere, MJX included) or
         ``"cylinder"`` (C MuJoCo only on heightfields).
+      support_pitch: ``None``: the second set of wheels at the base's far end
+        (they hold the robot at ``theta = +-pi/2``); a pitch ``theta0`` [rad]:
+        support wheels on the leg's fixed outer tube instead
+        (:func:`tube_support_position`), placed so that they hold the robot at
+        ``theta0`` on flat ground (T2's lying start).
     """
 
     base_size: tuple[float, float, float] = BASE_SIZE
@@ -177,6 +182,7 @@ class RobotGeometry:
     body_inertia: str = "box"
     box_collision: bool = True
     wheel_collision: str = "sphere"
+    support_pitch: float | None = None
 
     def validate(self, params: VLWIPParams) -> "RobotGeometry":
         if self.body_inertia not in ("box", "point"):
@@ -191,6 +197,10 @@ class RobotGeometry:
             raise ValueError(
                 f"support_radius must lie in (0, R_w = {float(params.R_w)}], got {self.support_radius!r}"
             )
+        if self.support_pitch is not None and not (
+                np.isfinite(self.support_pitch) and -math.pi / 2 <= self.support_pitch < 0):
+            raise ValueError(f"support_pitch must be None or a pitch in [-pi/2, 0) rad, "
+                             f"got {self.support_pitch!r}")
         return self
 
     @property
@@ -289,6 +299,52 @@ def _base_inertia(params: VLWIPParams, geometry: RobotGeometry) -> tuple[float, 
     return m * (b**2 + c**2) / 12.0, m * (a**2 + c**2) / 12.0, m * (a**2 + b**2) / 12.0
 
 
+def tube_support_position(params: VLWIPParams, radius: float, pitch: float) -> tuple[float, float]:
+    """Leg-frame position ``(p_x, p_z)`` [m] (from the wheel centre; ``z`` along
+    the leg, ``x`` across it) of the centre of a support wheel of ``radius``
+    on the leg's fixed outer tube that holds the robot at ``pitch`` [rad] on
+    flat ground: at that pitch the wheel touches the ground straight below the
+    tube's point at ``params.support_distance`` from the axle. A vertical
+    force at its contact then acts on ``z`` and ``theta`` through the Jacobian
+    of ``z + d cos(theta)``, as the planner's support force does, and
+    ``theta`` is held whatever the leg length (the wheel is on the tube, not
+    on the sliding body). For ``theta > pitch`` the wheel rises off the
+    ground (its height grows as ``-d sin(pitch) (theta - pitch)``)."""
+    s, c = math.sin(pitch), math.cos(pitch)
+    d, R = float(params.support_distance), float(params.R_w)
+    dx, dz = d * s, radius - R  # world offset of the wheel centre from the axle
+    return c * dx - s * dz, s * dx + c * dz
+
+
+def _support_geoms(params: VLWIPParams, geometry: RobotGeometry, robot: str, visual: str) -> tuple[str, str]:
+    """``(base geoms, chassis body)``: the second set of wheels as MJCF, either
+    on the base (at its far end) or as a body of their own on the pitch frame
+    (the outer tube), below the prismatic joint."""
+    R = float(params.R_w)
+    width, length = geometry.base_size[1], geometry.base_size[2]
+    r_s = geometry.support_radius
+    sides = (("left", 0.5 * width - r_s), ("right", -(0.5 * width - r_s)))
+    contact = f'{robot} condim="1" priority="1"'
+    if geometry.support_pitch is None:
+        geoms = [f'<geom name="support_{face}_{side}" type="sphere" size="{_f(r_s)}" '
+                 f'pos="{_f(sx, y, 0.5 * length)}" {contact} rgba="0.3 0.3 0.3 1"/>'
+                 for face, sx in (("back", -(R - r_s)), ("front", R - r_s)) for side, y in sides]
+        return "\n        ".join(geoms), ""
+    d = float(params.support_distance)
+    px, pz = tube_support_position(params, r_s, float(geometry.support_pitch))
+    geoms = [f'<geom name="support_bracket" type="capsule" fromto="0 0 0 {_f(px, 0, pz - d)}" '
+             f'size="0.012" {visual} rgba="0.5 0.5 0.5 1"/>']
+    for side, y in sides:
+        geoms.append(f'<geom name="support_{side}" type="sphere" size="{_f(r_s)}" '
+                     f'pos="{_f(px, y, pz - d)}" {contact} rgba="0.3 0.3 0.3 1"/>')
+    nl = "\n        "
+    # no joint: welded to the chassis (the pitch frame); massless (the template has no mass there)
+    body = f"""<body name="support" pos="0 0 {_f(d)}">
+        {nl.join(geoms)}
+      </body>"""
+    return "", body
+
+
 def robot_xml(params: VLWIPParams, geometry: RobotGeometry | None = None) -> str:
     """The robot's ``<body>`` tree (MJCF fragment for ``<worldbody>``), at rest
     upright with ``qpos0 = [0, R_w, 0, 0, l_nominal]``."""
@@ -317,13 +373,7 @@ def robot_xml(params: VLWIPParams, geometry: RobotGeometry | None = None) -> str
             f'        <geom name="wheel_{side}_spoke" type="box" size="{_f(0.9 * R, 0.51 * w, 0.01)}" '
             f'pos="0 {_f(y)} 0" {visual} rgba="0.9 0.6 0.1 1"/>'
         )
-    supports = []
-    for face, sx in (("back", -(R - r_s)), ("front", R - r_s)):
-        for side, y in (("left", 0.5 * width - r_s), ("right", -(0.5 * width - r_s))):
-            supports.append(
-                f'<geom name="support_{face}_{side}" type="sphere" size="{_f(r_s)}" '
-                f'pos="{_f(sx, y, 0.5 * length)}" {robot} condim="1" priority="1" rgba="0.3 0.3 0.3 1"/>'
-            )
+    base_supports, tube_supports = _support_geoms(params, geometry, robot, visual)
     i_w = _wheel_inertia(params, geometry)
     i_b = _base_inertia(params, geometry)
     wheel_mass = float(params.m_w) - FRAME_MASS
@@ -345,8 +395,9 @@ def robot_xml(params: VLWIPParams, geometry: RobotGeometry | None = None) -> str
         <inertial pos="0 0 0" mass="{_f(params.m_b)}" diaginertia="{_f(*i_b)}"/>
         <geom name="base" type="box" size="{_f(0.5 * t, 0.5 * width, 0.5 * length)}" {box_col} condim="3" friction="{_f(mu, 0, 0)}" rgba="0.2 0.4 0.8 1"/>
         <geom name="leg_rod" type="capsule" fromto="0 0 0 0 0 {_f(-rod)}" size="0.012" {visual} rgba="0.7 0.7 0.7 1"/>
-        {nl.join(supports)}
+        {base_supports}
       </body>
+      {tube_supports}
     </body>"""
 
 

@@ -36,7 +36,10 @@ from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpData, SwingUpTask,
                                      liftoff_capability, liftoff_gradient, optimize_liftoff,
                                      solve_swingup, support_forces, swingup_data,
                                      swingup_initial_guess, swingup_interval_dts,
-                                     swingup_phase_labels, swingup_problem)
+                                     swingup_phase_labels, swingup_problem,
+                                     SwingUpMPCSettings, SwingUpScheduleData,
+                                     swingup_schedule, swingup_schedule_data,
+                                     swingup_schedule_problem)
 from vlwip_jax.model.reduced import ground_force, ground_ode
 from vlwip_jax.model.state import lift_ground_state, reduce_ground_state
 
@@ -52,6 +55,8 @@ __all__ = [
     "SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data", "swingup_initial_guess",
     "solve_swingup", "liftoff_gradient", "optimize_liftoff", "liftoff_capability",
     "support_forces", "swingup_phase_labels", "swingup_interval_dts", "SUPPORT_PHASE",
+    "SwingUpMPCSettings", "SwingUpScheduleData", "swingup_schedule", "swingup_schedule_data",
+    "swingup_schedule_problem",
     "JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_schedule_problem",
     "fast_jump_schedule_problem", "jump_schedule_data", "jump_data", "jump_initial_guess",
     "jump_phase_labels", "jump_interval_dts", "jump_homotopy_start", "solve_jump",

@@ -44,6 +44,7 @@ from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolutio
                                         solve_continuation, warm_start)
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
 from vlwip_jax.ocp.sensitivity import value_gradient
 from vlwip_jax.tasks.common import (CostWeights, PDGains, as_data_params, control_box,
                                     friction_cone_rows, state_limit_rows)
@@ -52,7 +53,9 @@ from vlwip_jax.tasks.drive import zero_terminal_cost
 __all__ = ["SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data",
            "swingup_initial_guess", "guess_policy", "solve_swingup", "SWINGUP_CONTINUATION", "liftoff_gradient", "optimize_liftoff",
            "LiftoffRecord", "swingup_phase_labels", "swingup_interval_dts", "support_forces",
-           "LIFTOFF_PHASE", "SUPPORT_PHASE", "liftoff_capability", "SWINGUP_SOLVER_OPTIONS"]
+           "LIFTOFF_PHASE", "SUPPORT_PHASE", "liftoff_capability", "SWINGUP_SOLVER_OPTIONS",
+           "SwingUpScheduleData", "swingup_schedule_problem", "swingup_schedule_data",
+           "swingup_schedule", "SwingUpMPCSettings"]
 
 SUPPORT_PHASE = 3  # phase label of an interval lying on the support (0: ground, free)
 LIFTOFF_PHASE = 0
@@ -155,25 +158,23 @@ def _scaled_support(p, y, u):
     return reduced.lying_dynamics(p, y, u)[2] / (p.m_t * p.g)
 
 
-@functools.cache  # one Problem object per split: one compilation
-def _problem(n_lying: int, n_free: int) -> Problem:
-    counts = (n_lying, n_free)
+def _build_problem(horizon: int, lying: Callable, dt_of: Callable) -> Problem:
+    """T2's rows and dynamics on ``horizon`` intervals; ``lying(k, d)`` (bool)
+    says whether interval ``k`` lies on the support, ``dt_of(k, d)`` its step
+    [s]. The lift-off knot is the first free one after a lying interval."""
 
-    def lying(k):
-        return k < n_lying
-
-    def dt_of(k, d):
-        dts = d.durations / jnp.asarray(counts, d.durations.dtype)
-        return jnp.where(lying(k), dts[0], dts[1])
+    def liftoff(k, d):
+        return (k > 0) & lying(jnp.maximum(k - 1, 0), d) & ~lying(k, d)
 
     def on_support(y, k, d):
         # the lying model divides by sin(theta): evaluate it at theta0 where it
         # is not selected, so that no inf reaches a derivative through a select
-        return jnp.where(lying(k), y, y.at[Y.theta].set(d.theta0))
+        return jnp.where(lying(k, d), y, y.at[Y.theta].set(d.theta0))
 
     def dynamics(y, u, k, d):
         dt = dt_of(k, d)
-        return jax.lax.cond(lying(k), lambda y: _lying_step(d.params, on_support(y, k, d), u, dt),
+        return jax.lax.cond(lying(k, d),
+                            lambda y: _lying_step(d.params, on_support(y, k, d), u, dt),
                             lambda y: _free_step(d.params, y, u, dt), y)
 
     def stage_cost(y, u, k, d):
@@ -181,7 +182,7 @@ def _problem(n_lying: int, n_free: int) -> Problem:
 
     def stage_ineq(y, u, k, d):
         p, off = d.params, -1.0
-        is_lying = lying(k)
+        is_lying = lying(k, d)
         y_s = on_support(y, k, d)
         lam_start = _scaled_support(p, y_s, u)
         lam_end = _scaled_support(p, _lying_step(p, y_s, u, dt_of(k, d)), u)
@@ -190,11 +191,12 @@ def _problem(n_lying: int, n_free: int) -> Problem:
         _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
         cone = friction_cone_rows(p, jnp.where(is_lying, lam_lying, lam_free))
         # the first free interval starts at the lift-off: the body must rise
-        rise = jnp.where(k == n_lying, -reduced.lifted_pitch_acceleration(p, y, u)
+        at_liftoff = liftoff(k, d)
+        rise = jnp.where(at_liftoff, -reduced.lifted_pitch_acceleration(p, y, u)
                          / (p.g / p.l_nominal), off)
         # state rows at knots k >= 1 (knot 0 is the given start)
         limits = jnp.where(k > 0, state_limit_rows(p, y[Y.l], y[Y.theta]), off)
-        above = jnp.where(k > n_lying, d.theta0 - y[Y.theta], off)
+        above = jnp.where(~is_lying & ~at_liftoff & (k > 0), d.theta0 - y[Y.theta], off)
         return jnp.concatenate([support, cone, rise[None], limits, above[None]])
 
     def terminal_ineq(y, d):
@@ -209,14 +211,128 @@ def _problem(n_lying: int, n_free: int) -> Problem:
         return control_box(d.params, d.W.dtype)
 
     return Problem(dynamics=dynamics, stage_cost=stage_cost, terminal_cost=zero_terminal_cost,
-                   horizon=n_lying + n_free, state_dim=len(Y), control_dim=2,
+                   horizon=horizon, state_dim=len(Y), control_dim=2,
                    stage_ineq=stage_ineq, terminal_ineq=terminal_ineq, terminal_eq=terminal_eq,
                    control_bounds=control_bounds)
+
+
+@functools.cache  # one Problem object per split: one compilation
+def _problem(n_lying: int, n_free: int) -> Problem:
+    counts = (n_lying, n_free)
+
+    def lying(k, d):
+        return k < n_lying
+
+    def dt_of(k, d):
+        dts = d.durations / jnp.asarray(counts, d.durations.dtype)
+        return jnp.where(lying(k, d), dts[0], dts[1])
+
+    return _build_problem(n_lying + n_free, lying, dt_of)
 
 
 def swingup_problem(task: SwingUpTask = SwingUpTask()) -> Problem:
     """T2's :class:`Problem` for the task's split of intervals (cached)."""
     return _problem(int(task.intervals_lying), int(task.intervals_free))
+
+
+class SwingUpScheduleData(NamedTuple):
+    """Data of T2's MPC problem (:func:`swingup_schedule_problem`): the
+    schedule is data, so one compiled problem serves every control step.
+
+    Attributes:
+      params, theta0, W: as :class:`SwingUpData`.
+      lying: (N,) bool, interval ``k`` lies on the support.
+      dt: (N,) step of every interval [s].
+    """
+
+    params: VLWIPParams
+    theta0: jax.Array
+    W: jax.Array
+    lying: jax.Array
+    dt: jax.Array
+
+
+@functools.cache  # one Problem object per N
+def swingup_schedule_problem(intervals: int) -> Problem:
+    """T2's problem on ``intervals`` knots whose phases and steps are data
+    (:class:`SwingUpScheduleData`): the same rows, in the same order, as
+    :func:`swingup_problem`, so a plan's multipliers carry over."""
+    return _build_problem(int(intervals), lambda k, d: d.lying[k], lambda k, d: d.dt[k])
+
+
+def swingup_schedule_data(data: SwingUpData, lying, dt) -> SwingUpScheduleData:
+    """:class:`SwingUpScheduleData` from ``data`` and a schedule ``lying``,
+    ``dt`` (N,) (:func:`swingup_schedule`)."""
+    return SwingUpScheduleData(params=data.params, theta0=data.theta0, W=data.W,
+                               lying=jnp.asarray(lying, bool),
+                               dt=jnp.asarray(dt, data.W.dtype))
+
+
+def swingup_schedule(t, t_liftoff, T, intervals: int, horizon_min: float,
+                     lying_weight: float = 1.0):
+    """The MPC's knots at time ``t`` [s]: ``intervals`` knots spread over what
+    is left of the lying phase (until ``t_liftoff``) and of the free phase
+    (until ``T``, at least ``horizon_min`` [s] from its start: after ``T`` the
+    horizon recedes, balancing at rest). Each phase with time left gets at
+    least one knot and about its share of the time, a lying second counting
+    ``lying_weight`` free ones (the plan's ratio of steps, so that at ``t =
+    0`` the knots are the plan's own: 20 lying knots of 25 ms, 80 free of
+    56 ms for T2's defaults, ``lying_weight = 2.25``).
+
+    Returns ``(lying (N,) bool, dt (N,) [s])``."""
+    N = intervals
+    r_lie = jnp.maximum(t_liftoff - t, 0.0)
+    r_free = jnp.maximum(T - jnp.maximum(t, t_liftoff), horizon_min)
+    n_lie = jnp.round(N * lying_weight * r_lie / (lying_weight * r_lie + r_free))
+    n_lie = jnp.where(r_lie > 1e-9, jnp.clip(n_lie, 1, N - 1), 0)
+    k = jnp.arange(N)
+    lying = k < n_lie
+    dt = jnp.where(lying, r_lie / jnp.maximum(n_lie, 1), r_free / jnp.maximum(N - n_lie, 1))
+    return lying, dt
+
+
+@dataclasses.dataclass(frozen=True)
+class SwingUpMPCSettings:
+    """T2's MPC (:func:`vlwip_jax.control.swingup.swingup_mpc_controller`), static.
+
+    Attributes:
+      intervals: the constant number of knots ``N`` of every re-solve.
+      iterations: real-time iLQR iterations per control step.
+      alphas: line-search step sizes tried in parallel.
+      reg: regularisation added to ``Q_uu``.
+      horizon_min: shortest free-phase horizon [s] (after ``T - horizon_min``
+        the horizon stops shrinking: balancing at rest).
+      penalty_min: floor of every penalty taken from the initial plan.
+      liftoff_pitch: the body counts as lifted off once the observed pitch
+        is this far above ``theta0`` [rad] (a lift-off seen before the plan's
+        moves the schedule's lift-off to then).
+      update_multipliers: one PHR multiplier update per step.
+      converged_violation: ``StepInfo.converged`` threshold on the plan's
+        largest constraint violation.
+    """
+
+    intervals: int = 100
+    iterations: int = 1
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    reg: float = 1e-6
+    horizon_min: float = 1.0
+    penalty_min: float = 1.0
+    liftoff_pitch: float = 0.01
+    update_multipliers: bool = True
+    converged_violation: float = 1e-2
+
+    def validate(self) -> "SwingUpMPCSettings":
+        if not (isinstance(self.intervals, int) and self.intervals >= 2):
+            raise ValueError(f"intervals must be an int >= 2, got {self.intervals!r}")
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        for name in ("horizon_min", "liftoff_pitch", "converged_violation"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        if not (np.isfinite(self.reg) and self.reg >= 0):
+            raise ValueError(f"reg must be >= 0, got {self.reg!r}")
+        return self
 
 
 def swingup_phase_labels(task: SwingUpTask = SwingUpTask()) -> np.ndarray:
