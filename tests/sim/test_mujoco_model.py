@@ -428,3 +428,80 @@ def test_mjx_step_matches_c_mujoco_perlin_and_swaps_hfield():
     print(f"\nMJX perlin compile {compile_s:.1f} s")
     _assert_same_next_state(models[0], datas[0], dx0, atol=1e-6)
     _assert_same_next_state(models[1], datas[1], dx1, atol=1e-6)
+
+
+# -- T2's support wheels on the leg's outer tube ------------------------------------
+
+THETA0 = -math.pi / 2 + 0.4  # T2's lying pitch (tasks.SwingUpTask.theta0)
+
+
+def _settle(model, l, f, theta_drop=0.05, z_drop=2e-3, seconds=2.0):
+    """Put the robot down from ``theta_drop`` above ``THETA0`` and ``z_drop``
+    above the ground, at rest, the wheel free, the leg force ``f`` (a PD on
+    ``l`` if ``None``: it holds the body at ``l``); the template state after
+    ``seconds``."""
+    from vlwip_jax.model.state import S
+
+    d = mujoco.MjData(model)
+    s = np.zeros(10)
+    s[S.z], s[S.l], s[S.theta] = float(P.R_w) + z_drop, l, THETA0 + theta_drop
+    mm.state_from_template(model, d, s)
+    hold = float(P.m_b * P.g * math.cos(THETA0))  # the leg's load while lying
+    for _ in range(int(round(seconds / model.opt.timestep))):
+        q = mm.qpos_to_state(model, d)
+        d.ctrl[:] = [0.0, hold + 400.0 * (l - q[S.l]) - 40.0 * q[S.ld] if f is None else f]
+        mujoco.mj_step(model, d)
+    return mm.qpos_to_state(model, d), d
+
+
+@pytest.mark.parametrize("inertia", ["box", "point"])
+@pytest.mark.parametrize("l,f", [(0.5, None), (0.3, None), (0.5, 0.0)])
+def test_tube_support_holds_the_robot_at_theta0(inertia, l, f):
+    """Dropped at rest onto flat ground, the robot settles on its wheel and
+    the tube's support wheels at theta0 (within 0.01 rad; MuJoCo's soft
+    contact sinks ~1e-4 rad), whatever the leg length (f = 0: the body
+    slides down to the lower stop), at rest, both contacts loaded."""
+    from vlwip_jax.model.state import S
+    from vlwip_jax.sim.closed_loop import contact_reading
+
+    model = mm.make_scene(P, "flat", geometry=mm.RobotGeometry(body_inertia=inertia,
+                                                                 support_pitch=THETA0))
+    s, d = _settle(model, l, f)
+    assert abs(s[S.theta] - THETA0) < 0.01
+    assert abs(s[S.z] - float(P.R_w)) < 1e-3  # the wheel on the ground
+    assert np.max(np.abs(s[5:])) < 1e-2  # at rest
+    assert abs(s[S.l] - (float(P.l_min) if f == 0.0 else l)) < 0.02
+    reading = contact_reading(model, d)
+    assert reading.wheel_force[1] > 1.0 and reading.support_force[1] > 1.0
+    # the two normal forces carry the weight (the rolling supports: no friction)
+    assert abs(reading.wheel_force[1] + reading.support_force[1] - float(P.m_t * P.g)) < 0.5
+    assert abs(reading.support_force[0]) < 1e-6
+
+
+def test_tube_support_position_touches_below_the_tube_point():
+    """At theta0 the support wheel's lowest point is on the ground, straight
+    below the outer tube's point at support_distance (the planner's support
+    force acts there); above theta0 the wheel is off the ground."""
+    r = mm.SUPPORT_RADIUS
+    px, pz = mm.tube_support_position(P, r, THETA0)
+    d, R = float(P.support_distance), float(P.R_w)
+
+    def centre(theta):  # world offset of the wheel's centre from the axle
+        s, c = math.sin(theta), math.cos(theta)
+        return np.array([c * px + s * pz, -s * px + c * pz])
+
+    x, z = centre(THETA0)
+    assert abs(x - d * math.sin(THETA0)) < 1e-12
+    assert abs(R + z - r) < 1e-12  # lowest point at ground level
+    assert R + centre(THETA0 + 0.05)[1] - r > 0.02  # lifted off above theta0
+
+
+def test_default_support_wheels_stay_at_the_base_end():
+    """Without support_pitch the scenes are unchanged: the second set of wheels
+    on the base's far end (T4/T5 behaviour), no tube-support body."""
+    xml = mm.make_scene_xml(P, "flat")
+    assert 'name="support_back_left"' in xml and 'name="support"' not in xml
+    tube = mm.make_scene_xml(P, "flat", geometry=mm.RobotGeometry(support_pitch=THETA0))
+    assert 'body name="support"' in tube and "support_back_left" not in tube
+    with pytest.raises(ValueError, match="support_pitch"):
+        mm.make_scene(P, "flat", geometry=mm.RobotGeometry(support_pitch=0.3))

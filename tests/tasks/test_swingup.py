@@ -127,3 +127,48 @@ def test_liftoff_gradient_matches_central_differences_of_resolves(plan):
     fd = (costs[1] - costs[0]) / (2 * eps)
     assert np.sign(grad) == np.sign(fd)
     assert abs(grad - fd) <= 0.3 * abs(fd) + 1e-3, (grad, fd)
+
+
+# -- the MPC's problem: the schedule as data ------------------------------------------
+
+def test_schedule_starts_on_the_plans_knots_and_shifts_with_time():
+    """At t = 0 with the plan's step ratio (56.25 / 25 ms) the MPC's knots
+    are the plan's (20 lying, 80 free); later the lying knots shrink with the
+    time left, every step covers [t, max(T, t + horizon_min)], the lift-off
+    knot sits at t_liftoff; after it no knot lies; after T the horizon
+    recedes at horizon_min."""
+    T, N = TASK.horizon, TASK.intervals
+    data = tasks.swingup_data(P, TASK, 0.5)
+    plan_dts = np.asarray(tasks.swingup_interval_dts(data, TASK))
+    weight = (4.5 / 80) / (0.5 / 20)
+    lying, dt = tasks.swingup_schedule(0.0, 0.5, T, N, 1.0, weight)
+    np.testing.assert_array_equal(np.asarray(lying), tasks.swingup_phase_labels(TASK) == 3)
+    np.testing.assert_allclose(np.asarray(dt), plan_dts, atol=1e-12)
+    for t in (0.03, 0.2, 0.49):
+        lying, dt = (np.asarray(a) for a in tasks.swingup_schedule(t, 0.5, T, N, 1.0, weight))
+        n = int(lying.sum())
+        assert 1 <= n < 20 and np.all(lying[:n]) and not np.any(lying[n:])
+        assert abs(t + dt[:n].sum() - 0.5) < 1e-12 and abs(t + dt.sum() - T) < 1e-12
+    for t, end in ((0.6, T), (4.5, 5.5), (6.0, 7.0)):
+        lying, dt = (np.asarray(a) for a in tasks.swingup_schedule(t, 0.5, T, N, 1.0, weight))
+        assert not lying.any() and abs(t + dt.sum() - end) < 1e-12
+
+
+def test_schedule_problem_has_the_planners_rows_on_the_plans_knots():
+    """On the plan's own schedule the MPC's problem (phases and steps as
+    data) gives the planner's dynamics, costs and constraint rows, row for
+    row: a plan's multipliers carry over."""
+    from vlwip_jax.ocp import augmented_lagrangian as al
+    from vlwip_jax.ocp.ilqr import rollout
+
+    data = tasks.swingup_data(P, TASK, 0.5)
+    y0, U = tasks.swingup_initial_guess(P, TASK, data)
+    planner = tasks.swingup_problem(TASK)
+    mpc = tasks.swingup_schedule_problem(TASK.intervals)
+    sched = tasks.swingup_schedule_data(data, tasks.swingup_phase_labels(TASK) == 3,
+                                        tasks.swingup_interval_dts(data, TASK))
+    X = rollout(planner.dynamics, y0, U, data)
+    np.testing.assert_allclose(rollout(mpc.dynamics, y0, U, sched), X, atol=1e-12)
+    for a, b in zip(jax.tree_util.tree_leaves(al.constraint_values(planner, X, U, data)),
+                    jax.tree_util.tree_leaves(al.constraint_values(mpc, X, U, sched))):
+        np.testing.assert_allclose(a, b, atol=1e-12)

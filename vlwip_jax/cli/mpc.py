@@ -25,25 +25,27 @@ def add(subparsers) -> None:
         "mpc",
         help="closed loop in MuJoCo: MPC or the PD baseline on a planning task",
         description="Run one closed-loop episode of a task (drive: T1; jump: T3 in the pit "
-        "scene; swingup: not available, its plan is infeasible with the task's limits) with "
-        "the MPC (drive: vlwip_jax.control.mpc; jump: vlwip_jax.control.jump_mpc, re-solving "
-        "with constant knots and shifting phase limits), the jump plan's LQR tracker "
-        "(--controller track, jump only) or the paper's PD tracking the T1 plan (drive "
-        "only), in C MuJoCo or MJX, the simulated robot with "
-        "the box's inertia. Writes OUT/log.npz, OUT/summary.json, OUT/closed_loop.png and "
-        "OUT/closed_loop.gif. Exit 0 if the goal was reached (drive: within 5 cm, upright, "
-        "still; jump: pit cleared, upright, within 10 cm), "
+        "scene; swingup: T2 on flat ground, lying on support wheels on the leg's outer tube) "
+        "with the MPC (drive: vlwip_jax.control.mpc; jump: vlwip_jax.control.jump_mpc; "
+        "swingup: vlwip_jax.control.swingup; the last two re-solving with constant knots and "
+        "shifting phase limits), the plan's LQR tracker (--controller track, jump and "
+        "swingup) or the paper's PD tracking the T1 plan (drive only), in C MuJoCo or MJX, "
+        "the simulated robot with the box's inertia. Writes OUT/log.npz, OUT/summary.json, "
+        "OUT/closed_loop.png and OUT/closed_loop.gif. Exit 0 if the goal was reached (drive: "
+        "within 5 cm, upright, still; jump: pit cleared, upright, within 10 cm; swingup: "
+        "lifted off, never back on the support, upright and still from T + 1 s on), "
         "3 if not, 2 on bad input or a task that is not available yet.",
     )
     p.add_argument("task", choices=list(episodes.EPISODES), help="what to control")
     p.add_argument("--controller", choices=episodes.CONTROLLERS, default=defaults.controller,
-                   help="controller: mpc (both tasks), pd (drive), track (jump: the plan's "
-                   "time-varying LQR, no re-solve) (default: %(default)s)")
+                   help="controller: mpc (every task), pd (drive), track (jump, swingup: the "
+                   "plan's time-varying LQR, no re-solve) (default: %(default)s)")
     p.add_argument("--sim", choices=episodes.SIMULATORS, default=defaults.sim,
                    help="simulator: C MuJoCo (Python loop, timed steps) or MJX (one jitted "
                    "scan) (default: %(default)s)")
-    p.add_argument("--duration", type=common.positive, default=defaults.duration,
-                   help="episode length [s] (default: %(default)g)")
+    p.add_argument("--duration", type=common.positive, default=None,
+                   help="episode length [s] (default: "
+                   + ", ".join(f"{k} {v:g}" for k, v in episodes.EPISODE_DURATION.items()) + ")")
     p.add_argument("--period", type=common.positive, default=None,
                    help="control period [s], a multiple of the 1 ms MuJoCo step (default: "
                    + ", ".join(f"{k} {v:g}" for k, v in CONTROL_PERIOD.items())

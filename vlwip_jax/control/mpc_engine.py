@@ -103,6 +103,8 @@ class Shell(NamedTuple):
       hold: (m,) the control held past a plan's end and when nothing else is
         finite (the static equilibrium).
       tail_gain: ``Plan -> (m, n)``: the feedback gain past its end.
+      average_controls: re-sample the controls as their time average over
+        each new interval (:func:`resample`), not the held one at its start.
     """
 
     problem: Problem
@@ -114,6 +116,7 @@ class Shell(NamedTuple):
     first_plan: Callable
     hold: Any
     tail_gain: Callable
+    average_controls: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,17 +211,30 @@ class MPCState(NamedTuple):
     u_prev = property(lambda self: self.estimate.u_prev)
 
 
-def resample(plan: Plan, t_new: jax.Array, u_tail: jax.Array, K_tail: jax.Array) -> Plan:
+def resample(plan: Plan, t_new: jax.Array, u_tail: jax.Array, K_tail: jax.Array,
+             average_controls: bool = False) -> Plan:
     """``plan`` on the knots ``t_new`` (N+1,) [s]: each new interval takes the
     controls, gains and stage multipliers/penalties of the old interval that
     contains its start (``u_tail`` (m,) and ``K_tail`` (m, n) past the old
     end); states linearly interpolated (held past the ends); terminal
-    multipliers kept."""
+    multipliers kept. ``average_controls``: each new control is instead the
+    time average of the old (zero-order-hold) controls over its interval, so
+    that the impulse of the controls is kept when the knots shift by less
+    than an interval (what an aggressive, bang-bang-like plan needs: the
+    swing-up's lift-off)."""
     N = plan.U.shape[0]
     starts = t_new[:-1]
     j = jnp.clip(jnp.searchsorted(plan.t, starts + 1e-9, side="right") - 1, 0, N - 1)
     past = starts >= plan.t[-1]
     U = jnp.where(past[:, None], u_tail[None, :], plan.U[j])
+    if average_controls:
+        # the integral of the held controls, piecewise linear in t; u_tail past the end
+        impulse = jnp.concatenate([jnp.zeros_like(plan.U[:1]),
+                                   jnp.cumsum(plan.U * jnp.diff(plan.t)[:, None], axis=0)])
+        inside = jnp.clip(t_new, plan.t[0], plan.t[-1])
+        at = jax.vmap(lambda c: jnp.interp(inside, plan.t, c), in_axes=1, out_axes=1)(impulse)
+        at = at + (t_new - inside)[:, None] * u_tail[None, :]
+        U = jnp.diff(at, axis=0) / jnp.maximum(jnp.diff(t_new), 1e-12)[:, None]
     K = jnp.where(past[:, None, None], K_tail[None], plan.K[j])
     X = jax.vmap(lambda c: jnp.interp(t_new, plan.t, c), in_axes=1, out_axes=1)(plan.X)
 
@@ -281,7 +297,8 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
         obs, t = jnp.asarray(obs, dtype), jnp.asarray(t, dtype)
         events = shell.observe(state.events, obs, t)
         sched = shell.schedule(events, t)
-        warm = resample(state.plan, sched.t, hold, shell.tail_gain(state.plan))
+        warm = resample(state.plan, sched.t, hold, shell.tail_gain(state.plan),
+                        shell.average_controls)
         z = shell.project(obs, sched.mode)
         reading_ok = all_finite(z)
         estimate = estimator.update(state.estimate, z, t, state.steps == 0)

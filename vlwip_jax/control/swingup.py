@@ -239,12 +239,12 @@ def _swingup_shell(params: VLWIPParams, plan: SwingUpPlan, task: SwingUpTask,
         return jnp.where(jnp.all(jnp.isfinite(obs)), y, jnp.nan)
 
     def first_plan(y0, sched: Schedule):
-        return resample(given, sched.t, hold, no_gain), jnp.zeros((), dtype)
+        return resample(given, sched.t, hold, no_gain, True), jnp.zeros((), dtype)
 
     return Shell(problem=swingup_schedule_problem(N), dtype=dtype,
                  events0=_events0(plan, dtype), observe=observe, schedule=schedule_at,
                  project=project, first_plan=first_plan, hold=hold,
-                 tail_gain=lambda p: p.K[-1])
+                 tail_gain=lambda p: p.K[-1], average_controls=True)
 
 
 def swingup_mpc_controller(params: VLWIPParams | None = None, plan: SwingUpPlan | None = None,
@@ -266,7 +266,8 @@ def swingup_mpc_controller(params: VLWIPParams | None = None, plan: SwingUpPlan 
                       penalty_min=settings.penalty_min,
                       multiplier_update="always" if settings.update_multipliers else "never",
                       converged_violation=settings.converged_violation,
-                      violation_from_knot=0, anchor_start=True)
+                      fallback_violation=settings.fallback_violation,
+                      violation_from_knot=0, anchor_start=False)
     return realtime_mpc(shell, no_estimator(), rti, params, period)
 
 

@@ -4,8 +4,10 @@ MJX, with the simulated robot's own body (box or point inertia).
 :data:`EPISODES` holds each task's runner: ``drive`` (T1 on flat ground: the
 MPC in its T1 minimum-energy design or T4's goal-tracking design, or the
 paper's PD tracking the T1 plan) and ``jump`` (T3 over the pit, from the
-converged T3 plan: the re-solving jump MPC or the plan's LQR tracker);
-``swingup`` is refused: it is planned (``vlwip plan swingup``) but not yet closed in MuJoCo.
+converged T3 plan: the re-solving jump MPC or the plan's LQR tracker) and
+``swingup`` (T2 on flat ground with the support wheels on the leg's outer
+tube, from the converged T2 plan: the re-solving swing-up MPC or the plan's
+LQR tracker).
 Outputs (:func:`write_episode`): ``log.npz``, ``summary.json``,
 ``closed_loop.png`` and ``closed_loop.gif``.
 """
@@ -22,13 +24,17 @@ from vlwip_jax.control.mpc import MPCSettings
 from vlwip_jax.experiments.common import (PlanFailed, Progress, RequestError, check_writable,
                                           quiet)
 from vlwip_jax.model.params import VLWIPParams
-from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep
+from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep, SwingUpTask
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
+           "EPISODE_DURATION", "swingup_start",
            "DESIGNS", "ESTIMATORS", "INERTIAS", "run_episode", "write_episode",
            "episode_task"]
 
 CONTROLLERS = ("mpc", "pd", "track")
+# episode lengths [s] when none is asked for: T2 must reach T + 1 s and hold
+EPISODE_DURATION = {"drive": NoiseSweep().episode, "jump": NoiseSweep().episode,
+                    "swingup": SwingUpTask().horizon + 2.0}
 SIMULATORS = ("mujoco", "mjx")
 DESIGNS = ("energy", "goal")
 ESTIMATORS = ("kalman", "observer")
@@ -39,10 +45,10 @@ class EpisodeOptions(NamedTuple):
     """How to run an episode (``None``: the task's or controller's default).
 
     Attributes:
-      controller: ``"mpc"``, ``"pd"`` (drive) or ``"track"`` (jump).
+      controller: ``"mpc"``, ``"pd"`` (drive) or ``"track"`` (jump, swingup).
       sim: ``"mujoco"`` (C MuJoCo, a Python loop with timed steps) or
         ``"mjx"`` (one jitted scan).
-      duration: episode length [s].
+      duration: episode length [s] (``None``: :data:`EPISODE_DURATION`).
       period: control period [s], a multiple of the MuJoCo step
         (default: :data:`~vlwip_jax.tasks.CONTROL_PERIOD` of the controller).
       sigma: observation noise standard deviation [state units].
@@ -59,7 +65,7 @@ class EpisodeOptions(NamedTuple):
 
     controller: str = "mpc"
     sim: str = "mujoco"
-    duration: float = NoiseSweep().episode
+    duration: float | None = None
     period: float | None = None
     sigma: float = 0.0
     seed: int = 0
@@ -81,6 +87,8 @@ class EpisodeResult(NamedTuple):
       terrain: the ground drawn under the robot (``None``: flat).
       title: the figures' title.
       failure: why the goal was not reached, one line (``""`` on success).
+      support: the GIF's support wheels on the leg's outer tube ``(p_x, p_z,
+        radius)`` [m] (``None``: at the body, not drawn as such).
     """
 
     task: str
@@ -89,6 +97,7 @@ class EpisodeResult(NamedTuple):
     terrain: object
     title: str
     failure: str
+    support: tuple | None = None
 
     @property
     def success(self) -> bool:
@@ -158,7 +167,8 @@ def _drive(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> 
     from vlwip_jax.sim import closed_loop, mujoco_model
 
     if options.controller not in _DRIVE_CONTROLLERS:
-        raise RequestError("--controller track is the jump plan's tracker: jump only")
+        raise RequestError("--controller track is the jump's and the swing-up's plan tracker: "
+                           "jump and swingup only")
     task = DriveTask()
     period = CONTROL_PERIOD[options.controller] if options.period is None else options.period
     model = mujoco_model.make_scene(
@@ -252,9 +262,112 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
 
 
-def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress):
-    raise RequestError("MPC for 'swingup' is not available yet: the swing-up is planned "
-                       "(vlwip plan swingup) but not yet closed in MuJoCo")
+# -- swing-up (T2) -------------------------------------------------------------------
+
+SWINGUP_SETTLE = 0.3  # s the robot is left at rest on its support before it is given its speed
+
+
+def swingup_start(model, params: VLWIPParams, task: SwingUpTask):
+    """T2's start in MuJoCo (10,): the robot put down at rest on its support
+    wheels (``task.start_state`` at rest, the leg's force holding the body,
+    ``m_b g cos(theta0)``), left :data:`SWINGUP_SETTLE` to settle into its
+    contacts, then the whole robot given its forward speed and the wheel its
+    rolling spin."""
+    import math
+
+    from vlwip_jax.model.state import S
+    from vlwip_jax.sim import closed_loop
+
+    rest = task.start_state(params)
+    rest[[S.xd, S.phid]] = 0.0
+    hold = [0.0, float(params.m_b) * float(params.g) * math.cos(task.theta0)]
+    s = closed_loop.settled_state(model, rest, hold, SWINGUP_SETTLE)
+    s[S.xd], s[S.phid] = task.speed, task.speed / float(params.R_w)
+    s[[S.zd, S.ld, S.thetad]] = 0.0
+    return s
+
+
+def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> EpisodeResult:
+    """T2 on flat ground, the MuJoCo robot with support wheels on its leg's
+    outer tube that hold it at ``theta0`` (``RobotGeometry.support_pitch``),
+    from the converged T2 plan (lift-off optimised in its window):
+
+    * ``mpc``: :func:`vlwip_jax.control.swingup.swingup_mpc_controller`, a
+      real-time re-solve at every step, constant knots, the lying and free
+      phases shifting with time and with the detected lift-off;
+    * ``track``: :func:`vlwip_jax.control.swingup.swingup_controller`, the
+      plan's time-varying LQR, then LQR balancing.
+
+    Success (:func:`~vlwip_jax.control.swingup.swingup_metrics`): lifted off,
+    never back on the support, never below ``theta0``, upright and still
+    from ``T + 1 s`` to the end. Raises :class:`PlanFailed` if the plan does
+    not converge."""
+    from vlwip_jax.control import swingup as su
+    from vlwip_jax.model.state import S
+    from vlwip_jax.sim import closed_loop, mujoco_model
+
+    if options.controller == "pd":
+        raise RequestError("swingup: --controller mpc (re-solving) or track (the plan's LQR); "
+                           "the paper's PD baseline is defined for the drive (T4) only")
+    task = SwingUpTask()
+    period = CONTROL_PERIOD["mpc"] if options.period is None else options.period
+    geometry = mujoco_model.RobotGeometry(body_inertia=options.inertia,
+                                          support_pitch=task.theta0)
+    model = mujoco_model.make_scene(params, "flat", geometry=geometry)
+    settings = su.SwingUpMPCSettings()
+    try:
+        closed_loop.substeps_of(model, period)
+        if options.intervals is not None:
+            settings = dataclasses.replace(settings, intervals=options.intervals)
+        if options.iterations is not None:
+            settings = dataclasses.replace(settings, iterations=options.iterations)
+        settings = settings.validate()
+    except ValueError as err:
+        raise RequestError(str(err)) from None
+    progress("mpc swingup: solving the T2 plan (lift-off optimised; minutes on one core) ...")
+    start = time.perf_counter()
+    try:
+        plan = su.swingup_plan(params, task, progress=progress)
+    except RuntimeError as err:
+        raise PlanFailed(str(err)) from None
+    plan_wall = time.perf_counter() - start
+    if options.controller == "mpc":
+        controller = su.swingup_mpc_controller(params, plan, period=period, task=task,
+                                               settings=settings)
+        replanning = (f"real-time re-solve every step: {settings.intervals} knots, "
+                      f"{settings.iterations} iLQR iteration(s), shifting phases")
+    else:
+        controller = su.swingup_controller(params, plan, period=period, task=task)
+        replanning = "none (plan tracking with the plan's LQR gains)"
+    progress(f"plan in {plan_wall:.1f} s (lift-off {plan.liftoff_time:.3f} s, J "
+             f"{plan.cost:.4f}); {options.controller} at {1 / period:g} Hz in {options.sim}, "
+             f"{options.duration:g} s, sigma {options.sigma:g}")
+    run = {"mujoco": closed_loop.run_mujoco, "mjx": closed_loop.run_mjx}[options.sim]
+    tic = time.perf_counter()
+    ep = run(controller, model, swingup_start(model, params, task), options.duration,
+             sigma=options.sigma, seed=options.seed)
+    wall = time.perf_counter() - tic
+    # x is free in T2: the goal error is that of [theta, xd, ld, thetad]
+    summary = closed_loop.summarize(ep, float(ep.states[-1, S.x]), options.controller)
+    metrics = su.swingup_metrics(ep.t, ep.states, params, task, ep.support_force,
+                                 plan.liftoff_time, settings.liftoff_pitch)
+    summary.update(metrics, task="swingup", x_goal=None, wall_time_s=wall,
+                   plan_wall_time_s=plan_wall, plan_cost=plan.cost, sigma=options.sigma,
+                   seed=options.seed, inertia=options.inertia, replanning=replanning,
+                   params=params.as_dict())
+    progress(f"episode in {wall:.1f} s: lift-off {metrics['liftoff_time_s']} s (plan "
+             f"{plan.liftoff_time:.3f} s), final theta {metrics['final_theta']:.3g} rad, xd "
+             f"{metrics['final_xd']:.3g} m/s, fell back {metrics['fell_back']}, fallbacks "
+             f"{summary['fallbacks']}, unconverged {summary['unconverged']}" + _rate(summary))
+    failure = "" if summary["success"] else (
+        f"goal not reached: lifted off {metrics['lifted_off']}, fell back "
+        f"{metrics['fell_back']}, theta - theta0 >= {metrics['min_theta_minus_theta0']:.3g}, "
+        f"settled {metrics['settled']} (final theta {metrics['final_theta']:.3g} rad, xd "
+        f"{metrics['final_xd']:.3g} m/s)")
+    r_s = geometry.support_radius
+    support = (*mujoco_model.tube_support_position(params, r_s, task.theta0), r_s)
+    return EpisodeResult("swingup", ep, summary, None, _title("swingup", options), failure,
+                         support)
 
 
 EpisodeRunner = Callable[[VLWIPParams, EpisodeOptions, Progress], EpisodeResult]
@@ -274,6 +387,8 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
         if getattr(options, field) not in allowed:
             raise RequestError(f"--{field} {getattr(options, field)!r}: choose from "
                                f"{', '.join(allowed)}")
+    if options.duration is None:
+        options = options._replace(duration=EPISODE_DURATION[name])
     return EPISODES[name](params, options, progress)
 
 
@@ -284,7 +399,8 @@ def write_episode(out: Path, result: EpisodeResult, params: VLWIPParams, *, gif:
     from vlwip_jax.sim import closed_loop
 
     paths = closed_loop.write_outputs(out, result.episode, params, result.summary, gif=gif,
-                                      fps=fps, title=result.title, terrain=result.terrain)
+                                      fps=fps, title=result.title, terrain=result.terrain,
+                                      support=result.support)
     for path in paths:
         progress(f"wrote {path}")
     return paths

@@ -369,7 +369,8 @@ def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
 
 
 def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
-                  fps: float = 30.0, title: str = "closed loop", terrain=None) -> list:
+                  fps: float = 30.0, title: str = "closed loop", terrain=None,
+                  support=None) -> list:
     """Write ``out/log.npz`` (the :class:`Episode`'s arrays: ``t``, ``states``,
     ``controls``, ``observations``, ``converged``, ``fallback``, ``iterations``,
     ``step_time`` and, where logged, ``wheel_force``, ``support_force``,
@@ -377,7 +378,9 @@ def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
     (``gif``) ``out/closed_loop.gif`` (2-D drawing, :mod:`vlwip_jax.viz`);
     returns the paths. Without logged forces (MJX) the plot leaves its contact
     panels out. ``terrain`` (a :mod:`vlwip_jax.model.terrain` profile, default
-    flat) is drawn under the robot and gives the wheel's height above ground."""
+    flat) is drawn under the robot and gives the wheel's height above ground;
+    ``support`` (``(p_x, p_z, radius)``, support wheels on the leg's outer
+    tube, :func:`vlwip_jax.viz.animate_trajectory`) is drawn in the GIF."""
     import json
     from pathlib import Path
 
@@ -402,5 +405,5 @@ def write_outputs(out, ep: Episode, params, summary: dict, *, gif: bool = True,
              viz.plot_trajectory(traj, params, out / "closed_loop.png", title=title)]
     if gif:
         paths.append(viz.animate_trajectory(traj, params, terrain, out / "closed_loop.gif",
-                                            fps=fps, title=title))
+                                            fps=fps, title=title, support=support))
     return paths

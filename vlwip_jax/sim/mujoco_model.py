@@ -339,7 +339,8 @@ def _support_geoms(params: VLWIPParams, geometry: RobotGeometry, robot: str, vis
                      f'pos="{_f(px, y, pz - d)}" {contact} rgba="0.3 0.3 0.3 1"/>')
     nl = "\n        "
     # no joint: welded to the chassis (the pitch frame); massless (the template has no mass there)
-    body = f"""<body name="support" pos="0 0 {_f(d)}">
+    body = f"""
+      <body name="support" pos="0 0 {_f(d)}">
         {nl.join(geoms)}
       </body>"""
     return "", body
@@ -396,8 +397,7 @@ def robot_xml(params: VLWIPParams, geometry: RobotGeometry | None = None) -> str
         <geom name="base" type="box" size="{_f(0.5 * t, 0.5 * width, 0.5 * length)}" {box_col} condim="3" friction="{_f(mu, 0, 0)}" rgba="0.2 0.4 0.8 1"/>
         <geom name="leg_rod" type="capsule" fromto="0 0 0 0 0 {_f(-rod)}" size="0.012" {visual} rgba="0.7 0.7 0.7 1"/>
         {base_supports}
-      </body>
-      {tube_supports}
+      </body>{tube_supports}
     </body>"""
 
 

@@ -309,6 +309,9 @@ class SwingUpMPCSettings:
       update_multipliers: one PHR multiplier update per step.
       converged_violation: ``StepInfo.converged`` threshold on the plan's
         largest constraint violation.
+      fallback_violation: a fresh plan violating a constraint by more than
+        this is not applied: the warm plan's feedback policy is (``inf``:
+        only non-finite plans fall back).
     """
 
     intervals: int = 100
@@ -320,6 +323,7 @@ class SwingUpMPCSettings:
     liftoff_pitch: float = 0.01
     update_multipliers: bool = True
     converged_violation: float = 1e-2
+    fallback_violation: float = np.inf
 
     def validate(self) -> "SwingUpMPCSettings":
         if not (isinstance(self.intervals, int) and self.intervals >= 2):
@@ -330,6 +334,8 @@ class SwingUpMPCSettings:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
+        if not self.fallback_violation > 0:
+            raise ValueError(f"fallback_violation must be positive, got {self.fallback_violation!r}")
         if not (np.isfinite(self.reg) and self.reg >= 0):
             raise ValueError(f"reg must be >= 0, got {self.reg!r}")
         return self

@@ -90,9 +90,12 @@ def _contact_points_jit(terrain, radius, centers):
     return jax.vmap(lambda c: contact.disc_contact(terrain, c, radius).point)(centers)
 
 
-def _contact_points(terrain, params: VLWIPParams, centers: np.ndarray) -> np.ndarray:
-    """Closest terrain points (T, 2) [m] of discs of radius ``R_w`` at centres (T, 2)."""
-    return np.asarray(_contact_points_jit(terrain, params.R_w, jnp.asarray(centers)))
+def _contact_points(terrain, params: VLWIPParams, centers: np.ndarray,
+                    radius: float | None = None) -> np.ndarray:
+    """Closest terrain points (T, 2) [m] of discs of ``radius`` (default
+    ``R_w``) at centres (T, 2)."""
+    radius = params.R_w if radius is None else radius
+    return np.asarray(_contact_points_jit(terrain, radius, jnp.asarray(centers)))
 
 
 def _expand_to_aspect(lo: np.ndarray, hi: np.ndarray, lo_aspect: float, hi_aspect: float):
@@ -153,12 +156,18 @@ class _RobotArtists:
 
     _SPOKES = np.arange(4) * np.pi / 2  # spoke angles relative to phi [rad]
 
-    def __init__(self, ax, radius: float):
+    def __init__(self, ax, radius: float, support_radius: float | None = None,
+                 tube_support: bool = False):
         self.radius = radius
         patch = ax.add_patch
         self.trail = ax.add_collection(LineCollection([], linewidths=1.8, zorder=3))
-        self.support = patch(Circle((0, 0), radius, fill=False, ec="0.3", ls="--", lw=1.0,
-                                    alpha=0.45, zorder=4))
+        if tube_support:  # a real wheel on a bracket of the leg's outer tube
+            self.support = patch(Circle((0, 0), support_radius, fc="0.45", ec="k", lw=1.2,
+                                        zorder=6))
+        else:  # the second set of wheels at the body, drawn faint
+            self.support = patch(Circle((0, 0), radius, fill=False, ec="0.3", ls="--", lw=1.0,
+                                        alpha=0.45, zorder=4))
+        self.bracket, = ax.plot([], [], color="0.5", lw=2.5, zorder=5)
         self.leg, = ax.plot([], [], color="0.3", lw=5, solid_capstyle="round", zorder=5)
         self.box = patch(Polygon(np.zeros((4, 2)), closed=True, fc="#3a6ea5", ec="#1d3b5c",
                                  lw=1.5, zorder=6))
@@ -188,13 +197,16 @@ class _RobotArtists:
 
     @property
     def artists(self) -> list:
-        return [self.trail, self.support, self.leg, self.box, self.disc, self.spokes,
+        return [self.trail, self.support, self.bracket, self.leg, self.box, self.disc, self.spokes,
                 self.marker, self.hub, self.com, *self.arrows]
 
-    def update(self, wheel, phi, body, corners, trail, com, forces) -> None:
+    def update(self, wheel, phi, body, corners, trail, com, forces, support=None,
+               mount=None) -> None:
         """Move the robot: ``wheel``, ``body``, ``com`` (2,) [m], ``phi`` [rad],
-        box ``corners`` (4, 2), ``trail`` (K, 2) of past CoM positions and
-        ``forces`` a list of ``(point (2,), tip (2,), visible)`` arrows."""
+        box ``corners`` (4, 2), ``trail`` (K, 2) of past CoM positions,
+        ``forces`` a list of ``(point (2,), tip (2,), visible)`` arrows and,
+        for support wheels on the tube, their centre ``support`` (2,) and the
+        bracket's ``mount`` (2,) on the leg."""
         (xc, zc), r = wheel, self.radius
         ends = r * np.stack([np.sin(phi + self._SPOKES), np.cos(phi + self._SPOKES)], -1)
         hub = np.full(4, np.nan)  # NaN separators: four spokes in one line artist
@@ -202,7 +214,9 @@ class _RobotArtists:
                              np.ravel(np.stack([zc + ends[:, 1], np.full(4, zc), hub], -1)))
         self.marker.set_data([xc, xc + 0.92 * ends[0, 0]], [zc, zc + 0.92 * ends[0, 1]])
         self.disc.center = self.hub.center = (xc, zc)
-        self.support.center = tuple(body)
+        self.support.center = tuple(body if support is None else support)
+        if mount is not None:
+            self.bracket.set_data([mount[0], support[0]], [mount[1], support[1]])
         self.leg.set_data([xc, body[0]], [zc, body[1]])
         self.box.set_xy(corners)
         segments = np.stack([trail[:-1], trail[1:]], 1) if len(trail) > 1 else np.zeros((0, 2, 2))
@@ -216,11 +230,12 @@ class _RobotArtists:
 
 
 def _force_arrows(terrain, params: VLWIPParams, centers: np.ndarray, forces: np.ndarray,
-                  scale: float, longest: float):
-    """Arrows of the ground forces ``forces`` (F, 2) [N] on discs of radius
-    ``R_w`` at ``centers`` (F, 2) [m]: ``(tail (F, 2), tip (F, 2), visible (F,))``,
-    tails at the contact points, ``scale`` [m/N], at most ``longest`` [m]."""
-    tail = _contact_points(terrain, params, centers)
+                  scale: float, longest: float, radius: float | None = None):
+    """Arrows of the ground forces ``forces`` (F, 2) [N] on discs of ``radius``
+    (default ``R_w``) at ``centers`` (F, 2) [m]: ``(tail (F, 2), tip (F, 2),
+    visible (F,))``, tails at the contact points, ``scale`` [m/N], at most
+    ``longest`` [m]."""
+    tail = _contact_points(terrain, params, centers, radius)
     magnitude = np.hypot(*forces.T)[:, None]
     length = np.minimum(scale * magnitude, longest)
     tip = tail + length * forces / np.maximum(magnitude, 1e-12)
@@ -248,7 +263,8 @@ class _Scene(NamedTuple):
 
 
 def _scene(terrain, extent: np.ndarray, x_start: float, params: VLWIPParams, *, camera: str,
-           follow_width: float, title: str | None, force_scale: float, dpi: int) -> _Scene:
+           follow_width: float, title: str | None, force_scale: float, dpi: int,
+           support=None) -> _Scene:
     """Figure, camera window, terrain, robot artists and text for a motion that
     covers the points ``extent`` (M, 2) [m] and starts with the centre of mass
     at ``x_start`` [m]."""
@@ -265,7 +281,8 @@ def _scene(terrain, extent: np.ndarray, x_start: float, params: VLWIPParams, *, 
     span = hi[0] - lo[0]
     ground = _draw_terrain(ax, terrain, extent[:, 0].min() - span, extent[:, 0].max() + span,
                            lo[1] - 1.0)
-    robot = _RobotArtists(ax, float(params.R_w))
+    robot = _RobotArtists(ax, float(params.R_w), None if support is None else support[2],
+                          tube_support=support is not None)
     robot.legend(ax, force_scale)
     hud = ax.text(0.015, 0.975, "", transform=ax.transAxes, va="top", ha="left",
                   family="monospace", fontsize=10, zorder=13,
@@ -294,6 +311,7 @@ def animate_trajectory(
     max_arrow: float = 0.6,
     trail: float = 2.0,
     dpi: int = 100,
+    support: tuple[float, float, float] | None = None,
 ) -> Path:
     """Save a GIF of the planar robot moving over its terrain.
 
@@ -332,6 +350,12 @@ def animate_trajectory(
       max_arrow: longest force arrow [m] (impact forces are capped to it).
       trail: length of the centre-of-mass trail [s].
       dpi: resolution (the figure is 8 inches wide).
+      support: ``None``: the second set of wheels at the body (drawn faint,
+        radius ``R_w``); ``(p_x, p_z, radius)`` [m]: support wheels on the
+        leg's fixed outer tube, centred at ``(p_x, p_z)`` in the leg's frame
+        (``z`` along the leg from the wheel centre, ``x`` across it: T2's,
+        :func:`vlwip_jax.sim.mujoco_model.tube_support_position`), drawn on
+        their bracket with their contact force from their own contact point.
 
     Returns:
       The path written.
@@ -351,29 +375,44 @@ def animate_trajectory(
     wheel = states[:, :2]
     body, com = _kinematics(params, states)
     corners = _box_corners(body, states[:, S.theta], body_size)
+    th = states[:, S.theta]
+    across = np.stack([np.cos(th), -np.sin(th)], -1)  # the leg frame's x and z in the world
+    along = np.stack([np.sin(th), np.cos(th)], -1)
+    if support is None:
+        supports, mounts, r_support = body, None, float(params.R_w)
+    else:
+        p_x, p_z, r_support = (float(v) for v in support)
+        supports = wheel + p_x * across + p_z * along
+        mounts = wheel + np.hypot(p_x, p_z) * along  # the bracket leaves the tube there
     no_force = np.zeros((d["controls"].shape[0], 2))  # not recorded: no arrow drawn
     arrows = [_force_arrows(terrain, params, centers[frames],
                             (no_force if force is None else force)[interval], force_scale,
-                            max_arrow)
-              for centers, force in ((wheel, d["wheel_force"]), (body, d["support_force"]))]
+                            max_arrow, radius)
+              for centers, force, radius in ((wheel, d["wheel_force"], None),
+                                             (supports, d["support_force"], r_support))]
     gap = d["wheel_gap"]
     if gap is None:  # not recorded: the wheel's height above the terrain profile
         gap = states[1:, 1] - float(params.R_w) - np.asarray(
             _height_jit(terrain, jnp.asarray(states[1:, 0])))
     phase = contact_phases(gap)[interval]
+    if support is not None and d["support_force"] is not None:  # lying on the tube's wheels
+        phase = np.where(np.hypot(*d["support_force"][interval].T) > 1.0, 3, phase)
     dt = float(t[1] - t[0])
     trail_len, trail_stride = max(round(trail / dt), 1), max(round(0.01 / dt), 1)  # ~10 ms
 
     R = float(params.R_w)
     extent = np.concatenate([wheel - R, wheel + R, body - R, body + R, corners.reshape(-1, 2)])
+    if support is not None:
+        extent = np.concatenate([extent, supports - r_support, supports + r_support])
     scene = _scene(terrain, extent, com[0, 0], params, camera=camera, follow_width=follow_width,
-                   title=title, force_scale=force_scale, dpi=dpi)
+                   title=title, force_scale=force_scale, dpi=dpi, support=support)
 
     def draw(k):
         i = frames[k]
         scene.robot.update(wheel[i], states[i, 2], body[i], corners[i],
                            _trail(com, i, trail_len, trail_stride), com[i],
-                           [(tail[k], tip[k], on[k]) for tail, tip, on in arrows])
+                           [(tail[k], tip[k], on[k]) for tail, tip, on in arrows],
+                           supports[i], None if mounts is None else mounts[i])
         scene.hud.set_text(
             f"t = {t[i]:5.2f} s\n"
             f"v = {states[i, 5]:+5.2f} m/s\n"
