@@ -1,4 +1,4 @@
-"""MPC rate for T1 and T3 in closed loop (the paper's "MPC rate": 1 / wall time of one replan, one core), beside the
+"""MPC rate for T1, T2 and T3 in closed loop (the paper's "MPC rate": 1 / wall time of one replan, one core), beside the
 paper's and beside CasADi/IPOPT re-solving the same problems warm-started.
 
 Rate = 1 / wall time of one MPC step, from the observation to the applied
@@ -16,10 +16,14 @@ problem our MPC solves there (T1: ``N`` knots over its shrinking horizon; T3:
 the knot schedule of :func:`vlwip_jax.control.jump_mpc.schedule`) from the
 same observed state, warm-started from IPOPT's previous solution, solved to
 convergence; its rate is 1 / IPOPT's solver-call time (building the NLP not
-counted). T2 is not measured yet: it is planned (``vlwip plan swingup``) but has no MPC
-shell and the simulated robot no support wheels on its leg's outer tube.
+counted). T2 (``--tasks swingup``: the swing-up MPC of
+:mod:`vlwip_jax.control.swingup` from the lift-off-optimised plan, on flat
+ground lying on the support wheels of the leg's outer tube, settled and given
+3 m/s; IPOPT on the MPC's knot schedule, :class:`~vlwip_jax.reference.
+casadi_ocp.SwingUpNLP`) writes its own section of ``docs/benchmarks.md``, so
+T1/T3 and T2 can be measured apart.
 
-    python benchmarks/mpc.py [--tasks drive,jump] [--duration 5] [--period 0.01] [--no-doc]
+    python benchmarks/mpc.py [--tasks drive,jump,swingup] [--duration 5] [--period 0.01] [--no-doc]
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ from vlwip_jax.tasks import PAPER_MPC_RATE_HZ, DriveTask  # noqa: E402
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- mpc-rate:begin -->", "<!-- mpc-rate:end -->"
+BEGIN_T2, END_T2 = "<!-- mpc-rate-t2:begin -->", "<!-- mpc-rate-t2:end -->"
 
 
 def _load() -> str:
@@ -118,6 +123,96 @@ def _ipopt_jump(P, task, settings, plan, ep, steps: int):
     return np.asarray(times), int(np.sum(~np.asarray(ok)))
 
 
+def _ipopt_swingup(P, task, settings, plan, ep, steps: int):
+    """IPOPT warm re-solves of the T2 MPC's problems (its knot schedule,
+    :func:`vlwip_jax.tasks.swingup_schedule`) at our episode's first
+    ``steps`` observations (all lying on the support), each warm-started from
+    the previous solution (the first from our plan)."""
+    from vlwip_jax.control.mpc_engine import Plan, resample
+    from vlwip_jax.reference import casadi_ocp as co
+    from vlwip_jax.tasks import swingup_schedule
+
+    jnp = jax.numpy
+    N, T = settings.intervals, task.horizon
+    period = float(ep.t[1] - ep.t[0])
+    weight = float(np.mean(np.diff(plan.t)[~plan.lying]) / np.mean(np.diff(plan.t)[plan.lying]))
+    hold = jnp.asarray([0.0, float(P.m_b) * float(P.g)])
+    given = Plan(jnp.asarray(plan.t), jnp.asarray(plan.Y), jnp.asarray(plan.U),
+                 jnp.asarray(plan.K),
+                 *(jax.tree_util.tree_map(jnp.asarray, m) for m in (plan.multipliers,
+                                                                    plan.penalties)))
+    X = U = None
+    times, ok = [], []
+    for k in range(steps + 1):
+        t = k * period
+        lying, dt = (np.asarray(a) for a in swingup_schedule(
+            jnp.asarray(t), plan.liftoff_time, T, N, settings.horizon_min, weight))
+        n_lie = int(lying.sum())
+        nlp = co.SwingUpNLP(co.model_from_params(P), n_lie, N - n_lie,
+                            (float(dt[lying].sum()), float(dt[~lying].sum())), task.theta0)
+        y = np.array(ep.observations[k], float)[[0, 3, 4, 5, 8, 9]]
+        y[2], y[5] = task.theta0, 0.0  # on the support, as our MPC projects it
+        if X is None:  # our plan on the first schedule
+            t_new = jnp.concatenate([jnp.asarray([t]), t + jnp.cumsum(jnp.asarray(dt))])
+            warm = resample(given, t_new, hold, jnp.zeros((2, 6)), True)
+            X, U = np.array(warm.X), np.array(warm.U)
+        X[0] = y
+        r = nlp.solve(X, U)
+        X, U = np.array(r.X), np.array(r.U)
+        if k > 0:
+            times.append(r.solve_time)
+            ok.append(r.success)
+    return np.asarray(times), int(np.sum(~np.asarray(ok)))
+
+
+def _swingup(P, args, have_ipopt):
+    """T2's rows: our MPC over a 7 s episode and IPOPT beside it."""
+    from vlwip_jax.control import swingup as su
+    from vlwip_jax.experiments.episodes import swingup_start
+    from vlwip_jax.tasks import SwingUpTask
+
+    task = SwingUpTask()
+    print("T2: solving the plan (lift-off optimised; minutes on one core) ...", flush=True)
+    plan = su.swingup_plan(P, task)
+    settings = su.SwingUpMPCSettings()
+    c = su.swingup_mpc_controller(P, plan, period=args.period, task=task, settings=settings)
+    scene = mm.make_scene(P, "flat", geometry=mm.RobotGeometry(support_pitch=task.theta0))
+    ep = run_mujoco(c, scene, swingup_start(scene, P, task), args.swingup_duration)
+    m = su.swingup_metrics(ep.t, ep.states, P, task, ep.support_force, plan.liftoff_time)
+    r = rate_stats(ep.step_time)
+    outcome = (f"lift-off {m['liftoff_time_s']} s (plan {plan.liftoff_time:.3f} s), final "
+               f"theta {m['final_theta']:.1e} rad, xd {m['final_xd']:.1e} m/s, fell back "
+               f"{m['fell_back']}, {'success' if m['success'] else 'FAILED'}")
+    fb, unc = int(np.sum(ep.fallback)), int(np.sum(~ep.converged))
+    paper = PAPER_MPC_RATE_HZ["swingup"]
+    rows = [_row(f"T2, this (JAX RTI, {settings.intervals} knots, {settings.iterations} "
+                 "it/step, shifting phases)", r, ep.controls.shape[0], fb, unc, outcome,
+                 f"{paper[0]:.0f} +- {paper[1]:.0f}")]
+    print(f"T2 MPC: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} Hz, p05 "
+          f"{r['rate_hz_p05']:.0f}, median step {r['step_ms_median']:.3f} ms; fallbacks {fb}, "
+          f"unconverged {unc}; {outcome}")
+    if have_ipopt:
+        t_ip, fails = _ipopt_swingup(P, task, settings, plan, ep, args.ipopt_steps)
+        r = rate_stats(t_ip)
+        rows.append(_row("T2, CasADi + IPOPT, warm re-solve to convergence", r, len(t_ip), "",
+                         fails, "same states and schedules as our first steps (lying)"))
+        print(f"T2 IPOPT warm re-solve: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} "
+              f"Hz ({len(t_ip)} solves, {fails} failed)")
+    return rows
+
+
+def _write_section(begin: str, end: str, section: str) -> None:
+    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        text = head + section + tail
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    DOC.write_text(text)
+    print(f"wrote {DOC}")
+
+
 def _row(name, r, steps, fallbacks, unconverged, outcome, paper=""):
     return (f"| {name} | {r['rate_hz_mean']:.0f} | {r['rate_hz_std']:.0f} | "
             f"{r['rate_hz_p05']:.0f} | {r['step_ms_median']:.3f} | {steps} | {fallbacks} | "
@@ -126,9 +221,11 @@ def _row(name, r, steps, fallbacks, unconverged, outcome, paper=""):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tasks", default="drive,jump", help="comma-separated: drive, jump")
+    ap.add_argument("--tasks", default="drive,jump",
+                    help="comma-separated: drive, jump, swingup (T2 has its own doc section)")
     ap.add_argument("--duration", type=float, default=5.0, help="T1 episode [s]")
     ap.add_argument("--jump-duration", type=float, default=3.5, help="T3 episode [s]")
+    ap.add_argument("--swingup-duration", type=float, default=7.0, help="T2 episode [s]")
     ap.add_argument("--period", type=float, default=0.01, help="control period [s]")
     ap.add_argument("--intervals", type=int, default=MPCSettings().intervals,
                     help="T1 MPC knots")
@@ -141,8 +238,8 @@ def main() -> None:
     args = ap.parse_args()
     tasks = [t.strip() for t in args.tasks.split(",") if t.strip()]
     for t in tasks:
-        if t not in ("drive", "jump"):
-            ap.error(f"--tasks: {t!r} is not one of drive, jump (T2 is infeasible)")
+        if t not in ("drive", "jump", "swingup"):
+            ap.error(f"--tasks: {t!r} is not one of drive, jump, swingup")
     try:
         import casadi  # noqa: F401
         have_ipopt = args.ipopt_steps > 0
@@ -244,11 +341,42 @@ def main() -> None:
                               "steps"))
             print(f"T3 IPOPT warm re-solve: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} "
                   f"Hz ({len(t_ip)} solves, {fails} failed)")
-    table.append("| T2 swing-up | | | | | | | | not measured yet: planned (docs/planning.md), "
-                 "no MPC shell or MuJoCo support wheels yet | "
+    table.append("| T2 swing-up | | | | | | | | its own section below (`--tasks swingup`) | "
                  f"{PAPER_MPC_RATE_HZ['swingup'][0]:.0f} +- "
                  f"{PAPER_MPC_RATE_HZ['swingup'][1]:.0f} |")
+    t2_rows = _swingup(P, args, have_ipopt) if "swingup" in tasks else None
     if args.no_doc:
+        return
+    machine = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with "
+               f"one XLA thread, jax {jax.__version__} on {jax.default_backend()}; load "
+               f"average {load_before} before / {_load()} after (other processes share the "
+               "cores).")
+    if t2_rows is not None:
+        cmd = (f"python benchmarks/mpc.py --tasks swingup --swingup-duration "
+               f"{args.swingup_duration:g} --period {args.period:g} --ipopt-steps "
+               f"{args.ipopt_steps}")
+        _write_section(BEGIN_T2, END_T2, "\n".join([
+            BEGIN_T2,
+            f"## MPC rate in closed loop, T2 ({datetime.date.today()}, float64)", "",
+            f"Command: `{cmd}`  ", machine, "",
+            "Rate as above, over a C MuJoCo episode of the swing-up (box inertia, flat "
+            "ground, lying on the support wheels of the leg's outer tube at theta0, settled "
+            "and given 3 m/s): 100 knots spread over what is left of the lying and the free "
+            "phase (shifting with time and with the detected lift-off), the horizon "
+            "shrinking to T = 5 s and then receding at 1 s, one real-time iteration per step "
+            "(`vlwip_jax.control.swingup`), from the plan with the lift-off optimised. IPOPT: "
+            "the MPC's problems (its knot schedule) at the same observed states as our first "
+            "steps, warm-started from IPOPT's previous solution (the first from our plan), "
+            "solved to convergence. Paper: CasADi + KNITRO on an i9-9980HK.", "",
+            "| | mean [Hz] | std [Hz] | 5th pct [Hz] | median step [ms] | steps | fallbacks "
+            "| unconverged | outcome | paper [Hz] |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |",
+            *t2_rows, "",
+            "\"unconverged\": steps whose fresh plan violates a constraint by more than 1e-2 "
+            "after its one iteration (applied; no fallback: none was non-finite). Target of "
+            "the issue: 1000 Hz on one core.",
+            END_T2]))
+    if not {"drive", "jump"} & set(tasks):
         return
     cmd = (f"python benchmarks/mpc.py --tasks {args.tasks} --duration {args.duration:g} "
            f"--jump-duration {args.jump_duration:g} --period {args.period:g} "
@@ -259,9 +387,7 @@ def main() -> None:
         f"## MPC rate in closed loop, T1 and T3 ({datetime.date.today()}, float64)",
         "",
         f"Command: `{cmd}`  ",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with one XLA "
-        f"thread, jax {jax.__version__} on {jax.default_backend()}; load average "
-        f"{load_before} before / {_load()} after (other processes share the cores).",
+        machine,
         "",
         "Rate = 1 / wall time of one MPC step, observation to applied control, over a C "
         "MuJoCo closed-loop episode (box inertia), after compilation. T1: "
@@ -286,15 +412,7 @@ def main() -> None:
         *(["", *notes] if notes else []),
         END,
     ])
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        text = head + section + tail
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    DOC.write_text(text)
-    print(f"wrote {DOC}")
+    _write_section(BEGIN, END, section)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,9 @@ Runs each part into ``DIR/<part>/`` with the library function behind the
   and the table records it;
 * ``plan-jump``     T3 plan with the timing optimised (``vlwip plan jump --optimize-time``);
 * ``mpc-drive``, ``pd-drive``  T1 in closed loop in MuJoCo (``vlwip mpc drive``);
+* ``mpc-swingup``, ``track-swingup``  T2 in closed loop in MuJoCo, the robot lying on
+  the support wheels of its leg's outer tube at 3 m/s: the re-solving MPC and the
+  plan's LQR tracker (``vlwip mpc swingup [--controller track]``);
 * ``mpc-jump``      T3 in closed loop over the real pit, the re-solving MPC (``vlwip mpc jump``);
 * ``track-jump``    the same with the plan's LQR tracker (``--controller track``);
 * ``sweep-noise``, ``sweep-terrain``  T4 and T5 (``vlwip sweep``, MPC and PD).
@@ -46,7 +49,8 @@ from vlwip_jax.experiments.common import PlanFailed
 from vlwip_jax.model.params import VLWIPParams
 
 PARTS = ("plan-drive", "plan-swingup", "plan-swingup-paper", "plan-jump", "mpc-drive",
-         "pd-drive", "mpc-jump", "track-jump", "sweep-noise", "sweep-terrain")
+         "pd-drive", "mpc-swingup", "track-swingup", "mpc-jump", "track-jump", "sweep-noise",
+         "sweep-terrain")
 EXIT_ERROR = 1  # an unexpected exception (its traceback is printed)
 
 # A part: (folder, gif, progress) -> (succeeded, summary).
@@ -87,6 +91,9 @@ def _parts(trials: int, quick: bool) -> dict[str, tuple[str, Part]]:
                       p(_plan, "jump", timed)),
         "mpc-drive": ("mpc drive --controller mpc", p(_episode, "drive", "mpc")),
         "pd-drive": ("mpc drive --controller pd", p(_episode, "drive", "pd")),
+        "mpc-swingup": ("mpc swingup --controller mpc", p(_episode, "swingup", "mpc")),
+        "track-swingup": ("mpc swingup --controller track",
+                          p(_episode, "swingup", "track")),
         "mpc-jump": ("mpc jump --controller mpc", p(_episode, "jump", "mpc")),
         "track-jump": ("mpc jump --controller track", p(_episode, "jump", "track")),
         "sweep-noise": (f"sweep noise --controllers mpc,pd --trials {trials}",
@@ -121,7 +128,7 @@ def _row(part: str, status: int, seconds: float, summary: dict | None) -> str:
     if summary is None:
         return f"| {part} | exit {status} | {seconds:.0f} | (no summary) |"
     keys = ("converged", "status", "cost", "max_violation", "horizon_s", "defect_max",
-            "liftoff_time_s",
+            "liftoff_time_s", "plan_liftoff_time_s", "final_theta", "final_xd",
             "com_flight_error", "success", "goal_error", "rate_hz_mean", "fallbacks",
             "wall_time_s", "episodes_per_s")
     shown = []

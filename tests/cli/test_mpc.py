@@ -26,8 +26,8 @@ def test_cli_mpc_drive_goal_design_with_noise(tmp_path):
 
 def test_cli_mpc_writes_outputs(tmp_path, capsys):
     """``vlwip mpc drive --controller pd``: a 0.3 s episode (goal not reached:
-    exit 3) writes the log, the summary and the plot; swingup is not
-    available and jump has no PD (exit 2). (PD: it shares the T1 plan's
+    exit 3) writes the log, the summary and the plot; swingup and jump have
+    no PD (exit 2). (PD: it shares the T1 plan's
     compilation with tests/sim/test_closed_loop.py; the MPC path of the
     runner is covered above.)"""
     out = tmp_path / "mpc"
@@ -43,11 +43,12 @@ def test_cli_mpc_writes_outputs(tmp_path, capsys):
     assert summary["success"] is False and summary["controller"] == "pd"
     assert summary["sim"] == "mujoco" and summary["rate_hz_mean"] > 0
     assert (out / "closed_loop.png").stat().st_size > 0
-    assert main(["mpc", "swingup", "--out", str(tmp_path / "swingup")]) == 2
-    assert "not available" in capsys.readouterr().err
+    assert main(["mpc", "swingup", "--controller", "pd", "--out",
+                 str(tmp_path / "swingup")]) == 2
+    assert "PD baseline is defined for the drive" in capsys.readouterr().err
     # jump: the MPC or the plan tracker (tests/control/test_jump*.py run them), no PD
     assert main(["mpc", "jump", "--controller", "pd", "--out", str(tmp_path / "jump")]) == 2
     assert "PD baseline is defined for the drive" in capsys.readouterr().err
     assert main(["mpc", "drive", "--controller", "track", "--out", str(tmp_path / "t")]) == 2
-    assert "jump only" in capsys.readouterr().err
+    assert "jump and swingup only" in capsys.readouterr().err
     assert main(["mpc", "drive", "--period", "0.0015", "--out", str(tmp_path / "x")]) == 2

@@ -74,7 +74,7 @@ def test_step_is_vmappable(mpc):
 def test_bad_input():
     with pytest.raises(NotImplementedError, match="jump_mpc_controller"):
         mpc_controller("jump", P)
-    with pytest.raises(NotImplementedError, match="not available yet"):
+    with pytest.raises(NotImplementedError, match="swingup_mpc_controller"):
         mpc_controller("swingup", P)
     with pytest.raises(ValueError, match="task"):
         mpc_controller("fly", P)

@@ -61,6 +61,25 @@ def test_resample_holds_interval_values_interpolates_states_and_applies_the_tail
     np.testing.assert_allclose(r.X[-1], plan.X[-1], atol=1e-12)  # held past the end
 
 
+def test_resample_averaging_controls_keeps_their_impulse():
+    """average_controls: each new control is the mean of the held old ones
+    over its interval (brute-force quadrature), the tail's past the end; on
+    its own knots it is the plan's; the gains are still the held ones."""
+    plan = _plan()
+    tail_u, tail_K = jnp.full(m, 7.0), jnp.full((m, n), -3.0)
+    r = resample(plan, plan.t, tail_u, tail_K, average_controls=True)
+    np.testing.assert_allclose(r.U, plan.U, atol=1e-12)
+    t_new = jnp.asarray(0.025 + 0.12 * np.arange(N + 1))
+    r = resample(plan, t_new, tail_u, tail_K, average_controls=True)
+    fine = np.linspace(0.0, 0.7, 700001)[:-1] + 0.5e-6  # midpoints of 1 us steps
+    held = np.where(fine[:, None] < 0.5, np.asarray(plan.U)[np.minimum(
+        (fine / 0.1).astype(int), N - 1)], 7.0)
+    for k in range(N):
+        inside = (fine >= float(t_new[k])) & (fine < float(t_new[k + 1]))
+        np.testing.assert_allclose(r.U[k], held[inside].mean(0), atol=1e-4)
+    np.testing.assert_array_equal(r.K, resample(plan, t_new, tail_u, tail_K).K)
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(iterations=0), "iterations"),
     (dict(alphas=(1.5,)), "alphas"),

@@ -140,3 +140,15 @@ def test_tracker_swings_up_in_mujoco(plan):
     m = _assert_swung_up(_run(su.swingup_controller(P, plan, period=0.01, task=TASK)), plan,
                          "track")
     assert m["support_release_s"] <= plan.liftoff_time + 0.05
+
+
+@pytest.mark.slow
+def test_mpc_swings_up_in_mujoco(plan):
+    """The MPC re-solving every step (100 knots, one real-time iteration,
+    phases shifting with time and the detected lift-off): the same outcome
+    as the tracker, no fallback, most steps converged (violation <= 1e-2)."""
+    c = su.swingup_mpc_controller(P, plan, period=0.01, task=TASK)
+    ep = _run(c)
+    _assert_swung_up(ep, plan, "mpc")
+    assert not np.any(ep.fallback)
+    assert np.mean(ep.converged) > 0.8

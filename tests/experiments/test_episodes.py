@@ -11,8 +11,10 @@ P = default_params()
 
 @pytest.mark.parametrize("name, options, named", [
     ("fly", episodes.EpisodeOptions(), "fly"),
-    ("swingup", episodes.EpisodeOptions(), "not available"),
-    ("drive", episodes.EpisodeOptions(controller="track"), "jump only"),
+    ("swingup", episodes.EpisodeOptions(controller="pd"), "PD baseline"),
+    ("swingup", episodes.EpisodeOptions(period=0.0015), "multiple"),
+    ("swingup", episodes.EpisodeOptions(intervals=1), "intervals"),
+    ("drive", episodes.EpisodeOptions(controller="track"), "jump and swingup only"),
     ("jump", episodes.EpisodeOptions(controller="pd"), "PD baseline"),
     ("drive", episodes.EpisodeOptions(sim="gazebo"), "gazebo"),
 ])

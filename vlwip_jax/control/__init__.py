@@ -1,7 +1,8 @@
 """Controllers: the paper's PD baseline, the state estimators, the MPC engine
 (:mod:`~vlwip_jax.control.mpc_engine`) and its task shells (drive:
-:mod:`~vlwip_jax.control.mpc`, jump: :mod:`~vlwip_jax.control.jump_mpc`), and
-the jump plan tracker (:mod:`~vlwip_jax.control.jump`).
+:mod:`~vlwip_jax.control.mpc`, jump: :mod:`~vlwip_jax.control.jump_mpc`,
+swing-up: :mod:`~vlwip_jax.control.swingup`), and the plan trackers (jump:
+:mod:`~vlwip_jax.control.jump`, swing-up: :mod:`~vlwip_jax.control.swingup`).
 
 Every controller is a :class:`vlwip_jax.controller.Controller`."""
 

@@ -56,9 +56,9 @@ _NOT_HERE = {
     "jump": "the jump MPC is not available here: it is "
             "vlwip_jax.control.jump_mpc.jump_mpc_controller (its plan, schedule and settings "
             "differ)",
-    "swingup": "MPC for 'swingup' is not available yet: the swing-up is planned "
-               "(vlwip_jax.tasks.swingup, vlwip plan swingup) but has no MPC shell and the "
-               "simulated robot no support wheels on its leg's outer tube yet",
+    "swingup": "the swing-up MPC is not available here: it is "
+               "vlwip_jax.control.swingup.swingup_mpc_controller (its plan, schedule and "
+               "settings differ)",
 }
 
 
@@ -231,7 +231,8 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
     Args:
       task: ``"drive"`` (T1). ``"jump"`` and ``"swingup"`` raise
         ``NotImplementedError`` with the reason (the jump's MPC is
-        :func:`vlwip_jax.control.jump_mpc.jump_mpc_controller`).
+        :func:`vlwip_jax.control.jump_mpc.jump_mpc_controller`, the swing-up's
+        :func:`vlwip_jax.control.swingup.swingup_mpc_controller`).
       params: the *planner's* robot parameters (the template model).
       period: control period [s] (zero-order hold between steps).
       settings: :class:`MPCSettings`.

@@ -9,7 +9,8 @@ wide), held to the sagittal x-z plane by its joints::
     world
     `-- chassis   slide "x" (+x), slide "z" (+z), hinge "pitch" (+y)      frame at the wheel centre
         |-- wheel hinge "wheel" (+y), RELATIVE to the chassis/leg         mass m_w, axial inertia I_w
-        `-- base  slide "leg" (chassis-local +z, from wheel to body)      box of mass m_b, CoM at l
+        |-- base  slide "leg" (chassis-local +z, from wheel to body)      box of mass m_b, CoM at l
+        `-- support  (T2 only, no joint: on the leg's outer tube)         massless support wheels
 
 * ``chassis`` is a massless frame in the template model; MuJoCo needs a
   positive mass and inertia on every moving body, so it carries
@@ -41,6 +42,19 @@ wide), held to the sagittal x-z plane by its joints::
   height ``R_w`` and these spheres touch the ground: the robot rests at
   ``theta = -pi/2`` (lying behind the wheel) or ``+pi/2`` (in front), as the
   template model's bound says, for every ``l``.
+* T2's **support wheels on the leg's outer tube** (``RobotGeometry(support_pitch
+  = theta0)``, instead of the base-end ones): a ``support`` body of its own,
+  welded to the chassis (the pitch frame), below the prismatic joint, so they
+  do not slide with the body: two frictionless spheres of ``support_radius``
+  on a bracket of the tube at :func:`tube_support_position`, where at
+  ``theta0`` they touch the ground straight below the tube's point
+  ``support_distance`` from the axle. They hold the robot at ``theta0``
+  whatever ``l`` (settling from rest: within 2e-5 rad, the soft contact's
+  sink), with the planner's support force (vertical, on ``z`` and ``theta``
+  through the Jacobian of ``z + d cos(theta)``); above ``theta0`` they lift
+  off. Lying there the robot tips back over them (the wheel leaves the
+  ground) once the centre of mass passes the support point, for ``l > d m_t /
+  m_b = 0.6 m``: the planner's wheel-force row ``lambda_z >= 0`` excludes it.
 * actuators: ``wheel`` motor on the relative wheel hinge (gear 1,
   ``ctrlrange +-tau_max``): a joint torque on a relative hinge acts with
   ``+tau`` on the wheel and ``-tau`` on the chassis, i.e. on the body -- the

@@ -306,7 +306,10 @@ class SwingUpMPCSettings:
       liftoff_pitch: the body counts as lifted off once the observed pitch
         is this far above ``theta0`` [rad] (a lift-off seen before the plan's
         moves the schedule's lift-off to then).
-      update_multipliers: one PHR multiplier update per step.
+      update_multipliers: one PHR multiplier update per step (off: the
+        plan's multipliers, re-sampled in time; with updates the unconverged
+        iterates' multipliers drifted and the robot fell 3.5 s into one of
+        two episodes, docs/planning.md).
       converged_violation: ``StepInfo.converged`` threshold on the plan's
         largest constraint violation.
       fallback_violation: a fresh plan violating a constraint by more than
@@ -321,7 +324,7 @@ class SwingUpMPCSettings:
     horizon_min: float = 1.0
     penalty_min: float = 1.0
     liftoff_pitch: float = 0.01
-    update_multipliers: bool = True
+    update_multipliers: bool = False
     converged_violation: float = 1e-2
     fallback_violation: float = np.inf
 
