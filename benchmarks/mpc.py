@@ -51,6 +51,7 @@ from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.sim import mujoco_model as mm  # noqa: E402
 from vlwip_jax.sim.closed_loop import rate_stats, run_mujoco, summarize  # noqa: E402
 from vlwip_jax.tasks import PAPER_MPC_RATE_HZ, DriveTask  # noqa: E402
+from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE  # noqa: E402
 
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- mpc-rate:begin -->", "<!-- mpc-rate:end -->"
@@ -225,7 +226,8 @@ def main() -> None:
                     help="comma-separated: drive, jump, swingup (T2 has its own doc section)")
     ap.add_argument("--duration", type=float, default=5.0, help="T1 episode [s]")
     ap.add_argument("--jump-duration", type=float, default=3.5, help="T3 episode [s]")
-    ap.add_argument("--swingup-duration", type=float, default=7.0, help="T2 episode [s]")
+    ap.add_argument("--swingup-duration", type=float, default=SWINGUP_EPISODE,
+                    help="T2 episode [s]")
     ap.add_argument("--period", type=float, default=0.01, help="control period [s]")
     ap.add_argument("--intervals", type=int, default=MPCSettings().intervals,
                     help="T1 MPC knots")

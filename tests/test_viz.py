@@ -94,3 +94,30 @@ def test_animation_without_recorded_forces(tmp_path):
     path = animate_trajectory(traj, P, terrain.flat(), tmp_path / "a.gif", fps=20, dpi=40)
     with Image.open(path) as gif:
         assert gif.n_frames > 1
+
+
+def test_animation_draws_tube_support_wheels_and_their_force(tmp_path):
+    """T2's support wheels on the leg's outer tube: the first frame (lying,
+    the support carrying load: its force arrow drawn) differs from the same
+    frame without the support's force, and from the default drawing."""
+    from vlwip_jax.sim.mujoco_model import SUPPORT_RADIUS, tube_support_position
+
+    theta0 = -np.pi / 2 + 0.4
+    traj = rolling_trajectory()
+    states = traj.states.copy()
+    states[:, 4] = theta0
+    loaded = np.tile([0.0, 30.0], (len(traj.t) - 1, 1))
+    support = (*tube_support_position(P, SUPPORT_RADIUS, theta0), SUPPORT_RADIUS)
+
+    def first_frame(name, force, tube):
+        t = traj._replace(states=states, wheel_gap=np.zeros(len(traj.t) - 1),
+                          support_force=force)
+        with Image.open(animate_trajectory(t, P, terrain.flat(), tmp_path / name, fps=20,
+                                           dpi=40, camera="fixed", support=tube)) as gif:
+            return gif.convert("RGB")
+
+    with_force = first_frame("a.gif", loaded, support)
+    without = first_frame("b.gif", np.zeros_like(loaded), support)
+    default = first_frame("c.gif", loaded, None)
+    assert ImageChops.difference(with_force, without).getbbox() is not None
+    assert ImageChops.difference(with_force, default).getbbox() is not None

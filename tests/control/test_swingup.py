@@ -145,8 +145,9 @@ def test_tracker_swings_up_in_mujoco(plan):
 @pytest.mark.slow
 def test_mpc_swings_up_in_mujoco(plan):
     """The MPC re-solving every step (100 knots, one real-time iteration,
-    phases shifting with time and the detected lift-off): the same outcome
-    as the tracker, no fallback, most steps converged (violation <= 1e-2)."""
+    phases shifting with time and the detected lift-off, the plan's
+    multipliers): the same outcome as the tracker, no fallback, most steps
+    converged (violation <= 1e-2; measured: 85 of 700 not)."""
     c = su.swingup_mpc_controller(P, plan, period=0.01, task=TASK)
     ep = _run(c)
     _assert_swung_up(ep, plan, "mpc")

@@ -45,7 +45,8 @@ from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, Y, reduce_ground_state
 from vlwip_jax.tasks.common import CONTROL_PERIOD, CostWeights, hold_control_value
-from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpMPCSettings, SwingUpTask,
+from vlwip_jax.tasks.swingup import (SETTLE_AFTER, STILL_TOL, SUPPORT_PHASE, UPRIGHT_TOL,
+                                     SwingUpMPCSettings, SwingUpTask,
                                      swingup_data, swingup_interval_dts, swingup_phase_labels,
                                      swingup_schedule, swingup_schedule_data,
                                      swingup_schedule_problem)
@@ -54,9 +55,6 @@ __all__ = ["SwingUpPlan", "LiftoffEvents", "TrackState", "swingup_plan", "swingu
            "swingup_mpc_controller", "swingup_metrics", "SwingUpMPCSettings",
            "UPRIGHT_TOL", "STILL_TOL", "SETTLE_AFTER"]
 
-UPRIGHT_TOL = 0.05  # rad: |theta| below this is upright (issue 11's success)
-STILL_TOL = 0.05  # m/s: |xd| below this is still
-SETTLE_AFTER = 1.0  # s: upright and still from T + SETTLE_AFTER on
 BELOW_TOL = 0.005  # rad: MuJoCo's support contact sinks ~1e-4 rad below theta0
 FALLBACK_FORCE = 1.0  # N: a support contact force above this after lift-off is a fall back
 

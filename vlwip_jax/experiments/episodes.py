@@ -25,6 +25,7 @@ from vlwip_jax.experiments.common import (PlanFailed, Progress, RequestError, ch
                                           quiet)
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep, SwingUpTask
+from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE, SETTLE_START
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
            "EPISODE_DURATION", "swingup_start",
@@ -32,9 +33,9 @@ __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULA
            "episode_task"]
 
 CONTROLLERS = ("mpc", "pd", "track")
-# episode lengths [s] when none is asked for: T2 must reach T + 1 s and hold
+# episode lengths [s] when none is asked for (T2 must reach T + 1 s and hold)
 EPISODE_DURATION = {"drive": NoiseSweep().episode, "jump": NoiseSweep().episode,
-                    "swingup": SwingUpTask().horizon + 2.0}
+                    "swingup": SWINGUP_EPISODE}
 SIMULATORS = ("mujoco", "mjx")
 DESIGNS = ("energy", "goal")
 ESTIMATORS = ("kalman", "observer")
@@ -264,13 +265,10 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
 
 # -- swing-up (T2) -------------------------------------------------------------------
 
-SWINGUP_SETTLE = 0.3  # s the robot is left at rest on its support before it is given its speed
-
-
 def swingup_start(model, params: VLWIPParams, task: SwingUpTask):
     """T2's start in MuJoCo (10,): the robot put down at rest on its support
     wheels (``task.start_state`` at rest, the leg's force holding the body,
-    ``m_b g cos(theta0)``), left :data:`SWINGUP_SETTLE` to settle into its
+    ``m_b g cos(theta0)``), left ``tasks.swingup.SETTLE_START`` to settle into its
     contacts, then the whole robot given its forward speed and the wheel its
     rolling spin."""
     import math
@@ -281,7 +279,7 @@ def swingup_start(model, params: VLWIPParams, task: SwingUpTask):
     rest = task.start_state(params)
     rest[[S.xd, S.phid]] = 0.0
     hold = [0.0, float(params.m_b) * float(params.g) * math.cos(task.theta0)]
-    s = closed_loop.settled_state(model, rest, hold, SWINGUP_SETTLE)
+    s = closed_loop.settled_state(model, rest, hold, SETTLE_START)
     s[S.xd], s[S.phid] = task.speed, task.speed / float(params.R_w)
     s[[S.zd, S.ld, S.thetad]] = 0.0
     return s

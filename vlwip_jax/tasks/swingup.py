@@ -55,10 +55,18 @@ __all__ = ["SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data",
            "LiftoffRecord", "swingup_phase_labels", "swingup_interval_dts", "support_forces",
            "LIFTOFF_PHASE", "SUPPORT_PHASE", "liftoff_capability", "SWINGUP_SOLVER_OPTIONS",
            "SwingUpScheduleData", "swingup_schedule_problem", "swingup_schedule_data",
-           "swingup_schedule", "SwingUpMPCSettings"]
+           "swingup_schedule", "SwingUpMPCSettings", "UPRIGHT_TOL", "STILL_TOL",
+           "SETTLE_AFTER", "EPISODE", "SETTLE_START"]
 
 SUPPORT_PHASE = 3  # phase label of an interval lying on the support (0: ground, free)
 LIFTOFF_PHASE = 0
+
+# The closed loop's success (issue 11): upright and still within SETTLE_AFTER of T
+UPRIGHT_TOL = 0.05  # rad: |theta| below this is upright
+STILL_TOL = 0.05  # m/s: |xd| below this is still
+SETTLE_AFTER = 1.0  # s: upright and still from T + SETTLE_AFTER to the end of the episode
+EPISODE = 7.0  # s: a closed-loop episode (T + SETTLE_AFTER and one more second of holding)
+SETTLE_START = 0.3  # s: the robot left at rest on its support before it gets its speed
 
 
 @dataclasses.dataclass(frozen=True)

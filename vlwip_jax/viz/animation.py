@@ -215,8 +215,9 @@ class _RobotArtists:
         self.marker.set_data([xc, xc + 0.92 * ends[0, 0]], [zc, zc + 0.92 * ends[0, 1]])
         self.disc.center = self.hub.center = (xc, zc)
         self.support.center = tuple(body if support is None else support)
-        if mount is not None:
-            self.bracket.set_data([mount[0], support[0]], [mount[1], support[1]])
+        if mount is not None:  # the outer tube from the axle to the bracket, and the bracket
+            self.bracket.set_data([wheel[0], mount[0], support[0]],
+                                  [wheel[1], mount[1], support[1]])
         self.leg.set_data([xc, body[0]], [zc, body[1]])
         self.box.set_xy(corners)
         segments = np.stack([trail[:-1], trail[1:]], 1) if len(trail) > 1 else np.zeros((0, 2, 2))
