@@ -30,7 +30,6 @@ Measurements: ``docs/planning.md`` (T2) and ``docs/benchmarks.md``.
 
 from __future__ import annotations
 
-import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -286,6 +285,8 @@ def swingup_metrics(t, states, params: VLWIPParams, task: SwingUpTask = SwingUpT
     * ``settled``: ``|theta| < UPRIGHT_TOL`` and ``|xd| < STILL_TOL`` at
       every state from ``T + SETTLE_AFTER`` to the end (the episode must
       reach that time); ``settle_time_s``: from when on they hold;
+    * ``max_wheel_lift_m``: the wheel centre's highest point above ``R_w``
+      (T2 plans the wheel on the ground throughout; MuJoCo's hops show here);
     * ``success``: lifted off, never fell back, never below, settled.
     """
     t, s = np.asarray(t, float), np.asarray(states, float)
@@ -318,6 +319,7 @@ def swingup_metrics(t, states, params: VLWIPParams, task: SwingUpTask = SwingUpT
             "settle_time_s": settle, "final_theta": float(final[S.theta]),
             "final_xd": float(final[S.xd]), "final_l": float(final[S.l]),
             "max_theta": float(np.max(theta)), "theta0": theta0, "horizon_s": T,
+            "max_wheel_lift_m": float(np.max(s[:, S.z]) - float(params.R_w)),
             "success_rule": (f"lifted off, never back on the support, theta >= theta0 - "
                              f"{BELOW_TOL:g}, |theta| < {UPRIGHT_TOL:g} rad and |xd| < "
                              f"{STILL_TOL:g} m/s from T + {SETTLE_AFTER:g} s to the end")}
