@@ -133,3 +133,25 @@ def test_t1_mpc_mjx_full(flat):
     ep = run_mjx(c, flat, S0, 4.0)
     _report(ep)
     assert drive_success(ep.states[-1], 1.0)
+
+
+def test_settled_state_lets_the_robot_settle_into_its_contacts():
+    """T2's start: put down at rest on the tube's support wheels with the leg's
+    static force, the robot stays at theta0 (to the contact's sink), at rest,
+    the leg where it was; a bad start state is refused."""
+    import math
+
+    from vlwip_jax.model.state import S
+    from vlwip_jax.sim.closed_loop import settled_state
+    from vlwip_jax.tasks import SwingUpTask
+
+    task = SwingUpTask()
+    model = mm.make_scene(P, "flat", geometry=mm.RobotGeometry(support_pitch=task.theta0))
+    rest = task.start_state(P)
+    rest[[S.xd, S.phid]] = 0.0
+    hold = [0.0, float(P.m_b * P.g * math.cos(task.theta0))]
+    s = settled_state(model, rest, hold, 0.3)
+    assert abs(s[S.theta] - task.theta0) < 1e-3 and abs(s[S.z] - float(P.R_w)) < 1e-3
+    assert abs(s[S.l] - rest[S.l]) < 1e-3 and np.max(np.abs(s[S.xd:])) < 1e-2
+    with pytest.raises(ValueError, match="state0"):
+        settled_state(model, np.zeros(9), hold, 0.3)
