@@ -31,6 +31,7 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from vlwip_jax.model.params import VLWIPParams
 
@@ -45,11 +46,15 @@ class StepInfo(NamedTuple):
       fallback: () bool, the applied control is a fallback (the fresh one
         was non-finite or not trusted).
       iterations: () int32, solver iterations spent (0 for PD).
+      rejected: () int32, sensor readings rejected as implausible since the
+        last step, this step's included (a reading gate's or an estimator's
+        count; 0 where nothing gates).
     """
 
     converged: jax.Array
     fallback: jax.Array
     iterations: jax.Array
+    rejected: jax.Array = np.int32(0)
 
 
 class Controller(NamedTuple):

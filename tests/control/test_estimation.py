@@ -107,7 +107,7 @@ def test_settings_validate():
 
 def test_mpc_with_a_kalman_filter_senses_between_steps():
     """``sense`` moves the estimate toward a reading, advances its clock and
-    shrinks its covariance; a non-finite reading only predicts; the
+    shrinks its covariance; a non-finite component only predicts; the
     fixed-gain observer (``kalman=None``) has no ``sense``."""
     assert mpc_controller("drive", P, settings=MPCSettings(kalman=None)).sense is None
     assert sweep_controller("terrain", P).sense is None  # T5: the observer
@@ -125,7 +125,10 @@ def test_mpc_with_a_kalman_filter_senses_between_steps():
     assert float(jnp.trace(s1.P_est)) < float(jnp.trace(s0.P_est))
     s_nan = sense(s0, obs0.at[0].set(jnp.nan), 1e-3)
     assert np.all(np.isfinite(np.asarray(s_nan.y_est)))
-    np.testing.assert_allclose(s_nan.P_est, s0.P_est)
+    # the non-finite x only predicts (its variance grows), the rest is fused
+    assert float(s_nan.P_est[0, 0]) >= float(s0.P_est[0, 0])
+    assert np.all(np.diag(s_nan.P_est)[1:] < np.diag(s0.P_est)[1:])
+    assert int(s_nan.estimate.rejected) == 1
     # a reading at the estimate's own time is not fused again
     s_same = sense(s0, off, 0.0)
     np.testing.assert_allclose(s_same.y_est, s0.y_est)

@@ -9,14 +9,40 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from vlwip_jax.cli import common
 from vlwip_jax.control.jump_mpc import JumpMPCSettings
 from vlwip_jax.control.mpc import MPCSettings
 from vlwip_jax.experiments import episodes
 from vlwip_jax.experiments.common import PlanFailed
+from vlwip_jax.model.state import STATE_NAMES
+from vlwip_jax.sim.closed_loop import ReadingFault
 from vlwip_jax.tasks import CONTROL_PERIOD
 
 DEFAULT_OUT = Path("out/mpc")
+FAULT_FORMAT = "T:COMPONENT=VALUE[:DURATION]"
+
+
+def reading_fault(text: str) -> ReadingFault:
+    """``T:COMPONENT=VALUE[:DURATION]``, e.g. ``1.5:x=1e6`` (the one reading
+    at 1.5 s) or ``2:theta=nan:0.05`` (every reading for 50 ms): an argparse
+    ``type``."""
+    when, _, rest = text.partition(":")
+    what, _, duration = rest.partition(":")
+    name, sep, value = what.partition("=")
+    try:
+        t, v, d = float(when), float(value), float(duration or 0.0)
+    except ValueError:
+        t = v = d = None
+    if not sep or name not in STATE_NAMES or t is None:
+        raise argparse.ArgumentTypeError(
+            f"expected {FAULT_FORMAT} with COMPONENT one of {', '.join(STATE_NAMES)} and "
+            f"numbers for T, VALUE (nan, inf allowed) and DURATION; got {text!r}")
+    if not (np.isfinite(t) and t >= 0 and np.isfinite(d) and d >= 0):
+        raise argparse.ArgumentTypeError(f"T and DURATION must be finite seconds >= 0; "
+                                         f"got {text!r}")
+    return ReadingFault(t=t, component=STATE_NAMES.index(name), value=v, duration=d)
 
 
 def add(subparsers) -> None:
@@ -70,6 +96,14 @@ def add(subparsers) -> None:
                    help="MPC shortest horizon T_min [s] (default: %(default)g)")
     p.add_argument("--inertia", choices=episodes.INERTIAS, default=defaults.inertia,
                    help="simulated body's rotational inertia (default: %(default)s)")
+    p.add_argument("--corrupt-reading", metavar=FAULT_FORMAT, type=reading_fault,
+                   action="append", default=[],
+                   help="overwrite component COMPONENT of the sensor readings with VALUE "
+                   "(any number, nan, inf) from T [s] for DURATION [s] (default 0: the one "
+                   "reading at T); repeatable; C MuJoCo only. E.g. 1.5:x=1e6, 2:theta=nan:0.05")
+    p.add_argument("--no-gate", action="store_true",
+                   help="give the controller the raw readings (default: behind the reading "
+                   "gate, which replaces implausible components by the model's prediction)")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -82,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller, sim=args.sim, duration=args.duration, period=args.period,
         sigma=args.sigma, seed=args.seed, intervals=args.intervals, iterations=args.iterations,
         design=args.design, estimator=args.estimator, horizon_min=args.horizon_min,
-        inertia=args.inertia)
+        inertia=args.inertia, gate=not args.no_gate, faults=tuple(args.corrupt_reading))
     try:
         result = episodes.episode_task(args.task, params, options, args.out,
                                        gif=not args.no_gif, fps=args.fps,

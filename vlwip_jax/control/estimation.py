@@ -12,6 +12,15 @@ recursion does not depend on the state (:func:`kalman_update`):
     L      = P_pred (P_pred + R)^-1
     y_est  = y_pred + L (z - y_pred),      P = (I - L) P_pred
 
+Innovation gate: a reading component whose innovation ``z_i - y_pred_i``
+exceeds ``gate_distance`` standard deviations of its prediction
+(``sqrt((P_pred + R)_ii)``) is left out of the update (the update of the
+remaining components is the exact one with those rows of ``C = I``
+removed); a left-out component is only predicted, so its covariance grows
+and the gate widens until a reading is explained again (re-acquisition).
+Far beyond the noise (30 sigma by default), it keeps glitches out and
+never touches good readings.
+
 It starts from the task's start state fused with the first reading, so the
 gain is large while the estimate is poor and settles to the steady-state gain
 (:func:`kalman_gain`) within about a second. Why at the sensor rate: the
@@ -41,7 +50,7 @@ from vlwip_jax.tasks.drive import linearize, reduced_step
 
 __all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "Estimate", "Estimator",
            "linearize", "fused_measurement_std", "steady_state_kalman_gain", "kalman_gain",
-           "kalman_model", "kalman_update", "predict", "filter_start", "filter_update",
+           "kalman_model", "kalman_update", "kalman_correct", "predict", "filter_start", "filter_update",
            "reduced_measurement", "reduced_bounds", "kalman_estimator", "observer_estimator",
            "no_estimator", "kalman_filtered"]
 
@@ -63,12 +72,15 @@ class KalmanSettings:
       prior_std: the first estimate fuses the task's start state with this
         standard deviation on every component (the robot is placed at its
         start) with the first reading; ``None``: the first reading alone.
+      gate_distance: the innovation gate (module docstring), in standard
+        deviations of the predicted innovation; ``inf``: no gate.
     """
 
     measurement_std: float = 0.2
     acceleration_std: tuple[float, float, float] = (1.0, 1.0, 3.0)
     position_std: float = 1e-3
     prior_std: float | None = 0.05
+    gate_distance: float = 30.0
 
     def validate(self) -> "KalmanSettings":
         vals = (self.measurement_std, *self.acceleration_std, self.position_std,
@@ -82,6 +94,9 @@ class KalmanSettings:
                              f"acceleration_std={self.acceleration_std!r}, "
                              f"position_std={self.position_std!r}, "
                              f"prior_std={self.prior_std!r}")
+        if not self.gate_distance > 0:
+            raise ValueError(f"gate_distance must be > 0 (inf: no gate), "
+                             f"got {self.gate_distance!r}")
         return self
 
 
@@ -167,16 +182,34 @@ def kalman_update(model: KalmanModel, y_pred: jax.Array, P: jax.Array, z: jax.Ar
     prediction ``y_pred`` (6,), the last covariance ``P`` and the reading ``z``
     (6,). ``periods`` () >= 0: how many sensor periods ``y_pred`` is ahead of
     ``P`` (1: the next reading; 0: no prediction; a gap of ``n`` periods,
-    readings that were not fed, uses ``A ~ I + n (A - I)`` and ``n Q``)."""
+    readings that were not fed, uses ``A ~ I + n (A - I)`` and ``n Q``).
+    Ungated (:func:`kalman_correct` gates)."""
+    y, P_new, _ = kalman_correct(model, y_pred, P, z, periods)
+    return y, P_new
+
+
+def kalman_correct(model: KalmanModel, y_pred: jax.Array, P: jax.Array, z: jax.Array,
+                   periods=1.0, gate_distance=np.inf, z_gate=None):
+    """:func:`kalman_update` with the innovation gate: ``(y (6,), P (6, 6),
+    accepted (6,) bool)``. Component ``i`` of ``z`` enters the update where
+    ``z_gate`` (default ``z``: the reading before any projection) is finite
+    and ``|z_gate_i - y_pred_i| <= gate_distance sqrt((P_pred + R)_ii)``; the
+    others are left out (only predicted). All accepted: the plain update."""
     A, Q, R = (jnp.asarray(a, P.dtype) for a in model)
     n = jnp.asarray(periods, P.dtype)
     A_n = jnp.eye(A.shape[0], dtype=P.dtype) + n * (A - jnp.eye(A.shape[0], dtype=P.dtype))
     P_pred = A_n @ P @ A_n.T + n * Q
-    S = P_pred + R
-    L = jnp.linalg.solve(S.T, P_pred.T).T  # P_pred S^-1 (both symmetric)
-    y = y_pred + L @ (z - y_pred)
-    P_new = P_pred - L @ P_pred
-    return y, 0.5 * (P_new + P_new.T)
+    z_gate = z if z_gate is None else z_gate
+    spread = jnp.sqrt(jnp.diag(P_pred + R))
+    accepted = (jnp.isfinite(z_gate) & jnp.isfinite(z)
+                & (jnp.abs(z_gate - y_pred) <= gate_distance * spread))
+    m = accepted.astype(P.dtype)  # C = I with the rejected rows removed
+    P_m = P_pred * m[None, :]
+    S = P_m * m[:, None] + R
+    L = jnp.linalg.solve(S.T, P_m.T).T  # P_pred C^T (C P_pred C^T + R)^-1
+    y = y_pred + L @ jnp.where(accepted, z - y_pred, 0.0)
+    P_new = P_pred - L @ (m[:, None] * P_pred)
+    return y, 0.5 * (P_new + P_new.T), accepted
 
 
 def filter_start(model: KalmanModel, z: jax.Array, y_start=None, prior_std: float | None = None,
@@ -193,20 +226,23 @@ def filter_start(model: KalmanModel, z: jax.Array, y_start=None, prior_std: floa
 
 
 def filter_update(params: VLWIPParams, model: KalmanModel, y_est, P, t_est, u, z, t,
-                  sensor_period: float, lo=-jnp.inf, hi=jnp.inf):
+                  sensor_period: float, lo=-jnp.inf, hi=jnp.inf, gate_distance=np.inf):
     """The estimate after the reading ``z`` (6,) at ``t`` [s]: ``(y (6,), P
-    (6, 6), t_est ())``. Predicts ``y_est`` with the held control ``u`` (2,)
-    over ``t - t_est`` (:func:`predict`) and corrects (:func:`kalman_update`);
-    a reading at the estimate's own time is the one it already holds (no
-    change), a non-finite one only predicts. Projected on ``[lo, hi]``."""
+    (6, 6), t_est (), rejected () bool)``. Predicts ``y_est`` with the held
+    control ``u`` (2,) over ``t - t_est`` (:func:`predict`) and corrects with
+    ``z`` projected on ``[lo, hi]`` (:func:`kalman_correct`: components that
+    are not finite or fail the innovation gate on the unprojected ``z`` only
+    predict; ``rejected``: some did); a reading at the estimate's own time is
+    the one it already holds (no change). Projected on ``[lo, hi]``."""
     h = t - t_est
     fresh = h > 0
     y_pred = predict(params, y_est, u, h)
     y_pred = jnp.where(jnp.all(jnp.isfinite(y_pred)) & fresh, y_pred, y_est)
-    y, P_new = kalman_update(model, y_pred, P, z, h / sensor_period)
-    ok = fresh & jnp.all(jnp.isfinite(z)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(P_new))
+    y, P_new, accepted = kalman_correct(model, y_pred, P, jnp.clip(z, lo, hi),
+                                        h / sensor_period, gate_distance, z_gate=z)
+    ok = fresh & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(P_new))
     return (jnp.clip(jnp.where(ok, y, y_pred), lo, hi), jnp.where(ok, P_new, P),
-            jnp.where(fresh, t, t_est))
+            jnp.where(fresh, t, t_est), fresh & ~jnp.all(accepted))
 
 
 def reduced_measurement(params: VLWIPParams, obs: jax.Array, fuse_wheel: bool = True) -> jax.Array:
@@ -242,12 +278,15 @@ class Estimate(NamedTuple):
         others).
       t: () its time [s].
       u_prev: (m,) the control held since the last control step.
+      rejected: () int32, readings the estimator left out (in part) since
+        the last control step (the engine reports and resets it).
     """
 
     y: jax.Array
     P: jax.Array
     t: jax.Array
     u_prev: jax.Array
+    rejected: jax.Array = np.int32(0)
 
 
 class Estimator(NamedTuple):
@@ -281,13 +320,17 @@ def kalman_estimator(params: VLWIPParams, settings: KalmanSettings = KalmanSetti
         model, lo, hi = arrays(z0.dtype)
         y_prior = None if start_np is None else jnp.asarray(start_np, z0.dtype)
         y, P = filter_start(model, jnp.clip(z0, lo, hi), y_prior, settings.prior_std, lo, hi)
-        return Estimate(y, P, jnp.zeros((), z0.dtype), jnp.asarray(u0, z0.dtype))
+        return Estimate(y, P, jnp.zeros((), z0.dtype), jnp.asarray(u0, z0.dtype),
+                        jnp.zeros((), jnp.int32))
 
     def update(est: Estimate, z, t, first):
         model, lo, hi = arrays(est.y.dtype)
-        y, P, t_est = filter_update(params, model, est.y, est.P, est.t, est.u_prev,
-                                    jnp.clip(z, lo, hi), t, float(sensor_period), lo, hi)
-        return est._replace(y=y, P=P, t=t_est)
+        y, P, t_est, rejected = filter_update(params, model, est.y, est.P, est.t, est.u_prev,
+                                              z, t, float(sensor_period), lo, hi,
+                                              settings.gate_distance)
+        return est._replace(y=y, P=P, t=t_est,
+                            rejected=jnp.asarray(est.rejected, jnp.int32)
+                            + rejected.astype(jnp.int32))
 
     return Estimator(start=start, update=update, senses=True)
 
@@ -302,7 +345,7 @@ def observer_estimator(params: VLWIPParams, gain: float, period: float, lower=-n
     def start(z0, u0):
         y = jnp.clip(z0, jnp.asarray(lower, z0.dtype), jnp.asarray(upper, z0.dtype))
         return Estimate(y, jnp.eye(z0.shape[0], dtype=z0.dtype), jnp.zeros((), z0.dtype),
-                        jnp.asarray(u0, z0.dtype))
+                        jnp.asarray(u0, z0.dtype), jnp.zeros((), jnp.int32))
 
     def update(est: Estimate, z, t, first):
         dtype = est.y.dtype
@@ -323,7 +366,7 @@ def no_estimator() -> Estimator:
     def start(z0, u0):
         n = z0.shape[0]
         return Estimate(z0, jnp.zeros((n, n), z0.dtype), jnp.zeros((), z0.dtype),
-                        jnp.asarray(u0, z0.dtype))
+                        jnp.asarray(u0, z0.dtype), jnp.zeros((), jnp.int32))
 
     def update(est: Estimate, z, t, first):
         return est._replace(y=z, t=t)
@@ -340,6 +383,7 @@ class FilteredState(NamedTuple):
       P_est: (6, 6) its covariance.
       t_est: () its time [s].
       u_prev: (2,) the control applied since the last step [N m, N].
+      rejected: () int32 readings the filter's gate left out since the last step.
     """
 
     inner: Any
@@ -347,6 +391,7 @@ class FilteredState(NamedTuple):
     P_est: jax.Array
     t_est: jax.Array
     u_prev: jax.Array
+    rejected: jax.Array = np.int32(0)
 
 
 def kalman_filtered(controller: Controller, params: VLWIPParams, start_state=None,
@@ -383,18 +428,21 @@ def kalman_filtered(controller: Controller, params: VLWIPParams, start_state=Non
         obs0 = jnp.asarray(obs0)
         est = kf.start(measure(obs0), jnp.asarray(hold, obs0.dtype))
         return FilteredState(controller.init(lift_ground_state(params, est.y)), est.y, est.P,
-                             est.t, est.u_prev)
+                             est.t, est.u_prev, est.rejected)
 
     def update(s: FilteredState, obs, t):
         obs = jnp.asarray(obs, s.y_est.dtype)
         t = jnp.asarray(t, s.y_est.dtype)
-        est = kf.update(Estimate(s.y_est, s.P_est, s.t_est, s.u_prev), measure(obs), t, False)
-        return s._replace(y_est=est.y, P_est=est.P, t_est=est.t)
+        est = kf.update(Estimate(s.y_est, s.P_est, s.t_est, s.u_prev, s.rejected),
+                        measure(obs), t, False)
+        return s._replace(y_est=est.y, P_est=est.P, t_est=est.t, rejected=est.rejected)
 
     def step(s: FilteredState, obs, t):
         s = update(s, obs, t)
         inner, u, info = controller.step(s.inner, lift_ground_state(params, s.y_est), t)
-        return s._replace(inner=inner, u_prev=jnp.asarray(u, s.u_prev.dtype)), u, info
+        info = info._replace(rejected=jnp.asarray(info.rejected, jnp.int32) + s.rejected)
+        return s._replace(inner=inner, u_prev=jnp.asarray(u, s.u_prev.dtype),
+                          rejected=jnp.zeros((), jnp.int32)), u, info
 
     return Controller(init=init, step=step, period=controller.period,
                       name=f"{controller.name}-kf", sense=update)

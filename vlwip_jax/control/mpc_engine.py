@@ -307,13 +307,16 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
                      _next_multipliers(settings, res.multipliers, warm.multipliers, violation),
                      warm.penalties)
         new = MPCState(plan=_where(good, fresh, warm),
-                       estimate=estimate._replace(y=x0, u_prev=u), events=events,
+                       estimate=estimate._replace(y=x0, u_prev=u,
+                                                  rejected=jnp.zeros((), jnp.int32)),
+                       events=events,
                        fallbacks=state.fallbacks + (~good).astype(jnp.int32),
                        steps=state.steps + 1,
                        violation=jnp.where(jnp.isfinite(violation), violation, jnp.inf))
         info = StepInfo(converged=good & (violation <= settings.converged_violation),
                         fallback=~good,
-                        iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32))
+                        iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32),
+                        rejected=jnp.asarray(estimate.rejected, jnp.int32))
         return new, u, info
 
     return Controller(init=init, step=step, period=float(period), name=name,

@@ -26,7 +26,7 @@ from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep
 
 __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
            "DESIGNS", "ESTIMATORS", "INERTIAS", "run_episode", "write_episode",
-           "episode_task"]
+           "episode_task", "gate_readings"]
 
 CONTROLLERS = ("mpc", "pd", "track")
 SIMULATORS = ("mujoco", "mjx")
@@ -55,6 +55,11 @@ class EpisodeOptions(NamedTuple):
         ``"observer"`` (fixed gain, one reading per step).
       horizon_min: drive MPC shortest horizon ``T_min`` [s].
       inertia: the simulated body's rotational inertia, ``"box"`` or ``"point"``.
+      gate: the controller behind the reading gate
+        (:func:`vlwip_jax.control.gating.gated`, its noise allowance from
+        ``sigma``); ``False``: the raw readings.
+      faults: :class:`~vlwip_jax.sim.closed_loop.ReadingFault` s injected
+        into the readings (C MuJoCo only).
     """
 
     controller: str = "mpc"
@@ -69,6 +74,8 @@ class EpisodeOptions(NamedTuple):
     estimator: str = "kalman"
     horizon_min: float = MPCSettings().horizon_min
     inertia: str = "box"
+    gate: bool = True
+    faults: tuple = ()
 
 
 class EpisodeResult(NamedTuple):
@@ -99,12 +106,27 @@ def _simulate(options: EpisodeOptions, controller, model, task, params):
     """The episode from the task's start: ``(episode, wall time [s], summary)``."""
     from vlwip_jax.sim import closed_loop
 
+    faults = {"faults": options.faults} if options.faults else {}
     run = {"mujoco": closed_loop.run_mujoco, "mjx": closed_loop.run_mjx}[options.sim]
     start = time.perf_counter()
-    ep = run(controller, model, task.start_state(params), options.duration,
-             sigma=options.sigma, seed=options.seed)
+    ep = run(gate_readings(controller, params, options), model, task.start_state(params),
+             options.duration, sigma=options.sigma, seed=options.seed, **faults)
     wall = time.perf_counter() - start
-    return ep, wall, closed_loop.summarize(ep, task.x_goal, options.controller)
+    summary = closed_loop.summarize(ep, task.x_goal, options.controller)
+    summary.update(gate=options.gate, faults=[
+        {"t": float(f.t), "component": closed_loop.STATE_NAMES[f.component],
+         "value": float(f.value), "duration": float(f.duration)} for f in options.faults])
+    return ep, wall, summary
+
+
+def gate_readings(controller, params: VLWIPParams, options: EpisodeOptions):
+    """``controller`` behind the reading gate (``options.gate``), its noise
+    allowance the episode's ``sigma``; as is otherwise."""
+    if not options.gate:
+        return controller
+    from vlwip_jax.control.gating import GateSettings, gated, reading_gate
+
+    return gated(controller, reading_gate(params, GateSettings(noise_std=options.sigma)))
 
 
 def _title(name: str, options: EpisodeOptions) -> str:
@@ -176,7 +198,8 @@ def _drive(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> 
     if options.controller == "mpc":
         summary.update(design=options.design, estimator=options.estimator)
     progress(f"episode in {wall:.1f} s: goal error {summary['goal_error']:.4g}, "
-             f"fallbacks {summary['fallbacks']}{_rate(summary)}")
+             f"fallbacks {summary['fallbacks']}, rejected readings "
+             f"{summary['rejected_readings']}{_rate(summary)}")
     failure = "" if summary["success"] else (
         f"goal not reached: goal error {summary['goal_error']:.3g}")
     return EpisodeResult("drive", ep, summary, None, _title("drive", options), failure)
@@ -246,7 +269,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
              f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
              f"max |theta| {metrics['max_abs_theta']:.3g} rad, fallbacks {summary['fallbacks']}"
-             + _rate(summary))
+             f", rejected readings {summary['rejected_readings']}" + _rate(summary))
     failure = "" if summary["success"] else (
         f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
     return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
@@ -274,6 +297,9 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
         if getattr(options, field) not in allowed:
             raise RequestError(f"--{field} {getattr(options, field)!r}: choose from "
                                f"{', '.join(allowed)}")
+    if options.faults and options.sim != "mujoco":
+        raise RequestError("--corrupt-reading needs --sim mujoco (faults are injected in the "
+                           "C MuJoCo loop only)")
     return EPISODES[name](params, options, progress)
 
 

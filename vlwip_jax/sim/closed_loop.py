@@ -14,6 +14,11 @@ One control step ``k`` (``t_k = k * period``):
    timestep`` MuJoCo steps; a controller with ``sense`` gets the reading
    after each of them but the last.
 
+Faults: ``faults``, a sequence of :class:`ReadingFault`, overwrites chosen
+components of chosen readings (NaN, inf or any value, for an explicit time
+window) before the controller sees them: how gating and recovery are tested
+(``docs/reliability.md``). C MuJoCo only.
+
 * :func:`run_mujoco` -- a Python loop over the control steps with
   ``mujoco.mj_step`` in between; the controller step is jitted once and the
   wall time from observation to applied control is recorded per step (the
@@ -44,7 +49,7 @@ from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
 
-__all__ = ["Episode", "ContactReading", "contact_reading", "observe", "substeps_of",
+__all__ = ["Episode", "ReadingFault", "faulty_readings", "ContactReading", "contact_reading", "observe", "substeps_of",
            "run_mujoco", "run_mjx", "mjx_episode", "goal_error", "drive_success",
            "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize", "write_outputs", "STATE_NAMES"]
 
@@ -72,6 +77,10 @@ class Episode(NamedTuple):
         second set of wheels, and the box if it collides); ``None`` for MJX.
       wheel_penetration: (S,) deepest wheel penetration ``max(0, -dist)`` [m]
         over each control step; ``None`` for MJX.
+      rejected: (S,) int, readings the controller rejected per step
+        (``StepInfo.rejected``); ``None`` for MJX.
+      corrupted: (S,) int, readings a :class:`ReadingFault` overwrote per
+        step; ``None`` for MJX.
     """
 
     t: np.ndarray
@@ -86,6 +95,51 @@ class Episode(NamedTuple):
     wheel_force: np.ndarray | None = None
     support_force: np.ndarray | None = None
     wheel_penetration: np.ndarray | None = None
+    rejected: np.ndarray | None = None
+    corrupted: np.ndarray | None = None
+
+
+class ReadingFault(NamedTuple):
+    """Corrupt sensor readings: component ``component`` of ``[q, qd]`` (an
+    index, e.g. ``S.x``) reads ``value`` (any float: NaN, inf, 1e6) in every
+    reading from time ``t`` [s] on for ``duration`` [s]; 0: the one reading
+    at ``t`` (rounded to the physics step)."""
+
+    t: float
+    component: int
+    value: float
+    duration: float = 0.0
+
+
+def faulty_readings(faults, timestep: float) -> dict[int, list[tuple[int, float]]]:
+    """``{physics step j: [(component, value), ...]}`` of the readings that
+    ``faults`` (:class:`ReadingFault`) overwrite (readings are taken at
+    ``j * timestep``); ``ValueError`` naming a malformed fault."""
+    out: dict[int, list[tuple[int, float]]] = {}
+    for fault in faults:
+        fault = ReadingFault(*fault)
+        if not (isinstance(fault.component, (int, np.integer)) and 0 <= fault.component < len(S)):
+            raise ValueError(f"fault component must be an index into [q, qd] (0..{len(S) - 1}), "
+                             f"got {fault.component!r}")
+        if not (np.isfinite(fault.t) and fault.t >= 0 and np.isfinite(fault.duration)
+                and fault.duration >= 0):
+            raise ValueError(f"fault time and duration must be finite and >= 0, got "
+                             f"t={fault.t!r}, duration={fault.duration!r}")
+        j0 = int(round(fault.t / timestep))
+        n = max(1, int(round(fault.duration / timestep)))
+        for j in range(j0, j0 + n):
+            out.setdefault(j, []).append((int(fault.component), float(fault.value)))
+    return out
+
+
+def _corrupt(obs, faults_at):
+    """``obs`` with the faults of its reading applied (a NumPy copy), or as is."""
+    if not faults_at:
+        return obs
+    bad = np.array(obs, float)
+    for component, value in faults_at:
+        bad[component] = value
+    return jnp.asarray(bad, obs.dtype)
 
 
 class ContactReading(NamedTuple):
@@ -159,7 +213,7 @@ def _check(controller, state0, duration):
 
 
 def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: float, *,
-               sigma: float = 0.0, seed: int = 0) -> Episode:
+               sigma: float = 0.0, seed: int = 0, faults=()) -> Episode:
     """Run one episode in C MuJoCo.
 
     Args:
@@ -169,6 +223,7 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
       duration: episode length [s] (``round(duration / period)`` control steps).
       sigma: observation-noise standard deviation (all ten components).
       seed: noise seed.
+      faults: :class:`ReadingFault` s applied to the readings (after the noise).
 
     The controller's ``init`` (e.g. the MPC's full solve) runs on the first
     observation before the clock of step 0; ``step`` is ``jax.jit``-ed once
@@ -183,7 +238,8 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     step = jax.jit(controller.step)
     sense = None if controller.sense is None else jax.jit(controller.sense)
     timestep = float(model.opt.timestep)
-    obs0 = obs_fn(seed, 0, sigma, jnp.asarray(state0, dtype))
+    bad = faulty_readings(faults, timestep)
+    obs0 = _corrupt(obs_fn(seed, 0, sigma, jnp.asarray(state0, dtype)), bad.get(0))
     cstate = controller.init(obs0)
     jax.block_until_ready(step(cstate, obs0, jnp.zeros((), dtype)))  # compile
     if sense is not None:
@@ -196,6 +252,8 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     conv = np.empty(n_steps, bool)
     fb = np.empty(n_steps, bool)
     its = np.empty(n_steps, np.int64)
+    rejected = np.zeros(n_steps, np.int64)
+    corrupted = np.zeros(n_steps, np.int64)
     wall = np.empty(n_steps)
     wheel_force = np.zeros((n_steps, 2))
     support_force = np.zeros((n_steps, 2))
@@ -204,7 +262,8 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     for k in range(n_steps):
         s = np.asarray(mm.qpos_to_state(model, data), float)
         states[k] = s
-        obs = obs_fn(seed, k * sub, sigma, jnp.asarray(s, dtype))
+        obs = _corrupt(obs_fn(seed, k * sub, sigma, jnp.asarray(s, dtype)), bad.get(k * sub))
+        corrupted[k] = int(k * sub in bad)
         t_k = jnp.asarray(k * period, dtype)
         jax.block_until_ready(obs)
         tic = time.perf_counter()
@@ -215,6 +274,7 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
         obs_log[k] = np.asarray(obs)
         controls[k] = u
         conv[k], fb[k], its[k] = bool(info.converged), bool(info.fallback), int(info.iterations)
+        rejected[k] = int(info.rejected)
         for i in range(1, sub + 1):
             mujoco.mj_step(model, data)
             contact = contact_reading(model, data, wheel_body)
@@ -224,13 +284,15 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
             if sense is not None and i < sub:  # the reading that ends the period is step k+1's
                 s_i = jnp.asarray(np.asarray(mm.qpos_to_state(model, data), float), dtype)
                 j = k * sub + i
-                cstate = sense(cstate, obs_fn(seed, j, sigma, s_i),
+                corrupted[k] += int(j in bad)
+                cstate = sense(cstate, _corrupt(obs_fn(seed, j, sigma, s_i), bad.get(j)),
                                jnp.asarray(j * timestep, dtype))
     states[n_steps] = np.asarray(mm.qpos_to_state(model, data), float)
     return Episode(t=np.arange(n_steps + 1) * period, states=states, controls=controls,
                    observations=obs_log, converged=conv, fallback=fb, iterations=its,
                    step_time=wall, sim="mujoco", wheel_force=wheel_force,
-                   support_force=support_force, wheel_penetration=penetration)
+                   support_force=support_force, wheel_penetration=penetration,
+                   rejected=rejected, corrupted=corrupted)
 
 
 def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: int,
@@ -342,6 +404,8 @@ def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
         "x_goal": float(x_goal),
         **rate_stats(ep.step_time),
         "fallbacks": int(np.sum(ep.fallback)),
+        "rejected_readings": None if ep.rejected is None else int(np.sum(ep.rejected)),
+        "corrupted_readings": None if ep.corrupted is None else int(np.sum(ep.corrupted)),
         "unconverged": int(np.sum(~ep.converged)),
         "steps": int(ep.controls.shape[0]),
         "period_s": float(ep.t[1] - ep.t[0]),

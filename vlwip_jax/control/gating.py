@@ -1,0 +1,250 @@
+"""One reading gate for every controller: ``gated(controller, gate)``.
+
+A sensor glitch (one reading with ``x = 1e6``, ``theta = inf``, ``xd = 100``)
+must not reach a controller: an MPC that plans from it saturates, a PD
+kicks, a filter's estimate jumps. :func:`gated` wraps any
+:class:`~vlwip_jax.controller.Controller` (PD, drive MPC, jump tracker,
+jump MPC, and any later one, e.g. the swing-up's) and checks every reading
+it is given -- the step's and, for a controller with ``sense``, each one in
+between -- component by component against the gate's own prediction of it:
+
+    s_pred = predict(s_gate, u, t - t_gate)          (template model, applied u)
+    accept_i = finite & inside the leg's stops
+               & |obs_i - s_pred_i| <= (tol_i + rate_i h) (1 + (blind_i / widen_time)^2)
+    s_gate = where(accept, obs, s_pred)               -> what the controller sees
+
+``s_gate`` is the last trusted reading moved forward by the template model
+under the control the wrapped controller applied (:func:`model_prediction`:
+RK4 of the flight or the ground model by the wheel's height), so a rejected
+component is replaced by its prediction: the wrapped controller sees a
+finite, plausible reading and needs no gating of its own. ``tol`` is what
+a reading can differ from the model beyond it, plus the sensor noise;
+``rate`` what the position moves more over ``h = t - t_gate`` when its
+velocity jumps by its tolerance (impacts: a touchdown stops ``zd`` at once,
+the leg hitting its stop at take-off yanks the wheel up; with the model's
+prediction over 10 ms these reach 10 m/s in MuJoCo, so the velocity
+tolerances are wide: they keep out what no motion explains, not noise).
+
+Re-acquisition: ``blind_i`` is the time since component ``i`` was last
+accepted; its tolerance widens with it (quadratically, as a position's
+uncertainty under an unknown bounded acceleration grows), so readings that
+the model cannot explain at first -- a push, a collision, a model error --
+are accepted again after a while (about 0.1 s for a deviation a few times
+``tol``), while a value no motion explains stays out for as long as the
+robot could not have got there (``x = 1e3``: 12 s, ``1e6``: 6 min).
+The prediction's error grows more slowly than the tolerance for any
+acceleration error below ``2 tol / widen_time^2`` (14 m/s^2 on positions,
+26 rad/s^2 on ``theta`` with the defaults at 1 ms), so the gate cannot lock out a
+true state it mispredicts. The first reading (``init``) is trusted.
+
+Each reading with a rejected component counts once in ``StepInfo.rejected``
+(summed over the readings since the last control step). Readings the gate
+accepts are passed on unchanged, so on clean readings a gated controller
+does exactly what it does ungated. Measurements: ``docs/reliability.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.controller import Controller
+from vlwip_jax.model import reduced
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
+from vlwip_jax.ocp.integrators import rk4_step
+from vlwip_jax.tasks.common import hold_control_value
+from vlwip_jax.tasks.jump import JumpContact
+
+__all__ = ["GateSettings", "ReadingGate", "GatedState", "model_prediction", "reading_gate",
+           "gate_reading", "gated"]
+
+
+@dataclasses.dataclass(frozen=True)
+class GateSettings:
+    """The gate's tolerances per sensor reading (beyond the model's prediction).
+
+    Attributes:
+      position: ``x``, ``z``, ``l`` [m] (plus ``speed h`` over an interval ``h``).
+      pitch: ``theta`` [rad] (plus ``pitch_rate h``).
+      wheel_angle: ``phi`` [rad] (plus ``wheel_rate h``; slips in MuJoCo; no
+        controller uses it).
+      speed: ``xd``, ``zd``, ``ld`` [m/s] (impacts: touchdown, the leg's stops).
+      pitch_rate: ``thetad`` [rad/s].
+      wheel_rate: ``phid`` [rad/s] (a wheel spinning in the air meets the ground).
+      noise_std: the sensors' noise standard deviation [state units]; every
+        tolerance grows by ``noise_sigmas * sqrt(2) * noise_std`` (a reading
+        against a prediction from the last, both noisy).
+      noise_sigmas: how many standard deviations of noise pass.
+      widen_time: blind for this long [s], a tolerance has doubled.
+      leg_margin: readings of ``l`` farther than this (plus ``noise_sigmas
+        noise_std``) beyond the stops [m] are rejected whatever the prediction.
+    """
+
+    position: float = 0.05
+    pitch: float = 0.1
+    wheel_angle: float = 1.0
+    speed: float = 20.0
+    pitch_rate: float = 30.0
+    wheel_rate: float = 100.0
+    noise_std: float = 0.0
+    noise_sigmas: float = 8.0
+    widen_time: float = 0.1
+    leg_margin: float = 0.05
+
+    def validate(self) -> "GateSettings":
+        positive = dict(position=self.position, pitch=self.pitch,
+                        wheel_angle=self.wheel_angle, speed=self.speed,
+                        pitch_rate=self.pitch_rate, wheel_rate=self.wheel_rate,
+                        noise_sigmas=self.noise_sigmas, widen_time=self.widen_time,
+                        leg_margin=self.leg_margin)
+        for name, value in positive.items():
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"gate {name} must be a positive number, got {value!r}")
+        if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
+            raise ValueError(f"gate noise_std must be >= 0, got {self.noise_std!r}")
+        return self
+
+    def tolerance(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(tol (10,), rate (10,))`` in the order of ``[q, qd]``: a reading
+        ``h`` [s] after the last may differ by ``tol + rate h`` from the
+        prediction (``rate``: the velocity tolerance on positions, 0 on
+        velocities)."""
+        tol, rate = np.empty(len(S)), np.zeros(len(S))
+        tol[[S.x, S.z, S.l]] = self.position
+        tol[S.phi], tol[S.theta] = self.wheel_angle, self.pitch
+        tol[[S.xd, S.zd, S.ld]] = self.speed
+        tol[S.phid], tol[S.thetad] = self.wheel_rate, self.pitch_rate
+        rate[:S.xd] = tol[S.xd:]
+        return tol + self.noise_sigmas * np.sqrt(2.0) * self.noise_std, rate
+
+
+class ReadingGate(NamedTuple):
+    """A gate (static: closed over by the wrapped controller).
+
+    Attributes:
+      predict: ``(s (10,), u (2,), h ()) -> s (10,)``: the state ``h`` [s]
+        later under the held control.
+      tolerance: (10,) per-reading tolerance [state units].
+      tolerance_rate: (10,) its growth with the interval between readings
+        [state units / s].
+      lower, upper: (10,) plausible readings (``-inf``/``inf`` where free).
+      widen_time: [s], see :class:`GateSettings`.
+      hold: (2,) the control assumed before the first step [N m, N].
+    """
+
+    predict: Callable
+    tolerance: np.ndarray
+    tolerance_rate: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    widen_time: float
+    hold: np.ndarray
+
+
+def model_prediction(params: VLWIPParams, airborne_height: float = JumpContact.contact_height):
+    """``predict(s, u, h)``: one RK4 step of the template over ``h`` [s],
+    the flight model where the wheel is more than ``airborne_height`` [m]
+    above ``R_w``, else the ground model (rolling without slip)."""
+
+    def predict(s, u, h):
+        flight = rk4_step(lambda x, v: reduced.flight_ode_full(params, x, v), s, u, h)
+        ground = rk4_step(lambda x, v: reduced.ground_ode_full(params, x, v), s, u, h)
+        return jnp.where(s[S.z] - params.R_w > airborne_height, flight, ground)
+
+    return predict
+
+
+def reading_gate(params: VLWIPParams, settings: GateSettings = GateSettings(),
+                 predict: Callable | None = None) -> ReadingGate:
+    """The :class:`ReadingGate` of the robot ``params`` (its leg stops, its
+    model as the prediction unless ``predict`` is given)."""
+    settings = settings.validate()
+    lower, upper = np.full(len(S), -np.inf), np.full(len(S), np.inf)
+    margin = settings.leg_margin + settings.noise_sigmas * settings.noise_std
+    lower[S.l] = float(params.l_min) - margin
+    upper[S.l] = float(params.l_max) + margin
+    tol, rate = settings.tolerance()
+    return ReadingGate(predict=model_prediction(params) if predict is None else predict,
+                       tolerance=tol, tolerance_rate=rate, lower=lower, upper=upper,
+                       widen_time=float(settings.widen_time),
+                       hold=np.asarray(hold_control_value(params), float))
+
+
+class GatedState(NamedTuple):
+    """The state of :func:`gated` (a pytree).
+
+    Attributes:
+      inner: the wrapped controller's state.
+      s: (10,) the gate's state ``[q, qd]``: accepted readings, predictions
+        where rejected.
+      t: () its time [s].
+      t_trusted: (10,) when each component was last accepted [s].
+      u: (2,) the control applied since the last step.
+      rejected: () int32 readings with a rejected component since the last step.
+    """
+
+    inner: Any
+    s: jax.Array
+    t: jax.Array
+    t_trusted: jax.Array
+    u: jax.Array
+    rejected: jax.Array
+
+
+def gate_reading(gate: ReadingGate, s, t_gate, t_trusted, u, obs, t):
+    """One reading through the gate: ``(s (10,), t_trusted (10,), accepted
+    (10,) bool)``, ``s`` the reading where accepted and the prediction of the
+    gate's state ``s`` at ``t_gate`` [s] moved to ``t`` under ``u`` elsewhere."""
+    dtype = s.dtype
+    h = jnp.maximum(t - t_gate, 0.0)
+    pred = gate.predict(s, u, h)
+    pred = jnp.where(jnp.isfinite(pred), pred, s)
+    blind = t - t_trusted
+    widen = 1.0 + (blind / gate.widen_time) ** 2
+    tol = (jnp.asarray(gate.tolerance, dtype) + jnp.asarray(gate.tolerance_rate, dtype) * h) * widen
+    in_bounds = (obs >= jnp.asarray(gate.lower, dtype)) & (obs <= jnp.asarray(gate.upper, dtype))
+    near = ~jnp.isfinite(pred) | (jnp.abs(obs - pred) <= tol)  # nothing to compare: bootstrap
+    accepted = jnp.isfinite(obs) & in_bounds & near
+    return (jnp.where(accepted, obs, pred), jnp.where(accepted, t, t_trusted), accepted)
+
+
+def gated(controller: Controller, gate: ReadingGate) -> Controller:
+    """``controller`` behind ``gate`` (see the module docstring): same period,
+    name and interface; ``sense`` gated too where the controller has one;
+    ``StepInfo.rejected`` adds the gate's count to the controller's own."""
+
+    def init(obs0) -> GatedState:
+        obs0 = jnp.asarray(obs0)
+        dtype = obs0.dtype
+        zero = jnp.zeros((), dtype)
+        return GatedState(inner=controller.init(obs0), s=obs0, t=zero,
+                          t_trusted=jnp.zeros(len(S), dtype),
+                          u=jnp.asarray(gate.hold, dtype), rejected=jnp.zeros((), jnp.int32))
+
+    def through(st: GatedState, obs, t):
+        obs = jnp.asarray(obs, st.s.dtype)
+        t = jnp.asarray(t, st.s.dtype)
+        s, t_trusted, accepted = gate_reading(gate, st.s, st.t, st.t_trusted, st.u, obs, t)
+        st = st._replace(s=s, t=t, t_trusted=t_trusted,
+                         rejected=st.rejected + (~jnp.all(accepted)).astype(jnp.int32))
+        return st, s, t
+
+    def sense(st: GatedState, obs, t) -> GatedState:
+        st, reading, t = through(st, obs, t)
+        return st._replace(inner=controller.sense(st.inner, reading, t))
+
+    def step(st: GatedState, obs, t):
+        st, reading, t = through(st, obs, t)
+        inner, u, info = controller.step(st.inner, reading, t)
+        info = info._replace(rejected=jnp.asarray(info.rejected, jnp.int32) + st.rejected)
+        new = st._replace(inner=inner, u=jnp.asarray(u, st.u.dtype),
+                          rejected=jnp.zeros((), jnp.int32))
+        return new, u, info
+
+    return Controller(init=init, step=step, period=controller.period, name=controller.name,
+                      sense=None if controller.sense is None else sense)
