@@ -7,7 +7,9 @@ plan's LQR tracker, the jump MPC -- runs in C MuJoCo from its task's start,
 clean and with corrupt readings injected (:class:`ReadingFault`: one
 reading, or every reading for 50 ms), behind the reading gate
 (:func:`vlwip_jax.control.gating.gated`, what ``vlwip mpc`` runs) and, with
-``--raw``, without it. Each cell records the task's own success, the goal
+``--raw``, without it (and the drive MPC without its Kalman filter's
+innovation gate, as before issue 14; ``drive-mpc-filter-gate``: with that
+gate alone). Each cell records the task's own success, the goal
 error, whether it fell, the rejected readings and the distance of the final
 ``x`` from the clean run's.
 
@@ -35,8 +37,9 @@ import numpy as np  # noqa: E402
 
 from vlwip_jax.control import pd_tracking_controller  # noqa: E402
 from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan  # noqa: E402
+from vlwip_jax.control.estimation import KalmanSettings  # noqa: E402
 from vlwip_jax.control.jump_mpc import jump_mpc_controller  # noqa: E402
-from vlwip_jax.control.mpc import drive_plan, mpc_controller  # noqa: E402
+from vlwip_jax.control.mpc import MPCSettings, drive_plan, mpc_controller  # noqa: E402
 from vlwip_jax.experiments.episodes import EpisodeOptions, gate_readings  # noqa: E402
 from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.model.state import S, STATE_NAMES  # noqa: E402
@@ -45,6 +48,9 @@ from vlwip_jax.sim.closed_loop import ReadingFault  # noqa: E402
 from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep  # noqa: E402
 
 CONTROLLERS = ("drive-pd", "drive-mpc", "jump-track", "jump-mpc")
+# raw: the drive MPC without its filter's innovation gate too (as before issue 14), and
+# with it alone (the library's default without the wrapper)
+RAW_CONTROLLERS = CONTROLLERS + ("drive-mpc-filter-gate",)
 BURST = 0.05  # s: the longest burst the controllers must survive (issue 14)
 FELL = 1.0  # rad: |theta| at the end beyond this: lying on the support wheels or worse
 
@@ -64,6 +70,9 @@ ROWS = {
     "ld=100": ([("ld", 100.0)], False),
     "thetad=100": ([("thetad", 100.0)], False),
     "all=nan": ([(name, np.nan) for name in STATE_NAMES], False),
+    # inside the gate's tolerance at 100 Hz (theta: 0.4 rad, xd: 20 m/s): passed on
+    "theta=0.3": ([("theta", 0.3)], False),
+    "xd=15": ([("xd", 15.0)], False),
     "burst x=1e6": ([("x", 1e6)], True),
     "burst theta=1e3": ([("theta", 1e3)], True),
     "burst theta=nan": ([("theta", np.nan)], True),
@@ -89,19 +98,25 @@ class Setup:
         t, X, U = drive_plan(params, drive)
         plan = jump_plan(params, jump)
         mpc = CONTROL_PERIOD["mpc"]
-        self.raw = {
+        controllers = {
             "drive-pd": pd_tracking_controller(params, t, X, U, period=CONTROL_PERIOD["pd"]),
             "drive-mpc": mpc_controller("drive", params, period=mpc, drive_task=drive),
             "jump-track": jump_controller(params, plan, period=mpc, task=jump),
             "jump-mpc": jump_mpc_controller(params, plan, period=mpc, task=jump),
         }
         clean = EpisodeOptions(sigma=0.0)
-        self.gated = {k: gate_readings(c, params, clean) for k, c in self.raw.items()}
+        self.gated = {k: gate_readings(c, params, clean) for k, c in controllers.items()}
+        no_filter_gate = MPCSettings(kalman=KalmanSettings(gate_distance=np.inf))
+        self.raw = dict(controllers, **{
+            "drive-mpc": mpc_controller("drive", params, period=mpc, settings=no_filter_gate,
+                                        drive_task=drive),
+            "drive-mpc-filter-gate": controllers["drive-mpc"]})
         box = mujoco_model.RobotGeometry(body_inertia="box")
         flat = mujoco_model.make_scene(params, "flat", geometry=box)
         pit = mujoco_model.make_scene(params, "pit", terrain=jump.terrain(), geometry=box)
         self.scene = {"drive-pd": (flat, drive), "drive-mpc": (flat, drive),
-                      "jump-track": (pit, jump), "jump-mpc": (pit, jump)}
+                      "jump-track": (pit, jump), "jump-mpc": (pit, jump),
+                      "drive-mpc-filter-gate": (flat, drive)}
 
     def run(self, controller: str, gate: bool, faults, duration: float) -> dict:
         model, task = self.scene[controller]
@@ -137,14 +152,14 @@ def cell_text(cell: dict, clean: dict | None) -> str:
 
 def table(results: dict, gate: bool) -> str:
     key = "gated" if gate else "raw"
-    rows = [r for r in ROWS if any(f"{key}|{r}|{c}" in results for c in CONTROLLERS)]
-    lines = ["| reading | " + " | ".join(CONTROLLERS) + " |",
-             "|---|" + "---|" * len(CONTROLLERS)]
+    names = CONTROLLERS if gate else RAW_CONTROLLERS
+    rows = [r for r in ROWS if any(f"{key}|{r}|{c}" in results for c in names)]
+    lines = ["| reading | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
     for r in rows:
         cells = []
-        for c in CONTROLLERS:
+        for c in names:
             cell = results.get(f"{key}|{r}|{c}")
-            clean = results.get(f"gated|clean|{c}")
+            clean = results.get(f"gated|clean|{c.replace('-filter-gate', '')}")
             cells.append("" if cell is None else cell_text(cell, clean))
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -154,7 +169,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/reliability"))
     ap.add_argument("--rows", nargs="+", default=list(ROWS), choices=list(ROWS))
-    ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    ap.add_argument("--controllers", nargs="+", default=list(RAW_CONTROLLERS),
+                    choices=RAW_CONTROLLERS, help="drive-mpc-filter-gate: raw runs only")
     ap.add_argument("--raw", action="store_true", help="without the gate (the gated rows "
                     "need not be rerun)")
     ap.add_argument("--drive-time", type=float, default=1.0,
@@ -177,6 +193,8 @@ def main(argv=None) -> int:
     for gate in ((True, False) if args.raw else (True,)):
         for row in rows:
             for c in args.controllers:
+                if gate and c not in CONTROLLERS:
+                    continue
                 key = f"{'gated' if gate else 'raw'}|{row}|{c}"
                 if key in results:
                     continue
@@ -185,7 +203,8 @@ def main(argv=None) -> int:
                 tic = time.perf_counter()
                 results[key] = setup.run(c, gate, faults_of(row, t), durations[kind])
                 store.write_text(json.dumps(results, indent=1) + "\n")
-                progress(f"{key}: {cell_text(results[key], results.get(f'gated|clean|{c}'))} "
+                clean = results.get(f"gated|clean|{c.replace('-filter-gate', '')}")
+                progress(f"{key}: {cell_text(results[key], clean)} "
                          f"({time.perf_counter() - tic:.0f} s)")
     results = json.loads(store.read_text())  # the table from what was saved
     text = ("Behind the gate (`vlwip mpc`'s default):\n\n" + table(results, True)

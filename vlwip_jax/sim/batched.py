@@ -153,6 +153,8 @@ class Outcome(NamedTuple):
       fallbacks: recorded steps whose control was a fallback (B,) int.
       unconverged: recorded steps whose controller solve did not converge (B,) int.
       iterations: controller iterations over the recorded steps (B,) int.
+      rejected: sensor readings the controller rejected over the recorded
+        steps (``StepInfo.rejected``) (B,) int.
     """
 
     final_state: Any
@@ -162,6 +164,7 @@ class Outcome(NamedTuple):
     fallbacks: Any
     unconverged: Any
     iterations: Any
+    rejected: Any = None
 
 
 class _Carry(NamedTuple):
@@ -186,7 +189,7 @@ def _init(controller: Controller, seed, sigma, state0):
     zero_i = jnp.zeros((), jnp.int32)
     outcome = Outcome(final_state=state0, steps=zero_i, terminated=jnp.asarray(False),
                       sum_abs_thetad=jnp.zeros((), state0.dtype), fallbacks=zero_i,
-                      unconverged=zero_i, iterations=zero_i)
+                      unconverged=zero_i, iterations=zero_i, rejected=zero_i)
     return _Carry(cstate, jnp.asarray(True), outcome)
 
 
@@ -207,6 +210,7 @@ def _control(controller: Controller, carry: _Carry, k, seed, sigma, state, subst
         fallbacks=o.fallbacks + (alive & info.fallback).astype(jnp.int32),
         unconverged=o.unconverged + (alive & ~info.converged).astype(jnp.int32),
         iterations=o.iterations + jnp.where(alive, info.iterations, 0).astype(jnp.int32),
+        rejected=o.rejected + jnp.where(alive, info.rejected, 0).astype(jnp.int32),
     )
     u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
     return carry._replace(cstate=cstate, outcome=o), jnp.asarray(u, state.dtype)
