@@ -7,54 +7,74 @@ the clean run's; the corrupt readings are counted as rejected."""
 import numpy as np
 import pytest
 
-from vlwip_jax.experiments.episodes import EpisodeOptions, run_episode
+from vlwip_jax.experiments.episodes import EpisodeOptions, gate_readings
 from vlwip_jax.model.params import default_params
 from vlwip_jax.model.state import S
+from vlwip_jax.sim import closed_loop, mujoco_model
 from vlwip_jax.sim.closed_loop import ReadingFault
+from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep
 
 P = default_params()
 BURST = 0.05  # s
+BOX = mujoco_model.RobotGeometry(body_inertia="box")
 
 
-def _pair(task, controller, faults, duration=None):
-    """(clean, faulty) episode results of one controller."""
-    extra = {} if duration is None else {"duration": duration}
-    clean = run_episode(task, P, EpisodeOptions(controller=controller, **extra))
-    faulty = run_episode(task, P, EpisodeOptions(controller=controller, faults=faults, **extra))
-    return clean, faulty
+def _pair(controller, model, task, faults, duration):
+    """(clean, faulty) episodes of ``controller`` behind the gate that ``vlwip
+    mpc`` puts it behind (one compilation for both)."""
+    c = gate_readings(controller, P, EpisodeOptions())
+    start = task.start_state(P)
+    return (closed_loop.run_mujoco(c, model, start, duration),
+            closed_loop.run_mujoco(c, model, start, duration, faults=faults))
 
 
 def _check(clean, faulty, corrupt_readings, x_tol):
-    assert clean.success and clean.summary["rejected_readings"] == 0
-    assert faulty.success, faulty.failure
-    s = faulty.summary
-    assert s["gate"] and s["corrupted_readings"] == corrupt_readings
-    assert s["rejected_readings"] >= corrupt_readings
-    x_clean = clean.episode.states[-1, S.x]
-    assert abs(faulty.episode.states[-1, S.x] - x_clean) <= x_tol
-    assert np.all(np.isfinite(faulty.episode.controls))
+    assert int(clean.rejected.sum()) == 0
+    assert int(faulty.corrupted.sum()) == corrupt_readings
+    assert int(faulty.rejected.sum()) >= corrupt_readings
+    assert np.all(np.isfinite(faulty.controls))
+    assert abs(faulty.states[-1, S.x] - clean.states[-1, S.x]) <= x_tol
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["pd", "mpc"])
-def test_the_drive_survives_an_outlier_and_a_burst(controller):
-    """T1: x read as 1e6 once at 1 s, theta read as NaN for 50 ms from 2 s and
-    xd as 100 once at 1.5 s: the goal is still reached within 5 cm, upright and
-    still, and within 5 mm of the clean run."""
+@pytest.mark.parametrize("name", ["pd", "mpc"])
+def test_the_drive_survives_an_outlier_and_a_burst(name):
+    """T1: x read as 1e6 once at 1 s, xd as 100 once at 1.5 s and theta as NaN
+    for 50 ms from 2 s: the goal is still reached (within 5 cm, upright,
+    still) and within 5 mm of the clean run."""
+    from vlwip_jax.control import pd_tracking_controller
+    from vlwip_jax.control.mpc import drive_plan, mpc_controller
+
+    task = DriveTask()
+    if name == "pd":
+        controller = pd_tracking_controller(P, *drive_plan(P, task), period=CONTROL_PERIOD["pd"])
+    else:
+        controller = mpc_controller("drive", P, period=CONTROL_PERIOD["mpc"], drive_task=task)
     faults = (ReadingFault(1.0, S.x, 1e6), ReadingFault(1.5, S.xd, 100.0),
               ReadingFault(2.0, S.theta, np.nan, BURST))
-    clean, faulty = _pair("drive", controller, faults)
+    model = mujoco_model.make_scene(P, "flat", geometry=BOX)
+    clean, faulty = _pair(controller, model, task, faults, NoiseSweep().episode)
+    for ep in (clean, faulty):
+        assert closed_loop.drive_success(ep.states[-1], task.x_goal)
     _check(clean, faulty, 2 + int(BURST * 1e3), x_tol=5e-3)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("controller", ["track", "mpc"])
-def test_the_jump_survives_an_outlier_in_flight_and_a_burst_on_the_run_up(controller,
-                                                                         jump_t3_plan):
+@pytest.mark.parametrize("name", ["track", "mpc"])
+def test_the_jump_survives_an_outlier_in_flight_and_a_burst_on_the_run_up(name, jump_t3_plan):
     """T3 in the pit: x read as 1e6 once in flight (1.15 s) and theta as 1e3 for
     50 ms on the run-up (0.5 s; the 100 Hz controllers see 5 of those
     readings): the pit is still cleared and the robot stops upright within 10
     cm of the goal, within 2 cm of the clean run."""
+    from vlwip_jax.control.jump import jump_controller, jump_metrics
+    from vlwip_jax.control.jump_mpc import jump_mpc_controller
+
+    task = JumpTask()
+    build = jump_controller if name == "track" else jump_mpc_controller
+    controller = build(P, jump_t3_plan, period=CONTROL_PERIOD["mpc"], task=task)
     faults = (ReadingFault(1.15, S.x, 1e6), ReadingFault(0.5, S.theta, 1e3, BURST))
-    clean, faulty = _pair("jump", controller, faults, duration=3.0)
+    model = mujoco_model.make_scene(P, "pit", terrain=task.terrain(), geometry=BOX)
+    clean, faulty = _pair(controller, model, task, faults, 3.0)
+    for ep in (clean, faulty):
+        assert jump_metrics(ep.states, P, task)["success"]
     _check(clean, faulty, 1 + 5, x_tol=2e-2)

@@ -239,3 +239,30 @@ def test_cli_corrupt_reading_parses_and_refuses_in_one_line(capsys, tmp_path):
     assert main(["mpc", "drive", "--sim", "mjx", "--corrupt-reading", "1:x=1",
                  "--out", str(tmp_path)]) == 2
     assert "--sim mujoco" in capsys.readouterr().err
+
+
+def test_cli_mpc_counts_a_corrupt_reading_in_the_summary(tmp_path):
+    """``vlwip mpc drive --controller pd --corrupt-reading 0.1:x=1e6``: the
+    summary records the fault, the gate and one rejected reading; with
+    ``--no-gate`` none is rejected and the PD's control kicks."""
+    import json
+
+    from vlwip_jax.cli import main
+
+    runs = {}
+    for gate in ("", "--no-gate"):
+        out = tmp_path / (gate or "gate")
+        argv = ["mpc", "drive", "--controller", "pd", "--duration", "0.3", "--no-gif",
+                "--corrupt-reading", "0.1:x=1e6", "--out", str(out)] + ([gate] if gate else [])
+        assert main(argv) == 3  # 0.3 s: the goal is not reached yet
+        runs[gate] = (json.loads((out / "summary.json").read_text()), np.load(out / "log.npz"))
+    summary, log = runs[""]
+    assert summary["gate"] and summary["corrupted_readings"] == 1
+    assert summary["rejected_readings"] == 1 and list(log["rejected"]).count(1) == 1
+    assert summary["faults"] == [{"t": 0.1, "component": "x", "value": 1e6, "duration": 0.0}]
+    raw, raw_log = runs["--no-gate"]
+    assert not raw["gate"] and raw["rejected_readings"] == 0
+    k = 100  # the step of the corrupt reading
+    assert log["observations"][k, S.x] == 1e6 == raw_log["observations"][k, S.x]
+    assert abs(raw_log["controls"][k, 0]) == P.tau_max  # the raw PD saturates
+    assert abs(log["controls"][k, 0] - log["controls"][k - 1, 0]) < 0.1
