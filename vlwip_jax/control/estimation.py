@@ -50,7 +50,8 @@ from vlwip_jax.tasks.drive import linearize, reduced_step
 
 __all__ = ["KalmanSettings", "KalmanModel", "FilteredState", "Estimate", "Estimator",
            "linearize", "fused_measurement_std", "steady_state_kalman_gain", "kalman_gain",
-           "kalman_model", "kalman_update", "kalman_correct", "predict", "filter_start", "filter_update",
+           "kalman_model", "kalman_update", "kalman_correct", "predict", "filter_start",
+           "filter_update",
            "reduced_measurement", "reduced_bounds", "kalman_estimator", "observer_estimator",
            "no_estimator", "kalman_filtered"]
 

@@ -49,7 +49,8 @@ from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
 
-__all__ = ["Episode", "ReadingFault", "faulty_readings", "ContactReading", "contact_reading", "observe", "substeps_of",
+__all__ = ["Episode", "ReadingFault", "faulty_readings", "ContactReading", "contact_reading",
+           "observe", "substeps_of",
            "run_mujoco", "run_mjx", "mjx_episode", "goal_error", "drive_success",
            "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize", "write_outputs", "STATE_NAMES"]
 
