@@ -266,3 +266,15 @@ def test_cli_mpc_counts_a_corrupt_reading_in_the_summary(tmp_path):
     assert log["observations"][k, S.x] == 1e6 == raw_log["observations"][k, S.x]
     assert abs(raw_log["controls"][k, 0]) == P.tau_max  # the raw PD saturates
     assert abs(log["controls"][k, 0] - log["controls"][k - 1, 0]) < 0.1
+
+
+def test_gated_vmaps_over_a_batch_of_episodes():
+    """The gate is a pure pytree function: ``vmap`` over episodes (the batched
+    loops) rejects per episode."""
+    g = gated(pd_speed_controller(P, 0.0), GATE)
+    obs = jnp.stack([REST, REST.at[S.x].set(1e6), REST.at[S.thetad].set(jnp.inf)])
+    states = jax.vmap(g.init)(jnp.stack([REST] * 3))
+    _, u, info = jax.jit(jax.vmap(g.step, in_axes=(0, 0, None)))(states, obs, jnp.asarray(DT))
+    np.testing.assert_array_equal(info.rejected, [0, 1, 1])
+    np.testing.assert_allclose(u[1], u[0], atol=1e-6)
+    np.testing.assert_allclose(u[2], u[0], atol=1e-6)

@@ -396,7 +396,9 @@ STATE_NAMES = ("x", "z", "phi", "l", "theta", "xd", "zd", "phid", "ld", "thetad"
 def summarize(ep: Episode, x_goal: float, controller: str) -> dict:
     """The summary of a T1 episode (JSON-ready): success (:func:`drive_success`),
     final state, goal error (:func:`goal_error`), rate statistics
-    (:func:`rate_stats`), fallbacks and unconverged steps, sim, controller."""
+    (:func:`rate_stats`), fallbacks and unconverged steps, the readings the
+    controller rejected and those a fault corrupted (``None`` for MJX), sim,
+    controller."""
     final = ep.states[-1]
     return {
         "success": drive_success(final, x_goal),
