@@ -70,9 +70,10 @@ ROWS = {
     "ld=100": ([("ld", 100.0)], False),
     "thetad=100": ([("thetad", 100.0)], False),
     "all=nan": ([(name, np.nan) for name in STATE_NAMES], False),
-    # inside the gate's tolerance at 100 Hz (theta: 0.4 rad, xd: 20 m/s): passed on
     "theta=0.3": ([("theta", 0.3)], False),
     "xd=15": ([("xd", 15.0)], False),
+    # inside the gate's tolerance (xd: 3 m/s): passed on
+    "xd=4": ([("xd", 4.0)], False),
     "burst x=1e6": ([("x", 1e6)], True),
     "burst theta=1e3": ([("theta", 1e3)], True),
     "burst theta=nan": ([("theta", np.nan)], True),

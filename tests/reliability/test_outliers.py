@@ -65,7 +65,7 @@ def test_the_tolerance_widens_with_blind_time_so_a_moved_state_is_reacquired():
     """A true state 0.3 m away from the prediction (beyond the 0.05 m tolerance:
     e.g. a slip the model cannot explain) is rejected at first and accepted
     once the component has been blind long enough,
-    ``(0.05 + 20 h)(1 + (b / 0.1)^2) >= 0.3``; a reading 1e6 m away stays
+    ``(0.05 + 3 h)(1 + (b / 0.1)^2) >= 0.3``; a reading 1e6 m away stays
     out after a minute of rejections."""
     moved = REST.at[S.x].add(0.3)
     s, t_trusted = REST, jnp.zeros(len(S))

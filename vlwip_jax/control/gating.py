@@ -20,10 +20,12 @@ component is replaced by its prediction: the wrapped controller sees a
 finite, plausible reading and needs no gating of its own. ``tol`` is what
 a reading can differ from the model beyond it, plus the sensor noise;
 ``rate`` what the position moves more over ``h = t - t_gate`` when its
-velocity jumps by its tolerance (impacts: a touchdown stops ``zd`` at once,
-the leg hitting its stop at take-off yanks the wheel up; with the model's
-prediction over 10 ms these reach 10 m/s in MuJoCo, so the velocity
-tolerances are wide: they keep out what no motion explains, not noise).
+velocity jumps by its tolerance. The vertical ones (``zd``, ``ld``) are
+wide: at a touchdown the model's prediction over 10 ms misses them by up to
+9 m/s in MuJoCo (the wheel stops at once, the leg takes the impact), while
+``xd`` and ``thetad`` miss by 0.8 m/s and 0.25 rad/s there; a speed outlier
+inside a wide tolerance would pass, and ``xd = 15`` passed at 20 m/s made
+both jump controllers fail.
 
 Re-acquisition: ``blind_i`` is the time since component ``i`` was last
 accepted; its tolerance widens with it (quadratically, as a position's
@@ -31,11 +33,11 @@ uncertainty under an unknown bounded acceleration grows), so readings that
 the model cannot explain at first -- a push, a collision, a model error --
 are accepted again after a while (about 0.1 s for a deviation a few times
 ``tol``), while a value no motion explains stays out for as long as the
-robot could not have got there (``x = 1e3``: 12 s, ``1e6``: 6 min).
+robot could not have got there (``x = 1e3``: 14 s, ``1e6``: 7 min).
 The prediction's error grows more slowly than the tolerance for any
-acceleration error below ``2 tol / widen_time^2`` (14 m/s^2 on positions,
-26 rad/s^2 on ``theta`` with the defaults at 1 ms), so the gate cannot lock out a
-true state it mispredicts. The first reading (``init``) is trusted.
+acceleration error below ``2 tol / widen_time^2`` (10 m/s^2 on ``x``,
+21 rad/s^2 on ``theta`` with the defaults at 1 ms), so the gate cannot
+lock out a true state it mispredicts. The first reading (``init``) is trusted.
 
 Each reading with a rejected component counts once in ``StepInfo.rejected``
 (summed over the readings since the last control step). Readings the gate
@@ -69,11 +71,13 @@ class GateSettings:
     """The gate's tolerances per sensor reading (beyond the model's prediction).
 
     Attributes:
-      position: ``x``, ``z``, ``l`` [m] (plus ``speed h`` over an interval ``h``).
+      position: ``x``, ``z``, ``l`` [m] (plus their speed's tolerance times
+        the interval ``h`` between readings).
       pitch: ``theta`` [rad] (plus ``pitch_rate h``).
       wheel_angle: ``phi`` [rad] (plus ``wheel_rate h``; slips in MuJoCo; no
         controller uses it).
-      speed: ``xd``, ``zd``, ``ld`` [m/s] (impacts: touchdown, the leg's stops).
+      speed: ``xd`` [m/s].
+      impact_speed: ``zd``, ``ld`` [m/s] (touchdown, the leg's stops).
       pitch_rate: ``thetad`` [rad/s].
       wheel_rate: ``phid`` [rad/s] (a wheel spinning in the air meets the ground).
       noise_std: the sensors' noise standard deviation [state units]; every
@@ -88,8 +92,9 @@ class GateSettings:
     position: float = 0.05
     pitch: float = 0.1
     wheel_angle: float = 1.0
-    speed: float = 20.0
-    pitch_rate: float = 30.0
+    speed: float = 3.0
+    impact_speed: float = 20.0
+    pitch_rate: float = 5.0
     wheel_rate: float = 100.0
     noise_std: float = 0.0
     noise_sigmas: float = 8.0
@@ -99,6 +104,7 @@ class GateSettings:
     def validate(self) -> "GateSettings":
         positive = dict(position=self.position, pitch=self.pitch,
                         wheel_angle=self.wheel_angle, speed=self.speed,
+                        impact_speed=self.impact_speed,
                         pitch_rate=self.pitch_rate, wheel_rate=self.wheel_rate,
                         noise_sigmas=self.noise_sigmas, widen_time=self.widen_time,
                         leg_margin=self.leg_margin)
@@ -117,7 +123,7 @@ class GateSettings:
         tol, rate = np.empty(len(S)), np.zeros(len(S))
         tol[[S.x, S.z, S.l]] = self.position
         tol[S.phi], tol[S.theta] = self.wheel_angle, self.pitch
-        tol[[S.xd, S.zd, S.ld]] = self.speed
+        tol[S.xd], tol[[S.zd, S.ld]] = self.speed, self.impact_speed
         tol[S.phid], tol[S.thetad] = self.wheel_rate, self.pitch_rate
         rate[:S.xd] = tol[S.xd:]
         return tol + self.noise_sigmas * np.sqrt(2.0) * self.noise_std, rate
