@@ -30,7 +30,7 @@ from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE, SETTLE_START
 __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
            "EPISODE_DURATION", "swingup_start",
            "DESIGNS", "ESTIMATORS", "INERTIAS", "run_episode", "write_episode",
-           "episode_task"]
+           "episode_task", "gate_readings"]
 
 CONTROLLERS = ("mpc", "pd", "track")
 # episode lengths [s] when none is asked for (T2 must reach T + 1 s and hold)
@@ -62,6 +62,11 @@ class EpisodeOptions(NamedTuple):
         ``"observer"`` (fixed gain, one reading per step).
       horizon_min: drive MPC shortest horizon ``T_min`` [s].
       inertia: the simulated body's rotational inertia, ``"box"`` or ``"point"``.
+      gate: the controller behind the reading gate
+        (:func:`vlwip_jax.control.gating.gated`, its noise allowance from
+        ``sigma``); ``False``: the raw readings.
+      faults: :class:`~vlwip_jax.sim.closed_loop.ReadingFault` s injected
+        into the readings (C MuJoCo only).
     """
 
     controller: str = "mpc"
@@ -76,6 +81,8 @@ class EpisodeOptions(NamedTuple):
     estimator: str = "kalman"
     horizon_min: float = MPCSettings().horizon_min
     inertia: str = "box"
+    gate: bool = True
+    faults: tuple = ()
 
 
 class EpisodeResult(NamedTuple):
@@ -105,16 +112,38 @@ class EpisodeResult(NamedTuple):
         return bool(self.summary["success"])
 
 
-def _simulate(options: EpisodeOptions, controller, model, task, params):
-    """The episode from the task's start: ``(episode, wall time [s], summary)``."""
+def _simulate(options: EpisodeOptions, controller, model, task, params, start_state=None):
+    """The episode from ``start_state`` (default the task's start), the
+    controller behind the reading gate: ``(episode, wall time [s], summary)``.
+    A task without ``x_goal`` (T2: x is free) is scored at its final ``x``."""
+    from vlwip_jax.model.state import S
     from vlwip_jax.sim import closed_loop
 
+    if start_state is None:
+        start_state = task.start_state(params)
+    faults = {"faults": options.faults} if options.faults else {}
     run = {"mujoco": closed_loop.run_mujoco, "mjx": closed_loop.run_mjx}[options.sim]
     start = time.perf_counter()
-    ep = run(controller, model, task.start_state(params), options.duration,
-             sigma=options.sigma, seed=options.seed)
+    ep = run(gate_readings(controller, params, options), model, start_state,
+             options.duration, sigma=options.sigma, seed=options.seed, **faults)
     wall = time.perf_counter() - start
-    return ep, wall, closed_loop.summarize(ep, task.x_goal, options.controller)
+    x_goal = getattr(task, "x_goal", None)
+    summary = closed_loop.summarize(ep, float(ep.states[-1, S.x]) if x_goal is None else x_goal,
+                                    options.controller)
+    summary.update(gate=options.gate, faults=[
+        {"t": float(f.t), "component": closed_loop.STATE_NAMES[f.component],
+         "value": float(f.value), "duration": float(f.duration)} for f in options.faults])
+    return ep, wall, summary
+
+
+def gate_readings(controller, params: VLWIPParams, options: EpisodeOptions):
+    """``controller`` behind the reading gate (``options.gate``), its noise
+    allowance the episode's ``sigma``; as is otherwise."""
+    if not options.gate:
+        return controller
+    from vlwip_jax.control.gating import GateSettings, gated, reading_gate
+
+    return gated(controller, reading_gate(params, GateSettings(noise_std=options.sigma)))
 
 
 def _title(name: str, options: EpisodeOptions) -> str:
@@ -187,7 +216,8 @@ def _drive(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> 
     if options.controller == "mpc":
         summary.update(design=options.design, estimator=options.estimator)
     progress(f"episode in {wall:.1f} s: goal error {summary['goal_error']:.4g}, "
-             f"fallbacks {summary['fallbacks']}{_rate(summary)}")
+             f"fallbacks {summary['fallbacks']}, rejected readings "
+             f"{summary['rejected_readings']}{_rate(summary)}")
     failure = "" if summary["success"] else (
         f"goal not reached: goal error {summary['goal_error']:.3g}")
     return EpisodeResult("drive", ep, summary, None, _title("drive", options), failure)
@@ -257,7 +287,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
              f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
              f"max |theta| {metrics['max_abs_theta']:.3g} rad, fallbacks {summary['fallbacks']}"
-             + _rate(summary))
+             f", rejected readings {summary['rejected_readings']}" + _rate(summary))
     failure = "" if summary["success"] else (
         f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
     return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
@@ -340,13 +370,9 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
     progress(f"plan in {plan_wall:.1f} s (lift-off {plan.liftoff_time:.3f} s, J "
              f"{plan.cost:.4f}); {options.controller} at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
-    run = {"mujoco": closed_loop.run_mujoco, "mjx": closed_loop.run_mjx}[options.sim]
-    tic = time.perf_counter()
-    ep = run(controller, model, swingup_start(model, params, task), options.duration,
-             sigma=options.sigma, seed=options.seed)
-    wall = time.perf_counter() - tic
     # x is free in T2: the goal error is that of [theta, xd, ld, thetad]
-    summary = closed_loop.summarize(ep, float(ep.states[-1, S.x]), options.controller)
+    ep, wall, summary = _simulate(options, controller, model, task, params,
+                                  start_state=swingup_start(model, params, task))
     metrics = su.swingup_metrics(ep.t, ep.states, params, task, ep.support_force,
                                  plan.liftoff_time, settings.liftoff_pitch)
     summary.update(metrics, task="swingup", x_goal=None, wall_time_s=wall,
@@ -387,6 +413,9 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
                                f"{', '.join(allowed)}")
     if options.duration is None:
         options = options._replace(duration=EPISODE_DURATION[name])
+    if options.faults and options.sim != "mujoco":
+        raise RequestError("--corrupt-reading needs --sim mujoco (faults are injected in the "
+                           "C MuJoCo loop only)")
     return EPISODES[name](params, options, progress)
 
 
