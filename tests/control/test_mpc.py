@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from vlwip_jax import tasks as ocp_tasks
-from vlwip_jax.control.mpc import (NOISE_TRACKING, GoalTracking, MPCSettings, goal_problem,
-                                   mpc_controller, sweep_controller)
+from vlwip_jax.control.mpc import (NOISE_SETTINGS, NOISE_TRACKING, TERRAIN_SETTINGS, GoalTracking,
+                                   MPCSettings, goal_problem, mpc_controller, sweep_controller)
 from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import DriveTask
 
@@ -121,7 +121,7 @@ def test_sweep_controller_kinds():
     assert 0.8 < float(s0.X[-1, 3]) < 1.05
     assert abs(float(s0.X[-1, 2])) < 0.1 and abs(float(s0.X[-1, 1]) - P.l_nominal) < 0.02
     assert s0.multipliers.terminal_eq.shape == (0,)
-    np.testing.assert_allclose(float(s0.dt), 1.0 / MPCSettings().intervals)
+    np.testing.assert_allclose(float(s0.dt), 1.0 / TERRAIN_SETTINGS.intervals)
     s1, u, info = jax.jit(t5.step)(s0, obs0, 0.5)
     assert np.all(np.isfinite(np.asarray(u))) and not bool(info.fallback)
     np.testing.assert_allclose(float(s1.dt), float(s0.dt))  # receding, not shrinking
@@ -167,7 +167,7 @@ def test_goal_problem_is_tracking_with_lqr_terminal_cost():
     c = sweep_controller("noise", P)
     s0 = c.init(obs0)
     assert s0.multipliers.terminal_eq.shape == (0,)
-    np.testing.assert_allclose(float(s0.dt), NOISE_TRACKING.horizon / MPCSettings().intervals)
+    np.testing.assert_allclose(float(s0.dt), NOISE_TRACKING.horizon / NOISE_SETTINGS.intervals)
     assert float(s0.X[-1, 0]) > 0.1  # on its way to the goal after the 1 s horizon
     assert np.all(s0.X[:, 1] >= P.l_min - 1e-6)
     s1, u, info = jax.jit(c.step)(s0, obs0, 0.01)

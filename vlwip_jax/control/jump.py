@@ -10,7 +10,8 @@ switched on the detected contact, an LQR hand-over at the goal; no re-solve.
   computed on the ground model, where other deviations are not physical).
 * **Phase timing by contact, not by clock**: before touchdown ``tau = t``
   (the plan's leg push commands the take-off); once the wheel has been seen
-  airborne, a detected touchdown (:class:`~vlwip_jax.tasks.jump.JumpContact`)
+  airborne, a detected touchdown (:mod:`vlwip_jax.control.touchdown`: the
+  height above the ground height learnt from the readings)
   starts the post-touchdown part, ``tau = t_td_plan + (t - t_td_sim)``; a
   wheel still airborne at the plan's touchdown holds the last flight interval.
 * **Balancing** for the plan's last ``handover`` seconds and after its end
@@ -30,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from vlwip_jax.control.touchdown import ContactTrack, contact_start, contact_update
 from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 from vlwip_jax.model import reduced
 from vlwip_jax.model.params import VLWIPParams, default_params
@@ -67,15 +69,17 @@ class JumpPlan(NamedTuple):
 
 
 class JumpState(NamedTuple):
-    """The controller's state: ``airborne`` (() bool, the wheel has been seen
-    in the air), ``t_air`` (() when [s], ``inf`` before), ``landed`` (() bool,
-    touchdown detected), ``t_td`` (() the simulated touchdown time [s],
-    ``inf`` before)."""
+    """The controller's state: the lift/touchdown detector's
+    :class:`~vlwip_jax.control.touchdown.ContactTrack` (``airborne``,
+    ``t_air``, ``landed``, ``t_td`` read through it)."""
 
-    airborne: jax.Array
-    t_air: jax.Array
-    landed: jax.Array
-    t_td: jax.Array
+    contact: ContactTrack
+
+    airborne = property(lambda self: self.contact.airborne, doc="() seen in the air")
+    t_air = property(lambda self: self.contact.t_air, doc="() when [s], inf before")
+    landed = property(lambda self: self.contact.landed, doc="() touchdown detected")
+    t_td = property(lambda self: self.contact.t_land,
+                    doc="() the simulated touchdown time [s], inf before")
 
 
 def jump_plan(params: VLWIPParams | None = None, task: JumpTask = JumpTask()) -> JumpPlan:
@@ -129,7 +133,8 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
                     contact_height: float = JumpContact.contact_height,
                     takeoff_window: float = JumpContact.takeoff_window,
                     min_flight: float = JumpContact.min_flight,
-                    handover: float = 0.4) -> Controller:
+                    handover: float = 0.4,
+                    ground_rate: float = JumpContact.ground_rate) -> Controller:
     """The T3 plan tracker (see the module docstring).
 
     Args:
@@ -137,8 +142,9 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
       plan: a :class:`JumpPlan` (default: :func:`jump_plan`, solved here).
       period: control period [s].
       task: the jump task (goal ``x_goal``).
-      airborne_height, contact_height, takeoff_window, min_flight: contact
-        detection (:class:`~vlwip_jax.tasks.jump.JumpContact`) [m, m, s, s].
+      airborne_height, contact_height, takeoff_window, min_flight, ground_rate:
+        contact detection (:class:`~vlwip_jax.tasks.jump.JumpContact`,
+        :mod:`vlwip_jax.control.touchdown`) [m, m, s, s, 1/reading].
       handover: the balancing LQR takes over ``handover`` [s] before the
         plan's end (plan time ``tau >= T - handover``); 0: at the end.
     """
@@ -162,23 +168,18 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
     u_eq = jnp.asarray(hold_control_value(params), dtype)
     ground_phase = jnp.asarray(phase != 1)
 
+    contact = JumpContact(airborne_height, contact_height, takeoff_window, min_flight,
+                          ground_rate)
+
     def init(obs0):
-        inf = jnp.asarray(jnp.inf, dtype)
-        return JumpState(airborne=jnp.asarray(False), t_air=inf, landed=jnp.asarray(False),
-                         t_td=inf)
+        return JumpState(contact_start(R, dtype))
 
     def step(state: JumpState, obs, t):
         obs = jnp.asarray(obs, dtype)
         t = jnp.asarray(t, dtype)
         ok = jnp.all(jnp.isfinite(obs))
-        h = obs[S.z] - R
-        lift = ~state.airborne & ok & (h > airborne_height) & (t >= t_to_plan - takeoff_window)
-        airborne = state.airborne | lift
-        t_air = jnp.where(lift, t, state.t_air)
-        touch = (airborne & ~state.landed & ok & (h < contact_height)
-                 & (t >= t_air + min_flight))
-        landed = state.landed | touch
-        t_td = jnp.where(touch, t, state.t_td)
+        track, _, _ = contact_update(contact, state.contact, obs, t, t_to_plan)
+        airborne, landed, t_td = track.airborne, track.landed, track.t_land
         tau = jnp.where(landed, t_td_plan + (t - t_td),
                         jnp.where(airborne, jnp.minimum(t, t_td_plan - 1e-9), t))
         k = jnp.clip(jnp.searchsorted(t_k, tau, side="right") - 1, 0, N - 1)
@@ -197,7 +198,7 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         u = clip_to_limits(params, jnp.where(fin, u, u_eq))
         info = StepInfo(converged=jnp.asarray(True), fallback=~(ok & fin),
                         iterations=jnp.asarray(0, jnp.int32))
-        return JumpState(airborne=airborne, t_air=t_air, landed=landed, t_td=t_td), u, info
+        return JumpState(track), u, info
 
     return Controller(init=init, step=step, period=float(period), name="jump")
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from vlwip_jax.control.estimation import no_estimator
 from vlwip_jax.control.jump import JumpPlan, jump_plan
+from vlwip_jax.control.touchdown import ContactTrack, contact_start, contact_update
 from vlwip_jax.control.mpc_engine import (MPCState, Plan, RTISettings, Schedule, Shell,
                                           realtime_mpc, resample)
 from vlwip_jax.controller import Controller
@@ -52,15 +53,18 @@ class ContactEvents(NamedTuple):
 
     Attributes:
       t_to, t_td: the schedule's take-off and touchdown times [s].
-      airborne, landed: bool, the wheel was seen in the air / has landed.
-      t_air: when the wheel was first seen in the air [s] (``inf`` before).
+      contact: the lift/touchdown detector's
+        :class:`~vlwip_jax.control.touchdown.ContactTrack` (the ground height
+        learnt from the readings, not the model's radius).
     """
 
     t_to: jax.Array
     t_td: jax.Array
-    airborne: jax.Array
-    landed: jax.Array
-    t_air: jax.Array
+    contact: ContactTrack
+
+    airborne = property(lambda self: self.contact.airborne, doc="() the wheel was seen in the air")
+    landed = property(lambda self: self.contact.landed, doc="() it has landed since")
+    t_air = property(lambda self: self.contact.t_air, doc="() when it was first seen in the air")
 
 
 def schedule(t, t_to, t_td, T, intervals: int, post_min: float):
@@ -117,24 +121,15 @@ def _jump_shell(params: VLWIPParams, plan: JumpPlan, period: float, task: JumpTa
     n_state = given.X.shape[1]
     no_gain = jnp.zeros((hold.shape[0], n_state), dtype)
     events0 = ContactEvents(t_to=jnp.asarray(t_to0, dtype), t_td=jnp.asarray(t_td0, dtype),
-                            airborne=jnp.asarray(False), landed=jnp.asarray(False),
-                            t_air=jnp.asarray(jnp.inf, dtype))
+                            contact=contact_start(R, dtype))
 
     def observe(ev: ContactEvents, obs, t) -> ContactEvents:
-        ok = jnp.all(jnp.isfinite(obs))
-        h = obs[S.z] - R
-        lift = (~ev.airborne & ok & (h > contact.airborne_height)
-                & (t >= ev.t_to - contact.takeoff_window))
-        airborne = ev.airborne | lift
-        t_air = jnp.where(lift, t, ev.t_air)
-        touch = (airborne & ~ev.landed & ok & (h < contact.contact_height)
-                 & (t >= t_air + contact.min_flight))
-        landed = ev.landed | touch
+        track, _, touch = contact_update(contact, ev.contact, obs, t, ev.t_to)
         t_td = jnp.where(touch, jnp.minimum(ev.t_td, t), ev.t_td)
         # still in the air when the schedule says landed: one more period of flight
-        late = airborne & ~landed & (t + 0.5 * period >= t_td)
+        late = track.airborne & ~track.landed & (t + 0.5 * period >= t_td)
         t_td = jnp.where(late, t + period, t_td)
-        return ContactEvents(ev.t_to, t_td, airborne, landed, t_air)
+        return ContactEvents(ev.t_to, t_td, track)
 
     def schedule_at(ev: ContactEvents, t) -> Schedule:
         phase, dt = schedule(t, ev.t_to, ev.t_td, T, N, float(settings.post_min))
@@ -158,7 +153,11 @@ def _jump_shell(params: VLWIPParams, plan: JumpPlan, period: float, task: JumpTa
 def _rti_settings(settings: JumpMPCSettings) -> RTISettings:
     return RTISettings(iterations=settings.iterations, alphas=settings.alphas, reg=settings.reg,
                        penalty_min=settings.penalty_min,
-                       multiplier_update="always" if settings.update_multipliers else "never",
+                       multiplier_update=("never" if not settings.update_multipliers else
+                                          "gated" if np.isfinite(settings.multiplier_gate)
+                                          else "always"),
+                       multiplier_gate=(settings.multiplier_gate
+                                        if np.isfinite(settings.multiplier_gate) else 1.0),
                        converged_violation=settings.converged_violation,
                        violation_from_knot=0, anchor_start=True)
 

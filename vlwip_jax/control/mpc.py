@@ -146,14 +146,16 @@ class MPCSettings:
 NOISE_TRACKING = GoalTracking()
 """T4's MPC cost (:class:`~vlwip_jax.tasks.noise.GoalTracking`): fixed 1 s horizon."""
 
-NOISE_SETTINGS = MPCSettings(iterations=NoiseSweep.mpc_iterations, kalman=KalmanSettings())
+NOISE_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals,
+                             iterations=NoiseSweep.mpc_iterations, kalman=KalmanSettings())
 """T4's MPC settings: one real-time iteration per step and the Kalman filter
 fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`)."""
 
 SPEED_TRACKING = SpeedTracking()
 """T5's MPC cost (:class:`~vlwip_jax.tasks.rough_terrain.SpeedTracking`)."""
 
-TERRAIN_SETTINGS = MPCSettings(iterations=TerrainSweep.mpc_iterations, kalman=None)
+TERRAIN_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals,
+                               iterations=TerrainSweep.mpc_iterations, kalman=None)
 """T5's MPC settings: three real-time iterations per step (with one the
 shifted warm start drifts and the robot falls), the fixed-gain observer (T5
 is noise-free)."""

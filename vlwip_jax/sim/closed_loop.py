@@ -44,7 +44,7 @@ from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
 
-__all__ = ["Episode", "ContactReading", "contact_reading", "observe", "substeps_of",
+__all__ = ["Episode", "Push", "ContactReading", "contact_reading", "observe", "substeps_of",
            "run_mujoco", "run_mjx", "mjx_episode", "goal_error", "drive_success",
            "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize", "write_outputs", "STATE_NAMES"]
 
@@ -86,6 +86,30 @@ class Episode(NamedTuple):
     wheel_force: np.ndarray | None = None
     support_force: np.ndarray | None = None
     wheel_penetration: np.ndarray | None = None
+
+
+class Push(NamedTuple):
+    """An external force on the robot's body (MuJoCo's ``xfrc_applied``): a push.
+
+    Attributes:
+      start: when it begins [s] (episode time).
+      duration: how long it lasts [s]; it acts on every physics step that
+        starts in ``[start, start + duration)``.
+      force: ``(F_x, F_z)`` world-frame force on the body's centre of mass [N].
+      body: the MuJoCo body pushed (``"base"``: the body box).
+    """
+
+    start: float
+    duration: float
+    force: tuple
+    body: str = "base"
+
+    def wrench(self, t: float) -> np.ndarray:
+        """The 6-vector ``xfrc_applied`` row at physics time ``t`` [s]."""
+        w = np.zeros(6)
+        if self.start - 1e-12 <= t < self.start + self.duration - 1e-12:
+            w[0], w[2] = float(self.force[0]), float(self.force[1])
+        return w
 
 
 class ContactReading(NamedTuple):
@@ -133,6 +157,22 @@ def contact_reading(model: mujoco.MjModel, data: mujoco.MjData,
     return ContactReading(wheel[[0, 2]], support[[0, 2]], penetration)
 
 
+def _push_body(model: mujoco.MjModel, push: Push) -> int:
+    """The id of the pushed body; ``ValueError`` naming a bad field."""
+    if not isinstance(push, Push):
+        raise TypeError(f"push must be a Push, got {type(push).__name__}")
+    force = np.asarray(push.force, float)
+    if force.shape != (2,) or not np.all(np.isfinite(force)):
+        raise ValueError(f"push force must be finite (F_x, F_z) [N], got {push.force!r}")
+    if not (np.isfinite(push.start) and np.isfinite(push.duration) and push.duration > 0):
+        raise ValueError(f"push start and duration must be finite, duration > 0 s, got "
+                         f"start {push.start!r}, duration {push.duration!r}")
+    try:
+        return model.body(push.body).id
+    except KeyError:
+        raise ValueError(f"push body {push.body!r} is not a body of the model") from None
+
+
 def substeps_of(model: mujoco.MjModel, period: float) -> int:
     """MuJoCo steps per control period; ``ValueError`` unless ``period`` is a
     whole multiple (>= 1) of ``model.opt.timestep``."""
@@ -159,7 +199,7 @@ def _check(controller, state0, duration):
 
 
 def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: float, *,
-               sigma: float = 0.0, seed: int = 0) -> Episode:
+               sigma: float = 0.0, seed: int = 0, push: Push | None = None) -> Episode:
     """Run one episode in C MuJoCo.
 
     Args:
@@ -169,6 +209,7 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
       duration: episode length [s] (``round(duration / period)`` control steps).
       sigma: observation-noise standard deviation (all ten components).
       seed: noise seed.
+      push: an optional :class:`Push` on the body (``None``: none).
 
     The controller's ``init`` (e.g. the MPC's full solve) runs on the first
     observation before the clock of step 0; ``step`` is ``jax.jit``-ed once
@@ -201,6 +242,7 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     support_force = np.zeros((n_steps, 2))
     penetration = np.zeros(n_steps)
     wheel_body = model.body("wheel").id
+    pushed = None if push is None else _push_body(model, push)
     for k in range(n_steps):
         s = np.asarray(mm.qpos_to_state(model, data), float)
         states[k] = s
@@ -216,6 +258,8 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
         controls[k] = u
         conv[k], fb[k], its[k] = bool(info.converged), bool(info.fallback), int(info.iterations)
         for i in range(1, sub + 1):
+            if pushed is not None:
+                data.xfrc_applied[pushed] = push.wrench((k * sub + i - 1) * timestep)
             mujoco.mj_step(model, data)
             contact = contact_reading(model, data, wheel_body)
             wheel_force[k] += contact.wheel_force / sub

@@ -50,12 +50,21 @@ class DriveTask:
 @dataclasses.dataclass(frozen=True)
 class DriveMPC:
     """T1's MPC: ``intervals`` knots over the shrinking horizon ``max(T - t,
-    horizon_min)``, ``iterations`` real-time iterations per control step (the
-    T4 and T5 MPCs use the same knots on their receding horizons)."""
+    horizon_min)``, ``iterations`` real-time iterations per control step; the
+    T4 and T5 MPCs use ``receding_intervals`` knots on their 1 s receding
+    horizons.
 
-    intervals: int = 20
-    horizon_min: float = 1.0  # s: 20 knots of 50 ms once the horizon stops shrinking
+    60 knots, not 20: after a push on the body the first knots must resolve
+    the pendulum (``sqrt(l/g) ~ 0.2 s``); with 20 knots of up to 0.15 s the
+    real-time iteration's plan could not catch a 50 ms push of 100 N while
+    driving (issue 14; ``docs/reliability_push_mismatch.md``). A 1.5 s floor
+    on the horizon, not 1 s: a push late in the drive still leaves a goal the
+    robot can reach in time."""
+
+    intervals: int = 60
+    horizon_min: float = 1.5  # s: 60 knots of 25 ms once the horizon stops shrinking
     iterations: int = 1
+    receding_intervals: int = 20  # T4, T5: 20 knots of 50 ms on 1 s
 
 
 class DriveData(NamedTuple):

@@ -75,7 +75,10 @@ class JumpTask:
 
 @dataclasses.dataclass(frozen=True)
 class JumpContact:
-    """How T3's controllers see the flight in the observed wheel height ``z - R_w``.
+    """How T3's controllers see the flight in the observed wheel height
+    ``z - ground_z`` (:mod:`vlwip_jax.control.touchdown`), ``ground_z`` the
+    wheel centre's height on the ground learnt from the readings before the
+    lift (the real wheel's radius, not the model's ``R_w``).
 
     Gated in time because noise on ``z`` fakes contacts: a lift counts only
     from ``takeoff_window`` before the plan's take-off, a touchdown only
@@ -85,6 +88,7 @@ class JumpContact:
     contact_height: float = 0.005  # m: below it the wheel is down again
     takeoff_window: float = 0.1  # s
     min_flight: float = 0.2  # s
+    ground_rate: float = 0.2  # per reading: the ground height's exponential average
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,6 +108,12 @@ class JumpMPCSettings:
         detection (:class:`JumpContact`).
       update_multipliers: one PHR multiplier update per step (else the
         initial plan's multipliers, re-sampled in time, are kept).
+      multiplier_gate: ... but only from a fresh plan whose largest
+        violation is at most this (``inf``: from every plan). A robot that is
+        not the model (heavier, a larger wheel, less friction) leaves the
+        plan infeasible for a while; updating the multipliers from such
+        plans inflated them until the iterations diverged (issue 14: the MPC
+        fell in 4 of 8 mismatch cases; gated at 0.02, in none).
       converged_violation: ``StepInfo.converged`` threshold on the plan's
         largest constraint violation.
     """
@@ -119,6 +129,7 @@ class JumpMPCSettings:
     takeoff_window: float = JumpContact.takeoff_window
     min_flight: float = JumpContact.min_flight
     update_multipliers: bool = True
+    multiplier_gate: float = 0.02
     converged_violation: float = 1e-2
 
     def validate(self) -> "JumpMPCSettings":
@@ -126,6 +137,8 @@ class JumpMPCSettings:
             raise ValueError(f"intervals must be an int >= 3, got {self.intervals!r}")
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if not self.multiplier_gate > 0:
+            raise ValueError(f"multiplier_gate must be positive, got {self.multiplier_gate!r}")
         for name in ("post_min", "airborne_height", "contact_height", "min_flight",
                      "converged_violation"):
             v = getattr(self, name)
@@ -140,7 +153,7 @@ class JumpMPCSettings:
 
     def contact(self) -> JumpContact:
         return JumpContact(self.airborne_height, self.contact_height, self.takeoff_window,
-                           self.min_flight)
+                           self.min_flight, JumpContact.ground_rate)
 
 
 class JumpData(NamedTuple):
