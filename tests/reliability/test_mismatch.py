@@ -91,3 +91,29 @@ def test_mismatch_cases_change_one_field():
     cases = ModelMismatch().cases(float(P.mu))
     assert cases["nominal"] == {} and "mass x1.3" in cases and "mu 0.3" in cases
     assert len(cases) == 1 + 6 + 4 + 5
+
+
+def test_mismatch_table_counts_successes():
+    from vlwip_jax.experiments.robustness import mismatch_markdown
+
+    rows = [{"case": c, "controller": n, "success": ok, "error": e, "fell": f}
+            for c, n, ok, e, f in [("nominal", "a", True, 0.01, False),
+                                   ("nominal", "b", True, 0.02, False),
+                                   ("mu 0.3", "a", False, 1.2, True),
+                                   ("mu 0.3", "b", True, 0.05, False)]]
+    text = mismatch_markdown(rows)
+    assert "| mu 0.3 | **FAIL** (120.0 cm, fell) | ok (5.0 cm) |" in text
+    assert text.splitlines()[-1] == "| succeeded | 1 / 2 | 2 / 2 |"
+
+
+def test_script_refuses_an_unknown_controller(capsys):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "scripts" / "robustness.py"
+    spec = importlib.util.spec_from_file_location("robustness_script", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    with pytest.raises(SystemExit) as exc:
+        module.run(["--controllers", "drive-lqr"])
+    assert exc.value.code == 2 and "drive-lqr" in capsys.readouterr().err

@@ -97,3 +97,13 @@ def test_drive_mpc_survives_150_newton_both_ways():
             out = run_case(bench, P, closed_loop.Push(t, 0.05, (F, 0.0)))
             print(f"\npush {F:+.0f} N at {t} s: {out}")
             assert out["success"] and not out["fell"], (t, F, out)
+
+
+def test_push_table_shows_both_directions():
+    from vlwip_jax.experiments.robustness import push_markdown
+
+    limits = [{"controller": "drive-mpc", "t": 1.0, "sign": 1.0, "survived": 150.0,
+               "failed": 156.25},
+              {"controller": "drive-mpc", "t": 1.0, "sign": -1.0, "survived": 400.0,
+               "failed": float("inf")}]
+    assert "| drive-mpc | 1 | 150 / 156 | 400 / > 400 |" in push_markdown(limits)

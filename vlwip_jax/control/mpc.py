@@ -89,6 +89,9 @@ class MPCSettings:
         bounds before planning.
       observer_gain: ``L`` in (0, 1] of the fixed-gain observer (``kalman=None``).
       fuse_wheel: fuse ``xd`` with ``R_w phid`` (inverse-variance weights).
+        Off for T1: ``R_w`` is the model's radius, and a real wheel 10 %
+        larger makes the fused speed 5 % slow and the robot stop 7.7 cm past
+        the goal (issue 14); on for T4 and T5 (their sweeps' design).
       reg: constant regularisation of ``Q_uu`` in the real-time iterations.
       kalman: :class:`~vlwip_jax.control.estimation.KalmanSettings`: a Kalman
         filter on the planner's model, started from the task's start state and
@@ -110,7 +113,7 @@ class MPCSettings:
     multiplier_bound: float = np.inf
     clip_observation: bool = True
     observer_gain: float = 0.3
-    fuse_wheel: bool = True
+    fuse_wheel: bool = False
     reg: float = 0.0
     kalman: KalmanSettings | None = KalmanSettings()
     sensor_period: float = SENSOR_PERIOD
@@ -147,7 +150,8 @@ NOISE_TRACKING = GoalTracking()
 """T4's MPC cost (:class:`~vlwip_jax.tasks.noise.GoalTracking`): fixed 1 s horizon."""
 
 NOISE_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals,
-                             iterations=NoiseSweep.mpc_iterations, kalman=KalmanSettings())
+                             iterations=NoiseSweep.mpc_iterations, kalman=KalmanSettings(),
+                             fuse_wheel=True)
 """T4's MPC settings: one real-time iteration per step and the Kalman filter
 fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`)."""
 
@@ -155,7 +159,8 @@ SPEED_TRACKING = SpeedTracking()
 """T5's MPC cost (:class:`~vlwip_jax.tasks.rough_terrain.SpeedTracking`)."""
 
 TERRAIN_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals,
-                               iterations=TerrainSweep.mpc_iterations, kalman=None)
+                               iterations=TerrainSweep.mpc_iterations, kalman=None,
+                               fuse_wheel=True)
 """T5's MPC settings: three real-time iterations per step (with one the
 shifted warm start drifts and the robot falls), the fixed-gain observer (T5
 is noise-free)."""

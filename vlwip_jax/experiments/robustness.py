@@ -33,15 +33,14 @@ from vlwip_jax.experiments.common import PlanFailed, Progress, RequestError, qui
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S
 from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep, TerrainSweep
-from vlwip_jax.tasks.robustness import (MISMATCH_CASES, ModelMismatch, PushTest,
-                                        mismatch_changes)
+from vlwip_jax.tasks.robustness import (JUMP_EPISODES, MISMATCH_CASES, ModelMismatch,
+                                        PushTest, mismatch_changes)
 
 __all__ = ["CONTROLLERS", "Bench", "build_benches", "run_case", "bisect_limit",
-           "ResultStore", "push_limits", "mismatch", "push_markdown", "mismatch_markdown",
-           "JUMP_EPISODE"]
+           "ResultStore", "push_limits", "mismatch", "grid_cases", "push_markdown",
+           "mismatch_markdown"]
 
 CONTROLLERS = ("drive-mpc", "drive-pd", "jump-mpc", "jump-track")
-JUMP_EPISODE = 3.5  # s: the T3 plan ends at 2.3 s; 1.2 s of balancing at the goal
 
 
 class Bench(NamedTuple):
@@ -93,10 +92,10 @@ def build_benches(names, params: VLWIPParams | None = None, plan=None,
             out[name] = Bench(name, "drive", c, episode)
         elif name == "jump-mpc":
             c = jump_mpc_controller(params, plan, period=CONTROL_PERIOD["mpc"], task=jump)
-            out[name] = Bench(name, "jump", c, JUMP_EPISODE)
+            out[name] = Bench(name, "jump", c, JUMP_EPISODES[name])
         else:
             c = jump_controller(params, plan, period=CONTROL_PERIOD["mpc"], task=jump)
-            out[name] = Bench(name, "jump", c, JUMP_EPISODE)
+            out[name] = Bench(name, "jump", c, JUMP_EPISODES[name])
     return out
 
 

@@ -17,7 +17,12 @@ from __future__ import annotations
 
 import dataclasses
 
-__all__ = ["PushTest", "ModelMismatch", "MISMATCH_CASES", "mismatch_changes"]
+__all__ = ["PushTest", "ModelMismatch", "MISMATCH_CASES", "mismatch_changes", "JUMP_EPISODES"]
+
+JUMP_EPISODES = {"jump-mpc": 3.5, "jump-track": 5.0}
+"""Episode length [s] of each jump controller (the plan ends at 2.3 s), as in
+its own closed-loop test: the tracker's LQR at the goal is slower to settle
+after a landing that slid (5 s), the MPC stops at the goal by 3.5 s."""
 
 
 @dataclasses.dataclass(frozen=True)
