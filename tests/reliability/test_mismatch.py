@@ -117,3 +117,27 @@ def test_script_refuses_an_unknown_controller(capsys):
     with pytest.raises(SystemExit) as exc:
         module.run(["--controllers", "drive-lqr"])
     assert exc.value.code == 2 and "drive-lqr" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_controllers_for_the_nominal_robot_succeed_on_a_changed_one(jump_t3_plan):
+    """C MuJoCo, box body: the controllers built for the nominal robot, the
+    simulated one changed. Only the cases that failed before issue 14's
+    mends (the rest of the eight: docs/reliability_push_mismatch.md): the
+    jump MPC with a 10 % heavier body (landed in the gap), a 10 % larger
+    wheel (the touchdown was never detected) and mu 0.5 / 0.3 (hopped while
+    braking, slid back into the pit); the tracker with the larger wheel; the
+    drive MPC with the larger wheel (stopped 6 cm past the goal)."""
+    from vlwip_jax.experiments.robustness import build_benches, run_case
+
+    benches = build_benches(["drive-mpc", "jump-mpc", "jump-track"], P, plan=jump_t3_plan)
+    runs = [("jump-mpc", c) for c in ("mass x1.1", "radius x1.1", "mu 0.5", "mu 0.3")]
+    runs += [("jump-track", "radius x1.1"), ("drive-mpc", "radius x1.1")]
+    failed = []
+    for name, case in runs:
+        sim = P.replace(**mismatch_changes(P, MISMATCH_CASES[case]))
+        out = run_case(benches[name], sim)
+        print(f"\n{name} {case}: {out}")
+        if not out["success"] or out["fell"]:
+            failed.append((name, case, out))
+    assert not failed, failed

@@ -214,10 +214,12 @@ def push_limits(benches: dict[str, Bench], store: ResultStore,
                     return bool(row["success"])
 
                 ok, bad = bisect_limit(survives, test.force_max, test.resolution)
+                row = store.get(f"push/{name}/t={t_push:g}/F={sign * bad:+.4g}")
+                how = "" if row is None else ("fell" if row["fell"] else "off the goal")
                 limits.append({"controller": name, "t": t_push, "sign": sign,
-                               "survived": ok, "failed": bad})
+                               "survived": ok, "failed": bad, "failed_by": how})
                 progress(f"push {name} t = {t_push:g} s, {'+' if sign > 0 else '-'}x: "
-                         f"survives {ok:g} N, fails {bad:g} N")
+                         f"survives {ok:g} N, fails {bad:g} N {how}")
     return limits
 
 
@@ -260,8 +262,9 @@ def push_markdown(limits: list[dict]) -> str:
     lines = ["| controller | push at [s] | +x survives / fails [N] | -x survives / fails [N] |",
              "| --- | --- | --- | --- |"]
     for (name, t), d in by.items():
-        cells = [f"{d[s]['survived']:.0f} / {cell(d[s]['failed'])}" if s in d else "-"
-                 for s in (1.0, -1.0)]
+        cells = [f"{d[s]['survived']:.0f} / {cell(d[s]['failed'])}"
+                 + (f" ({d[s]['failed_by']})" if d[s].get("failed_by") else "")
+                 if s in d else "-" for s in (1.0, -1.0)]
         lines.append(f"| {name} | {t:g} | {cells[0]} | {cells[1]} |")
     return "\n".join(lines) + "\n"
 

@@ -59,11 +59,13 @@ class DriveMPC:
     real-time iteration's plan could not catch a 50 ms push of 100 N while
     driving (issue 14; ``docs/reliability_push_mismatch.md``). A 1.5 s floor
     on the horizon, not 1 s: a push late in the drive still leaves a goal the
-    robot can reach in time."""
+    robot can reach in time. Two real-time iterations per step, not one:
+    with one, the first plans after a push of 100 N at 1.5 s overshot and the
+    robot fell backwards; with two it stops at the goal after 150 N."""
 
     intervals: int = 60
     horizon_min: float = 1.5  # s: 60 knots of 25 ms once the horizon stops shrinking
-    iterations: int = 1
+    iterations: int = 2
     receding_intervals: int = 20  # T4, T5: 20 knots of 50 ms on 1 s
 
 
