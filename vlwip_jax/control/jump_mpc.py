@@ -18,7 +18,12 @@ post-touchdown phase then, and a wheel still in the air at ``t_td`` extends
 the flight by one control period at a time. The state projection puts the
 observation on the current phase's manifold (``phi = x / R_w``; on the
 ground the template's plastic touchdown impulse, which removes the wheel's
-vertical speed and slip right after a touchdown). No estimator.
+vertical speed and slip right after a touchdown). No estimator. Lift and
+touchdown are seen above the ground height learnt from the readings
+(:mod:`vlwip_jax.control.touchdown`), not the model's radius; the PHR
+multipliers are updated only from plans that nearly hold
+(``JumpMPCSettings.multiplier_gate``): a robot unlike the model leaves the
+plans infeasible for a while, and updates from them made the MPC diverge.
 """
 
 from __future__ import annotations
