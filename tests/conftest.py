@@ -61,3 +61,17 @@ def jump_t3_plan():
     from vlwip_jax.tasks import JumpTask
 
     return jump_plan(default_params(), JumpTask())
+
+
+@pytest.fixture(scope="session")
+def swingup_t2_plan():
+    """The converged T2 plan, lift-off fixed at the window's end (where the
+    lift-off optimisation ends, docs/planning.md): one continuation solve,
+    shared by the swing-up closed loops."""
+    import dataclasses
+
+    from vlwip_jax.control.swingup import swingup_plan
+    from vlwip_jax.model.params import default_params
+    from vlwip_jax.tasks import SwingUpTask
+
+    return swingup_plan(default_params(), dataclasses.replace(SwingUpTask(), liftoff_time=0.5))

@@ -5,8 +5,6 @@ the plan's continuation, about a minute, dominates) -- the robot with the
 real box inertia on support wheels on its leg's outer tube, settled at
 theta0 and given 3 m/s."""
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -103,10 +101,8 @@ def test_tracker_detects_liftoff_and_is_nan_safe():
 
 
 @pytest.fixture(scope="module")
-def plan():
-    """The converged T2 plan, lift-off at the window's end (where the
-    lift-off optimisation ends, docs/planning.md), one continuation solve."""
-    return su.swingup_plan(P, dataclasses.replace(TASK, liftoff_time=0.5))
+def plan(swingup_t2_plan):
+    return swingup_t2_plan
 
 
 def _run(controller, seconds=7.0):

@@ -78,3 +78,31 @@ def test_the_jump_survives_an_outlier_in_flight_and_a_burst_on_the_run_up(name, 
     for ep in (clean, faulty):
         assert jump_metrics(ep.states, P, task)["success"]
     _check(clean, faulty, 1 + 5, x_tol=2e-2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["track", "mpc"])
+def test_the_swingup_survives_outliers_lying_in_the_swing_and_a_burst(name, swingup_t2_plan):
+    """T2 behind the gate: theta read as 1e6 once while lying (0.3 s), x as 1e6
+    once in the swing (0.7 s) and thetad as NaN for 50 ms while balancing
+    (3 s): still lifts off, never falls back on the support, upright and still
+    from T + 1 s on; every corrupt reading counted as rejected."""
+    from vlwip_jax.control import swingup as su
+    from vlwip_jax.experiments.episodes import swingup_start
+    from vlwip_jax.tasks import SwingUpTask
+
+    task, plan = SwingUpTask(), swingup_t2_plan
+    build = su.swingup_controller if name == "track" else su.swingup_mpc_controller
+    controller = gate_readings(build(P, plan, period=CONTROL_PERIOD["mpc"], task=task), P,
+                               EpisodeOptions())
+    geometry = mujoco_model.RobotGeometry(body_inertia="box", support_pitch=task.theta0)
+    model = mujoco_model.make_scene(P, "flat", geometry=geometry)
+    faults = (ReadingFault(0.3, S.theta, 1e6), ReadingFault(0.7, S.x, 1e6),
+              ReadingFault(3.0, S.thetad, np.nan, BURST))
+    ep = closed_loop.run_mujoco(controller, model, swingup_start(model, P, task), 7.0,
+                                faults=faults)
+    m = su.swingup_metrics(ep.t, ep.states, P, task, ep.support_force, plan.liftoff_time)
+    assert m["success"] and not m["fell_back"], m
+    seen = 2 + 5  # 100 Hz, no readings in between: 5 of the burst's 50
+    assert int(ep.corrupted.sum()) == seen and int(ep.rejected.sum()) >= seen
+    assert np.all(np.isfinite(ep.controls))
