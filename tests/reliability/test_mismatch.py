@@ -123,7 +123,7 @@ def test_script_refuses_an_unknown_controller(capsys):
 def test_controllers_for_the_nominal_robot_succeed_on_a_changed_one(jump_t3_plan):
     """C MuJoCo, box body: the controllers built for the nominal robot, the
     simulated one changed. Only the cases that failed before issue 14's
-    mends (the rest of the eight: docs/reliability_push_mismatch.md): the
+    mends (the rest of the eight: docs/reliability.md): the
     jump MPC with a 10 % heavier body (landed in the gap), a 10 % larger
     wheel (the touchdown was never detected) and mu 0.5 / 0.3 (hopped while
     braking, slid back into the pit); the tracker with the larger wheel; the

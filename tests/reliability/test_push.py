@@ -90,7 +90,7 @@ def test_drive_mpc_survives_150_newton_both_ways():
     still stops at the goal, upright and still, by the end of the 5 s
     episode (issue 14's target; before: +84 N at 0.5 s and +100 N at 1.0 s
     made it fall). Where it is still short of 150 N (1.5-2 s):
-    docs/reliability_push_mismatch.md."""
+    docs/reliability.md."""
     from vlwip_jax.experiments.robustness import build_benches, run_case
 
     bench = build_benches(["drive-mpc"], P)["drive-mpc"]

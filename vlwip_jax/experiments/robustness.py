@@ -17,7 +17,7 @@ robot; every episode runs one of them in C MuJoCo
 Every episode's outcome is a row of a :class:`ResultStore` (JSON lines,
 appended as it is made, read back on a rerun so that finished rows are not
 run again); :func:`push_markdown` and :func:`mismatch_markdown` make the
-tables of ``docs/reliability_push_mismatch.md``.
+tables of ``docs/reliability.md``.
 """
 
 from __future__ import annotations

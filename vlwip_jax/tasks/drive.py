@@ -57,7 +57,7 @@ class DriveMPC:
     60 knots, not 20: after a push on the body the first knots must resolve
     the pendulum (``sqrt(l/g) ~ 0.2 s``); with 20 knots of up to 0.15 s the
     real-time iteration's plan could not catch a 50 ms push of 100 N while
-    driving (issue 14; ``docs/reliability_push_mismatch.md``). A 1.5 s floor
+    driving (issue 14; ``docs/reliability.md``). A 1.5 s floor
     on the horizon, not 1 s: a push late in the drive still leaves a goal the
     robot can reach in time. Two real-time iterations per step, not one:
     with one, the first plans after a push of 100 N at 1.5 s overshot and the
