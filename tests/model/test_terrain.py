@@ -73,3 +73,14 @@ def test_perlin_rejects_bad_numbers():
         terrain.perlin(jax.random.PRNGKey(0), 0.1, octaves=0)
     with pytest.raises(terrain.TerrainError, match="wavelength"):
         terrain.perlin(jax.random.PRNGKey(0), 0.1, wavelength=0.0)
+
+
+def test_a_sum_of_terrains_adds_their_heights_and_slopes():
+    pit, rise = terrain.pit(1.0, 1.5, 0.3), terrain.step(2.0, 0.2)
+    both = terrain.combine(pit, rise)
+    x = jnp.linspace(0.0, 3.0, 601)
+    np.testing.assert_array_equal(both.height(x), pit.height(x) + rise.height(x))
+    np.testing.assert_allclose(terrain.slope(both, x + 1e-3),
+                               finite_difference_slope(both, x + 1e-3), atol=1e-5, rtol=1e-5)
+    with pytest.raises(terrain.TerrainError, match="at least one"):
+        terrain.combine()

@@ -70,6 +70,9 @@ def add(subparsers) -> None:
                    help="MPC shortest horizon T_min [s] (default: %(default)g)")
     p.add_argument("--inertia", choices=episodes.INERTIAS, default=defaults.inertia,
                    help="simulated body's rotational inertia (default: %(default)s)")
+    p.add_argument("--contact-implicit", action="store_true",
+                   help="jump --controller track: track the plan made through the contact "
+                   "simulator (no mode schedule; phases from its contact forces)")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -82,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller, sim=args.sim, duration=args.duration, period=args.period,
         sigma=args.sigma, seed=args.seed, intervals=args.intervals, iterations=args.iterations,
         design=args.design, estimator=args.estimator, horizon_min=args.horizon_min,
-        inertia=args.inertia)
+        inertia=args.inertia, contact_implicit=args.contact_implicit)
     try:
         result = episodes.episode_task(args.task, params, options, args.out,
                                        gif=not args.no_gif, fps=args.fps,

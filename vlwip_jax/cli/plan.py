@@ -63,6 +63,14 @@ def add(subparsers) -> None:
                    f"{swing.liftoff_window[1]:g}; >= --horizon opens it to the whole horizon)")
     p.add_argument("--liftoff-time", type=common.non_negative, default=None,
                    help="swingup: fix the lift-off at this time [s] instead of optimising it")
+    p.add_argument("--contact-implicit", action="store_true",
+                   help="jump: plan through the contact simulator (wheel, support wheels, end "
+                   "stops on the terrain) with no mode schedule, no gap rows, no impact model; "
+                   "the phases are read off the plan's contact forces, and the plan is "
+                   "re-simulated open loop in the JAX simulator as its check")
+    p.add_argument("--step-height", type=common.positive, default=None,
+                   help="jump --contact-implicit: a step up of this rise [m] at x = 1 m "
+                   "instead of the pit")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -75,12 +83,20 @@ def run(args: argparse.Namespace) -> int:
         horizon=args.horizon, intervals=args.intervals, x_goal=args.x_goal,
         gap_start=args.gap_start, gap_end=args.gap_end, optimize_time=args.optimize_time,
         timing_steps=args.timing_steps, theta0=args.theta0, liftoff_window=args.liftoff_window,
-        liftoff_time=args.liftoff_time)
+        liftoff_time=args.liftoff_time, contact_implicit=args.contact_implicit,
+        step_height=args.step_height)
     result = planning.plan_task(args.task, params, options, args.out, gif=not args.no_gif,
                                 fps=args.fps, progress=common.progress)
     if not result.converged:
         summary = result.summary
         print(f"vlwip plan {args.task}: not converged: status {summary['status']}, "
               f"max violation {summary['max_violation']:.3g}", file=sys.stderr)
+        return common.EXIT_FAILED
+    if result.summary.get("resim_success") is False:
+        summary = result.summary
+        print(f"vlwip plan {args.task}: the plan re-simulated open loop misses the goal: "
+              f"cleared {summary['resim_cleared']}, x error "
+              f"{summary['resim_final_x_error_m']:.3g} m, theta "
+              f"{summary['resim_final_theta_rad']:.3g} rad", file=sys.stderr)
         return common.EXIT_FAILED
     return common.EXIT_OK

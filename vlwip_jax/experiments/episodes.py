@@ -55,6 +55,8 @@ class EpisodeOptions(NamedTuple):
         ``"observer"`` (fixed gain, one reading per step).
       horizon_min: drive MPC shortest horizon ``T_min`` [s].
       inertia: the simulated body's rotational inertia, ``"box"`` or ``"point"``.
+      contact_implicit: jump: track the plan made through the contact
+        simulator (:mod:`vlwip_jax.tasks.contact_jump`) instead of T3's.
     """
 
     controller: str = "mpc"
@@ -69,6 +71,7 @@ class EpisodeOptions(NamedTuple):
     estimator: str = "kalman"
     horizon_min: float = MPCSettings().horizon_min
     inertia: str = "box"
+    contact_implicit: bool = False
 
 
 class EpisodeResult(NamedTuple):
@@ -204,6 +207,8 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     if options.controller == "pd":
         raise RequestError("jump: --controller mpc (re-solving) or track (the plan's LQR); "
                            "the paper's PD baseline is defined for the drive (T4) only")
+    if options.contact_implicit:
+        return _contact_jump(params, options, progress)
     task = JumpTask()
     pit = task.terrain()
     # the tracker runs at the MPC's rate
@@ -252,6 +257,62 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
 
 
+def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
+                  progress: Progress) -> EpisodeResult:
+    """The jump planned through the contact simulator (no mode schedule),
+    tracked by the plan's time-varying LQR (:mod:`vlwip_jax.control.jump`,
+    the phases read off the plan's contact forces) in the pit scene.
+    Success as for T3. Raises :class:`PlanFailed` if the annealing walk does
+    not reach the simulator's own settings with a feasible plan."""
+    from vlwip_jax.control.jump import jump_controller, jump_metrics
+    from vlwip_jax.experiments import contact_planning
+    from vlwip_jax.sim import closed_loop, mujoco_model
+    from vlwip_jax.tasks import contact_jump
+
+    if options.controller != "track":
+        raise RequestError("jump --contact-implicit: --controller track only (the MPC re-solves "
+                           "the scheduled T3 problem)")
+    ctask = contact_planning.contact_task()
+    task = ctask.jump_task()
+    period = CONTROL_PERIOD["mpc"] if options.period is None else options.period
+    pit = task.terrain()
+    model = mujoco_model.make_scene(
+        params, "pit", terrain=pit,
+        geometry=mujoco_model.RobotGeometry(body_inertia=options.inertia))
+    try:
+        closed_loop.substeps_of(model, period)
+    except ValueError as err:
+        raise RequestError(str(err)) from None
+    progress("mpc jump --contact-implicit: planning through the contact simulator "
+             "(annealing walk, minutes) ...")
+    start = time.perf_counter()
+    result = contact_jump.solve_contact_jump(params, ctask,
+                                             progress=lambda line: progress("  " + line))
+    plan_wall = time.perf_counter() - start
+    if not (result.reached_final and result.levels[-1].accepted):
+        raise PlanFailed("the contact-implicit plan did not reach the simulator's settings "
+                         "with a feasible plan")
+    plan = contact_planning.tracker_plan(ctask, result, params)
+    if not ((plan.phase == 1).any() and (plan.phase == 2).any()):
+        raise PlanFailed("the contact-implicit plan has no flight to track")
+    controller = jump_controller(params, plan, period=period, task=task)
+    progress(f"plan in {plan_wall:.1f} s; track at {1 / period:g} Hz in {options.sim}, "
+             f"{options.duration:g} s, sigma {options.sigma:g}")
+    ep, wall, summary = _simulate(options, controller, model, task, params)
+    metrics = jump_metrics(ep.states, params, task)
+    summary.update(metrics, task="jump", contact_implicit=True, wall_time_s=wall,
+                   plan_wall_time_s=plan_wall, plan_cost=result.levels[-1].cost,
+                   sigma=options.sigma, seed=options.seed, inertia=options.inertia,
+                   replanning="none (plan tracking with the contact-implicit plan's LQR gains)",
+                   params=params.as_dict())
+    progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
+             f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
+             f"max |theta| {metrics['max_abs_theta']:.3g} rad" + _rate(summary))
+    failure = "" if summary["success"] else (
+        f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
+    return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
+
+
 def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress):
     raise RequestError("MPC for 'swingup' is not available yet: the swing-up is planned "
                        "(vlwip plan swingup) but not yet closed in MuJoCo")
@@ -274,6 +335,8 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
         if getattr(options, field) not in allowed:
             raise RequestError(f"--{field} {getattr(options, field)!r}: choose from "
                                f"{', '.join(allowed)}")
+    if options.contact_implicit and name != "jump":
+        raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
     return EPISODES[name](params, options, progress)
 
 

@@ -57,6 +57,10 @@ class PlanOptions(NamedTuple):
       theta0: swingup: the pitch lying on the support [rad].
       liftoff_window: swingup: the end of the lift-off window [s] (it starts at 0).
       liftoff_time: swingup: a fixed lift-off time [s] (``None``: optimised).
+      contact_implicit: jump: plan through the contact simulator, no mode
+        schedule (:mod:`vlwip_jax.tasks.contact_jump`).
+      step_height: jump --contact-implicit: a step up of this rise [m] at
+        x = 1 m instead of the pit.
     """
 
     horizon: float | None = None
@@ -69,6 +73,8 @@ class PlanOptions(NamedTuple):
     theta0: float | None = None
     liftoff_window: float | None = None
     liftoff_time: float | None = None
+    contact_implicit: bool = False
+    step_height: float | None = None
 
 
 class PlanSpec(NamedTuple):
@@ -102,6 +108,8 @@ class Planner(NamedTuple):
         summary entries, extra arrays)``: the independent check of the plan.
       optimize: ``None`` or ``(spec, params, options, out, progress) -> (spec,
         timing summary or None)``: what to optimise before the final solve.
+      solve_twice: solve once to compile and once more to time the solve
+        (``False``: one solve, its time includes the compilation).
     """
 
     help: str
@@ -110,6 +118,7 @@ class Planner(NamedTuple):
     forces: Callable[[PlanSpec, jax.Array, jax.Array, PlanCheck], np.ndarray]
     check: Callable | None = None
     optimize: Callable | None = None
+    solve_twice: bool = True
 
 
 class PlanResult(NamedTuple):
@@ -342,6 +351,72 @@ def _checked_forces(spec: PlanSpec, Y, V, check: PlanCheck) -> np.ndarray:
     return np.asarray(check.lam)
 
 
+# -- jump --contact-implicit (issue 13) ---------------------------------------------
+
+def _contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
+    """The jump through the contact simulator from the naive guess
+    (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
+    from vlwip_jax.experiments import contact_planning
+    from vlwip_jax.tasks import contact_jump
+
+    task = contact_planning.contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon,
+                                         o.intervals, o.step_height)
+    _check_reach(task.x_goal, task.horizon, params)
+    dtype = jnp.result_type(float)
+    s0 = jnp.asarray(task.start_state(params), dtype)
+    U0 = jnp.broadcast_to(task_lib.hold_control(params), (task.intervals, 2)).astype(dtype)
+    data = contact_jump.contact_jump_data(params, task)
+    dts = np.full(task.intervals, task.horizon / task.intervals)
+    gap = (task.gap_start, task.gap_end) if task.has_pit else None
+    return PlanSpec("jump", contact_jump.contact_jump_problem(task.intervals, task.substeps,
+                                                               float(task.physics_step)),
+                    s0, U0, data, dts, np.zeros(task.intervals, np.int64), task.x_goal, gap,
+                    np.inf, task.terrain(), False, task)
+
+
+def _solve_contact_jump(spec: PlanSpec, progress: Progress = quiet):
+    """The annealing walk (:func:`vlwip_jax.tasks.contact_jump.solve_contact_jump`)."""
+    from vlwip_jax.tasks import contact_jump
+
+    res = contact_jump.solve_contact_jump(spec.data.params, spec.task,
+                                          progress=lambda line: progress("  " + line))
+    sol = res.solution if res.solution is not None else res.last_solution
+    walk = {"annealing": [r._asdict() for r in res.levels],
+            "reached_final_level": res.reached_final,
+            "final_level_feasible": bool(res.reached_final and res.levels[-1].accepted)}
+    return sol, walk
+
+
+def _check_contact_jump(spec: PlanSpec, params: VLWIPParams, states, controls):
+    """Open-loop re-simulation in the JAX simulator at its own settings; the
+    phases from its wheel force."""
+    from vlwip_jax.experiments import contact_planning
+    from vlwip_jax.tasks import contact_jump
+
+    task = spec.task
+    check = contact_planning.resimulate(params, task, states, controls)
+    wheel = check.wheel_force.reshape(task.intervals, task.substeps, 2)
+    phase = contact_jump.contact_phases(wheel, params)
+    entries = contact_planning.resim_entries(check)
+    entries.update(terrain={"pit": list(spec.gap) if spec.gap else None,
+                            "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
+                            "step_height_m": task.step_height,
+                            "step_position_m": task.step_position},
+                   contact_implicit=True)
+    return check, entries, {"phase": phase}
+
+
+def _contact_forces(spec: PlanSpec, Y, V, check) -> np.ndarray:
+    """The re-simulation's wheel force averaged over each interval."""
+    task = spec.task
+    return check.wheel_force.reshape(task.intervals, task.substeps, 2).mean(axis=1)
+
+
+CONTACT_JUMP = Planner("T3 through the contact simulator: no mode schedule, no gap rows "
+                       "(--contact-implicit)", _contact_jump_spec, _solve_contact_jump,
+                       _contact_forces, _check_contact_jump, solve_twice=False)
+
+
 PLANNERS: dict[str, Planner] = {
     "drive": Planner("T1: drive to --x-goal upright and stop (reduced ground state)",
                      _drive_spec, _solve_direct, _kkt_forces(task_lib.ground_force)),
@@ -361,6 +436,15 @@ def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOption
     to it, or numbers that cannot be feasible."""
     if name not in PLANNERS:
         raise RequestError(f"unknown task {name!r}; choose from {', '.join(PLANNERS)}")
+    if options.step_height is not None and not options.contact_implicit:
+        raise RequestError("--step-height needs --contact-implicit (the scheduled jump "
+                           "knows the pit only)")
+    if options.contact_implicit:
+        if name != "jump":
+            raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
+        if options.optimize_time is not None:
+            raise RequestError("--optimize-time is not available with --contact-implicit")
+        return CONTACT_JUMP.build(params, options)
     if name != "jump" and (options.gap_start is not None or options.gap_end is not None):
         raise RequestError(f"--gap-start/--gap-end apply to the jump task only, not {name}")
     swing = {"--theta0": options.theta0, "--liftoff-window": options.liftoff_window,
@@ -383,7 +467,7 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
     ``timing.png`` goes to ``out``), check the plan with
     :func:`~vlwip_jax.tasks.checks.check_plan` and return it with its summary.
     Raises :class:`RequestError` if no timing visited gave a converged plan."""
-    planner = PLANNERS[spec.name]
+    planner = _planner_of(spec)
     N = spec.problem.horizon
     goal = "x free" if spec.x_goal is None else f"goal x = {spec.x_goal:g} m"
     gap = "" if spec.gap is None else f", gap [{spec.gap[0]:g}, {spec.gap[1]:g}] m"
@@ -394,12 +478,17 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
     elif planner.optimize is not None:
         spec, timing = planner.optimize(spec, params, options, out, progress)
 
-    start = time.perf_counter()
-    planner.solve(spec)
-    first = time.perf_counter() - start
-    progress(f"first solve (compilation included) in {first:.2f} s")
-    start = time.perf_counter()
-    sol, walk = planner.solve(spec)
+    first = 0.0
+    if planner.solve_twice:
+        start = time.perf_counter()
+        planner.solve(spec)
+        first = time.perf_counter() - start
+        progress(f"first solve (compilation included) in {first:.2f} s")
+        start = time.perf_counter()
+        sol, walk = planner.solve(spec)
+    else:
+        start = time.perf_counter()
+        sol, walk = planner.solve(spec, progress)
     warm = time.perf_counter() - start
     status = ocp.Status(int(sol.status)).name
     progress(f"warm solve in {warm:.2f} s: {status}, cost {float(sol.cost):.6g}, "
@@ -416,13 +505,15 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
         f"{k} {v:.3g}" for k, v in entries.items() if isinstance(v, float)))
     summary = {
         "task": spec.name,
-        "converged": bool(sol.converged),
+        # a walk that judges its own end (--contact-implicit: the last level
+        # feasible) says so; otherwise the solver's status
+        "converged": bool((walk or {}).get("final_level_feasible", bool(sol.converged))),
         "status": status,
         "cost": float(sol.cost),
         "max_violation": float(sol.max_violation),
         "iterations": {"outer": int(sol.outer_iterations), "inner": int(sol.inner_iterations)},
         "solve_time_s": warm,
-        "compile_time_s": max(first - warm, 0.0),
+        "compile_time_s": max(first - warm, 0.0) if planner.solve_twice else None,
         "horizon_s": float(np.sum(spec.dts)),
         "intervals": int(N),
         "time_optimized": timing is not None,
@@ -435,8 +526,17 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
         "params": params.as_dict(),
     }
     t = np.concatenate([[0.0], np.cumsum(spec.dts)])
-    arrays = dict(t=t, states=states, controls=controls, forces=forces, phase=spec.phase, **extra)
+    arrays = dict(t=t, states=states, controls=controls, forces=forces, phase=spec.phase)
+    arrays.update(extra)
+    if not planner.solve_twice:  # --contact-implicit: the tracker needs the gains
+        arrays["gains"] = np.asarray(sol.gains)
     return PlanResult(spec, arrays, summary)
+
+
+def _planner_of(spec: PlanSpec) -> Planner:
+    from vlwip_jax.tasks.contact_jump import ContactJumpTask
+
+    return CONTACT_JUMP if isinstance(spec.task, ContactJumpTask) else PLANNERS[spec.name]
 
 
 def _optimize_timing(spec: PlanSpec, params: VLWIPParams, options: PlanOptions,

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = [
-    "Flat", "Pit", "Step", "Perlin", "flat", "pit", "step", "perlin",
+    "Flat", "Pit", "Step", "Perlin", "Sum", "flat", "pit", "step", "perlin", "combine",
     "height", "slope", "smoothstep", "TerrainError",
 ]
 
@@ -118,6 +118,16 @@ class Perlin(NamedTuple):
         return self.amplitude * ramp * unit
 
 
+class Sum(NamedTuple):
+    """The sum of several profiles' heights (e.g. a pit followed by a step):
+    ``parts`` is a tuple of terrains, its length static."""
+
+    parts: tuple
+
+    def height(self, x):
+        return sum(part.height(x) for part in self.parts)
+
+
 def flat(level=0.0) -> Flat:
     return Flat(level=level)
 
@@ -182,6 +192,13 @@ def perlin(
     values = unnormalised.raw(grid * wavelength)
     lo, hi = jnp.min(values), jnp.max(values)
     return unnormalised._replace(offset=lo, scale=jnp.maximum(hi - lo, 1e-9))
+
+
+def combine(*parts) -> Sum:
+    """:class:`Sum` of ``parts`` (at least one terrain)."""
+    if not parts:
+        raise TerrainError("combine needs at least one terrain")
+    return Sum(parts=tuple(parts))
 
 
 def height(terrain, x):

@@ -1,0 +1,154 @@
+"""``vlwip plan jump --contact-implicit``: the jump planned through the contact
+simulator (:mod:`vlwip_jax.tasks.contact_jump`), its independent check, and
+the plan in the form the jump tracker reads.
+
+The check re-simulates the plan's controls open loop in the JAX simulator
+(:func:`vlwip_jax.sim.rollout.rollout` at its own settings, 1 ms steps, the
+contact model's defaults), not through the planner's transcription, and reads
+take-off and touchdown off that rollout's wheel force at every 1 ms step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.experiments.common import RequestError
+from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.model.state import S
+from vlwip_jax.tasks import contact_jump as cj
+
+__all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
+           "GOAL_TOLERANCE", "UPRIGHT_TOLERANCE"]
+
+GOAL_TOLERANCE = 0.05  # m: the open-loop re-simulation must end this close to x_goal
+UPRIGHT_TOLERANCE = 0.1  # rad: ... and this close to upright
+RIM_MARGIN = 0.02  # m: over the pit the wheel centre stays above R_w minus this
+
+
+class ResimCheck(NamedTuple):
+    """The plan rolled out open loop in the JAX simulator.
+
+    Attributes:
+      t: (M+1,) [s] at every physics step; states (M+1, 10); wheel_force,
+        support_force (M, 2) [N] per step.
+      knot_error: max |state difference| at the plan's knots [state units].
+      final_x_error: |x(T) - x_goal| [m]; final_theta [rad]; final_speed
+        |xd(T)| [m/s].
+      min_z_over_gap: lowest wheel-centre height while the wheel is over the
+        pit [m] (``nan``: never over it; the step terrain has no pit).
+      cleared: over the pit the wheel never sank below ``R_w - RIM_MARGIN``
+        and it ended beyond the far edge (pit terrain), or it ended on the
+        step's top (step terrain).
+      success: cleared, within :data:`GOAL_TOLERANCE` of the goal and within
+        :data:`UPRIGHT_TOLERANCE` of upright.
+      flights: :class:`~vlwip_jax.tasks.contact_jump.Flight` list.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    wheel_force: np.ndarray
+    support_force: np.ndarray
+    knot_error: float
+    final_x_error: float
+    final_theta: float
+    final_speed: float
+    min_z_over_gap: float
+    cleared: bool
+    success: bool
+    flights: list
+
+
+def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, intervals=None,
+                 step_height=None) -> cj.ContactJumpTask:
+    """The :class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask` with the
+    command's overrides; :class:`RequestError` names a bad one."""
+    task = cj.ContactJumpTask()
+    changes = {k: v for k, v in dict(gap_start=gap_start, gap_end=gap_end, x_goal=x_goal,
+                                     horizon=horizon, intervals=intervals,
+                                     step_height=step_height).items() if v is not None}
+    if step_height is not None and (gap_start is not None or gap_end is not None):
+        raise RequestError(f"--step-height {step_height:g} replaces the pit: give it without "
+                           "--gap-start/--gap-end")
+    if step_height is not None and step_height <= 0:
+        raise RequestError(f"--step-height {step_height:g} must be positive")
+    task = dataclasses.replace(task, **changes)
+    try:
+        return task.validate()
+    except ValueError as err:
+        flags = {"gap_end": "--gap-end", "gap_start": "--gap-start", "x_goal": "--x-goal",
+                 "horizon": "--horizon", "intervals": "--intervals",
+                 "step_position": "--step-height", "step_height": "--step-height"}
+        text = str(err)
+        for field, flag in flags.items():
+            text = text.replace(field, flag)
+        raise RequestError(text) from None
+
+
+def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray,
+               controls: np.ndarray) -> ResimCheck:
+    """Roll ``controls`` (N, 2) out open loop from ``task``'s start in the JAX
+    simulator at its own settings (``SimConfig()``: 1 ms steps; the contact
+    model's defaults) on ``task``'s terrain, and judge the outcome."""
+    from vlwip_jax.sim.rollout import SimConfig, rollout
+
+    config = SimConfig()
+    U = np.repeat(np.asarray(controls, float), task.substeps, axis=0)
+    if not math.isclose(config.dt, task.physics_step):
+        raise ValueError(f"the task's physics step {task.physics_step} s is not the "
+                         f"simulator's {config.dt} s")
+    traj = rollout(params, task.terrain(), jnp.asarray(task.start_state(params)),
+                   jnp.asarray(U), config)
+    X = np.asarray(traj.states)
+    knots = X[::task.substeps]
+    final = X[-1]
+    R = float(params.R_w)
+    if task.has_pit:
+        over = (X[:, S.x] > task.gap_start) & (X[:, S.x] < task.gap_end)
+        min_z = float(X[over, S.z].min()) if over.any() else math.nan
+        cleared = bool(over.any() and min_z >= R - RIM_MARGIN and final[S.x] > task.gap_end)
+    else:
+        min_z = math.nan
+        top = R + task.step_height - RIM_MARGIN
+        cleared = bool(final[S.x] > task.step_position and final[S.z] >= top)
+    x_err = float(abs(final[S.x] - task.x_goal))
+    ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= GOAL_TOLERANCE
+              and abs(final[S.theta]) <= UPRIGHT_TOLERANCE)
+    wheel = np.asarray(traj.wheel_force)
+    return ResimCheck(
+        t=np.asarray(traj.t), states=X, wheel_force=wheel,
+        support_force=np.asarray(traj.support_force),
+        knot_error=float(np.max(np.abs(knots - np.asarray(states)))),
+        final_x_error=x_err, final_theta=float(final[S.theta]),
+        final_speed=float(abs(final[S.xd])), min_z_over_gap=min_z, cleared=cleared,
+        success=ok, flights=cj.flights(np.asarray(traj.t), X, wheel, params))
+
+
+def resim_entries(check: ResimCheck) -> dict:
+    """The check as ``summary.json`` entries."""
+    return {"resim_success": check.success, "resim_cleared": check.cleared,
+            "resim_knot_error": check.knot_error,
+            "resim_final_x_error_m": check.final_x_error,
+            "resim_final_theta_rad": check.final_theta,
+            "resim_final_speed_mps": check.final_speed,
+            "resim_min_z_over_gap_m": check.min_z_over_gap,
+            "flights": [f._asdict() for f in check.flights]}
+
+
+def tracker_plan(task: cj.ContactJumpTask, result: cj.ContactJumpResult, params: VLWIPParams):
+    """The accepted plan as a :class:`~vlwip_jax.control.jump.JumpPlan` for
+    the jump tracker: knots, controls, the solver's gains and the phases from
+    the plan's wheel force (:func:`~vlwip_jax.tasks.contact_jump.contact_phases`)."""
+    from vlwip_jax.control.jump import JumpPlan
+
+    sol, data = result.solution, result.data
+    wheel, _ = cj.plan_forces(data, sol.states, sol.controls, task.substeps,
+                              float(task.physics_step))
+    phase = cj.contact_phases(np.asarray(wheel), params)
+    t = np.arange(task.intervals + 1) * (task.horizon / task.intervals)
+    return JumpPlan(t=t, X=np.asarray(sol.states), U=np.asarray(sol.controls),
+                    K=np.asarray(sol.gains), phase=phase)

@@ -1,0 +1,499 @@
+"""Issue 13: the jump with no mode schedule, planned through the contact simulator.
+
+The scheduled T3 (:mod:`vlwip_jax.tasks.jump`) is told when the robot takes
+off and lands (40/20/40 intervals), where the gap is (rows on ``x``) and how
+it lands (a plastic impact). Here the dynamics of every interval are the
+complementarity-free contact model itself
+(:func:`vlwip_jax.model.dynamics.contact_step`: wheel, support wheels and
+the leg's end stops on a terrain profile), integrated over the interval by
+``substeps`` physics steps of the simulator's own length (``lax.scan``). There
+are no phases, no gap rows and no impact model: the pit is terrain with no
+floor between its edges, falling into it is the physics, and take-off and
+touchdown are whatever the contact forces of the plan do.
+
+* State ``[q, qd]`` (10,), controls ``[tau, f]`` (box), ``N`` intervals of
+  ``T / N`` (23 ms by default: 23 physics steps of 1 ms).
+* Cost: the paper's effort ``sum dt u^T W u``; goal at ``T`` (equalities):
+  ``x = x_goal``, ``theta = 0``, ``xd = ld = thetad = 0``.
+* Annealing (:class:`ContactAnnealing`): the solve walks a list of levels
+  from a smooth contact model on a shallow version of the terrain to the
+  simulator's own contact settings (:class:`~vlwip_jax.model.contact.ContactParams`
+  defaults) on the real terrain; each level is one augmented-Lagrangian solve
+  (:func:`vlwip_jax.ocp.augmented_lagrangian.solve`), warm-started by the
+  previous level's feedback policy (:func:`vlwip_jax.ocp.continuation.warm_start`).
+  A level that fails is bisected toward the last one that succeeded.
+* Take-off and touchdown are read off the plan's wheel force
+  (:func:`contact_phases`, :func:`flights`).
+
+Float64 throughout (the solver's tolerances and the contact model's 1 ms
+steps need it). Measurements: ``docs/planning.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import time
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vlwip_jax.model import dynamics as _dyn
+from vlwip_jax.model import terrain as _terrain
+from vlwip_jax.model.contact import ContactParams
+from vlwip_jax.model.params import VLWIPParams, default_params
+from vlwip_jax.model.state import S, upright_at_rest
+from vlwip_jax.ocp.augmented_lagrangian import solve as _al_solve
+from vlwip_jax.ocp.continuation import warm_start
+from vlwip_jax.ocp.problem import ILQROptions, Problem, Solution, SolverOptions, Status
+from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, control_box,
+                                    hold_control)
+from vlwip_jax.tasks.drive import zero_terminal_cost
+from vlwip_jax.tasks.jump import JumpTask
+
+__all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecord",
+           "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
+           "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
+           "solve_contact_jump", "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
+
+# An interval is airborne when its mean wheel force is below this fraction of
+# the robot's weight (the softplus leaves ~1e-6 of it on an open contact).
+AIRBORNE_FORCE_FRACTION = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactAnnealing:
+    """The continuation of the contact-implicit jump: ``levels`` of
+    ``(terrain_scale, smoothing)``, walked in order.
+
+    ``terrain_scale`` [-] multiplies the terrain's features (the pit's depth,
+    the step's rise): a shallow pit is a dip the optimiser can roll into and
+    out of, so its gradients say "stay high"; at full depth there is no floor
+    to learn from. ``smoothing`` [m/s] is the softplus width of the normal
+    impulses (:class:`~vlwip_jax.model.contact.ContactParams`): wider makes
+    make/break smoother. The last level must be ``(1, the simulator's
+    smoothing)``: the plan is then physical at the simulator's own settings
+    (:meth:`validate`). ``erp`` is the simulator's throughout.
+    """
+
+    levels: tuple = ((0.03, 0.02), (0.06, ContactParams().smoothing),
+                     (0.12, ContactParams().smoothing), (0.25, ContactParams().smoothing),
+                     (0.5, ContactParams().smoothing), (1.0, ContactParams().smoothing))
+    max_bisections: int = 3  # per level: midpoints tried toward a failed level
+    # An intermediate level only has to be a good warm start: accepted at this
+    # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
+    accept_violation: float = 0.02
+
+    def validate(self) -> "ContactAnnealing":
+        if not self.levels:
+            raise ValueError("ContactAnnealing.levels is empty")
+        for scale, smoothing in self.levels:
+            if not (0.0 < scale <= 1.0 and math.isfinite(scale)):
+                raise ValueError(f"terrain_scale must lie in (0, 1], got {scale!r}")
+            if not (smoothing > 0.0 and math.isfinite(smoothing)):
+                raise ValueError(f"smoothing must be positive, got {smoothing!r}")
+        if tuple(self.levels[-1]) != (1.0, ContactParams().smoothing):
+            raise ValueError(f"the last level must be the simulator's own settings (1.0, "
+                             f"{ContactParams().smoothing}), got {self.levels[-1]!r}")
+        return self
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactJumpTask:
+    """Issue 13: from rest at ``x = 0`` to rest upright at ``x_goal`` over a
+    terrain, no mode schedule.
+
+    The terrain is the real pit of T3 (no floor between ``gap_start`` and
+    ``gap_end`` for ``pit_depth``), or, with ``step_height > 0``, a step up
+    of that rise at ``step_position`` (and no pit). ``horizon / intervals``
+    must be a whole number of ``physics_step`` (the simulator's 1 ms).
+    """
+
+    gap_start: float = JumpTask.gap_start  # m
+    gap_end: float = JumpTask.gap_end  # m
+    pit_depth: float = JumpTask.pit_depth  # m
+    step_height: float = 0.0  # m; > 0: a step up instead of the pit
+    step_position: float = 1.0  # m
+    edge_width: float = 0.02  # m, the terrain's smoothed edges
+    x_goal: float = JumpTask.x_goal  # m
+    horizon: float = JumpTask.horizon  # s
+    intervals: int = 100
+    physics_step: float = PHYSICS_STEP  # s
+    annealing: ContactAnnealing = ContactAnnealing()
+
+    def validate(self) -> "ContactJumpTask":
+        if not (isinstance(self.intervals, int) and self.intervals >= 2):
+            raise ValueError(f"intervals must be an int >= 2, got {self.intervals!r}")
+        if not (self.horizon > 0 and math.isfinite(self.horizon)):
+            raise ValueError(f"horizon must be positive, got {self.horizon!r}")
+        substeps = self.horizon / self.intervals / self.physics_step
+        if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
+            raise ValueError(f"horizon / intervals = {self.horizon / self.intervals:g} s must be "
+                             f"a whole number of physics steps of {self.physics_step:g} s")
+        if self.step_height < 0 or not math.isfinite(self.step_height):
+            raise ValueError(f"step_height must be >= 0, got {self.step_height!r}")
+        if self.step_height == 0.0:
+            if self.gap_end <= self.gap_start:
+                raise ValueError(f"gap_end {self.gap_end:g} must exceed gap_start "
+                                 f"{self.gap_start:g}")
+            if self.gap_start <= 0:
+                raise ValueError(f"gap_start {self.gap_start:g} must lie ahead of x = 0")
+            if self.x_goal < self.gap_end:
+                raise ValueError(f"x_goal {self.x_goal:g} lies before the gap's far edge "
+                                 f"{self.gap_end:g}")
+        elif not 0 < self.step_position < self.x_goal:
+            raise ValueError(f"step_position {self.step_position:g} must lie between the "
+                             f"start 0 and x_goal {self.x_goal:g}")
+        self.annealing.validate()
+        return self
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per interval."""
+        return int(round(self.horizon / self.intervals / self.physics_step))
+
+    @property
+    def has_pit(self) -> bool:
+        return self.step_height == 0.0
+
+    def start_state(self, params: VLWIPParams) -> np.ndarray:
+        return upright_at_rest(params)
+
+    def terrain(self, scale: float = 1.0) -> _terrain.Sum:
+        """The terrain, its features scaled by ``scale`` (a pit of zero depth
+        or a step of zero rise is level ground): ``Sum(Pit, Step)`` always,
+        so that every variant has one pytree structure (one compilation)."""
+        dtype = jnp.result_type(float)
+        depth = self.pit_depth if self.has_pit else 0.0
+        pit = _terrain.Pit(*(jnp.asarray(v, dtype) for v in
+                             (self.gap_start, self.gap_end, scale * depth, self.edge_width)))
+        step = _terrain.Step(*(jnp.asarray(v, dtype) for v in
+                               (self.step_position, scale * self.step_height, self.edge_width)))
+        return _terrain.combine(pit, step)
+
+    def jump_task(self) -> JumpTask:
+        """The scheduled T3 with this pit and goal (for the plan tracker and its metrics)."""
+        return JumpTask(gap_start=self.gap_start, gap_end=self.gap_end, x_goal=self.x_goal,
+                        pit_depth=self.pit_depth, horizon=self.horizon)
+
+
+class ContactJumpData(NamedTuple):
+    """Problem data (a pytree).
+
+    Attributes:
+      params: robot parameters.
+      terrain: a :class:`~vlwip_jax.model.terrain.Sum` (pit and step).
+      contact: :class:`~vlwip_jax.model.contact.ContactParams`.
+      x_goal: goal wheel position [m].
+      W: (2, 2) effort weight.
+      dt: interval length [s] (``substeps`` physics steps).
+    """
+
+    params: VLWIPParams
+    terrain: _terrain.Sum
+    contact: ContactParams
+    x_goal: jax.Array
+    W: jax.Array
+    dt: jax.Array
+
+
+def contact_jump_data(params: VLWIPParams | None = None,
+                      task: ContactJumpTask = ContactJumpTask(), terrain_scale: float = 1.0,
+                      smoothing: float | None = None,
+                      weights: CostWeights = CostWeights()) -> ContactJumpData:
+    """The data of one annealing level (default: the simulator's own contact
+    settings on the full terrain)."""
+    dtype = jnp.result_type(float)
+    cp = ContactParams()
+    smoothing = cp.smoothing if smoothing is None else smoothing
+    return ContactJumpData(
+        params=as_data_params(params), terrain=task.terrain(terrain_scale),
+        contact=ContactParams(smoothing=jnp.asarray(smoothing, dtype),
+                              erp=jnp.asarray(cp.erp, dtype)),
+        x_goal=jnp.asarray(task.x_goal, dtype), W=jnp.asarray(weights.matrix(), dtype),
+        dt=jnp.asarray(task.horizon / task.intervals, dtype))
+
+
+def annealing_levels(params: VLWIPParams | None, task: ContactJumpTask
+                     ) -> list[ContactJumpData]:
+    """The data of every level of ``task.annealing``, in order."""
+    return [contact_jump_data(params, task, scale, smoothing)
+            for scale, smoothing in task.annealing.validate().levels]
+
+
+def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: int,
+              physics_step: float):
+    """One interval: ``substeps`` contact steps of ``physics_step`` [s] under
+    the held control ``u`` (2,). Returns ``(state (10,), wheel force (substeps,
+    2), support force (substeps, 2))`` [N], world frame, per physics step."""
+
+    def body(s, _):
+        q, qd = _dyn.split_state(s)
+        out = _dyn.contact_step(data.params, data.terrain, q, qd, u, physics_step,
+                                data.contact)
+        return jnp.concatenate([out.q, out.qd]), (out.wheel_force, out.support_force)
+
+    state, (wheel, support) = jax.lax.scan(body, state, None, length=substeps)
+    return state, wheel, support
+
+
+@functools.cache  # one Problem object per shape: one compilation
+def contact_jump_problem(intervals: int, substeps: int, physics_step: float) -> Problem:
+    """The contact-implicit :class:`~vlwip_jax.ocp.problem.Problem` on
+    :class:`ContactJumpData`: dynamics :func:`knot_step`, effort cost, the
+    goal as terminal equalities, the actuator box. No other rows."""
+
+    def dynamics(s, u, k, d):
+        return knot_step(d, s, u, substeps, physics_step)[0]
+
+    def stage_cost(s, u, k, d):
+        return d.dt * u @ d.W @ u
+
+    def terminal_eq(s, d):
+        return jnp.stack([s[S.x] - d.x_goal, s[S.theta], s[S.xd], s[S.ld], s[S.thetad]])
+
+    def control_bounds(k, d):
+        return control_box(d.params, d.W.dtype)
+
+    return Problem(dynamics=dynamics, stage_cost=stage_cost, terminal_cost=zero_terminal_cost,
+                   horizon=intervals, state_dim=len(S), control_dim=2,
+                   terminal_eq=terminal_eq, control_bounds=control_bounds)
+
+
+def _problem_of(task: ContactJumpTask) -> Problem:
+    return contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
+
+
+@functools.partial(jax.jit, static_argnames=("substeps", "physics_step"))
+def plan_forces(data: ContactJumpData, states: jax.Array, controls: jax.Array, substeps: int,
+                physics_step: float):
+    """The wheel and support forces of a plan, re-simulated from every knot:
+    ``(wheel (N, substeps, 2), support (N, substeps, 2))`` [N]."""
+    _, wheel, support = jax.vmap(lambda s, u: knot_step(data, s, u, substeps, physics_step))(
+        states[:-1], controls)
+    return wheel, support
+
+
+def contact_phases(wheel_force: np.ndarray, params: VLWIPParams) -> np.ndarray:
+    """Phase labels (N,) from the wheel force (N, ..., 2) [N] per interval
+    (averaged over any middle axes): 1 airborne (mean ``|F|`` below
+    :data:`AIRBORNE_FORCE_FRACTION` of ``m_t g``), 0 on the ground before the
+    longest flight, 2 on the ground after it (the labels of the scheduled T3,
+    so the plan tracker and the figures read it alike)."""
+    F = np.asarray(wheel_force, float)
+    F = F.reshape(F.shape[0], -1, 2).mean(axis=1)
+    weight = float(params.m_t) * float(params.g)
+    air = np.linalg.norm(F, axis=1) < AIRBORNE_FORCE_FRACTION * weight
+    phase = np.zeros(air.shape[0], np.int64)
+    stretches = _stretches(air)
+    if not stretches:
+        return phase
+    first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
+    phase[last:] = 2
+    phase[air] = 1
+    phase[:first][air[:first]] = 1
+    return phase
+
+
+def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``[start, end)`` of every run of True in ``mask``."""
+    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
+
+
+class Flight(NamedTuple):
+    """One airborne stretch of a trajectory, from its contact forces.
+
+    Attributes:
+      takeoff_time, touchdown_time: [s] (the first airborne step, the first
+        step in contact again; ``inf`` if it never lands).
+      takeoff_x, touchdown_x: wheel-centre x there [m].
+      apex_z: highest wheel-centre height in the flight [m].
+    """
+
+    takeoff_time: float
+    touchdown_time: float
+    takeoff_x: float
+    touchdown_x: float
+    apex_z: float
+
+
+def flights(t: np.ndarray, states: np.ndarray, wheel_force: np.ndarray,
+            params: VLWIPParams, min_duration: float = 0.02) -> list[Flight]:
+    """Airborne stretches of at least ``min_duration`` [s] of a trajectory
+    sampled at ``t`` (M+1,) with ``states`` (M+1, 10) and the wheel force
+    over each step (M, 2) [N]."""
+    t, X, F = np.asarray(t, float), np.asarray(states, float), np.asarray(wheel_force, float)
+    air = np.linalg.norm(F, axis=1) < AIRBORNE_FORCE_FRACTION * float(params.m_t) * float(
+        params.g)
+    out = []
+    for a, b in _stretches(air):
+        if t[b] - t[a] < min_duration:
+            continue
+        landed = b < air.shape[0]
+        out.append(Flight(takeoff_time=float(t[a]), touchdown_time=float(t[b]) if landed
+                          else math.inf, takeoff_x=float(X[a, S.x]),
+                          touchdown_x=float(X[b, S.x]) if landed else math.nan,
+                          apex_z=float(X[a:b + 1, S.z].max())))
+    return out
+
+
+# The inner iLQR through the contact model rarely meets the tight stationarity
+# test within its budget (the gradients are those of a stiff model); a level
+# is accepted on feasibility (``max_violation <= constraint_tol``).
+CONTACT_JUMP_SOLVER_OPTIONS = SolverOptions(ilqr=ILQROptions(max_iterations=100),
+                                            constraint_tol=1e-3, max_outer_iterations=15,
+                                            max_total_iterations=500)
+
+
+class LevelRecord(NamedTuple):
+    """One solve of the annealing walk (plain Python numbers).
+
+    Attributes:
+      terrain_scale, smoothing: the level [-, m/s].
+      status: :class:`~vlwip_jax.ocp.problem.Status` name of the solve.
+      accepted: feasible (``max_violation <= constraint_tol``): the walk
+        goes on from it.
+      cost, max_violation, outer_iterations, inner_iterations, seconds.
+      final_x, final_theta: the plan's end [m, rad].
+      min_z_over_gap: lowest wheel-centre height over the pit [m] (``nan``
+        if no knot lies over it).
+      flights: the plan's airborne stretches (:class:`Flight` as dicts).
+    """
+
+    terrain_scale: float
+    smoothing: float
+    status: str
+    accepted: bool
+    cost: float
+    max_violation: float
+    outer_iterations: int
+    inner_iterations: int
+    seconds: float
+    final_x: float
+    final_theta: float
+    min_z_over_gap: float
+    flights: list
+
+
+class ContactJumpResult(NamedTuple):
+    """The annealing walk's outcome.
+
+    Attributes:
+      solution: the last accepted :class:`~vlwip_jax.ocp.problem.Solution`
+        (``None`` if none was).
+      data: its :class:`ContactJumpData`.
+      reached_final: the accepted solution is at the last level (the
+        simulator's settings, the real terrain).
+      levels: every solve, in order (:class:`LevelRecord`).
+      last_solution: the last solve's solution, accepted or not (what to
+        report when none was accepted).
+    """
+
+    solution: Optional[Solution]
+    data: Optional[ContactJumpData]
+    reached_final: bool
+    levels: list
+    last_solution: Optional[Solution] = None
+
+
+@functools.partial(jax.jit, static_argnames=("problem", "options"))
+def _solve_level(problem, x0, U0, data, options):
+    return _al_solve(problem, x0, U0, data, options=options)
+
+
+@functools.partial(jax.jit, static_argnames=("problem",))
+def _warm(problem, x0, previous, data):
+    return warm_start(problem, x0, previous, data)
+
+
+def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRecord:
+    X = np.asarray(sol.states)
+    wheel, _ = plan_forces(data, sol.states, sol.controls, task.substeps,
+                           float(task.physics_step))
+    wheel = np.asarray(wheel).reshape(-1, 2)
+    t_fine = np.arange(wheel.shape[0] + 1) * task.physics_step
+    # knot states at the fine grid's knots (x at take-off to the interval)
+    X_fine = np.repeat(X[:-1], task.substeps, axis=0)
+    X_fine = np.concatenate([X_fine, X[-1:]])
+    over = (X[:, S.x] > task.gap_start) & (X[:, S.x] < task.gap_end)
+    viol = float(sol.max_violation)
+    return LevelRecord(
+        terrain_scale=float(scale), smoothing=float(smoothing),
+        status=Status(int(sol.status)).name, accepted=bool(np.isfinite(viol) and viol <= tol),
+        cost=float(sol.cost), max_violation=viol, outer_iterations=int(sol.outer_iterations),
+        inner_iterations=int(sol.inner_iterations), seconds=float(seconds),
+        final_x=float(X[-1, S.x]), final_theta=float(X[-1, S.theta]),
+        min_z_over_gap=float(X[over, S.z].min()) if over.any() else math.nan,
+        flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)])
+
+
+def solve_contact_jump(params: VLWIPParams | None = None,
+                       task: ContactJumpTask = ContactJumpTask(),
+                       options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS,
+                       U_init: jax.Array | None = None,
+                       progress: Callable[[str], None] | None = None) -> ContactJumpResult:
+    """Walk ``task.annealing`` from the naive guess (``u = [0, m_b g]`` held,
+    standing still; or ``U_init`` (N, 2)).
+
+    Each level is one augmented-Lagrangian solve on that level's data,
+    warm-started by the previous accepted solution's feedback policy. A level
+    that is not feasible (``max_violation`` above ``task.annealing.accept_violation``,
+    the last level above ``options.constraint_tol``) is
+    retried at the midpoint (in ``log`` of scale and smoothing) between it
+    and the last accepted one, up to ``task.annealing.max_bisections`` times;
+    then the walk stops. ``progress`` gets one line per solve.
+    """
+    task = task.validate()
+    params = default_params() if params is None else params
+    problem = _problem_of(task)
+    dtype = jnp.result_type(float)
+    x0 = jnp.asarray(task.start_state(params), dtype)
+    p = as_data_params(params)
+    U = (jnp.broadcast_to(hold_control(p), (task.intervals, 2)) if U_init is None
+         else jnp.asarray(U_init, dtype))
+    tol = options.constraint_tol
+    records: list[LevelRecord] = []
+    best, best_data, last = None, None, None  # last accepted level (scale, smoothing)
+    last_sol = None
+    targets = list(task.annealing.levels)
+    i = 0
+    bisections = 0
+    while i < len(targets):
+        scale, smoothing = targets[i]
+        data = contact_jump_data(params, task, scale, smoothing)
+        U0 = U if best is None else _warm(problem, x0, best, data)
+        start = time.perf_counter()
+        sol = jax.block_until_ready(_solve_level(problem, x0, U0, data, options))
+        final = i == len(targets) - 1
+        rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
+                      tol if final else max(tol, task.annealing.accept_violation))
+        records.append(rec)
+        last_sol = sol
+        if progress:
+            progress(_describe(rec))
+        if rec.accepted:
+            best, best_data, last = sol, data, (scale, smoothing)
+            i += 1
+            bisections = 0
+            continue
+        if last is None or bisections >= task.annealing.max_bisections:
+            break
+        bisections += 1
+        targets.insert(i, tuple(float(np.sqrt(a * b)) for a, b in zip(last, (scale, smoothing))))
+    reached = last is not None and tuple(last) == tuple(task.annealing.levels[-1])
+    return ContactJumpResult(solution=best, data=best_data, reached_final=bool(reached),
+                             levels=records, last_solution=last_sol)
+
+
+def _describe(r: LevelRecord) -> str:
+    fl = "; ".join(f"flight {f['takeoff_time']:.3f}-{f['touchdown_time']:.3f} s, "
+                   f"x {f['takeoff_x']:.3f}->{f['touchdown_x']:.3f} m" for f in r.flights)
+    return (f"level scale {r.terrain_scale:.3g} smoothing {r.smoothing:.3g} m/s: {r.status}"
+            f"{' (accepted)' if r.accepted else ' (NOT accepted)'}, cost {r.cost:.4f}, "
+            f"violation {r.max_violation:.2e}, {r.outer_iterations}/{r.inner_iterations} "
+            f"iterations, {r.seconds:.0f} s, final x {r.final_x:.4f} m theta "
+            f"{r.final_theta:.4f} rad; {fl or 'no flight'}")
