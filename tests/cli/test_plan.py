@@ -88,6 +88,9 @@ def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
     (["jump", "--optimize-time", "--x-goal", "1.2"], "1.2"),
     (["drive", "--optimize-time"], "optimize-time"),
     (["fly"], "fly"),
+    (["jump", "--step-height", "0.2"], "--contact-implicit"),
+    (["jump", "--contact-implicit", "--step-height", "0.2", "--gap-end", "2"], "replaces"),
+    (["drive", "--contact-implicit"], "jump task only"),
 ])
 def test_plan_infeasible_request_exits_2_naming_the_value(args, named, tmp_path, capsys):
     out = tmp_path / "out"

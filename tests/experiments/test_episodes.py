@@ -15,6 +15,8 @@ P = default_params()
     ("drive", episodes.EpisodeOptions(controller="track"), "jump only"),
     ("jump", episodes.EpisodeOptions(controller="pd"), "PD baseline"),
     ("drive", episodes.EpisodeOptions(sim="gazebo"), "gazebo"),
+    ("drive", episodes.EpisodeOptions(contact_implicit=True), "jump task only"),
+    ("jump", episodes.EpisodeOptions(contact_implicit=True, controller="mpc"), "track only"),
 ])
 def test_bad_requests_are_refused(name, options, named):
     with pytest.raises(RequestError, match=named):

@@ -73,6 +73,9 @@ def add(subparsers) -> None:
     p.add_argument("--contact-implicit", action="store_true",
                    help="jump --controller track: track the plan made through the contact "
                    "simulator (no mode schedule; phases from its contact forces)")
+    p.add_argument("--plan", default=None, metavar="PLAN_NPZ",
+                   help="jump --contact-implicit: track this plan.npz of `vlwip plan jump "
+                   "--contact-implicit` instead of planning first")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -85,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
         controller=args.controller, sim=args.sim, duration=args.duration, period=args.period,
         sigma=args.sigma, seed=args.seed, intervals=args.intervals, iterations=args.iterations,
         design=args.design, estimator=args.estimator, horizon_min=args.horizon_min,
-        inertia=args.inertia, contact_implicit=args.contact_implicit)
+        inertia=args.inertia, contact_implicit=args.contact_implicit,
+        plan_file=args.plan)
     try:
         result = episodes.episode_task(args.task, params, options, args.out,
                                        gif=not args.no_gif, fps=args.fps,

@@ -23,6 +23,7 @@ from vlwip_jax.model.state import S
 from vlwip_jax.tasks import contact_jump as cj
 
 __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
+           "load_tracker_plan",
            "GOAL_TOLERANCE", "UPRIGHT_TOLERANCE"]
 
 GOAL_TOLERANCE = 0.05  # m: the open-loop re-simulation must end this close to x_goal
@@ -90,10 +91,11 @@ def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, interv
 
 
 def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray,
-               controls: np.ndarray) -> ResimCheck:
+               controls: np.ndarray, terrain_scale: float = 1.0) -> ResimCheck:
     """Roll ``controls`` (N, 2) out open loop from ``task``'s start in the JAX
     simulator at its own settings (``SimConfig()``: 1 ms steps; the contact
-    model's defaults) on ``task``'s terrain, and judge the outcome."""
+    model's defaults) on ``task``'s terrain (its features scaled by
+    ``terrain_scale``: an annealing level's), and judge the outcome."""
     from vlwip_jax.sim.rollout import SimConfig, rollout
 
     config = SimConfig()
@@ -101,7 +103,7 @@ def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray
     if not math.isclose(config.dt, task.physics_step):
         raise ValueError(f"the task's physics step {task.physics_step} s is not the "
                          f"simulator's {config.dt} s")
-    traj = rollout(params, task.terrain(), jnp.asarray(task.start_state(params)),
+    traj = rollout(params, task.terrain(terrain_scale), jnp.asarray(task.start_state(params)),
                    jnp.asarray(U), config)
     X = np.asarray(traj.states)
     knots = X[::task.substeps]
@@ -152,3 +154,26 @@ def tracker_plan(task: cj.ContactJumpTask, result: cj.ContactJumpResult, params:
     t = np.arange(task.intervals + 1) * (task.horizon / task.intervals)
     return JumpPlan(t=t, X=np.asarray(sol.states), U=np.asarray(sol.controls),
                     K=np.asarray(sol.gains), phase=phase)
+
+
+def load_tracker_plan(path, task: cj.ContactJumpTask):
+    """The :class:`~vlwip_jax.control.jump.JumpPlan` of a ``plan.npz`` written
+    by ``vlwip plan jump --contact-implicit`` (knots, controls, gains, the
+    phases from the re-simulation's contact forces); ``ValueError`` if it is
+    not one for ``task``'s grid."""
+    from vlwip_jax.control.jump import JumpPlan
+
+    with np.load(path) as z:
+        if "gains" not in z:
+            raise ValueError("not a --contact-implicit plan (no gains)")
+        t, X, U, K, phase = (np.asarray(z[k]) for k in ("t", "states", "controls", "gains",
+                                                         "phase"))
+    N = task.intervals
+    if X.shape != (N + 1, 10) or U.shape != (N, 2) or K.shape != (N, 2, 10):
+        raise ValueError(f"expected {N} intervals of [q, qd] (10), got states {X.shape}, "
+                         f"controls {U.shape}, gains {K.shape}")
+    if not ((phase == 1).any() and (phase == 2).any()):
+        raise ValueError("the plan has no flight to track")
+    if not np.all(np.isfinite(X)) or not np.all(np.isfinite(K)):
+        raise ValueError("the plan holds non-finite numbers")
+    return JumpPlan(t=t, X=X, U=U, K=K, phase=phase)

@@ -57,6 +57,8 @@ class EpisodeOptions(NamedTuple):
       inertia: the simulated body's rotational inertia, ``"box"`` or ``"point"``.
       contact_implicit: jump: track the plan made through the contact
         simulator (:mod:`vlwip_jax.tasks.contact_jump`) instead of T3's.
+      plan_file: jump --contact-implicit: the ``plan.npz`` of ``vlwip plan
+        jump --contact-implicit`` to track (``None``: plan here, minutes).
     """
 
     controller: str = "mpc"
@@ -72,6 +74,7 @@ class EpisodeOptions(NamedTuple):
     horizon_min: float = MPCSettings().horizon_min
     inertia: str = "box"
     contact_implicit: bool = False
+    plan_file: str | None = None
 
 
 class EpisodeResult(NamedTuple):
@@ -283,16 +286,25 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         closed_loop.substeps_of(model, period)
     except ValueError as err:
         raise RequestError(str(err)) from None
-    progress("mpc jump --contact-implicit: planning through the contact simulator "
-             "(annealing walk, minutes) ...")
     start = time.perf_counter()
-    result = contact_jump.solve_contact_jump(params, ctask,
-                                             progress=lambda line: progress("  " + line))
+    if options.plan_file is not None:
+        try:
+            plan = contact_planning.load_tracker_plan(options.plan_file, ctask)
+        except (OSError, ValueError, KeyError) as err:
+            raise RequestError(f"--plan {options.plan_file}: {err}") from None
+        plan_cost = None
+        progress(f"mpc jump --contact-implicit: tracking the plan in {options.plan_file}")
+    else:
+        progress("mpc jump --contact-implicit: planning through the contact simulator "
+                 "(annealing walk, minutes) ...")
+        result = contact_jump.solve_contact_jump(params, ctask,
+                                                 progress=lambda line: progress("  " + line))
+        if not (result.reached_final and result.levels[-1].accepted):
+            raise PlanFailed("the contact-implicit plan did not reach the simulator's "
+                             "settings with a feasible plan")
+        plan = contact_planning.tracker_plan(ctask, result, params)
+        plan_cost = result.levels[-1].cost
     plan_wall = time.perf_counter() - start
-    if not (result.reached_final and result.levels[-1].accepted):
-        raise PlanFailed("the contact-implicit plan did not reach the simulator's settings "
-                         "with a feasible plan")
-    plan = contact_planning.tracker_plan(ctask, result, params)
     if not ((plan.phase == 1).any() and (plan.phase == 2).any()):
         raise PlanFailed("the contact-implicit plan has no flight to track")
     controller = jump_controller(params, plan, period=period, task=task)
@@ -301,7 +313,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     ep, wall, summary = _simulate(options, controller, model, task, params)
     metrics = jump_metrics(ep.states, params, task)
     summary.update(metrics, task="jump", contact_implicit=True, wall_time_s=wall,
-                   plan_wall_time_s=plan_wall, plan_cost=result.levels[-1].cost,
+                   plan_wall_time_s=plan_wall, plan_cost=plan_cost, plan_file=options.plan_file,
                    sigma=options.sigma, seed=options.seed, inertia=options.inertia,
                    replanning="none (plan tracking with the contact-implicit plan's LQR gains)",
                    params=params.as_dict())
@@ -337,6 +349,8 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
                                f"{', '.join(allowed)}")
     if options.contact_implicit and name != "jump":
         raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
+    if options.plan_file is not None and not options.contact_implicit:
+        raise RequestError("--plan needs jump --contact-implicit")
     return EPISODES[name](params, options, progress)
 
 

@@ -57,7 +57,8 @@ from vlwip_jax.tasks.jump import JumpTask
 __all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
-           "solve_contact_jump", "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
+           "solve_contact_jump", "solve_level", "CONTACT_JUMP_SOLVER_OPTIONS",
+           "AIRBORNE_FORCE_FRACTION"]
 
 # An interval is airborne when its mean wheel force is below this fraction of
 # the robot's weight (the softplus leaves ~1e-6 of it on an open contact).
@@ -79,13 +80,13 @@ class ContactAnnealing:
     (:meth:`validate`). ``erp`` is the simulator's throughout.
     """
 
-    levels: tuple = ((0.03, 0.02), (0.06, ContactParams().smoothing),
+    levels: tuple = ((0.03, ContactParams().smoothing), (0.06, ContactParams().smoothing),
                      (0.12, ContactParams().smoothing), (0.25, ContactParams().smoothing),
                      (0.5, ContactParams().smoothing), (1.0, ContactParams().smoothing))
     max_bisections: int = 3  # per level: midpoints tried toward a failed level
     # An intermediate level only has to be a good warm start: accepted at this
     # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
-    accept_violation: float = 0.02
+    accept_violation: float = 0.05
 
     def validate(self) -> "ContactAnnealing":
         if not self.levels:
@@ -405,6 +406,28 @@ def _solve_level(problem, x0, U0, data, options):
     return _al_solve(problem, x0, U0, data, options=options)
 
 
+@functools.partial(jax.jit, static_argnames=("problem", "options"))
+def _solve_level_from_states(problem, x0, U0, X0, data, options):
+    return _al_solve(problem, x0, U0, data, X_init=X0, options=options)
+
+
+def solve_level(params: VLWIPParams | None, task: ContactJumpTask, terrain_scale: float,
+                smoothing: float, U0: jax.Array | None = None,
+                options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS
+                ) -> tuple[Solution, ContactJumpData]:
+    """One level on its own: ``(solution, data)`` of the augmented-Lagrangian
+    solve at ``(terrain_scale, smoothing)`` from ``U0`` (default: the naive
+    guess)."""
+    task = task.validate()
+    params = default_params() if params is None else params
+    data = contact_jump_data(params, task, terrain_scale, smoothing)
+    dtype = jnp.result_type(float)
+    U0 = (jnp.broadcast_to(hold_control(data.params), (task.intervals, 2)) if U0 is None
+          else jnp.asarray(U0, dtype))
+    x0 = jnp.asarray(task.start_state(params), dtype)
+    return jax.block_until_ready(_solve_level(_problem_of(task), x0, U0, data, options)), data
+
+
 @functools.partial(jax.jit, static_argnames=("problem",))
 def _warm(problem, x0, previous, data):
     return warm_start(problem, x0, previous, data)
@@ -435,7 +458,8 @@ def solve_contact_jump(params: VLWIPParams | None = None,
                        task: ContactJumpTask = ContactJumpTask(),
                        options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS,
                        U_init: jax.Array | None = None,
-                       progress: Callable[[str], None] | None = None) -> ContactJumpResult:
+                       progress: Callable[[str], None] | None = None,
+                       warm: str = "policy") -> ContactJumpResult:
     """Walk ``task.annealing`` from the naive guess (``u = [0, m_b g]`` held,
     standing still; or ``U_init`` (N, 2)).
 
@@ -446,7 +470,15 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     retried at the midpoint (in ``log`` of scale and smoothing) between it
     and the last accepted one, up to ``task.annealing.max_bisections`` times;
     then the walk stops. ``progress`` gets one line per solve.
+
+    ``warm``: how a level starts from the previous one: ``"policy"`` (its
+    feedback policy rolled out on the new level) or ``"states"`` (its knots as
+    an infeasible start, :func:`~vlwip_jax.ocp.augmented_lagrangian.solve`'s
+    ``X_init``: the defects are closed by the solver, so a warm start that
+    would fall over on the new terrain is not rolled out).
     """
+    if warm not in ("policy", "states"):
+        raise ValueError(f"warm must be 'policy' or 'states', got {warm!r}")
     task = task.validate()
     params = default_params() if params is None else params
     problem = _problem_of(task)
@@ -465,9 +497,15 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     while i < len(targets):
         scale, smoothing = targets[i]
         data = contact_jump_data(params, task, scale, smoothing)
-        U0 = U if best is None else _warm(problem, x0, best, data)
         start = time.perf_counter()
-        sol = jax.block_until_ready(_solve_level(problem, x0, U0, data, options))
+        if best is None:
+            sol = _solve_level(problem, x0, U, data, options)
+        elif warm == "policy":
+            sol = _solve_level(problem, x0, _warm(problem, x0, best, data), data, options)
+        else:
+            sol = _solve_level_from_states(problem, x0, best.controls, best.states, data,
+                                           options)
+        sol = jax.block_until_ready(sol)
         final = i == len(targets) - 1
         rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
                       tol if final else max(tol, task.annealing.accept_violation))

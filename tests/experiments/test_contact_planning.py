@@ -1,0 +1,73 @@
+"""experiments.contact_planning: the independent open-loop re-simulation of a
+contact-implicit plan, and (slow) the whole walk over the real pit judged by it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+from vlwip_jax import default_params  # noqa: E402
+from vlwip_jax.experiments import contact_planning  # noqa: E402
+from vlwip_jax.model.state import S  # noqa: E402
+from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
+from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
+
+P = default_params()
+
+
+def test_resimulation_agrees_with_the_planner_and_judges_a_robot_that_stays_home():
+    """Standing still under ``u = [0, m_b g]``: the planner's knots (its own
+    rollout through the Problem) and the simulator's agree, and the check
+    says the pit was not cleared and the goal not reached."""
+    task = contact_planning.contact_task()
+    prob = cj.contact_jump_problem(task.intervals, task.substeps, task.physics_step)
+    U = np.tile([0.0, float(P.m_b * P.g)], (task.intervals, 1))
+    X = jax.jit(lambda U: ocp_rollout(prob.dynamics, jnp.asarray(task.start_state(P)), U,
+                                      cj.contact_jump_data(P, task)))(jnp.asarray(U))
+    check = contact_planning.resimulate(P, task, np.asarray(X), U)
+    assert check.knot_error < 1e-9
+    assert check.states.shape == (task.intervals * task.substeps + 1, 10)
+    assert not check.cleared and not check.success
+    assert check.final_x_error == pytest.approx(task.x_goal, abs=1e-6)
+    assert check.flights == []  # it never left the ground
+    np.testing.assert_allclose(check.wheel_force[-1, 1], float(P.m_t * P.g), rtol=1e-6)
+
+
+@pytest.mark.slow
+def test_first_annealing_level_plan_is_physical_when_re_simulated():
+    """The walk's first level (the pit at 3 % of its depth, the simulator's
+    contact settings) from the naive guess: feasible, and its controls
+    replayed open loop in the JAX simulator on that terrain reproduce the
+    plan's knots and end within 5 cm of the goal, upright."""
+    task = contact_planning.contact_task()
+    scale, smoothing = task.annealing.levels[0]
+    sol, data = cj.solve_level(P, task, scale, smoothing)
+    assert float(sol.max_violation) <= task.annealing.accept_violation
+    check = contact_planning.resimulate(P, task, np.asarray(sol.states),
+                                        np.asarray(sol.controls), terrain_scale=scale)
+    assert check.knot_error < 1e-6
+    assert check.final_x_error <= contact_planning.GOAL_TOLERANCE
+    assert abs(check.final_theta) <= contact_planning.UPRIGHT_TOLERANCE
+    assert check.final_speed <= 0.05
+    # it crossed the (shallow) pit on its own: no knot of the plan told it how
+    assert check.states[-1, S.x] > task.gap_end
+
+
+def test_a_plan_file_without_gains_or_flight_is_refused(tmp_path):
+    task = contact_planning.contact_task()
+    N = task.intervals
+    t = np.linspace(0.0, task.horizon, N + 1)
+    arrays = dict(t=t, states=np.zeros((N + 1, 10)), controls=np.zeros((N, 2)),
+                  phase=np.zeros(N, np.int64))
+    np.savez(tmp_path / "t3.npz", **arrays)
+    with pytest.raises(ValueError, match="no gains"):
+        contact_planning.load_tracker_plan(tmp_path / "t3.npz", task)
+    np.savez(tmp_path / "ground.npz", gains=np.zeros((N, 2, 10)), **arrays)
+    with pytest.raises(ValueError, match="no flight"):
+        contact_planning.load_tracker_plan(tmp_path / "ground.npz", task)
+    arrays["phase"] = np.repeat([0, 1, 2], [40, 20, 40])
+    np.savez(tmp_path / "ok.npz", gains=np.zeros((N, 2, 10)), **arrays)
+    plan = contact_planning.load_tracker_plan(tmp_path / "ok.npz", task)
+    assert plan.K.shape == (N, 2, 10) and plan.phase[50] == 1
