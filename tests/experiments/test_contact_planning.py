@@ -11,6 +11,7 @@ jax.config.update("jax_enable_x64", True)
 from vlwip_jax import default_params  # noqa: E402
 from vlwip_jax.experiments import contact_planning  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
+from vlwip_jax.ocp.continuation import warm_start  # noqa: E402
 from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
 
@@ -53,6 +54,12 @@ def test_first_annealing_level_plan_is_physical_when_re_simulated():
     assert check.final_speed <= 0.05
     # it crossed the (shallow) pit on its own: no knot of the plan told it how
     assert check.states[-1, S.x] > task.gap_end
+    # the walk's warm start: the plan's own policy (gains from a backward pass
+    # at the plan, not the solver's last inner solve, which may end with none)
+    assert float(np.max(np.abs(np.asarray(sol.gains)))) > 1.0
+    prob = cj.contact_jump_problem(task.intervals, task.substeps, task.physics_step)
+    U = jax.jit(lambda d: warm_start(prob, sol.states[0], sol, d))(data)
+    np.testing.assert_allclose(U, sol.controls, atol=1e-9)
 
 
 def test_a_plan_file_without_gains_or_flight_is_refused(tmp_path):

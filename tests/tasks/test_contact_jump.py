@@ -120,6 +120,7 @@ def test_phases_and_flights_come_from_the_contact_force():
     F[8, :2, 1] = 0.0  # lands half way through interval 8
     phase = cj.contact_phases(F, P)
     assert phase.tolist() == [0, 0, 1, 0, 0, 1, 1, 1, 2, 2]
+    assert cj.main_flight_phases(phase).tolist() == [0, 0, 0, 0, 0, 1, 1, 1, 2, 2]
     t = np.arange(N * sub + 1) * 0.01
     X = np.zeros((N * sub + 1, 10))
     X[:, S.x] = t

@@ -150,7 +150,7 @@ def tracker_plan(task: cj.ContactJumpTask, result: cj.ContactJumpResult, params:
     sol, data = result.solution, result.data
     wheel, _ = cj.plan_forces(data, sol.states, sol.controls, task.substeps,
                               float(task.physics_step))
-    phase = cj.contact_phases(np.asarray(wheel), params)
+    phase = cj.main_flight_phases(cj.contact_phases(np.asarray(wheel), params))
     t = np.arange(task.intervals + 1) * (task.horizon / task.intervals)
     return JumpPlan(t=t, X=np.asarray(sol.states), U=np.asarray(sol.controls),
                     K=np.asarray(sol.gains), phase=phase)
@@ -176,4 +176,4 @@ def load_tracker_plan(path, task: cj.ContactJumpTask):
         raise ValueError("the plan has no flight to track")
     if not np.all(np.isfinite(X)) or not np.all(np.isfinite(K)):
         raise ValueError("the plan holds non-finite numbers")
-    return JumpPlan(t=t, X=X, U=U, K=K, phase=phase)
+    return JumpPlan(t=t, X=X, U=U, K=K, phase=cj.main_flight_phases(phase))

@@ -46,7 +46,10 @@ from vlwip_jax.model import terrain as _terrain
 from vlwip_jax.model.contact import ContactParams
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, upright_at_rest
+from vlwip_jax.ocp.augmented_lagrangian import augmented_problem
 from vlwip_jax.ocp.augmented_lagrangian import solve as _al_solve
+from vlwip_jax.ocp.ilqr import backward_pass, linearize
+from vlwip_jax.ocp.problem import control_limits
 from vlwip_jax.ocp.continuation import warm_start
 from vlwip_jax.ocp.problem import ILQROptions, Problem, Solution, SolverOptions, Status
 from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, control_box,
@@ -57,7 +60,7 @@ from vlwip_jax.tasks.jump import JumpTask
 __all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
-           "solve_contact_jump", "solve_level", "CONTACT_JUMP_SOLVER_OPTIONS",
+           "solve_contact_jump", "solve_level", "plan_gains", "main_flight_phases", "CONTACT_JUMP_SOLVER_OPTIONS",
            "AIRBORNE_FORCE_FRACTION"]
 
 # An interval is airborne when its mean wheel force is below this fraction of
@@ -87,6 +90,9 @@ class ContactAnnealing:
     # An intermediate level only has to be a good warm start: accepted at this
     # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
     accept_violation: float = 0.05
+    # ... and solved with this budget of inner iterations (the last one with
+    # the solver options' own)
+    intermediate_iterations: int = 200
 
     def validate(self) -> "ContactAnnealing":
         if not self.levels:
@@ -299,6 +305,20 @@ def contact_phases(wheel_force: np.ndarray, params: VLWIPParams) -> np.ndarray:
     return phase
 
 
+def main_flight_phases(phase: np.ndarray) -> np.ndarray:
+    """:func:`contact_phases` labels (N,) with only the longest flight kept as
+    1 (a hop before it counts as ground, 0; one after it as 2): the one
+    take-off and touchdown a plan tracker switches on."""
+    phase = np.asarray(phase)
+    stretches = _stretches(phase == 1)
+    out = np.zeros(phase.shape[0], np.int64)
+    if stretches:
+        first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
+        out[first:last] = 1
+        out[last:] = 2
+    return out
+
+
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
     """``[start, end)`` of every run of True in ``mask``."""
     edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
@@ -411,6 +431,36 @@ def _solve_level_from_states(problem, x0, U0, X0, data, options):
     return _al_solve(problem, x0, U0, data, X_init=X0, options=options)
 
 
+@functools.partial(jax.jit, static_argnames=("problem",))
+def plan_gains(problem: Problem, solution: Solution, data, reg: float = 1e-6) -> jax.Array:
+    """The time-varying LQR gains (N, m, n) of the augmented Lagrangian's
+    quadratic model at ``solution`` (its multipliers and penalties), by one
+    backward pass; the regularisation is raised tenfold until the pass
+    succeeds (zeros if it never does). The solver returns the gains of its
+    last successful backward pass *within* its last inner solve: through the
+    contact model that solve often ends at once (no step accepted, the
+    regularisation at its cap), and its gains are then zero."""
+    X, U = solution.states, solution.controls
+    aug = augmented_problem(problem)
+    adata = (data, solution.multipliers, solution.penalties)
+    lin = linearize(problem.dynamics, X, U, data)
+    quad = aug.quadratize(X, U, adata)
+    lo, hi = control_limits(problem, data, U.dtype)
+
+    def cond(c):
+        r, bp = c
+        return (~bp.ok) & (r < 1e8)
+
+    def body(c):
+        r, _ = c
+        r = r * 10.0
+        return r, backward_pass(lin, quad, U, lo, hi, r, jnp.zeros_like(U))
+
+    first = backward_pass(lin, quad, U, lo, hi, jnp.asarray(reg, U.dtype), jnp.zeros_like(U))
+    _, bp = jax.lax.while_loop(cond, body, (jnp.asarray(reg, U.dtype), first))
+    return jnp.where(bp.ok, bp.K, 0.0)
+
+
 def solve_level(params: VLWIPParams | None, task: ContactJumpTask, terrain_scale: float,
                 smoothing: float, U0: jax.Array | None = None,
                 options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS
@@ -425,7 +475,8 @@ def solve_level(params: VLWIPParams | None, task: ContactJumpTask, terrain_scale
     U0 = (jnp.broadcast_to(hold_control(data.params), (task.intervals, 2)) if U0 is None
           else jnp.asarray(U0, dtype))
     x0 = jnp.asarray(task.start_state(params), dtype)
-    return jax.block_until_ready(_solve_level(_problem_of(task), x0, U0, data, options)), data
+    sol = jax.block_until_ready(_solve_level(_problem_of(task), x0, U0, data, options))
+    return sol._replace(gains=plan_gains(_problem_of(task), sol, data)), data
 
 
 @functools.partial(jax.jit, static_argnames=("problem",))
@@ -498,15 +549,19 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         scale, smoothing = targets[i]
         data = contact_jump_data(params, task, scale, smoothing)
         start = time.perf_counter()
-        if best is None:
-            sol = _solve_level(problem, x0, U, data, options)
-        elif warm == "policy":
-            sol = _solve_level(problem, x0, _warm(problem, x0, best, data), data, options)
-        else:
-            sol = _solve_level_from_states(problem, x0, best.controls, best.states, data,
-                                           options)
-        sol = jax.block_until_ready(sol)
         final = i == len(targets) - 1
+        # the first level starts from the naive guess: the full budget too
+        opts = options if final or best is None else options._replace(
+            max_total_iterations=min(options.max_total_iterations,
+                                     task.annealing.intermediate_iterations))
+        if best is None:
+            sol = _solve_level(problem, x0, U, data, opts)
+        elif warm == "policy":
+            sol = _solve_level(problem, x0, _warm(problem, x0, best, data), data, opts)
+        else:
+            sol = _solve_level_from_states(problem, x0, best.controls, best.states, data, opts)
+        sol = jax.block_until_ready(sol)
+        sol = sol._replace(gains=plan_gains(problem, sol, data))
         rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
                       tol if final else max(tol, task.annealing.accept_violation))
         records.append(rec)
