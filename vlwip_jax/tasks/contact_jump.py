@@ -83,10 +83,9 @@ class ContactAnnealing:
     (:meth:`validate`). ``erp`` is the simulator's throughout.
     """
 
-    levels: tuple = ((0.03, ContactParams().smoothing), (0.06, ContactParams().smoothing),
-                     (0.12, ContactParams().smoothing), (0.25, ContactParams().smoothing),
-                     (0.5, ContactParams().smoothing), (1.0, ContactParams().smoothing))
-    max_bisections: int = 3  # per level: midpoints tried toward a failed level
+    levels: tuple = tuple((scale, ContactParams().smoothing) for scale in
+                          (0.03, 0.06, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0))
+    max_bisections: int = 4  # per level: midpoints tried toward a failed level
     # An intermediate level only has to be a good warm start: accepted at this
     # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
     accept_violation: float = 0.05
@@ -551,9 +550,14 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         start = time.perf_counter()
         final = i == len(targets) - 1
         # the first level starts from the naive guess: the full budget too
-        opts = options if final or best is None else options._replace(
-            max_total_iterations=min(options.max_total_iterations,
-                                     task.annealing.intermediate_iterations))
+        # warm-started levels: gentler penalty growth (x3 where a row's
+        # violation did not halve; the default x10 where it did not fall to a
+        # quarter declared INFEASIBLE within 50-100 iterations)
+        opts = options if best is None else options._replace(
+            penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30)
+        if not final and best is not None:
+            opts = opts._replace(max_total_iterations=min(
+                options.max_total_iterations, task.annealing.intermediate_iterations))
         if best is None:
             sol = _solve_level(problem, x0, U, data, opts)
         elif warm == "policy":
