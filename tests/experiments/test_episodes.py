@@ -17,6 +17,9 @@ P = default_params()
     ("drive", episodes.EpisodeOptions(controller="track"), "jump and swingup only"),
     ("jump", episodes.EpisodeOptions(controller="pd"), "PD baseline"),
     ("drive", episodes.EpisodeOptions(sim="gazebo"), "gazebo"),
+    ("drive", episodes.EpisodeOptions(contact_implicit=True), "jump task only"),
+    ("jump", episodes.EpisodeOptions(contact_implicit=True, controller="mpc"), "track only"),
+    ("jump", episodes.EpisodeOptions(plan_file="plan.npz"), "needs jump --contact-implicit"),
 ])
 def test_bad_requests_are_refused(name, options, named):
     with pytest.raises(RequestError, match=named):
