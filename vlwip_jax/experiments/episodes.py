@@ -466,11 +466,6 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
 
 
-def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress):
-    raise RequestError("MPC for 'swingup' is not available yet: the swing-up is planned "
-                       "(vlwip plan swingup) but not yet closed in MuJoCo")
-
-
 EpisodeRunner = Callable[[VLWIPParams, EpisodeOptions, Progress], EpisodeResult]
 EPISODES: dict[str, EpisodeRunner] = {"drive": _drive, "swingup": _swingup, "jump": _jump}
 
