@@ -393,7 +393,7 @@ def main() -> None:
         "",
         "Rate = 1 / wall time of one MPC step, observation to applied control, over a C "
         "MuJoCo closed-loop episode (box inertia), after compilation. T1: "
-        f"{args.intervals} knots, shrinking horizon max(3 s - t, 1 s), a fixed number of "
+        f"{args.intervals} knots, shrinking horizon max(3 s - t, {MPCSettings().horizon_min:g} s), a fixed number of "
         "real-time AL-iLQR iterations per step (`vlwip_jax.control.mpc`, "
         "`vlwip_jax.ocp.realtime`). T3: over the real pit, 100 knots spread over the time "
         "left in each phase, one real-time iteration per step (`vlwip_jax.control.jump_mpc`). "
