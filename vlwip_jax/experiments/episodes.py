@@ -152,6 +152,24 @@ def gate_readings(controller, params: VLWIPParams, options: EpisodeOptions):
     return gated(controller, reading_gate(params, GateSettings(noise_std=options.sigma)))
 
 
+def _mpc_settings(settings, model, period: float, options: EpisodeOptions):
+    """``settings`` (a dataclass with ``intervals``, ``iterations`` and
+    ``validate``) with the episode's ``--intervals``/``--iterations``, checked
+    together with ``period`` against ``model``'s timestep; a bad value is a
+    :class:`RequestError` naming it."""
+    from vlwip_jax.sim import closed_loop
+
+    try:
+        closed_loop.substeps_of(model, period)
+        if options.intervals is not None:
+            settings = dataclasses.replace(settings, intervals=options.intervals)
+        if options.iterations is not None:
+            settings = dataclasses.replace(settings, iterations=options.iterations)
+        return settings.validate()
+    except ValueError as err:
+        raise RequestError(str(err)) from None
+
+
 def _title(name: str, options: EpisodeOptions) -> str:
     return f"vlwip mpc {name} --controller {options.controller} --sim {options.sim}"
 
@@ -261,15 +279,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
         params, "pit", terrain=pit,
         geometry=mujoco_model.RobotGeometry(body_inertia=options.inertia))
     settings = JumpMPCSettings()
-    try:
-        closed_loop.substeps_of(model, period)
-        if options.intervals is not None:
-            settings = dataclasses.replace(settings, intervals=options.intervals)
-        if options.iterations is not None:
-            settings = dataclasses.replace(settings, iterations=options.iterations)
-        settings = settings.validate()
-    except ValueError as err:
-        raise RequestError(str(err)) from None
+    settings = _mpc_settings(settings, model, period, options)
     progress("mpc jump: solving the T3 plan (continuation, ~1-3 min) ...")
     start = time.perf_counter()
     try:
@@ -351,15 +361,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
                                           support_pitch=task.theta0)
     model = mujoco_model.make_scene(params, "flat", geometry=geometry)
     settings = su.SwingUpMPCSettings()
-    try:
-        closed_loop.substeps_of(model, period)
-        if options.intervals is not None:
-            settings = dataclasses.replace(settings, intervals=options.intervals)
-        if options.iterations is not None:
-            settings = dataclasses.replace(settings, iterations=options.iterations)
-        settings = settings.validate()
-    except ValueError as err:
-        raise RequestError(str(err)) from None
+    settings = _mpc_settings(settings, model, period, options)
     progress("mpc swingup: solving the T2 plan (lift-off optimised; minutes on one core) ...")
     start = time.perf_counter()
     try:
