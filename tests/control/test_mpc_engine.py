@@ -87,7 +87,24 @@ def test_resample_averaging_controls_keeps_their_impulse():
     (dict(reg=-1.0), "reg"),
     (dict(fallback_violation=0.0), "fallback_violation"),
     (dict(violation_from_knot=2), "violation_from_knot"),
+    (dict(tolerance=0.0), "tolerance"),
 ])
 def test_settings_are_validated(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RTISettings(**kwargs).validate()
+
+
+def test_graded_knots_span_the_horizon_with_growing_intervals():
+    from vlwip_jax.control.mpc_engine import graded_knots
+    t = np.asarray(graded_knots(jnp.asarray(0.7), jnp.asarray(1.5), 30, 0.5))
+    assert t.shape == (31,)
+    assert t[0] == pytest.approx(0.7) and t[-1] == pytest.approx(2.2)
+    dt = np.diff(t)
+    assert np.all(np.diff(dt) > 0)  # denser at the start
+    # first and last intervals: (1 - c) H / N and (1 + c) H / N up to O(1 / N^2)
+    assert dt[0] == pytest.approx(0.5 * 1.5 / 30, rel=0.05)
+    assert dt[-1] == pytest.approx(1.5 * 1.5 / 30, rel=0.05)
+    uniform = np.asarray(graded_knots(jnp.asarray(0.0), jnp.asarray(3.0), 60, 0.0))
+    np.testing.assert_allclose(np.diff(uniform), 0.05, rtol=1e-12)
+    with pytest.raises(ValueError, match="grading"):
+        graded_knots(jnp.asarray(0.0), jnp.asarray(1.0), 10, 1.0)

@@ -4,6 +4,7 @@ reaches the plan of the full solver, on a generic problem."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from vlwip_jax import ocp
 
@@ -39,3 +40,40 @@ def test_many_iterations_reach_the_full_solution(double_integrator):
     np.testing.assert_allclose(res.multipliers.terminal_eq, sol.multipliers.terminal_eq,
                                rtol=1e-3, atol=1e-4)
     assert np.all(np.abs(np.asarray(res.controls)) <= umax + 1e-12)
+
+
+def test_iterating_to_a_tolerance_stops_once_feasible(double_integrator):
+    """``tolerance`` mode, as an MPC step uses it: warm-started from the
+    converged plan and its multipliers, from a start pushed off the plan, it
+    iterates only until the plan is feasible to the tolerance, says so and
+    reports the iterations it spent; with a budget of one it says it did
+    not get there."""
+    problem, data, N, umax = double_integrator
+    sol = ocp.solve(problem, jnp.zeros(2), jnp.zeros((N, 1)), data)
+    lam = sol.multipliers
+    mu = jax.tree_util.tree_map(lambda a: jnp.full_like(a, 100.0), sol.penalties)
+    x0 = jnp.asarray([0.05, 0.1])  # 5 cm ahead and moving: the warm plan misses the goal
+
+    def call(iterations, tolerance=1e-4):
+        return jax.jit(lambda U: ocp.rti_solve(problem, x0, U, lam, mu, data,
+                                               iterations=iterations,
+                                               tolerance=tolerance))(sol.controls)
+
+    res = call(100)
+    assert bool(res.converged) and bool(res.finite)
+    assert float(res.max_violation) <= 1e-4
+    assert 1 < int(res.iterations) < 100
+    assert np.all(np.abs(np.asarray(res.controls)) <= umax + 1e-12)
+    shorter = call(int(res.iterations) - 1)
+    assert float(shorter.max_violation) > 1e-4  # it stopped at the first feasible iterate
+    once = call(1)
+    assert int(once.iterations) == 1 and not bool(once.converged)
+    assert float(once.max_violation) > 1e-4
+
+
+def test_a_bad_tolerance_is_refused(double_integrator):
+    problem, data, N, _ = double_integrator
+    lam = jax.tree_util.tree_map(jnp.zeros_like, ocp.solve(problem, jnp.zeros(2),
+                                                           jnp.zeros((N, 1)), data).multipliers)
+    with pytest.raises(ValueError, match="tolerance"):
+        ocp.rti_solve(problem, jnp.zeros(2), jnp.zeros((N, 1)), lam, lam, data, tolerance=0.0)

@@ -71,3 +71,32 @@ def test_drive_task_converges_from_held_leg_force():
     config = SimConfig(dt=dt, substeps=1, model="ground")
     nxt = jax.vmap(lambda s, u: step(p, Flat(), s, u, config)[0])(full[:-1], sol.controls)
     np.testing.assert_allclose(nxt, full[1:], atol=1e-12)
+
+
+def test_per_interval_lengths_match_the_uniform_grid_and_integrate_each_interval():
+    """``DriveData.dt`` of one length per interval: equal lengths give the
+    uniform grid's rollout and cost to rounding; a graded grid integrates
+    each interval over its own length (compared with RK4 steps taken here)."""
+    from vlwip_jax.tasks.drive import fast_drive_problem, reduced_step
+    P = default_params()
+    N = 12
+    task = DriveTask(intervals=N)
+    problem = fast_drive_problem(N)
+    data = tasks.drive_data(P, task)
+    y0, U = tasks.drive_initial_guess(P, task)
+    U = U.at[:, 0].set(0.3 * jnp.sin(jnp.arange(N)))
+    rollout = jax.jit(lambda d: ocp.ilqr.rollout(problem.dynamics, y0, U, d))
+    cost = jax.jit(lambda X, d: ocp.ilqr.trajectory_cost(problem.stage_cost,
+                                                        problem.terminal_cost, X, U, d))
+    per = data._replace(dt=jnp.full((N,), data.dt))
+    X, Xp = rollout(data), rollout(per)
+    np.testing.assert_allclose(Xp, X, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(cost(Xp, per), cost(X, data), rtol=1e-12)
+    graded = data._replace(dt=data.dt * jnp.linspace(0.5, 1.5, N))
+    Xg = rollout(graded)
+    y = y0
+    for k in range(N):
+        y = reduced_step(P, y, U[k], graded.dt[k])
+        np.testing.assert_allclose(Xg[k + 1], y, rtol=0, atol=1e-12)
+    expected = sum(float(graded.dt[k]) * float(U[k] @ data.W @ U[k]) for k in range(N))
+    assert float(cost(Xg, graded)) == pytest.approx(expected, rel=1e-12)

@@ -34,7 +34,7 @@ import numpy as np
 from vlwip_jax.control.estimation import (KalmanSettings, kalman_estimator, observer_estimator,
                                           reduced_bounds, reduced_measurement)
 from vlwip_jax.control.mpc_engine import (MPCState, Plan, RTISettings, Schedule, Shell,
-                                          realtime_mpc)
+                                          graded_knots, realtime_mpc)
 from vlwip_jax.controller import Controller
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import lift_ground_state, reduce_ground_state
@@ -70,7 +70,15 @@ class MPCSettings:
       intervals: knots ``N`` of every plan.
       horizon_min: ``T_min`` [s], the shortest horizon (balancing after
         ``T - T_min``; unused on a fixed horizon).
-      iterations: AL-iLQR iterations per control step.
+      iterations: AL-iLQR iterations per control step (with ``tolerance``:
+        their budget).
+      tolerance: ``None``: exactly ``iterations`` per step; a violation: iterate
+        until the plan is that feasible (knot 0's rows left out), and fall back
+        to the previous plan's feedback policy if the budget runs out first.
+      stationarity: with ``tolerance``, the predicted decrease below which an
+        iteration has solved the inner problem (a multiplier update follows).
+      grading: knot grading ``c`` of :func:`~vlwip_jax.control.mpc_engine.graded_knots`
+        (0: uniform knots).
       alphas: line-search step sizes tried in parallel per iteration.
       fallback_violation: a fresh plan violating a constraint (knot 0's rows
         left out) by more than this falls back; ``inf``: only non-finite
@@ -103,6 +111,9 @@ class MPCSettings:
     intervals: int = DriveMPC.intervals
     horizon_min: float = DriveMPC.horizon_min
     iterations: int = DriveMPC.iterations
+    tolerance: float | None = None
+    stationarity: float = 1e-6
+    grading: float = 0.0
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     fallback_violation: float = np.inf
     converged_violation: float = 1e-2
@@ -136,7 +147,8 @@ class MPCSettings:
 
     def rti(self) -> RTISettings:
         """The engine's part of these settings."""
-        return RTISettings(iterations=self.iterations, alphas=self.alphas, reg=self.reg,
+        return RTISettings(iterations=self.iterations, tolerance=self.tolerance,
+                           stationarity=self.stationarity, alphas=self.alphas, reg=self.reg,
                            penalty_min=self.penalty_min,
                            multiplier_update=self.multiplier_update,
                            multiplier_gate=self.multiplier_gate,
@@ -190,13 +202,17 @@ def _drive_shell(params: VLWIPParams, task: DriveTask, weights: CostWeights,
     hold = jnp.asarray(hold_control_value(params), dtype)
     y_nominal = jnp.asarray(reduce_ground_state(np.asarray(task.start_state(params))), dtype)
     knots = jnp.arange(N + 1, dtype=dtype)
+    grading = float(settings.grading)
 
     def schedule(events, t) -> Schedule:
         if fixed_horizon is None:
-            dt = jnp.maximum(T - t, T_min) / N
+            H = jnp.maximum(T - t, T_min)
         else:
-            dt = jnp.full_like(t, float(fixed_horizon) / N)
-        return Schedule(t=t + knots * dt, data=base._replace(dt=dt), mode=None)
+            H = jnp.full_like(t, float(fixed_horizon))
+        if grading == 0.0:
+            return Schedule(t=t + knots * (H / N), data=base._replace(dt=H / N), mode=None)
+        t_knots = graded_knots(t, H, N, grading)
+        return Schedule(t=t_knots, data=base._replace(dt=jnp.diff(t_knots)), mode=None)
 
     def first_plan(y0, sched: Schedule):
         U0 = jnp.tile(hold, (N, 1))

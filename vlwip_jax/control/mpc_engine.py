@@ -14,12 +14,16 @@ vmap-able, a :class:`~vlwip_jax.controller.Controller`):
    shell, fused by the :class:`~vlwip_jax.control.estimation.Estimator`
    (which may also fuse the readings between steps, ``Controller.sense``);
    the warm plan's start state where the estimate is not finite;
-4. **solve**: :func:`vlwip_jax.ocp.realtime.rti_solve`, a fixed number of
-   AL-iLQR iterations from the warm plan's feedback rollout (real-time
-   iteration, Diehl et al. 2005: a fixed cost per step);
+4. **solve**: :func:`vlwip_jax.ocp.realtime.rti_solve` from the warm plan's
+   feedback rollout: a fixed number of AL-iLQR iterations (real-time
+   iteration, Diehl et al. 2005: a fixed cost per step) or, with
+   ``RTISettings.tolerance``, iterations until the plan is feasible to that
+   tolerance within a budget;
 5. **accept or fall back**: the fresh first control if the reading, the
    plan and the control are finite and the plan's violation is at most
-   ``fallback_violation``; else the warm plan's feedback policy at ``t``,
+   ``fallback_violation`` (and ``tolerance``, where given: a plan that did
+   not converge within its budget is never applied); else the warm plan's
+   feedback policy at ``t``,
    ``U_0 + K_0 (x - X_0)`` (no feedback on a non-finite reading; the hold
    control if even that is not finite). Never a NaN; a fallback keeps the
    warm plan and is counted (``StepInfo.fallback``, ``MPCState.fallbacks``).
@@ -47,12 +51,12 @@ from vlwip_jax.control.estimation import Estimate, Estimator
 from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
-from vlwip_jax.ocp.augmented_lagrangian import max_violation
 from vlwip_jax.ocp.problem import Multipliers, Problem
 from vlwip_jax.ocp.pytree import all_finite
 from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, rti_solve
 
-__all__ = ["Plan", "Schedule", "Shell", "RTISettings", "MPCState", "resample", "realtime_mpc"]
+__all__ = ["Plan", "Schedule", "Shell", "RTISettings", "MPCState", "resample", "graded_knots",
+           "realtime_mpc"]
 
 MULTIPLIER_UPDATES = ("always", "gated", "never")
 
@@ -124,7 +128,15 @@ class RTISettings:
     """The engine's settings (static: changing them recompiles).
 
     Attributes:
-      iterations: AL-iLQR iterations per control step.
+      iterations: AL-iLQR iterations per control step (with ``tolerance``:
+        their budget).
+      tolerance: ``None``: exactly ``iterations`` per step; a violation
+        ``eps``: iterate until the fresh plan is within ``eps`` of
+        feasibility (a multiplier update after every iteration), at most
+        ``iterations`` times, and fall back if it is not.
+      stationarity: with ``tolerance``, the predicted decrease of the
+        augmented Lagrangian below which an iteration has solved the inner
+        problem and the multipliers are updated (units of the cost).
       alphas: line-search step sizes tried in parallel.
       reg: constant regularisation of ``Q_uu``.
       penalty_min: floor on every penalty of the first plan.
@@ -146,6 +158,8 @@ class RTISettings:
     """
 
     iterations: int = 1
+    tolerance: float | None = None
+    stationarity: float = 1e-6
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     reg: float = 0.0
     penalty_min: float = 1.0
@@ -160,6 +174,10 @@ class RTISettings:
     def validate(self) -> "RTISettings":
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
             raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if self.tolerance is not None and not (isinstance(self.tolerance, (int, float))
+                                               and self.tolerance > 0):
+            raise ValueError(f"tolerance must be None or a positive violation, "
+                             f"got {self.tolerance!r}")
         if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
             raise ValueError(f"alphas must be step sizes in (0, 1], got {self.alphas!r}")
         if self.multiplier_update not in MULTIPLIER_UPDATES:
@@ -186,6 +204,10 @@ class MPCState(NamedTuple):
       fallbacks, steps: () int32 counters.
       violation: () largest constraint violation of the last fresh plan
         (accepted or not; ``inf`` if not finite).
+      trusted: with ``RTISettings.tolerance``, the last plan that converged
+        (its feedback policy is the fallback; ``plan`` is then the latest
+        finite iterate, which the next step goes on from); else ``None``
+        (``plan`` is both).
     """
 
     plan: Plan
@@ -194,6 +216,7 @@ class MPCState(NamedTuple):
     fallbacks: jax.Array
     steps: jax.Array
     violation: jax.Array
+    trusted: Plan | None = None
 
     # the plan's and the estimate's fields, by their old names
     t_knots = property(lambda self: self.plan.t)
@@ -244,18 +267,27 @@ def resample(plan: Plan, t_new: jax.Array, u_tail: jax.Array, K_tail: jax.Array,
     return Plan(t_new, X, U, K, per_interval(plan.multipliers), per_interval(plan.penalties))
 
 
+def graded_knots(t0: jax.Array, horizon: jax.Array, intervals: int,
+                 grading: float) -> jax.Array:
+    """``intervals + 1`` knot times [s] from ``t0`` over ``horizon``, denser at
+    the start: ``t_k = t0 + H ((1 - c) s + c s^2)``, ``s = k / N``, ``c =
+    grading`` in ``[0, 1)`` (0: uniform). The intervals grow linearly, from
+    about ``(1 - c) H / N`` to ``(1 + c) H / N``: the first knots resolve what
+    the next control steps do, the last ones only have to reach the goal."""
+    if not 0.0 <= grading < 1.0:
+        raise ValueError(f"grading must be in [0, 1), got {grading!r}")
+    s = jnp.arange(intervals + 1, dtype=jnp.result_type(t0)) / intervals
+    return t0 + horizon * ((1.0 - grading) * s + grading * s * s)
+
+
 def _where(c, a, b):
     return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
 
 
-def _next_multipliers(settings: RTISettings, fresh: Multipliers, warm: Multipliers,
-                      violation) -> Multipliers:
-    if settings.multiplier_update == "gated":
-        fresh = _where(violation <= settings.multiplier_gate, fresh, warm)
-    bound = settings.multiplier_bound
-    if np.isfinite(bound):
-        fresh = jax.tree_util.tree_map(lambda a: jnp.clip(a, -bound, bound), fresh)
-    return fresh
+def _fallback_limit(settings: RTISettings) -> float:
+    if settings.tolerance is None:
+        return settings.fallback_violation
+    return min(settings.fallback_violation, settings.tolerance)
 
 
 def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
@@ -270,6 +302,7 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
         raise ValueError(f"period must be a positive number of seconds, got {period!r}")
     problem, dtype = shell.problem, shell.dtype
     hold = jnp.asarray(shell.hold, dtype)
+    fallback_limit = _fallback_limit(settings)
 
     def init(obs0) -> MPCState:
         obs0 = jnp.asarray(obs0, dtype)
@@ -284,7 +317,8 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
         zero = jnp.zeros((), jnp.int32)
         return MPCState(plan=plan, estimate=estimate._replace(u_prev=plan.U[0]),
                         events=shell.events0, fallbacks=zero, steps=zero,
-                        violation=jnp.asarray(violation, dtype))
+                        violation=jnp.asarray(violation, dtype),
+                        trusted=None if settings.tolerance is None else plan)
 
     def sense(state: MPCState, obs, t) -> MPCState:
         obs, t = jnp.asarray(obs, dtype), jnp.asarray(t, dtype)
@@ -306,24 +340,35 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
         if settings.anchor_start:
             warm = warm._replace(X=warm.X.at[0].set(x0))
         res = rti_solve(problem, x0, warm.U, warm.multipliers, warm.penalties, sched.data,
-                        iterations=settings.iterations, alphas=settings.alphas,
-                        X_warm=warm.X, K_warm=warm.K, reg=settings.reg,
-                        update_multipliers=settings.multiplier_update != "never")
-        if settings.violation_from_knot == 0:
-            violation = res.max_violation
-        else:
-            violation = max_violation(problem, res.states, res.controls, sched.data,
-                                      from_knot=settings.violation_from_knot)
+                        iterations=settings.iterations, tolerance=settings.tolerance,
+                        stationarity=settings.stationarity,
+                        alphas=settings.alphas, X_warm=warm.X, K_warm=warm.K,
+                        reg=settings.reg,
+                        update_multipliers=settings.multiplier_update != "never",
+                        multiplier_gate=(settings.multiplier_gate
+                                         if settings.multiplier_update == "gated" else np.inf),
+                        multiplier_max=settings.multiplier_bound,
+                        violation_from_knot=settings.violation_from_knot)
+        violation = res.max_violation
         u_fresh = res.controls[0]
-        good = (reading_ok & res.finite & all_finite(u_fresh)
-                & (violation <= settings.fallback_violation))
-        u_fallback = warm.U[0] + jnp.where(reading_ok, warm.K[0] @ (x0 - warm.X[0]), 0.0)
+        usable = reading_ok & res.finite & all_finite(u_fresh)
+        good = usable & (violation <= fallback_limit)
+        if state.trusted is None:
+            ref = warm
+        else:  # the last converged plan's policy at t, not the unconverged iterate's
+            ref = resample(state.trusted, sched.t[:2], hold, shell.tail_gain(state.trusted))
+            if settings.anchor_start:
+                ref = ref._replace(X=ref.X.at[0].set(x0))
+        u_fallback = ref.U[0] + jnp.where(reading_ok, ref.K[0] @ (x0 - ref.X[0]), 0.0)
         u_fallback = jnp.where(all_finite(u_fallback), u_fallback, hold)
         u = clip_to_limits(params, jnp.where(good, u_fresh, u_fallback))
-        fresh = Plan(sched.t, res.states, res.controls, res.gains,
-                     _next_multipliers(settings, res.multipliers, warm.multipliers, violation),
+        fresh = Plan(sched.t, res.states, res.controls, res.gains, res.multipliers,
                      warm.penalties)
-        new = MPCState(plan=_where(good, fresh, warm),
+        if state.trusted is None:
+            plan, trusted = _where(good, fresh, warm), None
+        else:
+            plan, trusted = _where(usable, fresh, warm), _where(good, fresh, state.trusted)
+        new = MPCState(plan=plan, trusted=trusted,
                        estimate=estimate._replace(y=x0, u_prev=u,
                                                   rejected=jnp.zeros((), jnp.int32)),
                        events=events,
@@ -332,7 +377,7 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
                        violation=jnp.where(jnp.isfinite(violation), violation, jnp.inf))
         info = StepInfo(converged=good & (violation <= settings.converged_violation),
                         fallback=~good,
-                        iterations=jnp.where(good, settings.iterations, 0).astype(jnp.int32),
+                        iterations=res.iterations,
                         rejected=jnp.asarray(estimate.rejected, jnp.int32))
         return new, u, info
 

@@ -2,22 +2,24 @@
 
 An MPC that replans at every control step from a warm start shifted by one
 step is already close to the new optimum, so instead of iterating to
-convergence (:func:`vlwip_jax.ocp.augmented_lagrangian.solve`) it runs a
-*fixed* small number of iterations per step (Diehl et al. 2005):
+convergence from scratch (:func:`vlwip_jax.ocp.augmented_lagrangian.solve`)
+:func:`rti_solve` runs a few iterations per step:
 
-1. :func:`rti_solve` does ``iterations`` iLQR iterations on the augmented
-   Lagrangian ``L_A(X, U; lambda, mu)`` with the given (warm) multipliers and
-   penalties: rollout, Jacobians, Gauss-Newton quadratisation, the Riccati
-   recursion (:mod:`vlwip_jax.ocp.lqr`) with the box QP in closed form
-   (:func:`~vlwip_jax.ocp.box_qp.box_qp_enumerate`: no ``while_loop``), and a
-   line search over a fixed set of step sizes evaluated in parallel (the best
-   decrease of ``L_A`` wins; ``alpha = 0``, keeping the warm start, is always
-   a candidate);
-2. one Powell-Hestenes-Rockafellar multiplier update, the penalties kept
-   (an MPC warm-starts them too, from a converged initial solve).
+1. iLQR iterations on the augmented Lagrangian ``L_A(X, U; lambda, mu)``
+   with the given (warm) multipliers and penalties: rollout, Jacobians,
+   Gauss-Newton quadratisation, the Riccati recursion (:mod:`vlwip_jax.ocp.lqr`)
+   with the box QP in closed form (:func:`~vlwip_jax.ocp.box_qp.box_qp_enumerate`),
+   and a line search over a fixed set of step sizes evaluated in parallel
+   (the best decrease of ``L_A`` wins; ``alpha = 0``, keeping the warm start,
+   is always a candidate);
+2. Powell-Hestenes-Rockafellar multiplier updates, the penalties kept (an
+   MPC warm-starts them too, from a converged initial solve).
 
-There is no data-dependent loop: the cost of a step is fixed, which is what
-real time needs, and ``vmap`` over many closed loops costs no padding.
+Either a *fixed* number of iterations and one update at the end (Diehl et
+al. 2005: a fixed cost per step, no data-dependent loop), or iterations until
+the plan is feasible to a tolerance, within a budget, with an update after
+each (a plan is only applied once it is known to be feasible; the step's cost
+is bounded by the budget).
 """
 
 from __future__ import annotations
@@ -50,10 +52,14 @@ class RTIResult(NamedTuple):
       cost: objective ``()`` (no augmented-Lagrangian terms).
       merit: augmented Lagrangian ``()`` at the returned trajectory (with the
         multipliers it was minimised for).
-      max_violation: ``()`` largest constraint violation of the returned plan.
+      max_violation: ``()`` largest constraint violation of the returned plan
+        (from knot ``violation_from_knot``; ``inf`` if not finite).
       expected_decrease: ``()`` model-predicted decrease of the last
         iteration's full step (a stationarity measure, ``>= 0``).
       accepted: ``()`` bool, the last iteration took a step (``alpha > 0``).
+      iterations: ``()`` int32 iterations done.
+      converged: ``()`` bool, the plan is within ``tolerance`` (with
+        ``tolerance=None``: its violation is finite) and ``finite``.
       finite: ``()`` bool, everything returned is finite and every backward
         pass was well posed.
     """
@@ -68,17 +74,32 @@ class RTIResult(NamedTuple):
     max_violation: jax.Array
     expected_decrease: jax.Array
     accepted: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
     finite: jax.Array
 
 
 def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multipliers,
               penalties: Multipliers, data, *, iterations: int = 1,
+              tolerance: float | None = None, stationarity: float = 1e-6,
               alphas: tuple[float, ...] = DEFAULT_ALPHAS, reg: float = 0.0,
-              update_multipliers: bool = True, multiplier_max: float = float("inf"),
+              update_multipliers: bool = True, multiplier_gate: float = float("inf"),
+              multiplier_max: float = float("inf"), violation_from_knot: int = 0,
               X_warm=None, K_warm=None) -> RTIResult:
-    """A fixed number of AL-iLQR iterations from a warm start (pure, not jitted:
-    call it inside a jitted MPC step; ``problem``, ``iterations``, ``alphas``
+    """AL-iLQR iterations from a warm start (pure, not jitted: call it inside a
+    jitted MPC step; ``problem``, ``iterations``, ``tolerance``, ``alphas``
     are static).
+
+    Two schemes:
+
+    * ``tolerance=None`` (real-time iteration): exactly ``iterations``
+      iterations, then one PHR multiplier update;
+    * ``tolerance=eps`` (iterate to a tolerance with a budget): up to
+      ``iterations`` iterations, stopping at the first whose plan violates no
+      constraint by more than ``eps``; a PHR update follows every iteration
+      that solved the inner problem (model-predicted decrease at most
+      ``stationarity``, or no decrease found); ``RTIResult.converged`` says
+      whether it got there within the budget.
 
     Args:
       problem: :class:`Problem` (the box ``control_bounds`` is required).
@@ -88,11 +109,20 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         :func:`~vlwip_jax.ocp.augmented_lagrangian.constraint_values`), e.g.
         from a converged :func:`~vlwip_jax.ocp.augmented_lagrangian.solve` shifted in time.
       data: problem data pytree.
-      iterations: iLQR iterations (static int >= 1).
+      iterations: iLQR iterations, or their budget (static int >= 1).
+      tolerance: see above (static; ``None`` or a positive float).
+      stationarity: with ``tolerance``, the predicted decrease of ``L_A``
+        below which an iteration counts as having solved the inner problem
+        (units of the cost).
       alphas: line-search step sizes, all tried (``alpha = 0`` is implied).
       reg: constant regularisation added to ``Q_uu``.
-      update_multipliers: apply one PHR multiplier update at the end.
-      multiplier_max: bound on ``|lambda|`` in that update (default: none).
+      update_multipliers: apply the PHR updates (else the multipliers are kept).
+      multiplier_gate: update only from a plan whose violation is at most this
+        (far from feasibility an update inflates the multipliers).
+      multiplier_max: bound on ``|lambda|`` in an update (default: none).
+      violation_from_knot: the violation leaves out the stage rows of the
+        knots before this one (static int; 1: knot 0's rows, which measure the
+        given start, not the plan).
       X_warm, K_warm: optional warm-start states (N+1, n) and gains (N, m, n)
         (give both or neither): the first rollout then follows the warm plan
         with its feedback, ``u_k = clip(U_k + K_k (x_k - X_warm_k))``, instead
@@ -110,6 +140,10 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         raise ValueError("rti_solve needs a problem with control_bounds")
     if not (isinstance(iterations, int) and iterations >= 1):
         raise ValueError(f"iterations must be an int >= 1, got {iterations!r}")
+    if tolerance is not None and not (isinstance(tolerance, (int, float)) and tolerance > 0):
+        raise ValueError(f"tolerance must be None or a positive number, got {tolerance!r}")
+    if violation_from_knot not in (0, 1):
+        raise ValueError(f"violation_from_knot must be 0 or 1, got {violation_from_knot!r}")
     N, n, m = problem.horizon, problem.state_dim, problem.control_dim
     if x0.shape != (n,) or U.shape != (N, m):
         raise ValueError(f"expected x0 ({n},) and U ({N}, {m}), got {x0.shape} and {U.shape}")
@@ -117,16 +151,28 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
     aug_dynamics, aug_cost, aug_terminal, aug_quad = al.augmented_problem(problem)
     lo, hi = control_limits(problem, data, dtype)
     U = jnp.clip(U, lo, hi)
-    adata = (data, multipliers, penalties)
     a = jnp.asarray((0.0,) + tuple(alphas), dtype)
 
-    def merit_of(X, U):
-        return trajectory_cost(aug_cost, aug_terminal, X, U, adata)
+    def merit_of(X, U, lam):
+        return trajectory_cost(aug_cost, aug_terminal, X, U, (data, lam, penalties))
+
+    def violation_of(X, U):
+        vals = al.constraint_values(problem, X, U, data)
+        kept = vals._replace(stage_ineq=vals.stage_ineq[violation_from_knot:],
+                             stage_eq=vals.stage_eq[violation_from_knot:])
+        return vals, jnp.where(all_finite(kept), tree_max(al.violations(kept)), jnp.inf)
+
+    def update(lam, vals, violation):
+        if not update_multipliers:
+            return lam
+        fresh = al.update_multipliers(lam, penalties, vals, multiplier_max)
+        return _where(violation <= multiplier_gate, fresh, lam)
 
     if (X_warm is None) != (K_warm is None):
         raise ValueError("give both X_warm and K_warm, or neither")
+    adata = (data, multipliers, penalties)
     X = rollout(aug_dynamics, x0, U, adata)
-    J = merit_of(X, U)
+    J = merit_of(X, U, multipliers)
     J = jnp.where(jnp.isfinite(J) & all_finite(X), J, jnp.inf)
     if X_warm is not None:
         # the feedback rollout usually stays near the warm plan; where it does
@@ -134,25 +180,24 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         # noisy start), the open-loop rollout is the start instead
         Xf, Uf = forward_pass(aug_dynamics, x0, X_warm, U, K_warm, jnp.zeros_like(U), 0.0,
                               lo, hi, adata)
-        Jf = merit_of(Xf, Uf)
+        Jf = merit_of(Xf, Uf, multipliers)
         use_f = jnp.isfinite(Jf) & all_finite(Xf) & ~(Jf > J)
         X = jnp.where(use_f, Xf, X)
         U = jnp.where(use_f, Uf, U)
         J = jnp.where(use_f, Jf, J)
-    zero = jnp.zeros((), dtype)
-    init = (X, U, J, jnp.zeros((N, m, n), dtype), zero, jnp.asarray(False),
-            all_finite((X, J)))
 
-    def iteration(_, carry):
-        X, U, J, _, _, _, ok = carry
-        lin = linearize(aug_dynamics, X, U, adata)
-        quad = aug_quad(X, U, adata)
+    def iteration(carry):
+        """One Gauss-Newton iLQR step on L_A with a parallel line search."""
+        X, U, J, lam, _, _, _, ok = carry
+        ad = (data, lam, penalties)
+        lin = linearize(aug_dynamics, X, U, ad)
+        quad = aug_quad(X, U, ad)
         K, kff, dv1, dv2, bp_ok, _ = riccati_recursion(lin, quad, lo - U, hi - U,
                                                        jnp.asarray(reg, dtype), box_qp_enumerate)
 
         def trial(alpha):
-            Xn, Un = forward_pass(aug_dynamics, x0, X, U, K, kff, alpha, lo, hi, adata)
-            Jn = merit_of(Xn, Un)
+            Xn, Un = forward_pass(aug_dynamics, x0, X, U, K, kff, alpha, lo, hi, ad)
+            Jn = merit_of(Xn, Un, lam)
             return Xn, Un, jnp.where(jnp.isfinite(Jn) & all_finite(Xn), Jn, jnp.inf)
 
         Xs, Us, Js = jax.vmap(trial)(a[1:])
@@ -162,16 +207,48 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         Xn = jnp.where(take, Xs[jnp.maximum(i - 1, 0)], X)
         Un = jnp.where(take, Us[jnp.maximum(i - 1, 0)], U)
         ok = ok & bp_ok & all_finite((lin, quad, K, kff))
-        return Xn, Un, Js[i], K, -(dv1 + dv2), take, ok
+        return Xn, Un, Js[i], lam, K, -(dv1 + dv2), take, ok
 
-    X, U, merit, K, expected, accepted, ok = jax.lax.fori_loop(0, iterations, iteration, init)
-    vals = al.constraint_values(problem, X, U, data)
-    max_viol = tree_max(al.violations(vals))
-    lam, mu = multipliers, penalties
-    if update_multipliers:
-        lam = al.update_multipliers(lam, mu, vals, multiplier_max)
+    zero = jnp.zeros((), dtype)
+    K0 = jnp.zeros((N, m, n), dtype)
+    ok0 = all_finite((X, J))
+    if tolerance is None:
+        init = (X, U, J, multipliers, K0, zero, jnp.asarray(False), ok0)
+        X, U, merit, _, K, expected, accepted, ok = jax.lax.fori_loop(
+            0, iterations, lambda _, c: iteration(c), init)
+        vals, violation = violation_of(X, U)
+        lam = update(multipliers, vals, violation)
+        done = jnp.asarray(iterations, jnp.int32)
+        converged = jnp.isfinite(violation)
+    else:
+        def body(carry):
+            inner, count, _ = carry
+            X, U, J, lam, K, expected, accepted, ok = iteration(inner)
+            vals, violation = violation_of(X, U)
+            # an outer (PHR) step once the inner problem is solved: the iteration
+            # was near-stationary or could not decrease L_A any more
+            stationary = (expected <= stationarity) | ~accepted
+            lam = _where(stationary, update(lam, vals, violation), lam)
+            J = merit_of(X, U, lam)  # the next line search's baseline, at the new multipliers
+            J = jnp.where(jnp.isfinite(J), J, jnp.inf)
+            return (X, U, J, lam, K, expected, accepted, ok), count + 1, violation
+
+        def more(carry):
+            inner, count, violation = carry
+            return (count < iterations) & ~(violation <= tolerance) & inner[-1]
+
+        init = ((X, U, J, multipliers, K0, zero, jnp.asarray(False), ok0),
+                jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype))
+        inner, done, violation = jax.lax.while_loop(more, body, init)
+        X, U, merit, lam, K, expected, accepted, ok = inner
+        converged = violation <= tolerance
     cost = trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, data)
     finite = ok & all_finite((X, U, K, lam, cost, merit))
-    return RTIResult(states=X, controls=U, gains=K, multipliers=lam, penalties=mu, cost=cost,
-                     merit=merit, max_violation=max_viol, expected_decrease=expected,
-                     accepted=accepted, finite=finite)
+    return RTIResult(states=X, controls=U, gains=K, multipliers=lam, penalties=penalties,
+                     cost=cost, merit=merit, max_violation=violation,
+                     expected_decrease=expected, accepted=accepted, iterations=done,
+                     converged=converged & finite, finite=finite)
+
+
+def _where(c, a, b):
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)

@@ -13,8 +13,9 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 
 __all__ = ["CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
-           "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control",
-           "hold_control_value", "param_key", "params_of_key", "state_limit_rows",
+           "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control", "interval_length",
+           "hold_control_value", "interval_length", "param_key", "params_of_key",
+           "state_limit_rows",
            "friction_cone_rows", "control_box", "as_data_params"]
 
 
@@ -53,6 +54,12 @@ CONTROL_PERIOD = {"pd": 1e-3, "mpc": 1e-2, "track": 1e-2}
 # Paper Sec. VII, Intel Core i9-9980HK, CasADi + KNITRO: (mean, std) in Hz.
 PAPER_MPC_RATE_HZ = {"drive": (109.0, 64.0), "swingup": (36.0, 13.0), "jump": (18.0, 37.0)}
 PAPER_JUMP_OPTIMAL_T = 2.3  # s
+
+
+def interval_length(dt: jax.Array, k) -> jax.Array:
+    """The length [s] of interval ``k`` of a grid whose ``dt`` is one length
+    ``()`` (uniform knots) or one per interval ``(N,)``."""
+    return dt if jnp.ndim(dt) == 0 else dt[k]
 
 
 def hold_control(params: VLWIPParams) -> jax.Array:

@@ -26,7 +26,7 @@ from vlwip_jax.model.state import Y, reduce_ground_state, upright_at_rest
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem
 from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
-                                    hold_control, state_limit_rows)
+                                    hold_control, interval_length, state_limit_rows)
 
 __all__ = ["DriveTask", "DriveMPC", "DriveData", "drive_problem", "fast_drive_problem",
            "drive_data", "drive_initial_guess", "state_limits", "zero_terminal_cost",
@@ -74,7 +74,8 @@ class DriveData(NamedTuple):
 
     Attributes:
       params: robot parameters.
-      dt: interval length ``T / N`` [s].
+      dt: interval length [s]: ``T / N`` (), or one per interval (N,)
+        (non-uniform knots, e.g. an MPC's graded grid).
       x_goal: goal wheel position [m].
       W: (2, 2) cost weight [1/(N m)^2, 1/N^2].
     """
@@ -90,11 +91,11 @@ _kkt_force = jax.jit(reduced.ground_force)
 
 
 def _dynamics(y, u, k, d: DriveData):
-    return _rk4_kkt(d.params, y, u, d.dt)
+    return _rk4_kkt(d.params, y, u, interval_length(d.dt, k))
 
 
 def _stage_cost(y, u, k, d: DriveData):
-    return d.dt * u @ d.W @ u
+    return interval_length(d.dt, k) * u @ d.W @ u
 
 
 def zero_terminal_cost(y, d):
@@ -158,7 +159,7 @@ planner's closed-form ground model, controls held (the MPC's model)."""
 
 
 def _fast_dynamics(y, u, k, d):
-    return reduced_step(d.params, y, u, d.dt)
+    return reduced_step(d.params, y, u, interval_length(d.dt, k))
 
 
 def linearize(params: VLWIPParams, y_ref, u_ref, dt: float) -> tuple[np.ndarray, np.ndarray]:

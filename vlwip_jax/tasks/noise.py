@@ -19,7 +19,8 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import CostWeights, hold_control_value, param_key, params_of_key
+from vlwip_jax.tasks.common import (CostWeights, hold_control_value, interval_length, param_key,
+                                    params_of_key)
 from vlwip_jax.tasks.drive import fast_drive_problem, lqr_cost_to_go
 
 __all__ = ["NoiseSweep", "GoalTracking", "goal_problem"]
@@ -102,7 +103,8 @@ def _goal_problem(intervals: int, x_goal: float, tracking: GoalTracking, pkey: t
 
     def stage_cost(y, u, k, d):
         e = y - y_ref_j.astype(y.dtype)
-        return d.dt * (u @ d.W @ u + jnp.sum(q_j.astype(y.dtype) * e * e))
+        dt = interval_length(d.dt, k)
+        return dt * (u @ d.W @ u + jnp.sum(q_j.astype(y.dtype) * e * e))
 
     def terminal_cost(y, d):
         e = y - y_ref_j.astype(y.dtype)

@@ -22,7 +22,8 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import CostWeights, hold_control_value, param_key, params_of_key
+from vlwip_jax.tasks.common import (CostWeights, hold_control_value, interval_length, param_key,
+                                    params_of_key)
 from vlwip_jax.tasks.drive import fast_drive_problem, lqr_cost_to_go
 
 __all__ = ["TerrainSweep", "SpeedTracking", "speed_problem"]
@@ -126,7 +127,8 @@ def _speed_problem(intervals: int, speed: float, tracking: SpeedTracking, pkey: 
     def stage_cost(y, u, k, d):
         e = (y - y_ref_j.astype(y.dtype)).at[Y.x].set(0.0)
         du = u - u_off_j.astype(u.dtype)
-        return d.dt * (du @ d.W @ du + jnp.sum(q_j.astype(y.dtype) * e * e))
+        dt = interval_length(d.dt, k)
+        return dt * (du @ d.W @ du + jnp.sum(q_j.astype(y.dtype) * e * e))
 
     def terminal_cost(y, d):
         e = (y - y_ref_j.astype(y.dtype)).at[Y.x].set(0.0)
