@@ -47,6 +47,7 @@ import numpy as np  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax.control.mpc import MPCSettings, mpc_controller  # noqa: E402
+from vlwip_jax.control.mpc_engine import graded_knots  # noqa: E402
 from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.sim import mujoco_model as mm  # noqa: E402
 from vlwip_jax.sim.closed_loop import rate_stats, run_mujoco, summarize  # noqa: E402
@@ -56,6 +57,7 @@ from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE  # noqa: E402
 DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- mpc-rate:begin -->", "<!-- mpc-rate:end -->"
 BEGIN_T2, END_T2 = "<!-- mpc-rate-t2:begin -->", "<!-- mpc-rate-t2:end -->"
+APPLIED_TOL = 1e-3  # issue 16: an applied plan within this of feasibility, or a fallback
 
 
 def _load() -> str:
@@ -77,7 +79,9 @@ def _ipopt_drive(P, task, settings, ep, steps: int):
     times, ok = [], []
     for k in range(steps + 1):
         y = np.asarray(ot.reduce_ground_state(ep.observations[k]))
-        nlp = co.drive_nlp(P, N=N, T=max(T - k * period, T_min), x_goal=task.x_goal)
+        H = max(T - k * period, T_min)
+        knots = np.asarray(graded_knots(np.float64(0.0), np.float64(H), N, settings.grading))
+        nlp = co.drive_nlp(P, N=N, T=H, x_goal=task.x_goal, dts=np.diff(knots))
         if X is None:
             X, U = np.tile(y, (N + 1, 1)), np.tile(u_hold, (N, 1))
         else:  # the previous solution shifted by one knot
@@ -231,8 +235,9 @@ def main() -> None:
     ap.add_argument("--period", type=float, default=0.01, help="control period [s]")
     ap.add_argument("--intervals", type=int, default=MPCSettings().intervals,
                     help="T1 MPC knots")
-    ap.add_argument("--iterations", default="1,2",
-                    help="T1: comma-separated iLQR iterations per step, one row each")
+    ap.add_argument("--fixed-iterations", default="1",
+                    help="T1: comma-separated fixed iteration counts (the plain real-time "
+                         "iteration, no tolerance), one comparison row each ('' for none)")
     ap.add_argument("--repeats", type=int, default=1, help="T1 episodes (rates pooled)")
     ap.add_argument("--ipopt-steps", type=int, default=20,
                     help="IPOPT warm re-solves per task (0: none)")
@@ -250,36 +255,48 @@ def main() -> None:
 
     P = default_params()
     load_before = _load()
+    jump_desc = "see the T3 section of an earlier run"
     table, notes = [], []
     if "drive" in tasks:
         task = DriveTask()
         model = mm.make_scene(P, "flat")
         paper = PAPER_MPC_RATE_HZ["drive"]
-        ep_last = settings = None
-        for iterations in [int(v) for v in args.iterations.split(",")]:
-            settings = dataclasses.replace(MPCSettings(), intervals=args.intervals,
-                                           iterations=iterations)
+        ep_last = settings_last = None
+        default = dataclasses.replace(MPCSettings(), intervals=args.intervals,
+                                      converged_violation=APPLIED_TOL)
+        variants = [("default", default)] + [
+            (f"{int(v)} fixed", dataclasses.replace(default, tolerance=None, iterations=int(v)))
+            for v in args.fixed_iterations.split(",") if v.strip()]
+        for label, settings in variants:
             c = mpc_controller("drive", P, period=args.period, settings=settings,
                                drive_task=task)
-            times, summaries = [], []
+            times, summaries, its = [], [], []
             for _ in range(args.repeats):
                 ep = run_mujoco(c, model, task.start_state(P), args.duration)
                 times.append(ep.step_time)
+                its.append(ep.iterations)
                 summaries.append(summarize(ep, task.x_goal, "mpc"))
-            if iterations == 1 or ep_last is None:
+            if ep_last is None:
                 ep_last, settings_last = ep, settings
             r = rate_stats(np.concatenate(times))
             err = max(x["goal_error"] for x in summaries)
             outcome = (f"goal error {err:.1e}, "
                        f"{'success' if all(x['success'] for x in summaries) else 'FAILED'}")
             fb = sum(x["fallbacks"] for x in summaries)
-            unc = sum(x["unconverged"] for x in summaries)
+            unc = sum(x["unconverged"] - x["fallbacks"] for x in summaries)
             steps = sum(x["steps"] for x in summaries)
-            table.append(_row(f"T1, this (JAX RTI, {args.intervals} knots, {iterations} it/step)",
-                              r, steps, fb, unc, outcome, f"{paper[0]:.0f} +- {paper[1]:.0f}"))
-            print(f"T1 MPC, {iterations} it/step: {r['rate_hz_mean']:.0f} +- "
-                  f"{r['rate_hz_std']:.0f} Hz, p05 {r['rate_hz_p05']:.0f}, median step "
-                  f"{r['step_ms_median']:.3f} ms; fallbacks {fb}, unconverged {unc}; {outcome}")
+            it_mean = float(np.mean(np.concatenate(its)))
+            scheme = (f"to {settings.tolerance:g}, budget {settings.iterations}"
+                      if settings.tolerance is not None else f"{settings.iterations} fixed")
+            grid = (f"{settings.intervals} knots graded {settings.grading:g}"
+                    if settings.grading else f"{settings.intervals} uniform knots")
+            table.append(_row(f"T1, this (JAX, {grid}, iterations {scheme}; mean "
+                              f"{it_mean:.2f})", r, steps, fb, unc, outcome,
+                              f"{paper[0]:.0f} +- {paper[1]:.0f}"))
+            print(f"T1 MPC, {label}: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} Hz, "
+                  f"p05 {r['rate_hz_p05']:.0f}, median step {r['step_ms_median']:.3f} ms; "
+                  f"mean iterations {it_mean:.2f}; fallbacks {fb}, applied above "
+                  f"{APPLIED_TOL:g}: {unc}; {outcome}", flush=True)
         if c.sense is not None:  # the Kalman filter's update between steps, timed apart
             import time
 
@@ -317,7 +334,11 @@ def main() -> None:
         paper = PAPER_MPC_RATE_HZ["jump"]
         print("T3: solving the plan (continuation; minutes on one core) ...", flush=True)
         plan = jump_plan(P, task)
-        jset = JumpMPCSettings()
+        jset = dataclasses.replace(JumpMPCSettings(), converged_violation=APPLIED_TOL)
+        jump_desc = f"{jset.intervals} knots spread over the time left in each phase, " + (
+            f"iterations to {jset.tolerance:g}, at most {jset.iterations} per step"
+            if getattr(jset, "tolerance", None) is not None
+            else f"{jset.iterations} fixed real-time iteration(s) per step")
         c = jump_mpc_controller(P, plan, period=args.period, task=task, settings=jset)
         scene = mm.make_scene(P, "pit", terrain=terrain.pit(task.gap_start, task.gap_end,
                                                             task.pit_depth))
@@ -327,9 +348,8 @@ def main() -> None:
         outcome = (f"cleared {m['cleared']}, x error {m['x_error']:.1e} m, "
                    f"{'success' if m['success'] else 'FAILED'}")
         fb = int(np.sum(ep.fallback))
-        unc = int(np.sum(~ep.converged))
-        table.append(_row(f"T3, this (JAX RTI, {jset.intervals} knots, "
-                          f"{jset.iterations} it/step, shifting phases)", r,
+        unc = int(np.sum(~ep.converged & ~ep.fallback))
+        table.append(_row(f"T3, this (JAX, {jump_desc}; mean {np.mean(ep.iterations):.2f})", r,
                           ep.controls.shape[0], fb, unc, outcome,
                           f"{paper[0]:.0f} +- {paper[1]:.0f}"))
         print(f"T3 MPC: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} Hz, p05 "
@@ -382,8 +402,9 @@ def main() -> None:
         return
     cmd = (f"python benchmarks/mpc.py --tasks {args.tasks} --duration {args.duration:g} "
            f"--jump-duration {args.jump_duration:g} --period {args.period:g} "
-           f"--intervals {args.intervals} --iterations {args.iterations} "
+           f"--intervals {args.intervals} --fixed-iterations '{args.fixed_iterations}' "
            f"--repeats {args.repeats} --ipopt-steps {args.ipopt_steps}")
+    d = MPCSettings()
     section = "\n".join([
         BEGIN,
         f"## MPC rate in closed loop, T1 and T3 ({datetime.date.today()}, float64)",
@@ -392,11 +413,14 @@ def main() -> None:
         machine,
         "",
         "Rate = 1 / wall time of one MPC step, observation to applied control, over a C "
-        "MuJoCo closed-loop episode (box inertia), after compilation. T1: "
-        f"{args.intervals} knots, shrinking horizon max(3 s - t, {MPCSettings().horizon_min:g} s), a fixed number of "
-        "real-time AL-iLQR iterations per step (`vlwip_jax.control.mpc`, "
-        "`vlwip_jax.ocp.realtime`). T3: over the real pit, 100 knots spread over the time "
-        "left in each phase, one real-time iteration per step (`vlwip_jax.control.jump_mpc`). "
+        "MuJoCo closed-loop episode (box inertia), after compilation. T1 "
+        "(`vlwip_jax.control.mpc`, `vlwip_jax.ocp.realtime`): the knots over the shrinking "
+        f"horizon max(3 s - t, {d.horizon_min:g} s); by default AL-iLQR iterations until the "
+        f"plan is within {d.tolerance:g} of feasibility, at most {d.iterations} per step "
+        "(a plan that does not get there is not applied: the last converged plan's "
+        "feedback policy is, and the step counts as a fallback); the 'fixed' rows run the "
+        "plain real-time iteration (that many iterations, applied whatever the violation). "
+        f"T3 (`vlwip_jax.control.jump_mpc`): over the real pit, {jump_desc}. "
         "IPOPT rows: the same problems at the same observed states as our first steps, "
         "warm-started from IPOPT's previous solution and solved to convergence; 1 / solver "
         "call time. Paper: CasADi + KNITRO on an i9-9980HK.",
@@ -406,11 +430,11 @@ def main() -> None:
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |",
         *table,
         "",
-        "\"unconverged\": MPC steps whose fresh plan violates a constraint by more than 1e-2 "
-        "after its fixed iteration budget (they are applied; a fallback is counted for a "
-        "non-finite plan, T1 also for a violation > 1.0); for IPOPT, solves that did not "
-        "report success. Targets of the MPC issue: 1000 Hz for T1, 500 Hz for T3. A loaded "
-        "machine shows in the std and the 5th percentile.",
+        f"\"unconverged\": steps that applied a plan violating a constraint by more than "
+        f"{APPLIED_TOL:g} (fallbacks not counted; 0 by construction where the MPC iterates "
+        "to its tolerance); for IPOPT, solves that did not report success. Targets of issue "
+        "16: every applied plan within 1e-3, T1 >= 2000 Hz, T2 and T3 >= 1000 Hz on one "
+        "core. A loaded machine shows in the std and the 5th percentile.",
         *(["", *notes] if notes else []),
         END,
     ])

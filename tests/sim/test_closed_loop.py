@@ -35,15 +35,20 @@ def _report(ep):
 
 @pytest.mark.slow
 def test_t1_mpc_mujoco_reaches_goal(flat):
-    """MPC at 100 Hz, 4 s (T = 3 s, then balancing): within 5 cm, upright, still."""
+    """MPC at 100 Hz, 5 s (T = 3 s, then balancing), noise-free: every step
+    applies a plan converged to 1e-3 (no fallback), and the robot ends as
+    close to the goal as the paper's PD tracking the T1 plan does (issue 16:
+    within 5 mm; measured 2.8 mm, the PD 1.5 mm), upright and still."""
     c = mpc_controller("drive", P, period=0.01)
-    ep = run_mujoco(c, flat, S0, 4.0)
+    ep = run_mujoco(c, flat, S0, 5.0)
     _report(ep)
     assert drive_success(ep.states[-1], 1.0)
+    assert goal_error(ep.states[-1], 1.0) < 5e-3
+    assert np.all(ep.converged)
     assert np.all(np.isfinite(ep.controls))
     assert np.all(np.abs(ep.controls) <= [P.tau_max, P.f_max])
     assert ep.fallback.sum() == 0
-    assert ep.states.shape == (401, 10) and np.all(np.isfinite(ep.step_time))
+    assert ep.states.shape == (501, 10) and np.all(np.isfinite(ep.step_time))
 
 
 def test_t1_pd_mujoco_reaches_goal(flat):

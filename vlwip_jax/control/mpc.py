@@ -89,7 +89,8 @@ class MPCSettings:
         effect; larger floors made the single iteration overshoot).
       multiplier_update: ``"always"``, ``"gated"`` (when the fresh plan's
         violation is ``<= multiplier_gate``) or ``"never"`` (the initial
-        solve's multipliers, shifted in time: the robust choice under noise).
+        solve's multipliers, shifted in time: T4's and T5's choice, whose
+        fixed iterations update from unconverged plans).
       multiplier_gate: the violation threshold of ``"gated"``.
       multiplier_bound: clip every multiplier to ``[-bound, bound]`` after
         an update (``inf``: no clip).
@@ -111,15 +112,15 @@ class MPCSettings:
     intervals: int = DriveMPC.intervals
     horizon_min: float = DriveMPC.horizon_min
     iterations: int = DriveMPC.iterations
-    tolerance: float | None = None
+    tolerance: float | None = DriveMPC.tolerance
     stationarity: float = 1e-6
-    grading: float = 0.0
+    grading: float = DriveMPC.grading
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     fallback_violation: float = np.inf
     converged_violation: float = 1e-2
     init_options: SolverOptions = SolverOptions()
     penalty_min: float = 1.0
-    multiplier_update: str = "never"
+    multiplier_update: str = DriveMPC.multiplier_update
     multiplier_gate: float = 1e-2
     multiplier_bound: float = np.inf
     clip_observation: bool = True
@@ -161,8 +162,9 @@ class MPCSettings:
 NOISE_TRACKING = GoalTracking()
 """T4's MPC cost (:class:`~vlwip_jax.tasks.noise.GoalTracking`): fixed 1 s horizon."""
 
-NOISE_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals,
-                             iterations=NoiseSweep.mpc_iterations, kalman=KalmanSettings(),
+NOISE_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals, grading=0.0,
+                             iterations=NoiseSweep.mpc_iterations, tolerance=None,
+                             multiplier_update="never", kalman=KalmanSettings(),
                              fuse_wheel=True)
 """T4's MPC settings: one real-time iteration per step and the Kalman filter
 fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`)."""
@@ -170,9 +172,9 @@ fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`)."""
 SPEED_TRACKING = SpeedTracking()
 """T5's MPC cost (:class:`~vlwip_jax.tasks.rough_terrain.SpeedTracking`)."""
 
-TERRAIN_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals,
-                               iterations=TerrainSweep.mpc_iterations, kalman=None,
-                               fuse_wheel=True)
+TERRAIN_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals, grading=0.0,
+                               iterations=TerrainSweep.mpc_iterations, tolerance=None,
+                               multiplier_update="never", kalman=None, fuse_wheel=True)
 """T5's MPC settings: three real-time iterations per step (with one the
 shifted warm start drifts and the robot falls), the fixed-gain observer (T5
 is noise-free)."""

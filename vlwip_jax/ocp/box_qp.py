@@ -130,6 +130,22 @@ def box_qp_enumerate(H: jax.Array, g: jax.Array, lower: jax.Array, upper: jax.Ar
     """
     del x_init
     m = g.shape[0]
+    if m == 1:
+        pd = H[0, 0] > 0
+    elif m == 2:
+        pd = (H[0, 0] > 0) & (H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0] > 0)
+    else:
+        pd = jnp.all(jnp.linalg.eigvalsh(H) > 0)
+    # the common case first: the unconstrained minimiser strictly inside the
+    # box is the solution (and the all-free face, the first one enumerated)
+    x_free = solve_small(H, -g)
+    inside = pd & jnp.all((x_free > lower) & (x_free < upper) & jnp.isfinite(x_free))
+    return lax.cond(inside, lambda: BoxQPResult(x_free, jnp.ones(m, bool), pd),
+                    lambda: _enumerate_faces(H, g, lower, upper, pd))
+
+
+def _enumerate_faces(H, g, lower, upper, pd) -> BoxQPResult:
+    m = g.shape[0]
     codes = jnp.asarray(np.array(list(itertools.product((0, 1, 2), repeat=m))))  # (3^m, m)
     eye = jnp.eye(m, dtype=H.dtype)
     lo = jnp.where(jnp.isfinite(lower), lower, -1e300)
@@ -152,12 +168,6 @@ def box_qp_enumerate(H: jax.Array, g: jax.Array, lower: jax.Array, upper: jax.Ar
 
     xs, frees, values = jax.vmap(candidate)(codes)
     i = jnp.argmin(values)
-    if m == 1:
-        pd = H[0, 0] > 0
-    elif m == 2:
-        pd = (H[0, 0] > 0) & (H[0, 0] * H[1, 1] - H[0, 1] * H[1, 0] > 0)
-    else:
-        pd = jnp.all(jnp.linalg.eigvalsh(H) > 0)
     return BoxQPResult(xs[i], frees[i], pd & jnp.isfinite(values[i]))
 
 

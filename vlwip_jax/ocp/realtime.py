@@ -39,6 +39,7 @@ from vlwip_jax.ocp.pytree import all_finite, tree_max
 __all__ = ["RTIResult", "rti_solve", "DEFAULT_ALPHAS"]
 
 DEFAULT_ALPHAS = (1.0, 0.5, 0.25, 0.1)  # line-search step sizes tried in parallel
+REG_STEP, REG_GROWTH = 1e-2, 10.0  # tolerance mode: damping added after a failed step, x mean |diag Q_uu|
 
 
 class RTIResult(NamedTuple):
@@ -186,14 +187,15 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         U = jnp.where(use_f, Uf, U)
         J = jnp.where(use_f, Jf, J)
 
-    def iteration(carry):
-        """One Gauss-Newton iLQR step on L_A with a parallel line search."""
+    def iteration(carry, reg_k):
+        """One Gauss-Newton iLQR step on L_A with a parallel line search
+        (and the curvature scale of its ``Q_uu``)."""
         X, U, J, lam, _, _, _, ok = carry
         ad = (data, lam, penalties)
         lin = linearize(aug_dynamics, X, U, ad)
         quad = aug_quad(X, U, ad)
-        K, kff, dv1, dv2, bp_ok, _ = riccati_recursion(lin, quad, lo - U, hi - U,
-                                                       jnp.asarray(reg, dtype), box_qp_enumerate)
+        K, kff, dv1, dv2, bp_ok, scale = riccati_recursion(lin, quad, lo - U, hi - U, reg_k,
+                                                           box_qp_enumerate)
 
         def trial(alpha):
             Xn, Un = forward_pass(aug_dynamics, x0, X, U, K, kff, alpha, lo, hi, ad)
@@ -207,7 +209,7 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         Xn = jnp.where(take, Xs[jnp.maximum(i - 1, 0)], X)
         Un = jnp.where(take, Us[jnp.maximum(i - 1, 0)], U)
         ok = ok & bp_ok & all_finite((lin, quad, K, kff))
-        return Xn, Un, Js[i], lam, K, -(dv1 + dv2), take, ok
+        return (Xn, Un, Js[i], lam, K, -(dv1 + dv2), take, ok), scale
 
     zero = jnp.zeros((), dtype)
     K0 = jnp.zeros((N, m, n), dtype)
@@ -215,15 +217,20 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
     if tolerance is None:
         init = (X, U, J, multipliers, K0, zero, jnp.asarray(False), ok0)
         X, U, merit, _, K, expected, accepted, ok = jax.lax.fori_loop(
-            0, iterations, lambda _, c: iteration(c), init)
+            0, iterations, lambda _, c: iteration(c, jnp.asarray(reg, dtype))[0], init)
         vals, violation = violation_of(X, U)
         lam = update(multipliers, vals, violation)
         done = jnp.asarray(iterations, jnp.int32)
         converged = jnp.isfinite(violation)
     else:
         def body(carry):
-            inner, count, _ = carry
-            X, U, J, lam, K, expected, accepted, ok = iteration(inner)
+            inner, count, _, rho, scale = carry
+            (X, U, J, lam, K, expected, accepted, ok), scale = iteration(
+                inner, jnp.asarray(reg, dtype) + rho * scale)
+            # Levenberg-Marquardt: damp the next step if no step size decreased
+            # L_A (the model was wrong), relax it again after a step
+            rho = jnp.where(accepted, jnp.where(rho > REG_STEP, rho / REG_GROWTH, 0.0),
+                            jnp.maximum(rho * REG_GROWTH, REG_STEP))
             vals, violation = violation_of(X, U)
             # an outer (PHR) step once the inner problem is solved: the iteration
             # was near-stationary or could not decrease L_A any more
@@ -231,15 +238,15 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
             lam = _where(stationary, update(lam, vals, violation), lam)
             J = merit_of(X, U, lam)  # the next line search's baseline, at the new multipliers
             J = jnp.where(jnp.isfinite(J), J, jnp.inf)
-            return (X, U, J, lam, K, expected, accepted, ok), count + 1, violation
+            return (X, U, J, lam, K, expected, accepted, ok), count + 1, violation, rho, scale
 
         def more(carry):
-            inner, count, violation = carry
+            inner, count, violation, _, _ = carry
             return (count < iterations) & ~(violation <= tolerance) & inner[-1]
 
         init = ((X, U, J, multipliers, K0, zero, jnp.asarray(False), ok0),
-                jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype))
-        inner, done, violation = jax.lax.while_loop(more, body, init)
+                jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype), zero, zero)
+        inner, done, violation, _, _ = jax.lax.while_loop(more, body, init)
         X, U, merit, lam, K, expected, accepted, ok = inner
         converged = violation <= tolerance
     cost = trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, data)

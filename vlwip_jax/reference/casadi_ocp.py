@@ -274,12 +274,16 @@ class _NLP:
 
 
 class DriveNLP(_NLP):
-    """T1: reduced ground state (6,), ``N`` intervals of ``dt = T / N``."""
+    """T1: reduced ground state (6,), ``N`` intervals of ``dt = T / N``, or of
+    the lengths ``dts`` (N,) [s] where given (an MPC's graded knots)."""
 
     def __init__(self, model: Model, N: int = _DRIVE.intervals, T: float = _DRIVE.horizon,
-                 x_goal: float = _DRIVE.x_goal, W=_W, ipopt_options=None):
+                 x_goal: float = _DRIVE.x_goal, W=_W, ipopt_options=None, dts=None):
         self.model, self.N, self.n = model, N, 6
-        m, dt = model, T / N
+        m = model
+        dts = np.full(N, T / N) if dts is None else np.asarray(dts, float)
+        if dts.shape != (N,):
+            raise ValueError(f"dts must have one length per interval ({N},), got {dts.shape}")
         fns = step_functions(m)
         F, lam = fns["rk4_reduced"], fns["force_reduced"]
         X = [ca.SX.sym(f"x{k}", 6) for k in range(N + 1)]
@@ -289,6 +293,7 @@ class DriveNLP(_NLP):
         g, lbg, ubg, add = self._rows()
 
         for k in range(N):
+            dt = float(dts[k])
             f += dt * ca.mtimes([U[k].T, Wd, U[k]])
             add(F(X[k], U[k], dt) - X[k + 1], 0.0, 0.0)
             add(m.cone(lam(X[k], U[k])), -np.inf, 0.0)

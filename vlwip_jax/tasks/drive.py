@@ -49,23 +49,30 @@ class DriveTask:
 
 @dataclasses.dataclass(frozen=True)
 class DriveMPC:
-    """T1's MPC: ``intervals`` knots over the shrinking horizon ``max(T - t,
-    horizon_min)``, ``iterations`` real-time iterations per control step; the
-    T4 and T5 MPCs use ``receding_intervals`` knots on their 1 s receding
-    horizons.
+    """T1's MPC: ``intervals`` knots, graded by ``grading`` (denser at the
+    start), over the shrinking horizon ``max(T - t, horizon_min)``; per
+    control step, iterations until the plan is within ``tolerance`` of
+    feasibility, at most ``iterations``, with a multiplier update after each
+    solved inner problem (``multiplier_update``). The T4 and T5 MPCs use
+    ``receding_intervals`` uniform knots on their 1 s receding horizons and
+    a fixed number of iterations.
 
-    60 knots, not 20: after a push on the body the first knots must resolve
-    the pendulum (``sqrt(l/g) ~ 0.2 s``); with 20 knots of up to 0.15 s the
-    real-time iteration's plan could not catch a 50 ms push of 100 N while
-    driving (issue 14; ``docs/reliability.md``). A 1.5 s floor
-    on the horizon, not 1 s: a push late in the drive still leaves a goal the
-    robot can reach in time. Two real-time iterations per step, not one:
-    with one, the first plans after a push of 100 N at 1.5 s overshot and the
-    robot fell backwards; with two it stops at the goal after 150 N."""
+    Why these numbers (measurements: ``docs/control.md``): the first knots
+    must resolve the pendulum (``sqrt(l/g) ~ 0.2 s``) to catch a 150 N push
+    (issue 14): 40 graded knots start at 20-45 ms, finer than the 60
+    uniform ones they replace (25-50 ms), at two thirds of the cost; 30
+    graded knots let pushes of 150 N at 0.5 and 1 s topple the robot. A
+    1.5 s floor on the horizon leaves a goal the robot can reach in time
+    after a late push. Multipliers updated, not frozen: the initial solve's
+    terminal multipliers, kept while the horizon recedes, held the robot 3.8
+    cm short of the goal and its plans 2e-2 from feasibility."""
 
-    intervals: int = 60
-    horizon_min: float = 1.5  # s: 60 knots of 25 ms once the horizon stops shrinking
-    iterations: int = 2
+    intervals: int = 40
+    grading: float = 0.4
+    horizon_min: float = 1.5  # s
+    tolerance: float = 1e-3
+    iterations: int = 6  # the budget per control step (4: two fallbacks noise-free)
+    multiplier_update: str = "always"
     receding_intervals: int = 20  # T4, T5: 20 knots of 50 ms on 1 s
 
 
