@@ -74,6 +74,16 @@ ROWS = {
     "xd=15": ([("xd", 15.0)], False),
     # inside the gate's tolerance (xd: 3 m/s): passed on
     "xd=4": ([("xd", 4.0)], False),
+    # single speed and position outliers in flight (issue 14: the flight rows); "true+1":
+    # the true value at the fault's time (the clean run's) plus 1
+    **{f"{name}={value:g}": ([(name, value)], False)
+       for name in ("xd", "zd", "ld", "thetad") for value in (2.0, 4.0, 10.0, 100.0)
+       if f"{name}={value:g}" not in ("xd=4", "xd=100", "ld=100", "thetad=100")},
+    **{f"{name}=true{sign}{step:g}": ([(name, f"true{sign}{step:g}")], False)
+       for name, steps in (("xd", (1.0,)), ("zd", (1.0,)), ("ld", (1.0,)),
+                           ("thetad", (1.0,)), ("x", (0.02, 0.05)),
+                           ("theta", (0.05, 0.1)))
+       for step in steps for sign in "+-"},
     "burst x=1e6": ([("x", 1e6)], True),
     "burst theta=1e3": ([("theta", 1e3)], True),
     "burst theta=nan": ([("theta", np.nan)], True),
@@ -82,9 +92,23 @@ ROWS = {
 }
 
 
-def faults_of(row: str, t: float) -> tuple[ReadingFault, ...]:
+def fault_value(value, truth) -> float:
+    """A row's value: a number, or ``"true+D"`` / ``"true-D"``: the true
+    reading ``truth`` [state units] plus or minus ``D``."""
+    if isinstance(value, str):
+        offset = float(value[len("true"):])
+        return float(truth) + offset
+    return float(value)
+
+
+def faults_of(row: str, t: float, truth=None) -> tuple[ReadingFault, ...]:
+    """The faults of ``row`` from ``t`` [s]; ``truth`` (10,): the clean run's
+    state at ``t`` (for the rows relative to the true value)."""
     components, burst = ROWS[row]
-    return tuple(ReadingFault(t, STATE_NAMES.index(name), value, BURST if burst else 0.0)
+    return tuple(ReadingFault(t, STATE_NAMES.index(name),
+                              fault_value(value, None if truth is None
+                                          else truth[STATE_NAMES.index(name)]),
+                              BURST if burst else 0.0)
                  for name, value in components)
 
 
@@ -119,12 +143,17 @@ class Setup:
                       "jump-track": (pit, jump), "jump-mpc": (pit, jump),
                       "drive-mpc-filter-gate": (flat, drive)}
 
-    def run(self, controller: str, gate: bool, faults, duration: float) -> dict:
+    def run(self, controller: str, gate: bool, faults, duration: float,
+            t_fault: float) -> dict:
+        """One episode; the cell records its outcome, the faults, and the
+        true state at ``t_fault`` [s] (the fault's time: the rows relative to
+        the true value read it from the clean cell)."""
         model, task = self.scene[controller]
         c = (self.gated if gate else self.raw)[controller]
         ep = closed_loop.run_mujoco(c, model, task.start_state(self.params), duration,
                                     faults=faults)
         final = ep.states[-1]
+        k = int(round(t_fault / (ep.t[1] - ep.t[0])))
         if controller.startswith("drive"):
             success = closed_loop.drive_success(final, task.x_goal)
             error = abs(final[S.x] - task.x_goal)
@@ -137,7 +166,9 @@ class Setup:
                 "final_x": float(final[S.x]) if finite else None,
                 "rejected": int(ep.rejected.sum()), "corrupted": int(ep.corrupted.sum()),
                 "fallbacks": int(ep.fallback.sum()),
-                "max_abs_u_tau": float(np.max(np.abs(ep.controls[:, 0])))}
+                "max_abs_u_tau": float(np.max(np.abs(ep.controls[:, 0]))),
+                "faults": [[STATE_NAMES[f.component], f.value, f.duration] for f in faults],
+                "state_at_fault": [float(v) for v in ep.states[k]]}
 
 
 def cell_text(cell: dict, clean: dict | None) -> str:
@@ -166,6 +197,29 @@ def table(results: dict, gate: bool) -> str:
     return "\n".join(lines)
 
 
+def compare_table(before: dict, after: dict, names, rows) -> str:
+    """Gated rows of two result files side by side (``before`` / ``after`` a
+    change of the gate), with the corrupt value and the true one."""
+    head = "| reading | value (true), per controller | " + " | ".join(
+        f"{c} before | {c} after" for c in names) + " |"
+    lines = [head, "|---|---|" + "---|" * (2 * len(names))]
+    for r in rows:
+        cells, values = [], {}
+        for c in names:
+            for results in (before, after):
+                cell = results.get(f"gated|{r}|{c}")
+                clean = results.get(f"gated|clean|{c}")
+                cells.append("" if cell is None else cell_text(cell, clean))
+                if cell and cell.get("faults") and clean and len(cell["faults"]) == 1:
+                    name, v, _ = cell["faults"][0]
+                    true = clean["state_at_fault"][STATE_NAMES.index(name)]
+                    values[c] = f"{v:.4g} ({true:.3g})"
+        if any(cells):
+            value = " / ".join(dict.fromkeys(values[c] for c in names if c in values))
+            lines.append(f"| {r} | {value} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("out/reliability"))
@@ -179,6 +233,9 @@ def main(argv=None) -> int:
     ap.add_argument("--jump-time", type=float, default=1.15,
                     help="when the jump's faults start [s], a control step of the 100 Hz "
                     "controllers (default: %(default)s, in flight)")
+    ap.add_argument("--before", type=Path, default=None, metavar="DIR",
+                    help="also write OUT/compare.md: the gated rows of DIR/results.json "
+                    "(e.g. made before a change of the gate) beside these")
     args = ap.parse_args(argv)
 
     def progress(msg):
@@ -202,7 +259,12 @@ def main(argv=None) -> int:
                 kind = c.split("-")[0]
                 t = args.drive_time if kind == "drive" else args.jump_time
                 tic = time.perf_counter()
-                results[key] = setup.run(c, gate, faults_of(row, t), durations[kind])
+                clean_key = f"gated|clean|{c.replace('-filter-gate', '')}"
+                truth = results.get(clean_key, {}).get("state_at_fault")
+                if truth is None and any(isinstance(v, str) for _, v in ROWS[row][0]):
+                    raise SystemExit(f"row {row!r} needs the clean run of {c} with "
+                                     f"state_at_fault first ({clean_key} in {store})")
+                results[key] = setup.run(c, gate, faults_of(row, t, truth), durations[kind], t)
                 store.write_text(json.dumps(results, indent=1) + "\n")
                 clean = results.get(f"gated|clean|{c.replace('-filter-gate', '')}")
                 progress(f"{key}: {cell_text(results[key], clean)} "
@@ -212,6 +274,12 @@ def main(argv=None) -> int:
             + "\n\nRaw readings (`--no-gate`):\n\n" + table(results, False) + "\n")
     (args.out / "table.md").write_text(text)
     print(text)
+    if args.before is not None:
+        before = json.loads((args.before / "results.json").read_text())
+        names = [c for c in args.controllers if c in CONTROLLERS]
+        compared = compare_table(before, results, names, rows) + "\n"
+        (args.out / "compare.md").write_text(compared)
+        print(compared)
     return 0
 
 

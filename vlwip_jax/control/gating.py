@@ -27,6 +27,23 @@ wide: at a touchdown the model's prediction over 10 ms misses them by up to
 inside a wide tolerance would pass, and ``xd = 15`` passed at 20 m/s made
 both jump controllers fail.
 
+The centre of mass (:func:`com_consistent`): a reading can pass every
+component's tolerance and still be impossible. The only external forces are
+gravity and the ground's, so the centre of mass's velocity implied by the
+reading (``xd``, ``zd``, ``ld``, ``thetad`` through the model's kinematics)
+can differ from the gate state's by gravity plus a ground impulse that
+pushes up and stays inside a friction cone, nothing else (plus
+``com_speed``, a push of ``push_acceleration`` times the time, and the
+noise). In the air -- the wheel and the body clear of the highest ground
+before and after -- there is no ground impulse: the velocity is ballistic
+(the horizontal one constant whatever the leg does) and so is the
+position. A reading that fails it has the component whose prediction alone
+would pass it rejected (every such one; none: all of the failing group).
+This closes speed outliers inside the wide per-component tolerances in
+flight (``xd`` 1 m/s off: 0.2 m/s allowed there over 10 ms) and
+horizontal ones on the ground. It keeps the wide tolerances where the
+model's prediction is poor: a touchdown is a ground impulse, explained.
+
 Re-acquisition: ``blind_i`` is the time since component ``i`` was last
 accepted; its tolerance widens with it (quadratically, as a position's
 uncertainty under an unknown bounded acceleration grows), so readings that
@@ -55,15 +72,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax.controller import Controller
-from vlwip_jax.model import reduced
+from vlwip_jax.model import dynamics, reduced
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.integrators import rk4_step
 from vlwip_jax.tasks.common import hold_control_value
 from vlwip_jax.tasks.jump import JumpContact
 
-__all__ = ["GateSettings", "ReadingGate", "GatedState", "model_prediction", "reading_gate",
-           "gate_reading", "gated"]
+__all__ = ["GateSettings", "ReadingGate", "CoMCheck", "GatedState", "model_prediction",
+           "reading_gate", "gate_reading", "gated", "centre_of_mass", "com_consistent",
+           "surely_airborne"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,6 +105,25 @@ class GateSettings:
       widen_time: blind for this long [s], a tolerance has doubled.
       leg_margin: readings of ``l`` farther than this (plus ``noise_sigmas
         noise_std``) beyond the stops [m] are rejected whatever the prediction.
+      com_speed: the centre of mass's velocity [m/s] beyond what gravity and
+        the ground explain (:func:`com_consistent`; noise-free MuJoCo misses
+        the ballistic one by 1e-3 m/s over 10 ms in flight).
+      com_position: in the air, the centre of mass's position [m] beyond the
+        ballistic one.
+      push_acceleration: an unexplained acceleration of the centre of mass
+        that passes [m/s^2] (a push of ``m_t`` times it; the tolerances
+        above grow by it times the time blind).
+      friction_bound: a ground impulse ``P`` passes while ``|P_x| <=
+        friction_bound P_z`` (``>= mu``; also covers ground sloped by
+        ``atan(friction_bound) - atan(mu)``).
+      air_clearance: the robot is surely in the air [m] when the wheel is
+        this far above ``ground_top`` (plus ``R_w``) and the body this far
+        above it plus ``body_reach`` (plus twice ``noise_sigmas noise_std``),
+        before and after: then nothing pushes its centre of mass.
+      ground_top: the highest ground the robot can touch [m] (0: flat
+        floor and the pit's edges).
+      body_reach: no point of the body (box, support wheels) is farther than
+        this from its centre of mass [m] (a bound, not a size).
     """
 
     position: float = 0.05
@@ -100,6 +137,13 @@ class GateSettings:
     noise_sigmas: float = 8.0
     widen_time: float = 0.1
     leg_margin: float = 0.05
+    com_speed: float = 0.02
+    com_position: float = 0.005
+    push_acceleration: float = 15.0
+    friction_bound: float = 2.0
+    air_clearance: float = 0.03
+    ground_top: float = 0.0
+    body_reach: float = 0.25
 
     def validate(self) -> "GateSettings":
         positive = dict(position=self.position, pitch=self.pitch,
@@ -107,12 +151,18 @@ class GateSettings:
                         impact_speed=self.impact_speed,
                         pitch_rate=self.pitch_rate, wheel_rate=self.wheel_rate,
                         noise_sigmas=self.noise_sigmas, widen_time=self.widen_time,
-                        leg_margin=self.leg_margin)
+                        leg_margin=self.leg_margin, com_speed=self.com_speed,
+                        com_position=self.com_position,
+                        push_acceleration=self.push_acceleration,
+                        friction_bound=self.friction_bound,
+                        air_clearance=self.air_clearance, body_reach=self.body_reach)
         for name, value in positive.items():
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"gate {name} must be a positive number, got {value!r}")
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise ValueError(f"gate noise_std must be >= 0, got {self.noise_std!r}")
+        if not np.isfinite(self.ground_top):
+            raise ValueError(f"gate ground_top must be a finite height, got {self.ground_top!r}")
         return self
 
     def tolerance(self) -> tuple[np.ndarray, np.ndarray]:
@@ -150,6 +200,116 @@ class ReadingGate(NamedTuple):
     upper: np.ndarray
     widen_time: float
     hold: np.ndarray
+    com: "CoMCheck | None" = None
+
+
+class CoMCheck(NamedTuple):
+    """The centre-of-mass check of a gate (static; :func:`com_consistent`).
+
+    Attributes:
+      params: the robot (its masses: the centre of mass; ``g``).
+      speed, position, acceleration, friction: ``GateSettings.com_speed``,
+        ``com_position``, ``push_acceleration``, ``friction_bound``.
+      wheel_clear: wheel centre height above which the wheel is clear [m].
+      body_clear: body height above which the body is clear [m].
+      noise: ``noise_sigmas sqrt(2) noise_std`` [state units].
+      widen_time: [s], see :class:`GateSettings`.
+    """
+
+    params: VLWIPParams
+    speed: float
+    position: float
+    acceleration: float
+    friction: float
+    wheel_clear: float
+    body_clear: float
+    noise: float
+    widen_time: float
+
+
+def centre_of_mass(params: VLWIPParams, s) -> tuple[jax.Array, jax.Array]:
+    """``(position (2,) [m], velocity (2,) [m/s])`` of the centre of mass,
+    ``[x, z]``, of the template state ``s`` (10,)."""
+    q, qd = s[:S.xd], s[S.xd:]
+    return dynamics.center_of_mass(params, q), dynamics.center_of_mass_velocity(params, q, qd)
+
+
+def surely_airborne(check: CoMCheck, s) -> jax.Array:
+    """() bool: nothing of the robot at ``s`` (10,) can touch the ground."""
+    body_z = s[S.z] + s[S.l] * jnp.cos(s[S.theta])
+    return (s[S.z] > check.wheel_clear) & (body_z > check.body_clear)
+
+
+def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, airborne):
+    """``(speed_ok, position_ok)`` (() bool each): can the centre of mass have
+    gone from the state ``s_ref`` (10,) to the reading ``s`` (10,) in ``h``
+    [s] under gravity and the ground?
+
+    The only external forces are gravity and the ground's (an impulse ``P``,
+    ``P_z >= 0``, ``|P_x| <= friction P_z``; none while ``airborne``), so
+    with ``dv = v - v_ref + (0, g h)`` (velocity units, per unit mass):
+    ``dv_z >= -tol``, ``|dv_x| <= tol + friction max(dv_z + tol, 0)`` and,
+    in the air, ``|dv| <= tol`` and the position within ``tol_p`` of the
+    ballistic one (on the ground: not checked). ``tol = (speed +
+    acceleration b) (1 + (b / widen_time)^2)``, ``b = blind_speed`` [s]
+    the time the velocity reference is older than the reading (``>= h``),
+    ``tol_p`` the same from ``position`` with ``b = blind_position``; both
+    plus the sensor noise propagated to the centre of mass. A non-finite
+    reference explains anything."""
+    p = check.params
+    dtype = s.dtype
+    p0, v0 = centre_of_mass(p, s_ref)
+    p1, v1 = centre_of_mass(p, s)
+    gravity = jnp.stack([jnp.zeros((), dtype), jnp.asarray(p.g, dtype) * h])
+    dv = v1 - v0 + gravity
+    dp = p1 - (p0 + v0 * h - 0.5 * gravity * h)
+    noise_v = noise_p = jnp.zeros(2, dtype)
+    if check.noise > 0:  # the readings' noise through the centre of mass's map
+        jac_p, jac_v = jax.jacfwd(lambda x: centre_of_mass(p, x))(s_ref)
+        noise_p = check.noise * jnp.linalg.norm(jac_p, axis=1)
+        noise_v = check.noise * jnp.linalg.norm(jac_v, axis=1)
+    widen_v = 1.0 + (blind_speed / check.widen_time) ** 2
+    widen_p = 1.0 + (blind_position / check.widen_time) ** 2
+    tol_v = (check.speed + check.acceleration * blind_speed) * widen_v + noise_v
+    tol_p = (check.position + check.speed * blind_position
+             + 0.5 * check.acceleration * blind_position ** 2) * widen_p + noise_p
+    lift = jnp.where(airborne, 0.0, jnp.maximum(dv[1] + tol_v[1], 0.0))
+    speed_ok = ((dv[1] >= -tol_v[1]) & (~airborne | (dv[1] <= tol_v[1]))
+                & (jnp.abs(dv[0]) <= tol_v[0] + check.friction * lift))
+    position_ok = ~airborne | jnp.all(jnp.abs(dp) <= tol_p)
+    known = jnp.all(jnp.isfinite(v0)) & jnp.all(jnp.isfinite(p0))
+    return speed_ok | ~known, position_ok | ~known
+
+
+_SPEEDS = (S.xd, S.zd, S.ld, S.thetad)  # what the centre of mass's velocity is made of
+_POSITIONS = (S.x, S.z, S.l, S.theta)
+
+
+def _com_gate(check: CoMCheck, s_ref, reading, pred, accepted, t_trusted, h, t):
+    """``accepted`` (10,) with the components :func:`com_consistent` blames
+    rejected: the reading (the components the first check accepted, the
+    prediction elsewhere) fails it, and replacing one component alone by its
+    prediction passes it: that component (every one that does); none
+    does: all speeds (or positions) whose check fails."""
+    airborne = (surely_airborne(check, s_ref) & surely_airborne(check, reading)
+                & surely_airborne(check, pred))
+    speeds, positions = jnp.asarray(_SPEEDS), jnp.asarray(_SPEEDS + _POSITIONS)
+    blind_v = t - jnp.min(t_trusted[speeds])
+    blind_p = t - jnp.min(t_trusted[positions])
+
+    def ok(x):
+        return com_consistent(check, s_ref, x, h, blind_v, blind_p, airborne)
+
+    speed_ok, position_ok = ok(reading)
+    candidates = _SPEEDS + _POSITIONS
+    alone = jnp.stack([jnp.all(jnp.stack(ok(reading.at[i].set(pred[i]))))
+                       for i in candidates])
+    idx = jnp.asarray(candidates)
+    blamed = alone & accepted[idx]
+    groups = jnp.concatenate([jnp.full(len(_SPEEDS), ~speed_ok),
+                              jnp.full(len(_POSITIONS), ~position_ok)])
+    reject = jnp.where(jnp.any(blamed), blamed, groups) & ~(speed_ok & position_ok)
+    return accepted.at[idx].set(accepted[idx] & ~reject)
 
 
 def model_prediction(params: VLWIPParams, airborne_height: float = JumpContact.contact_height):
@@ -175,10 +335,19 @@ def reading_gate(params: VLWIPParams, settings: GateSettings = GateSettings(),
     lower[S.l] = float(params.l_min) - margin
     upper[S.l] = float(params.l_max) + margin
     tol, rate = settings.tolerance()
+    noise = settings.noise_sigmas * settings.noise_std
+    ground = settings.ground_top + settings.air_clearance + 2.0 * noise
+    com = CoMCheck(params=params, speed=float(settings.com_speed),
+                   position=float(settings.com_position),
+                   acceleration=float(settings.push_acceleration),
+                   friction=float(settings.friction_bound),
+                   wheel_clear=float(params.R_w) + ground,
+                   body_clear=float(settings.body_reach) + ground,
+                   noise=float(np.sqrt(2.0) * noise), widen_time=float(settings.widen_time))
     return ReadingGate(predict=model_prediction(params) if predict is None else predict,
                        tolerance=tol, tolerance_rate=rate, lower=lower, upper=upper,
                        widen_time=float(settings.widen_time),
-                       hold=np.asarray(hold_control_value(params), float))
+                       hold=np.asarray(hold_control_value(params), float), com=com)
 
 
 class GatedState(NamedTuple):
@@ -216,6 +385,9 @@ def gate_reading(gate: ReadingGate, s, t_gate, t_trusted, u, obs, t):
     in_bounds = (obs >= jnp.asarray(gate.lower, dtype)) & (obs <= jnp.asarray(gate.upper, dtype))
     near = ~jnp.isfinite(pred) | (jnp.abs(obs - pred) <= tol)  # nothing to compare: bootstrap
     accepted = jnp.isfinite(obs) & in_bounds & near
+    if gate.com is not None:
+        accepted = _com_gate(gate.com, s, jnp.where(accepted, obs, pred), pred, accepted,
+                             t_trusted, h, t)
     return (jnp.where(accepted, obs, pred), jnp.where(accepted, t, t_trusted), accepted)
 
 
