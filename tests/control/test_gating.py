@@ -129,16 +129,23 @@ def test_the_noise_allowance_still_rejects_a_large_outlier():
 
 def test_on_the_ground_friction_bounds_the_horizontal_change():
     """At rest on the ground the ground can push up (a touchdown: the
-    vertical speed may jump) and sideways within ``friction_bound`` of that,
-    not more: ``xd`` 1 m/s off with nothing vertical is rejected, ``zd`` +1
-    m/s (the wheel pushed up) passes the check, ``zd`` -1 m/s (the ground
-    pulling down) does not."""
+    vertical speed may jump) and sideways within ``ground_cone`` of straight
+    up, not more: ``xd`` 1 m/s off with nothing vertical is rejected, ``zd``
+    +1 m/s (the wheel pushed up) passes the check, ``zd`` -1 m/s (the ground
+    pulling down) does not; with a cone wider than ``pi/2`` (terrain steeper
+    than the friction angle's complement: friction may pull down) a
+    downward change that comes with a sideways one passes."""
     rest = jnp.asarray(upright_at_rest(P, x=0.3))
     assert not bool(surely_airborne(GATE.com, rest))
     for name, offset, passes in (("xd", 1.0, False), ("zd", 1.0, True), ("zd", -1.0, False)):
         i = STATE_NAMES.index(name)
         ok = com_consistent(GATE.com, rest, rest.at[i].add(offset), H, H, H, False)
         assert bool(jnp.all(jnp.stack(ok))) == passes, (name, offset)
+    steep = reading_gate(P, GateSettings(ground_cone=2.0)).com  # 115 deg
+    down_and_sideways = rest.at[S.zd].add(-0.5).at[S.xd].add(1.0)
+    for check, passes in ((GATE.com, False), (steep, True)):
+        ok = com_consistent(check, rest, down_and_sideways, H, H, H, False)
+        assert bool(jnp.all(jnp.stack(ok))) == passes
 
 
 def test_a_touchdown_is_explained_by_the_ground():
@@ -175,8 +182,11 @@ def test_a_true_speed_change_is_reacquired_and_a_wild_one_is_not():
 
 
 def test_settings_refuse_a_meaningless_centre_of_mass_tolerance():
-    for field in ("com_speed", "push_acceleration", "friction_bound", "air_clearance"):
+    for field in ("com_speed", "push_acceleration", "air_clearance"):
         with pytest.raises(ValueError, match=field):
             GateSettings(**{field: -1.0}).validate()
+    for angle in (0.0, np.pi, float("nan")):
+        with pytest.raises(ValueError, match="ground_cone"):
+            GateSettings(ground_cone=angle).validate()
     with pytest.raises(ValueError, match="ground_top"):
         GateSettings(ground_top=float("nan")).validate()

@@ -106,3 +106,34 @@ def test_the_swingup_survives_outliers_lying_in_the_swing_and_a_burst(name, swin
     seen = 2 + 5  # 100 Hz, no readings in between: 5 of the burst's 50
     assert int(ep.corrupted.sum()) == seen and int(ep.rejected.sum()) >= seen
     assert np.all(np.isfinite(ep.controls))
+
+
+@pytest.mark.slow
+def test_mjx_rejects_and_counts_a_corrupt_reading_as_c_mujoco_does():
+    """The same faults in MJX (arrays indexed by the reading, inside the
+    compiled loop) and in C MuJoCo, for the PD on the Kalman estimate at
+    100 Hz behind the gate (it senses the readings in between): x read as
+    1e6 at a control step (0.1 s), xd as 100 at a sensed reading (0.105 s),
+    theta as NaN for 20 ms (0.2 s). Both count 22 corrupt readings, reject
+    as many, and the robot stays at rest within 1 mm (one faulty episode
+    each: the raw PD kicks by a saturated torque on the first)."""
+    from vlwip_jax.control import estimation as est
+    from vlwip_jax.control.gating import reading_gate, gated
+    from vlwip_jax.control.pd import pd_speed_controller
+    from vlwip_jax.model.state import upright_at_rest
+
+    rest = upright_at_rest(P, x=0.3)
+    controller = gated(est.kalman_filtered(pd_speed_controller(P, 0.0, period=1e-2), P,
+                                           start_state=rest), reading_gate(P))
+    faults = (ReadingFault(0.1, S.x, 1e6), ReadingFault(0.105, S.xd, 100.0),
+              ReadingFault(0.2, S.theta, np.nan, 0.02))
+    model = mujoco_model.make_scene(P, "flat", geometry=BOX)
+    runs = {sim: run(controller, model, rest, 0.3, faults=faults)
+            for sim, run in (("mjx", closed_loop.run_mjx), ("mujoco", closed_loop.run_mujoco))}
+    for sim, ep in runs.items():
+        assert int(ep.corrupted.sum()) == 22, sim
+        assert int(ep.rejected.sum()) == 22, sim
+        assert np.all(np.isfinite(ep.controls)), sim
+        assert np.max(np.abs(ep.states[:, S.x] - rest[S.x])) < 1e-3, sim
+    np.testing.assert_array_equal(runs["mjx"].corrupted, runs["mujoco"].corrupted)
+    np.testing.assert_array_equal(runs["mjx"].rejected, runs["mujoco"].rejected)

@@ -236,9 +236,6 @@ def test_cli_corrupt_reading_parses_and_refuses_in_one_line(capsys, tmp_path):
         assert main(["mpc", "drive", f"--corrupt-reading={bad}", "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert "--corrupt-reading" in err[-1] and bad in err[-1], err
-    assert main(["mpc", "drive", "--sim", "mjx", "--corrupt-reading", "1:x=1",
-                 "--out", str(tmp_path)]) == 2
-    assert "--sim mujoco" in capsys.readouterr().err
 
 
 def test_cli_mpc_counts_a_corrupt_reading_in_the_summary(tmp_path):
@@ -278,3 +275,16 @@ def test_gated_vmaps_over_a_batch_of_episodes():
     np.testing.assert_array_equal(info.rejected, [0, 1, 1])
     np.testing.assert_allclose(u[1], u[0], atol=1e-6)
     np.testing.assert_allclose(u[2], u[0], atol=1e-6)
+
+
+def test_fault_arrays_index_the_faults_by_reading():
+    """MJX's form of the faults: a mask and values per reading, the same
+    readings as :func:`faulty_readings`; beyond the episode dropped."""
+    from vlwip_jax.sim.closed_loop import fault_arrays
+
+    faults = [ReadingFault(0.002, S.x, 1e6), ReadingFault(0.004, S.theta, np.nan, 0.003),
+              ReadingFault(1.0, S.xd, 5.0)]
+    mask, values = fault_arrays(faults, DT, 10)
+    assert mask.shape == values.shape == (10, len(S))
+    assert set(zip(*np.nonzero(mask))) == {(2, S.x), (4, S.theta), (5, S.theta), (6, S.theta)}
+    assert values[2, S.x] == 1e6 and np.isnan(values[5, S.theta])

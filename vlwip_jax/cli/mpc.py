@@ -102,7 +102,7 @@ def add(subparsers) -> None:
                    action="append", default=[],
                    help="overwrite component COMPONENT of the sensor readings with VALUE "
                    "(any number, nan, inf) from T [s] for DURATION [s] (default 0: the one "
-                   "reading at T); repeatable; C MuJoCo only. E.g. 1.5:x=1e6, 2:theta=nan:0.05")
+                   "reading at T); repeatable. E.g. 1.5:x=1e6, 2:theta=nan:0.05")
     p.add_argument("--no-gate", action="store_true",
                    help="give the controller the raw readings (default: behind the reading "
                    "gate, which replaces implausible components by the model's prediction)")

@@ -113,9 +113,11 @@ class GateSettings:
       push_acceleration: an unexplained acceleration of the centre of mass
         that passes [m/s^2] (a push of ``m_t`` times it; the tolerances
         above grow by it times the time blind).
-      friction_bound: a ground impulse ``P`` passes while ``|P_x| <=
-        friction_bound P_z`` (``>= mu``; also covers ground sloped by
-        ``atan(friction_bound) - atan(mu)``).
+      ground_cone: a ground impulse ``P`` passes while it is within this
+        angle [rad] of straight up (the friction cone, ``atan(mu)`` = 0.67 rad
+        at ``mu = 0.8``, tilted by the ground's slope: the default, ``atan(2)``,
+        covers slopes up to 0.43 rad; beyond ``pi/2`` the ground may pull
+        down, as friction does on a slope steeper than ``pi/2 - atan(mu)``).
       air_clearance: the robot is surely in the air [m] when the wheel is
         this far above ``ground_top`` (plus ``R_w``) and the body this far
         above it plus ``body_reach`` (plus twice ``noise_sigmas noise_std``),
@@ -140,7 +142,7 @@ class GateSettings:
     com_speed: float = 0.02
     com_position: float = 0.005
     push_acceleration: float = 15.0
-    friction_bound: float = 2.0
+    ground_cone: float = float(np.arctan(2.0))
     air_clearance: float = 0.03
     ground_top: float = 0.0
     body_reach: float = 0.25
@@ -154,13 +156,15 @@ class GateSettings:
                         leg_margin=self.leg_margin, com_speed=self.com_speed,
                         com_position=self.com_position,
                         push_acceleration=self.push_acceleration,
-                        friction_bound=self.friction_bound,
                         air_clearance=self.air_clearance, body_reach=self.body_reach)
         for name, value in positive.items():
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"gate {name} must be a positive number, got {value!r}")
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise ValueError(f"gate noise_std must be >= 0, got {self.noise_std!r}")
+        if not (np.isfinite(self.ground_cone) and 0 < self.ground_cone < np.pi):
+            raise ValueError(f"gate ground_cone must be an angle in (0, pi) rad, got "
+                             f"{self.ground_cone!r}")
         if not np.isfinite(self.ground_top):
             raise ValueError(f"gate ground_top must be a finite height, got {self.ground_top!r}")
         return self
@@ -208,8 +212,9 @@ class CoMCheck(NamedTuple):
 
     Attributes:
       params: the robot (its masses: the centre of mass; ``g``).
-      speed, position, acceleration, friction: ``GateSettings.com_speed``,
-        ``com_position``, ``push_acceleration``, ``friction_bound``.
+      speed, position, acceleration: ``GateSettings.com_speed``,
+        ``com_position``, ``push_acceleration``.
+      cone_cot: ``cot(GateSettings.ground_cone)``.
       wheel_clear: wheel centre height above which the wheel is clear [m].
       body_clear: body height above which the body is clear [m].
       noise: ``noise_sigmas sqrt(2) noise_std`` [state units].
@@ -220,7 +225,7 @@ class CoMCheck(NamedTuple):
     speed: float
     position: float
     acceleration: float
-    friction: float
+    cone_cot: float
     wheel_clear: float
     body_clear: float
     noise: float
@@ -245,12 +250,13 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     gone from the state ``s_ref`` (10,) to the reading ``s`` (10,) in ``h``
     [s] under gravity and the ground?
 
-    The only external forces are gravity and the ground's (an impulse ``P``,
-    ``P_z >= 0``, ``|P_x| <= friction P_z``; none while ``airborne``), so
-    with ``dv = v - v_ref + (0, g h)`` (velocity units, per unit mass):
-    ``dv_z >= -tol``, ``|dv_x| <= tol + friction max(dv_z + tol, 0)`` and,
-    in the air, ``|dv| <= tol`` and the position within ``tol_p`` of the
-    ballistic one (on the ground: not checked). ``tol = (speed +
+    The only external forces are gravity and the ground's (an impulse ``P``
+    within ``ground_cone`` of straight up, ``P_z >= cone_cot |P_x|``; none
+    while ``airborne``), so with ``dv = v - v_ref + (0, g h)`` (velocity
+    units, per unit mass): ``dv_z + tol >= cone_cot max(|dv_x| - tol, 0)``
+    (with ``cone_cot = 1/2``: ``dv_z >= -tol`` and ``|dv_x| <= tol + 2
+    (dv_z + tol)``) and, in the air, ``|dv| <= tol`` and the position within
+    ``tol_p`` of the ballistic one (on the ground: not checked). ``tol = (speed +
     acceleration b) (1 + (b / widen_time)^2)``, ``b = blind_speed`` [s]
     the time the velocity reference is older than the reading (``>= h``),
     ``tol_p`` the same from ``position`` with ``b = blind_position``; both
@@ -273,9 +279,9 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     tol_v = (check.speed + check.acceleration * blind_speed) * widen_v + noise_v
     tol_p = (check.position + check.speed * blind_position
              + 0.5 * check.acceleration * blind_position ** 2) * widen_p + noise_p
-    lift = jnp.where(airborne, 0.0, jnp.maximum(dv[1] + tol_v[1], 0.0))
-    speed_ok = ((dv[1] >= -tol_v[1]) & (~airborne | (dv[1] <= tol_v[1]))
-                & (jnp.abs(dv[0]) <= tol_v[0] + check.friction * lift))
+    in_cone = dv[1] + tol_v[1] >= check.cone_cot * jnp.maximum(jnp.abs(dv[0]) - tol_v[0], 0.0)
+    in_air = jnp.all(jnp.abs(dv) <= tol_v)
+    speed_ok = jnp.where(airborne, in_air, in_cone)
     position_ok = ~airborne | jnp.all(jnp.abs(dp) <= tol_p)
     known = jnp.all(jnp.isfinite(v0)) & jnp.all(jnp.isfinite(p0))
     return speed_ok | ~known, position_ok | ~known
@@ -340,7 +346,7 @@ def reading_gate(params: VLWIPParams, settings: GateSettings = GateSettings(),
     com = CoMCheck(params=params, speed=float(settings.com_speed),
                    position=float(settings.com_position),
                    acceleration=float(settings.push_acceleration),
-                   friction=float(settings.friction_bound),
+                   cone_cot=float(1.0 / np.tan(settings.ground_cone)),
                    wheel_clear=float(params.R_w) + ground,
                    body_clear=float(settings.body_reach) + ground,
                    noise=float(np.sqrt(2.0) * noise), widen_time=float(settings.widen_time))

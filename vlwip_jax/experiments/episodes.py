@@ -66,7 +66,7 @@ class EpisodeOptions(NamedTuple):
         (:func:`vlwip_jax.control.gating.gated`, its noise allowance from
         ``sigma``); ``False``: the raw readings.
       faults: :class:`~vlwip_jax.sim.closed_loop.ReadingFault` s injected
-        into the readings (C MuJoCo only).
+        into the readings (C MuJoCo and MJX).
       contact_implicit: jump: track the plan made through the contact
         simulator (:mod:`vlwip_jax.tasks.contact_jump`) instead of T3's.
       plan_file: jump --contact-implicit: the ``plan.npz`` of ``vlwip plan
@@ -487,9 +487,6 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
                                f"{', '.join(allowed)}")
     if options.duration is None:
         options = options._replace(duration=EPISODE_DURATION[name])
-    if options.faults and options.sim != "mujoco":
-        raise RequestError("--corrupt-reading needs --sim mujoco (faults are injected in the "
-                           "C MuJoCo loop only)")
     if options.contact_implicit and name != "jump":
         raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
     if options.plan_file is not None and not options.contact_implicit:

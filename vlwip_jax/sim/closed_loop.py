@@ -17,7 +17,8 @@ One control step ``k`` (``t_k = k * period``):
 Faults: ``faults``, a sequence of :class:`ReadingFault`, overwrites chosen
 components of chosen readings (NaN, inf or any value, for an explicit time
 window) before the controller sees them: how gating and recovery are tested
-(``docs/reliability.md``). C MuJoCo only.
+(``docs/reliability.md``); in MJX they are arrays indexed by the reading
+(:func:`fault_arrays`), inside the compiled loop.
 
 * :func:`run_mujoco` -- a Python loop over the control steps with
   ``mujoco.mj_step`` in between; the controller step is jitted once and the
@@ -49,7 +50,7 @@ from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
 from vlwip_jax.sim.batched import hold_period, observe
 
-__all__ = ["Episode", "ReadingFault", "Push", "faulty_readings", "ContactReading", "contact_reading",
+__all__ = ["Episode", "ReadingFault", "Push", "faulty_readings", "fault_arrays", "ContactReading", "contact_reading",
            "observe", "substeps_of", "settled_state",
            "run_mujoco", "run_mjx", "mjx_episode", "goal_error", "drive_success",
            "DRIVE_GOAL_COMPONENTS", "rate_stats", "summarize", "write_outputs", "STATE_NAMES"]
@@ -79,9 +80,9 @@ class Episode(NamedTuple):
       wheel_penetration: (S,) deepest wheel penetration ``max(0, -dist)`` [m]
         over each control step; ``None`` for MJX.
       rejected: (S,) int, readings the controller rejected per step
-        (``StepInfo.rejected``); ``None`` for MJX.
+        (``StepInfo.rejected``).
       corrupted: (S,) int, readings a :class:`ReadingFault` overwrote per
-        step; ``None`` for MJX.
+        step (those the controller was given: the step's and the sensed).
     """
 
     t: np.ndarray
@@ -131,6 +132,20 @@ def faulty_readings(faults, timestep: float) -> dict[int, list[tuple[int, float]
         for j in range(j0, j0 + n):
             out.setdefault(j, []).append((int(fault.component), float(fault.value)))
     return out
+
+
+def fault_arrays(faults, timestep: float, readings: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(mask (N, 10) bool, values (N, 10))`` of :func:`faulty_readings`
+    for the readings ``j = 0 .. N-1`` (``N = readings``): reading ``j``'s
+    component ``i`` reads ``values[j, i]`` where ``mask[j, i]`` (the form a
+    compiled loop indexes by step; faults beyond the episode are dropped)."""
+    mask = np.zeros((readings, len(S)), bool)
+    values = np.zeros((readings, len(S)))
+    for j, items in faulty_readings(faults, timestep).items():
+        if j < readings:
+            for component, value in items:
+                mask[j, component], values[j, component] = True, value
+    return mask, values
 
 
 def _corrupt(obs, faults_at):
@@ -358,42 +373,54 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
 
 
 def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: int,
-                substeps: int, sigma, seed):
+                substeps: int, sigma, seed, faults=None):
     """The pure MJX episode (``lax.scan`` over control steps, an inner scan of
     ``substeps`` ``mjx.step``); jit/vmap it (``controller``, ``steps``,
-    ``substeps`` static). Returns ``(states (S+1, 10), controls (S, 2),
-    observations (S, 10), converged (S,), fallback (S,), iterations (S,))``."""
+    ``substeps`` static). ``faults``: ``None`` or ``(mask, values)`` of
+    :func:`fault_arrays` over the ``steps * substeps + 1`` readings (data,
+    not static: one compilation for any faults). Returns ``(states (S+1,
+    10), controls (S, 2), observations (S, 10), converged (S,), fallback
+    (S,), iterations (S,), rejected (S,))``."""
     from mujoco import mjx
 
     period = controller.period
     dtype = mjx_data0.qpos.dtype
     timestep = jnp.asarray(mjx_model.opt.timestep, dtype)
 
+    def read(j, state):
+        obs = observe(seed, j, sigma, state)
+        if faults is None:
+            return obs
+        mask, values = faults
+        return jnp.where(mask[j], jnp.asarray(values[j], obs.dtype), obs)
+
     sense = None
     if controller.sense is not None:
         def sense(c, j, state):
-            return controller.sense(c, observe(seed, j, sigma, state), j * timestep)
+            return controller.sense(c, read(j, state), j * timestep)
 
     def body(carry, k):
         d, c = carry
         s = mm.template_from_mj(d.qpos, d.qvel)
-        obs = observe(seed, k * substeps, sigma, s)
+        obs = read(k * substeps, s)
         c, u, info = controller.step(c, obs, k * jnp.asarray(period, dtype))
         u = jnp.where(jnp.all(jnp.isfinite(u)), u, jnp.zeros_like(u))
         d = d.replace(ctrl=jnp.asarray(u, d.ctrl.dtype))
         d, c = hold_period(lambda x: mjx.step(mjx_model, x), d, c, k, substeps, sense)
-        return (d, c), (s, u, obs, info.converged, info.fallback, info.iterations)
+        return (d, c), (s, u, obs, info.converged, info.fallback, info.iterations,
+                        jnp.asarray(info.rejected, jnp.int32))
 
     d0 = mjx.forward(mjx_model, mjx_data0)  # contacts etc. in the types mjx.step keeps
-    (d, _), (s, u, obs, conv, fb, its) = jax.lax.scan(
+    (d, _), (s, u, obs, conv, fb, its, rejected) = jax.lax.scan(
         body, (d0, cstate0), jnp.arange(steps))
     s_end = mm.template_from_mj(d.qpos, d.qvel)
-    return jnp.concatenate([s, s_end[None]]), u, obs, conv, fb, its
+    return jnp.concatenate([s, s_end[None]]), u, obs, conv, fb, its, rejected
 
 
 def run_mjx(controller: Controller, model: mujoco.MjModel, state0, duration: float, *,
-            sigma: float = 0.0, seed: int = 0) -> Episode:
-    """Run one episode in MJX as one jitted call (arguments as :func:`run_mujoco`).
+            sigma: float = 0.0, seed: int = 0, faults=()) -> Episode:
+    """Run one episode in MJX as one jitted call (arguments as :func:`run_mujoco`;
+    ``faults`` become arrays indexed by the reading, :func:`fault_arrays`).
     XLA compiles ``mjx.step`` with the controller: tens of seconds on a CPU."""
     from mujoco import mjx
 
@@ -404,17 +431,25 @@ def run_mjx(controller: Controller, model: mujoco.MjModel, state0, duration: flo
     mx = mjx.put_model(model)
     dx = mjx.put_data(model, data)
     dtype = dx.qpos.dtype
+    timestep = float(model.opt.timestep)
+    mask, values = fault_arrays(faults, timestep, steps * sub + 1)
     obs0 = observe(seed, 0, sigma, jnp.asarray(state0, dtype))
+    obs0 = jnp.where(mask[0], jnp.asarray(values[0], dtype), obs0)
     cstate = controller.init(obs0)
     run = jax.jit(mjx_episode, static_argnums=(0, 4, 5))
-    states, u, obs, conv, fb, its = jax.block_until_ready(
-        run(controller, mx, dx, cstate, steps, sub, jnp.asarray(sigma, dtype), seed))
+    fault_data = (jnp.asarray(mask), jnp.asarray(values, dtype)) if mask.any() else None
+    states, u, obs, conv, fb, its, rejected = jax.block_until_ready(
+        run(controller, mx, dx, cstate, steps, sub, jnp.asarray(sigma, dtype), seed, fault_data))
+    # the readings the controller was given per step: the step's, and those it sensed
+    hit = mask.any(axis=1)[: steps * sub].reshape(steps, sub)
+    corrupted = hit[:, 0] + (hit[:, 1:].sum(axis=1) if controller.sense is not None else 0)
     period = float(controller.period)
     return Episode(t=np.arange(steps + 1) * period, states=np.asarray(states, float),
                    controls=np.asarray(u, float), observations=np.asarray(obs, float),
                    converged=np.asarray(conv, bool), fallback=np.asarray(fb, bool),
                    iterations=np.asarray(its, np.int64), step_time=np.full(steps, np.nan),
-                   sim="mjx")
+                   sim="mjx", rejected=np.asarray(rejected, np.int64),
+                   corrupted=np.asarray(corrupted, np.int64))
 
 
 def goal_error(state, x_goal: float) -> float:
