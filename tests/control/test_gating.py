@@ -128,16 +128,18 @@ def test_the_noise_allowance_still_rejects_a_large_outlier():
 
 
 def test_on_the_ground_friction_bounds_the_horizontal_change():
-    """At rest on the ground the ground can push up (a touchdown: the
-    vertical speed may jump) and sideways within ``ground_cone`` of straight
-    up, not more: ``xd`` 1 m/s off with nothing vertical is rejected, ``zd``
-    +1 m/s (the wheel pushed up) passes the check, ``zd`` -1 m/s (the ground
-    pulling down) does not; with a cone wider than ``pi/2`` (terrain steeper
-    than the friction angle's complement: friction may pull down) a
-    downward change that comes with a sideways one passes."""
+    """At rest on the ground the ground can push up (the leg lifting: up to
+    ``lift_acceleration`` 60 m/s^2, 0.6 m/s over 10 ms) and sideways within
+    ``ground_cone`` of straight up, not more: ``xd`` 1 m/s off with nothing
+    vertical is rejected, ``zd`` +0.5 m/s passes the check, +1 m/s does not,
+    nor ``zd`` -1 m/s (the ground pulling down); with a cone wider than
+    ``pi/2`` (terrain steeper than the friction angle's complement:
+    friction may pull down) a downward change that comes with a sideways
+    one passes."""
     rest = jnp.asarray(upright_at_rest(P, x=0.3))
     assert not bool(surely_airborne(GATE.com, rest))
-    for name, offset, passes in (("xd", 1.0, False), ("zd", 1.0, True), ("zd", -1.0, False)):
+    for name, offset, passes in (("xd", 1.0, False), ("zd", 0.5, True), ("zd", 1.0, False),
+                                 ("zd", -1.0, False)):
         i = STATE_NAMES.index(name)
         ok = com_consistent(GATE.com, rest, rest.at[i].add(offset), H, H, H, False)
         assert bool(jnp.all(jnp.stack(ok))) == passes, (name, offset)
@@ -150,8 +152,9 @@ def test_on_the_ground_friction_bounds_the_horizontal_change():
 
 def test_a_touchdown_is_explained_by_the_ground():
     """The template's plastic touchdown at the floor (the wheel stops, the
-    body's velocity is unchanged) passes: the ground's impulse is up and
-    inside the friction cone; the wheel is not clear of the ground."""
+    body's velocity is unchanged) passes: the ground's impulse is up, inside
+    the friction cone and less than stopping the fall; the wheel is not
+    clear of the ground."""
     falling = FLIGHT.at[S.z].set(P.R_w).at[S.zd].set(-2.4)
     landed, impulse = reduced.touchdown_impact(P, falling)
     assert float(impulse[1]) > 0
@@ -182,7 +185,7 @@ def test_a_true_speed_change_is_reacquired_and_a_wild_one_is_not():
 
 
 def test_settings_refuse_a_meaningless_centre_of_mass_tolerance():
-    for field in ("com_speed", "push_acceleration", "air_clearance"):
+    for field in ("com_speed", "push_acceleration", "lift_acceleration", "air_clearance"):
         with pytest.raises(ValueError, match=field):
             GateSettings(**{field: -1.0}).validate()
     for angle in (0.0, np.pi, float("nan")):

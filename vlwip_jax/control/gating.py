@@ -118,6 +118,10 @@ class GateSettings:
         at ``mu = 0.8``, tilted by the ground's slope: the default, ``atan(2)``,
         covers slopes up to 0.43 rad; beyond ``pi/2`` the ground may pull
         down, as friction does on a slope steeper than ``pi/2 - atan(mu)``).
+      lift_acceleration: on the ground, the most the ground accelerates the
+        centre of mass upwards [m/s^2] beyond stopping its fall (a plastic
+        impact, the leg's stops): the leg's ``f_max`` on ``m_t`` is 33
+        m/s^2, the clean take-off 25 m/s^2.
       air_clearance: the robot is surely in the air [m] when the wheel is
         this far above ``ground_top`` (plus ``R_w``) and the body this far
         above it plus ``body_reach`` (plus twice ``noise_sigmas noise_std``),
@@ -142,6 +146,7 @@ class GateSettings:
     com_speed: float = 0.02
     com_position: float = 0.005
     push_acceleration: float = 15.0
+    lift_acceleration: float = 60.0
     ground_cone: float = float(np.arctan(2.0))
     air_clearance: float = 0.03
     ground_top: float = 0.0
@@ -156,6 +161,7 @@ class GateSettings:
                         leg_margin=self.leg_margin, com_speed=self.com_speed,
                         com_position=self.com_position,
                         push_acceleration=self.push_acceleration,
+                        lift_acceleration=self.lift_acceleration,
                         air_clearance=self.air_clearance, body_reach=self.body_reach)
         for name, value in positive.items():
             if not (np.isfinite(value) and value > 0):
@@ -215,6 +221,7 @@ class CoMCheck(NamedTuple):
       speed, position, acceleration: ``GateSettings.com_speed``,
         ``com_position``, ``push_acceleration``.
       cone_cot: ``cot(GateSettings.ground_cone)``.
+      lift: ``GateSettings.lift_acceleration``.
       wheel_clear: wheel centre height above which the wheel is clear [m].
       body_clear: body height above which the body is clear [m].
       noise: ``noise_sigmas sqrt(2) noise_std`` [state units].
@@ -226,6 +233,7 @@ class CoMCheck(NamedTuple):
     position: float
     acceleration: float
     cone_cot: float
+    lift: float
     wheel_clear: float
     body_clear: float
     noise: float
@@ -255,7 +263,9 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     while ``airborne``), so with ``dv = v - v_ref + (0, g h)`` (velocity
     units, per unit mass): ``dv_z + tol >= cone_cot max(|dv_x| - tol, 0)``
     (with ``cone_cot = 1/2``: ``dv_z >= -tol`` and ``|dv_x| <= tol + 2
-    (dv_z + tol)``) and, in the air, ``|dv| <= tol`` and the position within
+    (dv_z + tol)``), and up no more than stopping the fall and lifting:
+    ``dv_z <= max(-v_ref_z, 0) + g h + lift b (1 + (b / widen_time)^2) +
+    tol``; in the air, ``|dv| <= tol`` and the position within
     ``tol_p`` of the ballistic one (on the ground: not checked). ``tol = (speed +
     acceleration b) (1 + (b / widen_time)^2)``, ``b = blind_speed`` [s]
     the time the velocity reference is older than the reading (``>= h``),
@@ -280,6 +290,9 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     tol_p = (check.position + check.speed * blind_position
              + 0.5 * check.acceleration * blind_position ** 2) * widen_p + noise_p
     in_cone = dv[1] + tol_v[1] >= check.cone_cot * jnp.maximum(jnp.abs(dv[0]) - tol_v[0], 0.0)
+    lifted = (jnp.maximum(-v0[1], 0.0) + gravity[1] + check.lift * blind_speed * widen_v
+              + tol_v[1])
+    in_cone = in_cone & (dv[1] <= lifted)
     in_air = jnp.all(jnp.abs(dv) <= tol_v)
     speed_ok = jnp.where(airborne, in_air, in_cone)
     position_ok = ~airborne | jnp.all(jnp.abs(dp) <= tol_p)
@@ -347,6 +360,7 @@ def reading_gate(params: VLWIPParams, settings: GateSettings = GateSettings(),
                    position=float(settings.com_position),
                    acceleration=float(settings.push_acceleration),
                    cone_cot=float(1.0 / np.tan(settings.ground_cone)),
+                   lift=float(settings.lift_acceleration),
                    wheel_clear=float(params.R_w) + ground,
                    body_clear=float(settings.body_reach) + ground,
                    noise=float(np.sqrt(2.0) * noise), widen_time=float(settings.widen_time))
