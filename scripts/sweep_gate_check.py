@@ -10,8 +10,8 @@ metric, and the wall time of each run (its compilation included).
 The gate's settings for a sweep (:func:`sweep_gate_settings`): its noise
 allowance from the largest sigma (the gate's tolerances are static, a
 sweep's sigma is per episode), for T5 the highest terrain as
-``ground_top`` and a ground cone of ``pi/2 + atan(mu)`` (Perlin slopes
-steeper than the friction angle's complement: friction may pull down).
+``ground_top`` and any slope (``ground_slope = pi/2``: the Perlin terrain's
+steepest slopes are not bounded here).
 Results in ``docs/reliability.md``.
 """
 
@@ -36,8 +36,7 @@ def sweep_gate_settings(config: sw.SweepConfig) -> GateSettings:
     """The gate for a sweep's episodes (see the module docstring)."""
     if config.kind == "noise":
         return GateSettings(noise_std=max(config.levels))
-    return GateSettings(ground_top=max(config.levels),
-                        ground_cone=float(np.pi / 2 + np.arctan(float(config.params.mu))))
+    return GateSettings(ground_top=max(config.levels), ground_slope=float(np.pi / 2))
 
 
 def main(argv=None) -> int:

@@ -130,12 +130,14 @@ def test_the_noise_allowance_still_rejects_a_large_outlier():
 def test_on_the_ground_friction_bounds_the_horizontal_change():
     """At rest on the ground the ground can push up (the leg lifting: up to
     ``lift_acceleration`` 60 m/s^2, 0.6 m/s over 10 ms) and sideways within
-    ``ground_cone`` of straight up, not more: ``xd`` 1 m/s off with nothing
+    ``atan(mu) + ground_slope`` of straight up, not more: ``xd`` 1 m/s off with nothing
     vertical is rejected, ``zd`` +0.5 m/s passes the check, +1 m/s does not,
     nor ``zd`` -1 m/s (the ground pulling down); with a cone wider than
     ``pi/2`` (terrain steeper than the friction angle's complement:
     friction may pull down) a downward change that comes with a sideways
-    one passes."""
+    one passes; driving at 1 m/s onto a slope of 1 rad turns the motion up
+    by up to ``tan(1)`` = 1.56 m/s (plus the lift), a slope of 0.43 rad by
+    0.46 m/s: ``zd`` 1.5 m/s passes the first only."""
     rest = jnp.asarray(upright_at_rest(P, x=0.3))
     assert not bool(surely_airborne(GATE.com, rest))
     for name, offset, passes in (("xd", 1.0, False), ("zd", 0.5, True), ("zd", 1.0, False),
@@ -143,11 +145,17 @@ def test_on_the_ground_friction_bounds_the_horizontal_change():
         i = STATE_NAMES.index(name)
         ok = com_consistent(GATE.com, rest, rest.at[i].add(offset), H, H, H, False)
         assert bool(jnp.all(jnp.stack(ok))) == passes, (name, offset)
-    steep = reading_gate(P, GateSettings(ground_cone=2.0)).com  # 115 deg
+    steep = reading_gate(P, GateSettings(ground_slope=1.4)).com  # a cone of 119 deg
     down_and_sideways = rest.at[S.zd].add(-0.5).at[S.xd].add(1.0)
     for check, passes in ((GATE.com, False), (steep, True)):
         ok = com_consistent(check, rest, down_and_sideways, H, H, H, False)
         assert bool(jnp.all(jnp.stack(ok))) == passes
+    driving = rest.at[S.xd].set(1.0)
+    onto_a_rise = driving.at[S.zd].set(1.5)  # the wheel turned up a rise, the body follows
+    for slope, passes in ((0.43, False), (1.0, True)):
+        check = reading_gate(P, GateSettings(ground_slope=slope)).com
+        ok = com_consistent(check, driving, onto_a_rise, H, H, H, False)
+        assert bool(jnp.all(jnp.stack(ok))) == passes, slope
 
 
 def test_a_touchdown_is_explained_by_the_ground():
@@ -188,8 +196,8 @@ def test_settings_refuse_a_meaningless_centre_of_mass_tolerance():
     for field in ("com_speed", "push_acceleration", "lift_acceleration", "air_clearance"):
         with pytest.raises(ValueError, match=field):
             GateSettings(**{field: -1.0}).validate()
-    for angle in (0.0, np.pi, float("nan")):
-        with pytest.raises(ValueError, match="ground_cone"):
-            GateSettings(ground_cone=angle).validate()
+    for angle in (-0.1, np.pi, float("nan")):
+        with pytest.raises(ValueError, match="ground_slope"):
+            GateSettings(ground_slope=angle).validate()
     with pytest.raises(ValueError, match="ground_top"):
         GateSettings(ground_top=float("nan")).validate()

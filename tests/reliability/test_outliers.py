@@ -70,9 +70,9 @@ def test_the_tolerance_widens_with_blind_time_so_a_moved_state_is_reacquired():
     moved = REST.at[S.x].add(0.3)
     s, t_trusted = REST, jnp.zeros(len(S))
     accepted_at = None
+    through = jax.jit(lambda *args: gate_reading(GATE, *args))
     for k in range(1, 400):
-        s, t_trusted, accepted = gate_reading(GATE, s, (k - 1) * DT, t_trusted, HOLD, moved,
-                                              k * DT)
+        s, t_trusted, accepted = through(s, (k - 1) * DT, t_trusted, HOLD, moved, k * DT)
         if bool(accepted[S.x]):
             accepted_at = k * DT
             break
@@ -89,9 +89,9 @@ def test_the_noise_allowance_passes_noisy_readings():
     sigma = 0.2
     gate = reading_gate(P, GateSettings(noise_std=sigma))
     draws = sigma * jax.random.normal(jax.random.PRNGKey(1), (200, len(S)))
-    for n in draws:
-        _, _, accepted = gate_reading(gate, REST, 0.0, jnp.zeros(len(S)), HOLD, REST + n, DT)
-        assert bool(jnp.all(accepted))
+    accepted = jax.jit(jax.vmap(lambda n: gate_reading(gate, REST, 0.0, jnp.zeros(len(S)), HOLD,
+                                                       REST + n, DT)[2]))(draws)
+    assert bool(jnp.all(accepted))
     _, _, accepted = gate_reading(gate, REST, 0.0, jnp.zeros(len(S)), HOLD,
                                   REST.at[S.theta].set(1e3), DT)
     assert not bool(accepted[S.theta])

@@ -32,16 +32,17 @@ component's tolerance and still be impossible. The only external forces are
 gravity and the ground's, so the centre of mass's velocity implied by the
 reading (``xd``, ``zd``, ``ld``, ``thetad`` through the model's kinematics)
 can differ from the gate state's by gravity plus a ground impulse that
-pushes up and stays inside a friction cone, nothing else (plus
-``com_speed``, a push of ``push_acceleration`` times the time, and the
-noise). In the air -- the wheel and the body clear of the highest ground
+pushes (not pulls), stays inside the friction cone of the steepest slope,
+and lifts no faster than the leg can or than stopping the fall, nothing
+else (plus ``com_speed``, a push of ``push_acceleration`` times the time,
+and the noise). In the air -- the wheel and the body clear of the highest ground
 before and after -- there is no ground impulse: the velocity is ballistic
 (the horizontal one constant whatever the leg does) and so is the
 position. A reading that fails it has the component whose prediction alone
 would pass it rejected (every such one; none: all of the failing group).
 This closes speed outliers inside the wide per-component tolerances in
-flight (``xd`` 1 m/s off: 0.2 m/s allowed there over 10 ms) and
-horizontal ones on the ground. It keeps the wide tolerances where the
+flight (``xd`` 1 m/s off: 0.17 m/s allowed there over 10 ms) and
+horizontal and upward ones on the ground. It keeps the wide tolerances where the
 model's prediction is poor: a touchdown is a ground impulse, explained.
 
 Re-acquisition: ``blind_i`` is the time since component ``i`` was last
@@ -113,11 +114,13 @@ class GateSettings:
       push_acceleration: an unexplained acceleration of the centre of mass
         that passes [m/s^2] (a push of ``m_t`` times it; the tolerances
         above grow by it times the time blind).
-      ground_cone: a ground impulse ``P`` passes while it is within this
-        angle [rad] of straight up (the friction cone, ``atan(mu)`` = 0.67 rad
-        at ``mu = 0.8``, tilted by the ground's slope: the default, ``atan(2)``,
-        covers slopes up to 0.43 rad; beyond ``pi/2`` the ground may pull
-        down, as friction does on a slope steeper than ``pi/2 - atan(mu)``).
+      ground_slope: the steepest ground the robot meets [rad] (0.43: the
+        pit's edges met by the wheel's rim; ``pi/2``: any). A ground impulse
+        passes within ``atan(mu) + ground_slope`` of straight up (the
+        friction cone tilted by the slope; beyond ``pi/2`` the ground may
+        pull down, as friction does on a steep slope), and the ground may
+        turn the motion upward by up to ``tan(ground_slope)`` times the
+        horizontal speed (a wheel meeting a rise).
       lift_acceleration: on the ground, the most the ground accelerates the
         centre of mass upwards [m/s^2] beyond stopping its fall (a plastic
         impact, the leg's stops): the leg's ``f_max`` on ``m_t`` is 33
@@ -147,7 +150,7 @@ class GateSettings:
     com_position: float = 0.005
     push_acceleration: float = 15.0
     lift_acceleration: float = 60.0
-    ground_cone: float = float(np.arctan(2.0))
+    ground_slope: float = 0.43
     air_clearance: float = 0.03
     ground_top: float = 0.0
     body_reach: float = 0.25
@@ -168,9 +171,9 @@ class GateSettings:
                 raise ValueError(f"gate {name} must be a positive number, got {value!r}")
         if not (np.isfinite(self.noise_std) and self.noise_std >= 0):
             raise ValueError(f"gate noise_std must be >= 0, got {self.noise_std!r}")
-        if not (np.isfinite(self.ground_cone) and 0 < self.ground_cone < np.pi):
-            raise ValueError(f"gate ground_cone must be an angle in (0, pi) rad, got "
-                             f"{self.ground_cone!r}")
+        if not (np.isfinite(self.ground_slope) and 0 <= self.ground_slope <= np.pi / 2):
+            raise ValueError(f"gate ground_slope must be an angle in [0, pi/2] rad, got "
+                             f"{self.ground_slope!r}")
         if not np.isfinite(self.ground_top):
             raise ValueError(f"gate ground_top must be a finite height, got {self.ground_top!r}")
         return self
@@ -220,7 +223,8 @@ class CoMCheck(NamedTuple):
       params: the robot (its masses: the centre of mass; ``g``).
       speed, position, acceleration: ``GateSettings.com_speed``,
         ``com_position``, ``push_acceleration``.
-      cone_cot: ``cot(GateSettings.ground_cone)``.
+      cone_cot: ``cot(atan(mu) + GateSettings.ground_slope)``.
+      rise: ``tan(GateSettings.ground_slope)``.
       lift: ``GateSettings.lift_acceleration``.
       wheel_clear: wheel centre height above which the wheel is clear [m].
       body_clear: body height above which the body is clear [m].
@@ -233,6 +237,7 @@ class CoMCheck(NamedTuple):
     position: float
     acceleration: float
     cone_cot: float
+    rise: float
     lift: float
     wheel_clear: float
     body_clear: float
@@ -259,13 +264,14 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     [s] under gravity and the ground?
 
     The only external forces are gravity and the ground's (an impulse ``P``
-    within ``ground_cone`` of straight up, ``P_z >= cone_cot |P_x|``; none
+    within ``atan(mu) + ground_slope`` of straight up, ``P_z >= cone_cot
+    |P_x|``; none
     while ``airborne``), so with ``dv = v - v_ref + (0, g h)`` (velocity
     units, per unit mass): ``dv_z + tol >= cone_cot max(|dv_x| - tol, 0)``
     (with ``cone_cot = 1/2``: ``dv_z >= -tol`` and ``|dv_x| <= tol + 2
-    (dv_z + tol)``), and up no more than stopping the fall and lifting:
-    ``dv_z <= max(-v_ref_z, 0) + g h + lift b (1 + (b / widen_time)^2) +
-    tol``; in the air, ``|dv| <= tol`` and the position within
+    (dv_z + tol)``), and up no more than stopping the fall, turning up the
+    horizontal motion and lifting: ``dv_z <= max(-v_ref_z, 0) + rise
+    |v_ref_x| + g h + lift b (1 + (b / widen_time)^2) + tol``; in the air, ``|dv| <= tol`` and the position within
     ``tol_p`` of the ballistic one (on the ground: not checked). ``tol = (speed +
     acceleration b) (1 + (b / widen_time)^2)``, ``b = blind_speed`` [s]
     the time the velocity reference is older than the reading (``>= h``),
@@ -274,6 +280,7 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     reference explains anything."""
     p = check.params
     dtype = s.dtype
+    airborne = jnp.asarray(airborne, bool)
     p0, v0 = centre_of_mass(p, s_ref)
     p1, v1 = centre_of_mass(p, s)
     gravity = jnp.stack([jnp.zeros((), dtype), jnp.asarray(p.g, dtype) * h])
@@ -290,8 +297,8 @@ def com_consistent(check: CoMCheck, s_ref, s, h, blind_speed, blind_position, ai
     tol_p = (check.position + check.speed * blind_position
              + 0.5 * check.acceleration * blind_position ** 2) * widen_p + noise_p
     in_cone = dv[1] + tol_v[1] >= check.cone_cot * jnp.maximum(jnp.abs(dv[0]) - tol_v[0], 0.0)
-    lifted = (jnp.maximum(-v0[1], 0.0) + gravity[1] + check.lift * blind_speed * widen_v
-              + tol_v[1])
+    lifted = (jnp.maximum(-v0[1], 0.0) + check.rise * jnp.abs(v0[0]) + gravity[1]
+              + check.lift * blind_speed * widen_v + tol_v[1])
     in_cone = in_cone & (dv[1] <= lifted)
     in_air = jnp.all(jnp.abs(dv) <= tol_v)
     speed_ok = jnp.where(airborne, in_air, in_cone)
@@ -359,7 +366,8 @@ def reading_gate(params: VLWIPParams, settings: GateSettings = GateSettings(),
     com = CoMCheck(params=params, speed=float(settings.com_speed),
                    position=float(settings.com_position),
                    acceleration=float(settings.push_acceleration),
-                   cone_cot=float(1.0 / np.tan(settings.ground_cone)),
+                   cone_cot=float(1.0 / np.tan(np.arctan(float(params.mu)) + settings.ground_slope)),
+                   rise=float(np.tan(min(settings.ground_slope, np.pi / 2 - 1e-9))),
                    lift=float(settings.lift_acceleration),
                    wheel_clear=float(params.R_w) + ground,
                    body_clear=float(settings.body_reach) + ground,
