@@ -16,6 +16,14 @@ error, whether it fell, the rejected readings and the distance of the final
     PYTHONPATH=. python scripts/reliability_table.py --out out/reliability
     PYTHONPATH=. python scripts/reliability_table.py --out out/reliability --raw \\
         --rows x=1e3 x=1e6 theta=1e6 xd=100 "burst theta=nan"
+    PYTHONPATH=. python scripts/reliability_table.py --out out/rel_after \\
+        --controllers jump-track jump-mpc --rows xd=2 xd=true+1 theta=true-0.1 \\
+        --before out/rel_before
+
+Rows ``NAME=true+D`` / ``NAME=true-D`` read the true value plus or minus
+``D`` at the fault's time (from the clean cell, which records the state
+there); ``--before DIR`` also writes OUT/compare.md, DIR's gated cells
+beside these (e.g. DIR made with another version of the gate).
 
 Cells are saved to OUT/results.json as they finish (a rerun skips the cells
 already there); OUT/table.md is written from that file when read back.

@@ -137,3 +137,27 @@ def test_mjx_rejects_and_counts_a_corrupt_reading_as_c_mujoco_does():
         assert np.max(np.abs(ep.states[:, S.x] - rest[S.x])) < 1e-3, sim
     np.testing.assert_array_equal(runs["mjx"].corrupted, runs["mujoco"].corrupted)
     np.testing.assert_array_equal(runs["mjx"].rejected, runs["mujoco"].rejected)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["track", "mpc"])
+def test_the_jump_survives_a_speed_outlier_inside_its_tolerance_in_flight(name, jump_t3_plan):
+    """T3, one reading of ``xd = 4`` m/s in flight (1.15 s; the truth about
+    2.1-2.2 m/s, inside the 3 m/s per-component tolerance): the centre of
+    mass it implies leaves the ballistic line, so it is rejected (the one
+    reading), and the pit is cleared, the goal reached. Before the
+    centre-of-mass check it passed and both controllers failed (the MPC
+    fell): docs/reliability.md."""
+    from vlwip_jax.control.jump import jump_controller, jump_metrics
+    from vlwip_jax.control.jump_mpc import jump_mpc_controller
+
+    task = JumpTask()
+    build = jump_controller if name == "track" else jump_mpc_controller
+    controller = gate_readings(build(P, jump_t3_plan, period=CONTROL_PERIOD["mpc"], task=task),
+                               P, EpisodeOptions())
+    model = mujoco_model.make_scene(P, "pit", terrain=task.terrain(), geometry=BOX)
+    ep = closed_loop.run_mujoco(controller, model, task.start_state(P), 3.0,
+                                faults=(ReadingFault(1.15, S.xd, 4.0),))
+    assert int(ep.corrupted.sum()) == 1 and int(ep.rejected.sum()) == 1
+    assert int(ep.rejected[115]) == 1  # the corrupt reading's step
+    assert jump_metrics(ep.states, P, task)["success"]
