@@ -1,6 +1,8 @@
 """The T3 MPC (vlwip_jax.control.jump_mpc): the knot schedule, its problem
 against the planner's, and the closed loop over C MuJoCo's real pit."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,28 +75,46 @@ def test_settings_are_validated():
         JumpMPCSettings(contact_height=0.05, airborne_height=0.02).validate()
     with pytest.raises(ValueError, match="post_min"):
         JumpMPCSettings(post_min=-1.0).validate()
+    with pytest.raises(ValueError, match="tolerance"):
+        JumpMPCSettings(tolerance=0.0).validate()
+    with pytest.raises(ValueError, match="stationarity"):
+        JumpMPCSettings(stationarity=np.nan).validate()
 
 
 @pytest.mark.slow
 def test_jump_mpc_clears_the_real_pit_and_rests_at_the_goal(jump_t3_plan):
-    """C MuJoCo, pit scene, box inertia, 100 Hz, 3.5 s: re-solving every step
-    (one real-time iteration, 100 knots), the MPC jumps the pit, lands past
-    g+ and stops upright within 10 cm of x = 2.5; then a NaN observation gives
-    a finite control, flagged as a fallback."""
-    c = jump_mpc_controller(P, jump_t3_plan, period=0.01, task=TASK)
+    """C MuJoCo, pit scene, box inertia, 100 Hz, 3.5 s, the default settings
+    (iterations to a plan feasible to 1e-3 within a budget, 50 knots): the
+    MPC jumps the pit, lands past g+ and stops upright within 1 cm of x =
+    2.5 (issue 16's target); every step either applied a plan within the
+    tolerance or is counted as a fallback, no step spent more than the
+    budget, and few ran out of it (measured: 2 of 350, 1.6 iterations per
+    step); then a NaN observation gives a finite control, flagged as a
+    fallback."""
+    settings = JumpMPCSettings()
+    assert settings.tolerance == 1e-3
+    # StepInfo.converged at the tolerance itself: "applied a plan within 1e-3"
+    c = jump_mpc_controller(P, jump_t3_plan, period=0.01, task=TASK,
+                            settings=dataclasses.replace(settings, converged_violation=1e-3))
     scene = mujoco_model.make_scene(
         P, "pit", terrain=TASK.terrain(),
         geometry=mujoco_model.RobotGeometry(body_inertia="box"))
     ep = closed_loop.run_mujoco(c, scene, TASK.start_state(P), 3.5)
     m = jump_metrics(ep.states, P, TASK)
-    print(f"\n{m}, fallbacks {int(ep.fallback.sum())}, "
+    print(f"\n{m}, fallbacks {int(ep.fallback.sum())}, iterations mean "
+          f"{ep.iterations.mean():.2f} max {ep.iterations.max()}, "
           f"step ms median {1e3 * np.median(ep.step_time):.2f}")
     R = float(P.R_w)
     assert m["min_z_over_gap"] >= R - 0.02 and m["airborne_steps"] > 20
     assert m["success"], m
+    assert m["x_error"] <= 0.01
     assert np.all(np.isfinite(ep.controls))
     assert np.all(np.abs(ep.controls) <= np.array([float(P.tau_max), float(P.f_max)]) + 1e-9)
-    assert int(ep.fallback.sum()) <= 5
+    # every step: a plan within the tolerance applied, or a counted fallback
+    assert np.all(ep.converged != ep.fallback)
+    assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.iterations))
+    assert np.all(ep.iterations[ep.fallback] == settings.iterations)
+    assert int(ep.fallback.sum()) <= 10 and ep.iterations.mean() < 3.0
     step = jax.jit(c.step)
     s = c.init(jnp.asarray(TASK.start_state(P)))
     s, u, info = step(s, jnp.full(10, jnp.nan), 0.0)

@@ -5,6 +5,8 @@ the plan's continuation, about a minute, dominates) -- the robot with the
 real box inertia on support wheels on its leg's outer tube, settled at
 theta0 and given 3 m/s."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -140,12 +142,21 @@ def test_tracker_swings_up_in_mujoco(plan):
 
 @pytest.mark.slow
 def test_mpc_swings_up_in_mujoco(plan):
-    """The MPC re-solving every step (100 knots, one real-time iteration,
-    phases shifting with time and the detected lift-off, the plan's
-    multipliers): the same outcome as the tracker, no fallback, most steps
-    converged (violation <= 1e-2; measured: 85 of 700 not)."""
-    c = su.swingup_mpc_controller(P, plan, period=0.01, task=TASK)
+    """The MPC re-solving every step with the default settings (iterations to
+    a plan feasible to 1e-3 within a budget, phases shifting with time and
+    the detected lift-off): the same outcome as the tracker; every step
+    either applied a plan within the tolerance or is counted as a fallback
+    (measured: 59 of 700 fallbacks, in the swing while the leg sits on its
+    stop, 1.6 iterations per step)."""
+    settings = su.SwingUpMPCSettings()
+    assert settings.tolerance == 1e-3
+    # StepInfo.converged at the tolerance itself: "applied a plan within 1e-3"
+    c = su.swingup_mpc_controller(P, plan, period=0.01, task=TASK, settings=dataclasses.replace(
+        settings, converged_violation=1e-3))
     ep = _run(c)
     _assert_swung_up(ep, plan, "mpc")
-    assert not np.any(ep.fallback)
-    assert np.mean(ep.converged) > 0.8
+    assert np.all(ep.converged != ep.fallback)
+    assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.iterations))
+    assert np.mean(ep.fallback) < 0.15 and ep.iterations.mean() < 3.0
+    # from T on (balancing at rest) every plan converges
+    assert not np.any(ep.fallback[ep.t[:-1] >= TASK.horizon])

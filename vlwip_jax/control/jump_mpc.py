@@ -5,7 +5,8 @@ the same").
 
 The shell keeps the converged plan's *absolute* phase schedule (take-off
 ``t_to``, touchdown ``t_td``, end ``T``) and at time ``t`` spreads its ``N``
-knots over what is left of each phase (:func:`schedule`): 40 / 20 / 40 at
+knots over what is left of each phase (:func:`schedule`): the plan's
+40 / 20 / 40 split scaled to ``N`` (20 / 10 / 20 for the default 50) at
 ``t = 0``, fewer pre-take-off knots as the take-off nears, none once in the
 air; after ``T`` the post-touchdown phase recedes at ``post_min`` (balancing
 at the goal). The schedule is data of one compiled problem
@@ -20,10 +21,11 @@ observation on the current phase's manifold (``phi = x / R_w``; on the
 ground the template's plastic touchdown impulse, which removes the wheel's
 vertical speed and slip right after a touchdown). No estimator. Lift and
 touchdown are seen above the ground height learnt from the readings
-(:mod:`vlwip_jax.control.touchdown`), not the model's radius; the PHR
-multipliers are updated only from plans that nearly hold
-(``JumpMPCSettings.multiplier_gate``): a robot unlike the model leaves the
-plans infeasible for a while, and updates from them made the MPC diverge.
+(:mod:`vlwip_jax.control.touchdown`), not the model's radius. Each step
+iterates to a plan feasible to ``JumpMPCSettings.tolerance`` within a
+budget (a PHR multiplier update whenever an inner problem is solved); a
+step whose budget runs out applies the last converged plan's feedback
+policy and counts as a fallback (:mod:`vlwip_jax.control.mpc_engine`).
 """
 
 from __future__ import annotations
@@ -156,7 +158,9 @@ def _jump_shell(params: VLWIPParams, plan: JumpPlan, period: float, task: JumpTa
 
 
 def _rti_settings(settings: JumpMPCSettings) -> RTISettings:
-    return RTISettings(iterations=settings.iterations, alphas=settings.alphas, reg=settings.reg,
+    return RTISettings(iterations=settings.iterations, tolerance=settings.tolerance,
+                       stationarity=settings.stationarity, alphas=settings.alphas,
+                       reg=settings.reg,
                        penalty_min=settings.penalty_min,
                        multiplier_update=("never" if not settings.update_multipliers else
                                           "gated" if np.isfinite(settings.multiplier_gate)

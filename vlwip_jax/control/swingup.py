@@ -259,7 +259,9 @@ def swingup_mpc_controller(params: VLWIPParams | None = None, plan: SwingUpPlan 
     params = default_params() if params is None else params
     plan = swingup_plan(params, task) if plan is None else plan
     shell = _swingup_shell(params, plan, task, settings, weights)
-    rti = RTISettings(iterations=settings.iterations, alphas=settings.alphas, reg=settings.reg,
+    rti = RTISettings(iterations=settings.iterations, tolerance=settings.tolerance,
+                      stationarity=settings.stationarity, alphas=settings.alphas,
+                      reg=settings.reg,
                       penalty_min=settings.penalty_min,
                       multiplier_update="always" if settings.update_multipliers else "never",
                       converged_violation=settings.converged_violation,

@@ -95,41 +95,59 @@ class JumpContact:
 class JumpMPCSettings:
     """T3's MPC (:func:`vlwip_jax.control.jump_mpc.jump_mpc_controller`), static.
 
+    The defaults iterate each step to a plan feasible to 1e-3 (budget 8, on
+    50 knots): with penalties of at least 10 and a multiplier update whenever
+    an inner problem is solved, that takes one or two iterations, lands
+    closer to the goal than one fixed iteration on 100 knots and is faster
+    (measurements: docs/control.md).
+
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve (the
-        plan's 40 + 20 + 40).
-      iterations: real-time iLQR iterations per control step.
+        plan's 40 / 20 / 40 split, scaled).
+      iterations: real-time iLQR iterations per control step (with
+        ``tolerance``: their budget).
+      tolerance: ``None``: exactly ``iterations`` per step; a violation:
+        iterate until the plan is that feasible, within the budget, and
+        apply the last converged plan's feedback policy (a counted
+        fallback) where the budget runs out first.
+      stationarity: with ``tolerance``, the predicted decrease below which an
+        iteration has solved the inner problem (a multiplier update follows).
       alphas: line-search step sizes tried in parallel.
       reg: regularisation added to ``Q_uu``.
       post_min: shortest post-touchdown horizon [s] (after ``T`` the horizon
         recedes at this length: balancing at the goal).
-      penalty_min: floor of every penalty taken from the initial plan.
+      penalty_min: floor of every penalty taken from the initial plan (the
+        plan's own are mostly 1: too soft to reach 1e-3 in a few iterations).
       airborne_height, contact_height, takeoff_window, min_flight: contact
         detection (:class:`JumpContact`).
-      update_multipliers: one PHR multiplier update per step (else the
-        initial plan's multipliers, re-sampled in time, are kept).
+      update_multipliers: PHR multiplier updates (else the initial plan's
+        multipliers, re-sampled in time, are kept).
       multiplier_gate: ... but only from a fresh plan whose largest
-        violation is at most this (``inf``: from every plan). A robot that is
-        not the model (heavier, a larger wheel, less friction) leaves the
-        plan infeasible for a while; updating the multipliers from such
-        plans inflated them until the iterations diverged (issue 14: the MPC
-        fell in 4 of 8 mismatch cases; gated at 0.02, in none).
+        violation is at most this (``inf``: from every plan). With one
+        update after every fixed iteration, updates from the infeasible
+        plans of a robot unlike the model inflated the multipliers until
+        the iterations diverged (issue 14: gated at 0.02); updated only once
+        an inner problem is solved (``tolerance``), they stay bounded in all
+        eight wrong-model cases, while a gate leaves a terminal multiplier
+        stale and the violation stuck just above it.
       converged_violation: ``StepInfo.converged`` threshold on the plan's
         largest constraint violation.
     """
 
-    intervals: int = 100
-    iterations: int = 1
+    intervals: int = 50
+    iterations: int = 8
+    tolerance: float | None = 1e-3
+    stationarity: float = 1e-4
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     reg: float = 1e-6
     post_min: float = 1.0
-    penalty_min: float = 1.0
+    penalty_min: float = 10.0
     airborne_height: float = JumpContact.airborne_height
     contact_height: float = JumpContact.contact_height
     takeoff_window: float = JumpContact.takeoff_window
     min_flight: float = JumpContact.min_flight
     update_multipliers: bool = True
-    multiplier_gate: float = 0.02
+    multiplier_gate: float = np.inf
     converged_violation: float = 1e-2
 
     def validate(self) -> "JumpMPCSettings":
@@ -139,6 +157,11 @@ class JumpMPCSettings:
             raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
         if not self.multiplier_gate > 0:
             raise ValueError(f"multiplier_gate must be positive, got {self.multiplier_gate!r}")
+        if self.tolerance is not None and not (np.isfinite(self.tolerance)
+                                               and self.tolerance > 0):
+            raise ValueError(f"tolerance must be None or positive, got {self.tolerance!r}")
+        if not (np.isfinite(self.stationarity) and self.stationarity >= 0):
+            raise ValueError(f"stationarity must be >= 0, got {self.stationarity!r}")
         for name in ("post_min", "airborne_height", "contact_height", "min_flight",
                      "converged_violation"):
             v = getattr(self, name)

@@ -303,9 +303,21 @@ def swingup_schedule(t, t_liftoff, T, intervals: int, horizon_min: float,
 class SwingUpMPCSettings:
     """T2's MPC (:func:`vlwip_jax.control.swingup.swingup_mpc_controller`), static.
 
+    The defaults iterate each step to a plan feasible to 1e-3 (budget 8, on
+    80 knots), the multipliers updated whenever an inner problem is solved;
+    a step that does not get there applies the last converged plan's policy
+    and counts as a fallback (measurements: docs/control.md).
+
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve.
-      iterations: real-time iLQR iterations per control step.
+      iterations: real-time iLQR iterations per control step (with
+        ``tolerance``: their budget).
+      tolerance: ``None``: exactly ``iterations`` per step; a violation:
+        iterate until the plan is that feasible, within the budget, and
+        apply the last converged plan's feedback policy (a counted
+        fallback) where the budget runs out first.
+      stationarity: with ``tolerance``, the predicted decrease below which an
+        iteration has solved the inner problem (a multiplier update follows).
       alphas: line-search step sizes tried in parallel.
       reg: regularisation added to ``Q_uu``.
       horizon_min: shortest free-phase horizon [s] (after ``T - horizon_min``
@@ -314,10 +326,12 @@ class SwingUpMPCSettings:
       liftoff_pitch: the body counts as lifted off once the observed pitch
         is this far above ``theta0`` [rad] (a lift-off seen before the plan's
         moves the schedule's lift-off to then).
-      update_multipliers: one PHR multiplier update per step (off: the
-        plan's multipliers, re-sampled in time; with updates the unconverged
-        iterates' multipliers drifted and the robot fell 3.5 s into one of
-        two episodes, docs/planning.md).
+      update_multipliers: PHR multiplier updates (off: the plan's
+        multipliers, re-sampled in time). With one update after every fixed
+        iteration the unconverged iterates' multipliers drifted and the robot
+        fell in one of two episodes (docs/planning.md); with ``tolerance``
+        the updates follow solved inner problems only, and without them the
+        iterations do not reach 1e-3.
       converged_violation: ``StepInfo.converged`` threshold on the plan's
         largest constraint violation.
       fallback_violation: a fresh plan violating a constraint by more than
@@ -325,14 +339,16 @@ class SwingUpMPCSettings:
         only non-finite plans fall back).
     """
 
-    intervals: int = 100
-    iterations: int = 1
+    intervals: int = 80
+    iterations: int = 8
+    tolerance: float | None = 1e-3
+    stationarity: float = 1e-5
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
     reg: float = 1e-6
     horizon_min: float = 1.0
     penalty_min: float = 1.0
     liftoff_pitch: float = 0.01
-    update_multipliers: bool = False
+    update_multipliers: bool = True
     converged_violation: float = 1e-2
     fallback_violation: float = np.inf
 
@@ -347,6 +363,11 @@ class SwingUpMPCSettings:
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
         if not self.fallback_violation > 0:
             raise ValueError(f"fallback_violation must be positive, got {self.fallback_violation!r}")
+        if self.tolerance is not None and not (np.isfinite(self.tolerance)
+                                               and self.tolerance > 0):
+            raise ValueError(f"tolerance must be None or positive, got {self.tolerance!r}")
+        if not (np.isfinite(self.stationarity) and self.stationarity >= 0):
+            raise ValueError(f"stationarity must be >= 0, got {self.stationarity!r}")
         if not (np.isfinite(self.reg) and self.reg >= 0):
             raise ValueError(f"reg must be >= 0, got {self.reg!r}")
         return self
