@@ -22,8 +22,10 @@ seen) the observation is put on the support's manifold, ``theta = theta0``,
   swingup_schedule`: phases shifting with time and with the detected
   lift-off), the horizon shrinking to ``T`` and then receding at
   ``horizon_min`` (balancing at rest, the terminal goal held), re-solved at
-  every step by real-time AL-iLQR from the observed state; the first plan is
-  the converged plan re-sampled (no solve in ``init``).
+  every step by AL-iLQR iterations from the observed state to a plan
+  feasible to ``SwingUpMPCSettings.tolerance`` within a budget (else the
+  last converged plan's policy, a counted fallback); the first plan is the
+  converged plan re-sampled (no solve in ``init``).
 
 Measurements: ``docs/planning.md`` (T2) and ``docs/benchmarks.md``.
 """

@@ -170,6 +170,14 @@ def _mpc_settings(settings, model, period: float, options: EpisodeOptions):
         raise RequestError(str(err)) from None
 
 
+def _iterations(settings) -> str:
+    """What a step of the jump or swing-up MPC iterates, for the summary."""
+    if getattr(settings, "tolerance", None) is None:
+        return f"{settings.iterations} iLQR iteration(s)"
+    return (f"iLQR iterations to a violation of {settings.tolerance:g} (budget "
+            f"{settings.iterations}; else the last converged plan's policy, a fallback)")
+
+
 def _title(name: str, options: EpisodeOptions) -> str:
     return f"vlwip mpc {name} --controller {options.controller} --sim {options.sim}"
 
@@ -291,7 +299,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
         controller = jump_mpc_controller(params, plan, period=period, task=task,
                                          settings=settings)
         replanning = (f"real-time re-solve every step: {settings.intervals} knots, "
-                      f"{settings.iterations} iLQR iteration(s), shifting phase limits")
+                      f"{_iterations(settings)}, shifting phase limits")
     else:
         controller = jump_controller(params, plan, period=period, task=task)
         replanning = "none (plan tracking with the plan's LQR gains)"
@@ -373,7 +381,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
         controller = su.swingup_mpc_controller(params, plan, period=period, task=task,
                                                settings=settings)
         replanning = (f"real-time re-solve every step: {settings.intervals} knots, "
-                      f"{settings.iterations} iLQR iteration(s), shifting phases")
+                      f"{_iterations(settings)}, shifting phases")
     else:
         controller = su.swingup_controller(params, plan, period=period, task=task)
         replanning = "none (plan tracking with the plan's LQR gains)"
