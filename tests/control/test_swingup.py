@@ -102,6 +102,14 @@ def test_tracker_detects_liftoff_and_is_nan_safe():
     assert np.all(np.isfinite(u_nan)) and bool(info_nan.fallback) and not bool(info.fallback)
 
 
+def test_mpc_settings_are_validated():
+    with pytest.raises(ValueError, match="tolerance"):
+        su.SwingUpMPCSettings(tolerance=-1e-3).validate()
+    with pytest.raises(ValueError, match="stationarity"):
+        su.SwingUpMPCSettings(stationarity=-1.0).validate()
+    assert su.SwingUpMPCSettings().validate().tolerance == 1e-3
+
+
 @pytest.fixture(scope="module")
 def plan(swingup_t2_plan):
     return swingup_t2_plan

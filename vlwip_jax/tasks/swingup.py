@@ -330,8 +330,8 @@ class SwingUpMPCSettings:
         multipliers, re-sampled in time). With one update after every fixed
         iteration the unconverged iterates' multipliers drifted and the robot
         fell in one of two episodes (docs/planning.md); with ``tolerance``
-        the updates follow solved inner problems only, and without them the
-        iterations do not reach 1e-3.
+        the updates follow solved inner problems only, and without them far
+        more steps miss 1e-3.
       converged_violation: ``StepInfo.converged`` threshold on the plan's
         largest constraint violation.
       fallback_violation: a fresh plan violating a constraint by more than
