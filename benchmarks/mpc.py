@@ -106,12 +106,18 @@ def _ipopt_jump(P, task, settings, plan, ep, steps: int):
     phase_plan, t_plan = np.asarray(plan.phase), np.asarray(plan.t)
     t_to, t_td = t_plan[np.argmax(phase_plan == 1)], t_plan[np.argmax(phase_plan == 2)]
     period = float(ep.t[1] - ep.t[0])
-    X, U = np.array(plan.X), np.array(plan.U)
+    X = U = None
     times, ok = [], []
     for k in range(steps + 1):
         t = k * period
         phase, dt = (np.asarray(a) for a in schedule(jax.numpy.asarray(t), t_to, t_td,
                                                       t_plan[-1], N, settings.post_min))
+        if X is None:  # our plan on the MPC's first knots (states interpolated, controls held)
+            t_new = t + np.concatenate([[0.0], np.cumsum(dt)])
+            X = np.stack([np.interp(t_new, t_plan, c) for c in np.asarray(plan.X).T], axis=1)
+            j = np.clip(np.searchsorted(t_plan, t_new[:-1] + 1e-9, side="right") - 1, 0,
+                        len(t_plan) - 2)
+            U = np.array(np.asarray(plan.U)[j])
         counts = tuple(int(np.sum(phase == i)) for i in range(3))
         durations = tuple(float(np.sum(dt[phase == i])) for i in range(3))
         nlp = co.jump_nlp(P, intervals=counts, durations=durations,
@@ -179,7 +185,7 @@ def _swingup(P, args, have_ipopt):
     task = SwingUpTask()
     print("T2: solving the plan (lift-off optimised; minutes on one core) ...", flush=True)
     plan = su.swingup_plan(P, task)
-    settings = su.SwingUpMPCSettings()
+    settings = dataclasses.replace(su.SwingUpMPCSettings(), converged_violation=APPLIED_TOL)
     c = su.swingup_mpc_controller(P, plan, period=args.period, task=task, settings=settings)
     scene = mm.make_scene(P, "flat", geometry=mm.RobotGeometry(support_pitch=task.theta0))
     ep = run_mujoco(c, scene, swingup_start(scene, P, task), args.swingup_duration)
@@ -188,10 +194,13 @@ def _swingup(P, args, have_ipopt):
     outcome = (f"lift-off {m['liftoff_time_s']} s (plan {plan.liftoff_time:.3f} s), final "
                f"theta {m['final_theta']:.1e} rad, xd {m['final_xd']:.1e} m/s, fell back "
                f"{m['fell_back']}, {'success' if m['success'] else 'FAILED'}")
-    fb, unc = int(np.sum(ep.fallback)), int(np.sum(~ep.converged))
+    fb, unc = int(np.sum(ep.fallback)), int(np.sum(~ep.converged & ~ep.fallback))
     paper = PAPER_MPC_RATE_HZ["swingup"]
-    rows = [_row(f"T2, this (JAX RTI, {settings.intervals} knots, {settings.iterations} "
-                 "it/step, shifting phases)", r, ep.controls.shape[0], fb, unc, outcome,
+    scheme = (f"iterations to {settings.tolerance:g}, at most {settings.iterations}"
+              if settings.tolerance is not None else f"{settings.iterations} fixed iterations")
+    rows = [_row(f"T2, this (JAX, {settings.intervals} knots, {scheme}; mean "
+                 f"{np.mean(ep.iterations):.2f}, shifting phases)", r, ep.controls.shape[0],
+                 fb, unc, outcome,
                  f"{paper[0]:.0f} +- {paper[1]:.0f}")]
     print(f"T2 MPC: {r['rate_hz_mean']:.0f} +- {r['rate_hz_std']:.0f} Hz, p05 "
           f"{r['rate_hz_p05']:.0f}, median step {r['step_ms_median']:.3f} ms; fallbacks {fb}, "
@@ -383,10 +392,11 @@ def main() -> None:
             f"Command: `{cmd}`  ", machine, "",
             "Rate as above, over a C MuJoCo episode of the swing-up (box inertia, flat "
             "ground, lying on the support wheels of the leg's outer tube at theta0, settled "
-            "and given 3 m/s): 100 knots spread over what is left of the lying and the free "
+            "and given 3 m/s): the knots spread over what is left of the lying and the free "
             "phase (shifting with time and with the detected lift-off), the horizon "
-            "shrinking to T = 5 s and then receding at 1 s, one real-time iteration per step "
-            "(`vlwip_jax.control.swingup`), from the plan with the lift-off optimised. IPOPT: "
+            "shrinking to T = 5 s and then receding at 1 s, the iterations of the row's label "
+            "per step (`vlwip_jax.control.swingup`; a plan not within the tolerance after its "
+            "budget is not applied: a fallback), from the plan with the lift-off optimised. IPOPT: "
             "the MPC's problems (its knot schedule) at the same observed states as our first "
             "steps, warm-started from IPOPT's previous solution (the first from our plan), "
             "solved to convergence. Paper: CasADi + KNITRO on an i9-9980HK.", "",
@@ -394,9 +404,9 @@ def main() -> None:
             "| unconverged | outcome | paper [Hz] |",
             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |",
             *t2_rows, "",
-            "\"unconverged\": steps whose fresh plan violates a constraint by more than 1e-2 "
-            "after its one iteration (applied; no fallback: none was non-finite). Target of "
-            "the issue: 1000 Hz on one core.",
+            f"\"unconverged\": steps that applied a plan violating a constraint by more "
+            f"than {APPLIED_TOL:g} (fallbacks not counted). Target of issue 16: every applied "
+            "plan within 1e-3, 1000 Hz on one core.",
             END_T2]))
     if not {"drive", "jump"} & set(tasks):
         return
