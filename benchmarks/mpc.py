@@ -30,15 +30,13 @@ from __future__ import annotations
 
 import os
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                           + " --xla_cpu_multi_thread_eigen=false").strip()
-if hasattr(os, "sched_setaffinity"):
-    os.sched_setaffinity(0, {0})
+from _common import load_average, pin_one_core, write_section
+
+pin_one_core()
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import datetime  # noqa: E402
-import pathlib  # noqa: E402
 import platform  # noqa: E402
 
 import jax  # noqa: E402
@@ -54,17 +52,9 @@ from vlwip_jax.sim.closed_loop import rate_stats, run_mujoco, summarize  # noqa:
 from vlwip_jax.tasks import PAPER_MPC_RATE_HZ, DriveTask  # noqa: E402
 from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE  # noqa: E402
 
-DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- mpc-rate:begin -->", "<!-- mpc-rate:end -->"
 BEGIN_T2, END_T2 = "<!-- mpc-rate-t2:begin -->", "<!-- mpc-rate-t2:end -->"
 APPLIED_TOL = 1e-3  # issue 16: an applied plan within this of feasibility, or a fallback
-
-
-def _load() -> str:
-    try:
-        return f"{os.getloadavg()[0]:.1f}"
-    except OSError:
-        return "n/a"
 
 
 def _ipopt_drive(P, task, settings, ep, steps: int):
@@ -215,18 +205,6 @@ def _swingup(P, args, have_ipopt):
     return rows
 
 
-def _write_section(begin: str, end: str, section: str) -> None:
-    text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
-    if begin in text and end in text:
-        head, rest = text.split(begin, 1)
-        _, tail = rest.split(end, 1)
-        text = head + section + tail
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    DOC.write_text(text)
-    print(f"wrote {DOC}")
-
-
 def _row(name, r, steps, fallbacks, unconverged, outcome, paper=""):
     return (f"| {name} | {r['rate_hz_mean']:.0f} | {r['rate_hz_std']:.0f} | "
             f"{r['rate_hz_p05']:.0f} | {r['step_ms_median']:.3f} | {steps} | {fallbacks} | "
@@ -263,7 +241,7 @@ def main() -> None:
         have_ipopt = False
 
     P = default_params()
-    load_before = _load()
+    load_before = load_average()
     jump_desc = "see the T3 section of an earlier run"
     table, notes = [], []
     if "drive" in tasks:
@@ -380,13 +358,13 @@ def main() -> None:
         return
     machine = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with "
                f"one XLA thread, jax {jax.__version__} on {jax.default_backend()}; load "
-               f"average {load_before} before / {_load()} after (other processes share the "
+               f"average {load_before} before / {load_average()} after (other processes share the "
                "cores).")
     if t2_rows is not None:
         cmd = (f"python benchmarks/mpc.py --tasks swingup --swingup-duration "
                f"{args.swingup_duration:g} --period {args.period:g} --ipopt-steps "
                f"{args.ipopt_steps}")
-        _write_section(BEGIN_T2, END_T2, "\n".join([
+        write_section(BEGIN_T2, END_T2, "\n".join([
             BEGIN_T2,
             f"## MPC rate in closed loop, T2 ({datetime.date.today()}, float64)", "",
             f"Command: `{cmd}`  ", machine, "",
@@ -448,7 +426,7 @@ def main() -> None:
         *(["", *notes] if notes else []),
         END,
     ])
-    _write_section(BEGIN, END, section)
+    write_section(BEGIN, END, section)
 
 
 if __name__ == "__main__":

@@ -19,15 +19,13 @@ from __future__ import annotations
 
 import os
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                           + " --xla_cpu_multi_thread_eigen=false").strip()
-if hasattr(os, "sched_setaffinity"):
-    os.sched_setaffinity(0, {0})
+from _common import load_average, pin_one_core, write_section
+
+pin_one_core()
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import datetime  # noqa: E402
-import pathlib  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
 
@@ -49,7 +47,6 @@ from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS  # noqa: E402
 from vlwip_jax.tasks import DriveTask  # noqa: E402
 from vlwip_jax.tasks.drive import drive_data, fast_drive_problem  # noqa: E402
 
-DOC = pathlib.Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 BEGIN, END = "<!-- mpc-profile:begin -->", "<!-- mpc-profile:end -->"
 
 
@@ -130,10 +127,7 @@ def main() -> None:
     if args.no_doc:
         return
     cmd = f"python benchmarks/mpc_profile.py --intervals {N} --repeats {r}"
-    try:
-        load = f"{os.getloadavg()[0]:.1f}"
-    except OSError:
-        load = "n/a"
+    load = load_average()
     lines = [BEGIN, f"## Where a T1 MPC step's time goes ({datetime.date.today()}, float64)", "",
              f"Command: `{cmd}`  ",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with one "
@@ -144,16 +138,7 @@ def main() -> None:
              "| piece | median [us] |", "| --- | ---: |"]
     lines += [f"| {name} | {us:.1f} |" for name, us in rows]
     lines += ["", END]
-    text = DOC.read_text()
-    section = "\n".join(lines)
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + section + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    DOC.write_text(text)
-    print(f"wrote {DOC}")
-
+    write_section(BEGIN, END, "\n".join(lines))
 
 if __name__ == "__main__":
     main()

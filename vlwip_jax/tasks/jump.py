@@ -104,16 +104,9 @@ class JumpMPCSettings:
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve (the
         plan's 40 / 20 / 40 split, scaled).
-      iterations: real-time iLQR iterations per control step (with
-        ``tolerance``: their budget).
-      tolerance: ``None``: exactly ``iterations`` per step; a violation:
-        iterate until the plan is that feasible, within the budget, and
-        apply the last converged plan's feedback policy (a counted
-        fallback) where the budget runs out first.
-      stationarity: with ``tolerance``, the predicted decrease below which an
-        iteration has solved the inner problem (a multiplier update follows).
-      alphas: line-search step sizes tried in parallel.
-      reg: regularisation added to ``Q_uu``.
+      iterations, tolerance, stationarity, alphas, reg: the MPC engine's
+        settings of the same names (its ``RTISettings``; ``iterations`` is
+        the budget where ``tolerance`` is set).
       post_min: shortest post-touchdown horizon [s] (after ``T`` the horizon
         recedes at this length: balancing at the goal).
       penalty_min: floor of every penalty taken from the initial plan (the
