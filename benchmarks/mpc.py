@@ -287,9 +287,11 @@ def main() -> None:
         if c.sense is not None:  # the Kalman filter's update between steps, timed apart
             import time
 
-            sense = jax.jit(c.sense)
-            s0 = c.init(jax.numpy.asarray(task.start_state(P)))
+            from vlwip_jax.controller import flat_controller
+
             obs = jax.numpy.asarray(task.start_state(P))
+            flat = flat_controller(c, c.init(obs))  # as run_mujoco calls it
+            sense, s0 = jax.jit(flat.sense), flat.state
             jax.block_until_ready(sense(s0, obs, 1e-3))
             dts = []
             for j in range(2000):
@@ -301,8 +303,8 @@ def main() -> None:
                          f"steps; not in the step times above): {sense_us:.0f} us per reading "
                          f"(median of 2000 jitted calls), {9 * sense_us / 1e3:.2f} ms per 10 ms "
                          "control period (a Python call of the jitted update per reading, the "
-                         "whole MPC state in and out: mostly dispatch; in the batched sweeps "
-                         "the update runs inside the compiled loop).")
+                         "MPC state in and out as one flat vector; in the batched sweeps the "
+                         "update runs inside the compiled loop).")
             print(notes[-1])
         if have_ipopt:
             t_ip, fails = _ipopt_drive(P, task, settings_last, ep_last, args.ipopt_steps)

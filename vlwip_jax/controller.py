@@ -32,10 +32,12 @@ from typing import Any, Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.flatten_util import ravel_pytree
 
 from vlwip_jax.model.params import VLWIPParams
 
-__all__ = ["Controller", "StepInfo", "clip_to_limits", "ok_info"]
+__all__ = ["Controller", "StepInfo", "FlatController", "flat_controller", "clip_to_limits",
+           "ok_info"]
 
 
 class StepInfo(NamedTuple):
@@ -90,3 +92,40 @@ def ok_info(dtype=jnp.int32) -> StepInfo:
                     iterations=jnp.asarray(0, dtype))
 
 
+
+
+class FlatController(NamedTuple):
+    """A controller whose state travels as one flat vector between steps.
+
+    Attributes:
+      state: (S,) the state, flattened (leaves cast to their common dtype).
+      step: ``(flat, obs, t) -> (flat, u, info)``, pure (jit it).
+      sense: ``(flat, obs, t) -> flat``, or ``None``.
+      unflatten: ``flat -> state``, the controller's own pytree.
+    """
+
+    state: jax.Array
+    step: Callable
+    sense: Callable | None
+    unflatten: Callable
+
+
+def flat_controller(controller: Controller, state) -> FlatController:
+    """``controller`` from ``state`` (its ``init``'s output) with the state as
+    one vector: a loop that calls a jitted step from Python pays XLA's
+    dispatch per argument leaf (tens of microseconds for an MPC state of
+    dozens of arrays), one flat buffer costs one. Inside the jitted step the
+    vector is split back into the pytree and re-joined: a copy of a few
+    kilobytes. Integer and boolean leaves go through the common float dtype
+    and back, exactly (counters far below 2**53)."""
+    flat, unflatten = ravel_pytree(state)
+
+    def step(f, obs, t):
+        new, u, info = controller.step(unflatten(f), obs, t)
+        return ravel_pytree(new)[0], u, info
+
+    def sense(f, obs, t):
+        return ravel_pytree(controller.sense(unflatten(f), obs, t))[0]
+
+    return FlatController(state=flat, step=step, unflatten=unflatten,
+                          sense=None if controller.sense is None else sense)

@@ -92,12 +92,10 @@ def test_bad_input():
 @pytest.mark.slow
 def test_noisy_closed_loop_reaches_goal_without_falling(mpc):
     """T1's minimum-energy MPC at sigma = 0.1 (seed 0), C MuJoCo, 5 s: it does
-    not fall, never applies a non-finite control and ends near the goal
-    (measured with the Kalman filter fed every 1 ms reading: error 0.016,
-    max |theta| 0.11 rad). A step whose plan does not reach 1e-3 of
-    feasibility within its budget falls back to the last converged plan's
-    policy: about one step in nine at this noise (11 % at seed 0, 14 % at
-    seed 1), the robot still stopping near the goal."""
+    not fall, never applies a non-finite control and ends near the goal. A
+    step whose plan does not reach 1e-3 of feasibility within its budget
+    falls back to the last converged plan's policy (how often, per seed:
+    docs/control.md); the robot still stops near the goal."""
     from vlwip_jax.sim import mujoco_model as mm
     from vlwip_jax.sim.closed_loop import goal_error, run_mujoco
 

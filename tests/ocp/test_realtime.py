@@ -77,3 +77,34 @@ def test_a_bad_tolerance_is_refused(double_integrator):
                                                            jnp.zeros((N, 1)), data).multipliers)
     with pytest.raises(ValueError, match="tolerance"):
         ocp.rti_solve(problem, jnp.zeros(2), jnp.zeros((N, 1)), lam, lam, data, tolerance=0.0)
+
+
+@pytest.mark.parametrize("full_step_first", [False, True])
+@pytest.mark.parametrize("start", ["best", "feedback"])
+def test_line_search_and_start_variants_reach_the_same_plan(double_integrator, start,
+                                                            full_step_first):
+    """Every line search and start: from a start pushed off the converged plan,
+    iterating to a tight tolerance with the plan's feedback gains reaches the
+    full solver's plan from that start, inside the box."""
+    problem, data, N, umax = double_integrator
+    sol = ocp.solve(problem, jnp.zeros(2), jnp.zeros((N, 1)), data)
+    x0 = jnp.asarray([0.05, 0.1])
+    ref = ocp.solve(problem, x0, sol.controls, data)
+    assert bool(ref.converged)
+    mu = jax.tree_util.tree_map(lambda a: jnp.full_like(a, 100.0), sol.penalties)
+    res = jax.jit(lambda U: ocp.rti_solve(
+        problem, x0, U, sol.multipliers, mu, data, iterations=200, tolerance=1e-7,
+        stationarity=1e-12, X_warm=sol.states, K_warm=sol.gains, start=start,
+        full_step_first=full_step_first))(sol.controls)
+    assert bool(res.converged) and bool(res.finite)
+    np.testing.assert_allclose(res.controls, ref.controls, atol=2e-3)
+    np.testing.assert_allclose(res.cost, ref.cost, rtol=1e-3)
+    assert np.all(np.abs(np.asarray(res.controls)) <= umax + 1e-12)
+
+
+def test_an_unknown_start_is_refused(double_integrator):
+    problem, data, N, _ = double_integrator
+    sol = ocp.solve(problem, jnp.zeros(2), jnp.zeros((N, 1)), data)
+    with pytest.raises(ValueError, match="start"):
+        ocp.rti_solve(problem, jnp.zeros(2), sol.controls, sol.multipliers, sol.penalties, data,
+                      X_warm=sol.states, K_warm=sol.gains, start="warm")

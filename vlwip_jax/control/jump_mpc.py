@@ -160,7 +160,7 @@ def _jump_shell(params: VLWIPParams, plan: JumpPlan, period: float, task: JumpTa
 def _rti_settings(settings: JumpMPCSettings) -> RTISettings:
     return RTISettings(iterations=settings.iterations, tolerance=settings.tolerance,
                        stationarity=settings.stationarity, alphas=settings.alphas,
-                       reg=settings.reg,
+                       full_step_first=settings.full_step_first, reg=settings.reg,
                        penalty_min=settings.penalty_min,
                        multiplier_update=("never" if not settings.update_multipliers else
                                           "gated" if np.isfinite(settings.multiplier_gate)

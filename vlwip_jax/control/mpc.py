@@ -80,6 +80,9 @@ class MPCSettings:
       grading: knot grading ``c`` of :func:`~vlwip_jax.control.mpc_engine.graded_knots`
         (0: uniform knots).
       alphas: line-search step sizes tried in parallel per iteration.
+      full_step_first: the line search tries ``alphas[0]`` alone first.
+      start: the trajectory each step's first iteration starts from
+        (``"best"``, ``"feedback"``: :class:`~vlwip_jax.control.mpc_engine.RTISettings`).
       fallback_violation: a fresh plan violating a constraint (knot 0's rows
         left out) by more than this falls back; ``inf``: only non-finite
         plans do (an unconverged but finite iterate is the best available).
@@ -116,6 +119,8 @@ class MPCSettings:
     stationarity: float = 1e-6
     grading: float = DriveMPC.grading
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    start: str = "feedback"
+    full_step_first: bool = True
     fallback_violation: float = np.inf
     converged_violation: float = 1e-2
     init_options: SolverOptions = SolverOptions()
@@ -156,7 +161,8 @@ class MPCSettings:
                            multiplier_bound=self.multiplier_bound,
                            fallback_violation=self.fallback_violation,
                            converged_violation=self.converged_violation,
-                           violation_from_knot=1, anchor_start=False)
+                           violation_from_knot=1, anchor_start=False,
+                           start=self.start, full_step_first=self.full_step_first)
 
 
 NOISE_TRACKING = GoalTracking()
@@ -165,19 +171,21 @@ NOISE_TRACKING = GoalTracking()
 NOISE_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals, grading=0.0,
                              iterations=NoiseSweep.mpc_iterations, tolerance=None,
                              multiplier_update="never", kalman=KalmanSettings(),
-                             fuse_wheel=True)
+                             fuse_wheel=True, start="best", full_step_first=False)
 """T4's MPC settings: one real-time iteration per step and the Kalman filter
-fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`)."""
+fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`); the parallel line
+search and best start its sweeps were measured with."""
 
 SPEED_TRACKING = SpeedTracking()
 """T5's MPC cost (:class:`~vlwip_jax.tasks.rough_terrain.SpeedTracking`)."""
 
 TERRAIN_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals, grading=0.0,
                                iterations=TerrainSweep.mpc_iterations, tolerance=None,
-                               multiplier_update="never", kalman=None, fuse_wheel=True)
+                               multiplier_update="never", kalman=None, fuse_wheel=True,
+                               start="best", full_step_first=False)
 """T5's MPC settings: three real-time iterations per step (with one the
 shifted warm start drifts and the robot falls), the fixed-gain observer (T5
-is noise-free)."""
+is noise-free), the parallel line search and best start of its sweeps."""
 
 
 def _drive_estimator(params: VLWIPParams, task: DriveTask, settings: MPCSettings,

@@ -53,7 +53,7 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.problem import Multipliers, Problem
 from vlwip_jax.ocp.pytree import all_finite
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, rti_solve
+from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, STARTS, rti_solve
 
 __all__ = ["Plan", "Schedule", "Shell", "RTISettings", "MPCState", "resample", "graded_knots",
            "realtime_mpc"]
@@ -138,6 +138,8 @@ class RTISettings:
         augmented Lagrangian below which an iteration has solved the inner
         problem and the multipliers are updated (units of the cost).
       alphas: line-search step sizes tried in parallel.
+      full_step_first: try ``alphas[0]`` alone first and take it if it
+        decreases the merit; the others only if it does not.
       reg: constant regularisation of ``Q_uu``.
       penalty_min: floor on every penalty of the first plan.
       multiplier_update: ``"always"`` (one PHR update per step), ``"gated"``
@@ -155,6 +157,11 @@ class RTISettings:
       anchor_start: the warm plan's first knot is moved to the estimated
         start, so its feedback rollout applies no feedback on the first
         interval (and the fallback is the warm control itself).
+      start: the trajectory each step's first iteration starts from
+        (:func:`~vlwip_jax.ocp.realtime.rti_solve`): ``"best"``, the better
+        of the warm plan's feedback rollout from the estimate and the warm
+        controls' open-loop rollout; ``"feedback"``, the feedback rollout
+        (the open-loop one only where it is not finite).
     """
 
     iterations: int = 1
@@ -170,6 +177,8 @@ class RTISettings:
     converged_violation: float = 1e-2
     violation_from_knot: int = 1
     anchor_start: bool = False
+    start: str = "best"
+    full_step_first: bool = False
 
     def validate(self) -> "RTISettings":
         if not (isinstance(self.iterations, int) and self.iterations >= 1):
@@ -187,6 +196,8 @@ class RTISettings:
             raise ValueError("multiplier_bound and multiplier_gate must be positive, reg >= 0")
         if not (self.fallback_violation > 0 and self.converged_violation > 0):
             raise ValueError("fallback_violation and converged_violation must be positive")
+        if self.start not in STARTS:
+            raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
         if self.violation_from_knot not in (0, 1):
             raise ValueError(f"violation_from_knot must be 0 or 1, "
                              f"got {self.violation_from_knot!r}")
@@ -348,7 +359,8 @@ def realtime_mpc(shell: Shell, estimator: Estimator, settings: RTISettings,
                         multiplier_gate=(settings.multiplier_gate
                                          if settings.multiplier_update == "gated" else np.inf),
                         multiplier_max=settings.multiplier_bound,
-                        violation_from_knot=settings.violation_from_knot)
+                        violation_from_knot=settings.violation_from_knot,
+                        start=settings.start, full_step_first=settings.full_step_first)
         violation = res.max_violation
         u_fresh = res.controls[0]
         usable = reading_ok & res.finite & all_finite(u_fresh)

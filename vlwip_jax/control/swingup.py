@@ -263,7 +263,7 @@ def swingup_mpc_controller(params: VLWIPParams | None = None, plan: SwingUpPlan 
     shell = _swingup_shell(params, plan, task, settings, weights)
     rti = RTISettings(iterations=settings.iterations, tolerance=settings.tolerance,
                       stationarity=settings.stationarity, alphas=settings.alphas,
-                      reg=settings.reg,
+                      full_step_first=settings.full_step_first, reg=settings.reg,
                       penalty_min=settings.penalty_min,
                       multiplier_update="always" if settings.update_multipliers else "never",
                       converged_violation=settings.converged_violation,

@@ -48,7 +48,7 @@ from vlwip_jax.ocp.problem import (Multipliers, Problem, SolverOptions, Solution
 from vlwip_jax.ocp.pytree import all_finite, tie, tree_max
 
 __all__ = ["solve", "constraint_values", "violations", "max_violation", "update_multipliers",
-           "AugmentedLagrangian", "augmented_problem"]
+           "merit", "AugmentedLagrangian", "augmented_problem"]
 
 
 def _empty():
@@ -145,6 +145,18 @@ def update_multipliers(multipliers: Multipliers, penalties: Multipliers, values:
         jnp.clip(lam.stage_eq + mu.stage_eq * values.stage_eq, -cap, cap),
         jnp.clip(lam.terminal_ineq + mu.terminal_ineq * values.terminal_ineq, 0.0, cap),
         jnp.clip(lam.terminal_eq + mu.terminal_eq * values.terminal_eq, -cap, cap))
+
+
+def merit(cost: jax.Array, values: Multipliers, multipliers: Multipliers,
+          penalties: Multipliers) -> jax.Array:
+    """``L_A`` () from a trajectory's objective ``cost`` () and its constraint
+    ``values`` (:func:`constraint_values`): the same number as the augmented
+    problem's trajectory cost, without evaluating the problem again."""
+    return (cost + _ineq_term(values.stage_ineq, multipliers.stage_ineq, penalties.stage_ineq)
+            + _eq_term(values.stage_eq, multipliers.stage_eq, penalties.stage_eq)
+            + _ineq_term(values.terminal_ineq, multipliers.terminal_ineq,
+                         penalties.terminal_ineq)
+            + _eq_term(values.terminal_eq, multipliers.terminal_eq, penalties.terminal_eq))
 
 
 def _ineq_term(c, lam, mu):

@@ -36,8 +36,9 @@ from vlwip_jax.ocp.lqr import riccati_recursion
 from vlwip_jax.ocp.problem import Multipliers, Problem, control_limits
 from vlwip_jax.ocp.pytree import all_finite, tree_max
 
-__all__ = ["RTIResult", "rti_solve", "DEFAULT_ALPHAS"]
+__all__ = ["RTIResult", "rti_solve", "DEFAULT_ALPHAS", "STARTS"]
 
+STARTS = ("best", "feedback")
 DEFAULT_ALPHAS = (1.0, 0.5, 0.25, 0.1)  # line-search step sizes tried in parallel
 REG_STEP, REG_GROWTH = 1e-2, 10.0  # tolerance mode: damping added after a failed step, x mean |diag Q_uu|
 
@@ -86,7 +87,8 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
               alphas: tuple[float, ...] = DEFAULT_ALPHAS, reg: float = 0.0,
               update_multipliers: bool = True, multiplier_gate: float = float("inf"),
               multiplier_max: float = float("inf"), violation_from_knot: int = 0,
-              X_warm=None, K_warm=None) -> RTIResult:
+              X_warm=None, K_warm=None, start: str = "best",
+              full_step_first: bool = False) -> RTIResult:
     """AL-iLQR iterations from a warm start (pure, not jitted: call it inside a
     jitted MPC step; ``problem``, ``iterations``, ``tolerance``, ``alphas``
     are static).
@@ -116,6 +118,9 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         below which an iteration counts as having solved the inner problem
         (units of the cost).
       alphas: line-search step sizes, all tried (``alpha = 0`` is implied).
+      full_step_first: try ``alphas[0]`` alone first and take it if it
+        decreases ``L_A``; the other step sizes only if it does not (static;
+        ``False``: all in parallel, the best taken).
       reg: constant regularisation added to ``Q_uu``.
       update_multipliers: apply the PHR updates (else the multipliers are kept).
       multiplier_gate: update only from a plan whose violation is at most this
@@ -132,6 +137,11 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         rollout is computed too and is the start instead where the feedback
         rollout is non-finite or has the higher merit (saturated feedback on
         a noisy start can make it diverge).
+      start: with ``X_warm``, the trajectory the first iteration starts
+        from (static): ``"best"``, the better (lower merit) of the warm
+        plan's feedback rollout from ``x0`` and the warm controls' open-loop
+        one; ``"feedback"``, the feedback rollout (the open-loop one only
+        where it is not finite: one rollout fewer per step).
 
     Returns:
       :class:`RTIResult`. Never raises on numerical failure: ``finite`` says
@@ -145,23 +155,31 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         raise ValueError(f"tolerance must be None or a positive number, got {tolerance!r}")
     if violation_from_knot not in (0, 1):
         raise ValueError(f"violation_from_knot must be 0 or 1, got {violation_from_knot!r}")
+    if start not in STARTS:
+        raise ValueError(f"start must be one of {STARTS}, got {start!r}")
     N, n, m = problem.horizon, problem.state_dim, problem.control_dim
     if x0.shape != (n,) or U.shape != (N, m):
         raise ValueError(f"expected x0 ({n},) and U ({N}, {m}), got {x0.shape} and {U.shape}")
     dtype = x0.dtype
-    aug_dynamics, aug_cost, aug_terminal, aug_quad = al.augmented_problem(problem)
+    aug_dynamics, _, _, aug_quad = al.augmented_problem(problem)
     lo, hi = control_limits(problem, data, dtype)
     U = jnp.clip(U, lo, hi)
     a = jnp.asarray((0.0,) + tuple(alphas), dtype)
 
-    def merit_of(X, U, lam):
-        return trajectory_cost(aug_cost, aug_terminal, X, U, (data, lam, penalties))
+    def evaluate(X, U):
+        """The objective and the constraint values of a trajectory: every merit
+        and violation below is computed from them, not by a new evaluation."""
+        cost = trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, data)
+        return cost, al.constraint_values(problem, X, U, data)
 
-    def violation_of(X, U):
-        vals = al.constraint_values(problem, X, U, data)
+    def merit_of(cost, vals, lam, X):
+        J = al.merit(cost, vals, lam, penalties)
+        return jnp.where(jnp.isfinite(J) & all_finite(X), J, jnp.inf)
+
+    def violation_of(vals):
         kept = vals._replace(stage_ineq=vals.stage_ineq[violation_from_knot:],
                              stage_eq=vals.stage_eq[violation_from_knot:])
-        return vals, jnp.where(all_finite(kept), tree_max(al.violations(kept)), jnp.inf)
+        return jnp.where(all_finite(kept), tree_max(al.violations(kept)), jnp.inf)
 
     def update(lam, vals, violation):
         if not update_multipliers:
@@ -172,25 +190,35 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
     if (X_warm is None) != (K_warm is None):
         raise ValueError("give both X_warm and K_warm, or neither")
     adata = (data, multipliers, penalties)
-    X = rollout(aug_dynamics, x0, U, adata)
-    J = merit_of(X, U, multipliers)
-    J = jnp.where(jnp.isfinite(J) & all_finite(X), J, jnp.inf)
-    if X_warm is not None:
+
+    def open_loop(_):
+        X = rollout(aug_dynamics, x0, U, adata)
+        cost, vals = evaluate(X, U)
+        return X, U, cost, vals, merit_of(cost, vals, multipliers, X)
+
+    if X_warm is None:
+        X, U, cost, vals, J = open_loop(None)
+    else:
         # the feedback rollout usually stays near the warm plan; where it does
-        # not (non-finite, or a higher merit: e.g. saturated feedback on a
-        # noisy start), the open-loop rollout is the start instead
+        # not (non-finite, or -- "best" -- a higher merit than the open-loop
+        # rollout: e.g. saturated feedback on a noisy start), the open-loop
+        # rollout is the start instead
         Xf, Uf = forward_pass(aug_dynamics, x0, X_warm, U, K_warm, jnp.zeros_like(U), 0.0,
                               lo, hi, adata)
-        Jf = merit_of(Xf, Uf, multipliers)
-        use_f = jnp.isfinite(Jf) & all_finite(Xf) & ~(Jf > J)
-        X = jnp.where(use_f, Xf, X)
-        U = jnp.where(use_f, Uf, U)
-        J = jnp.where(use_f, Jf, J)
+        cf, vf = evaluate(Xf, Uf)
+        feedback = (Xf, Uf, cf, vf, merit_of(cf, vf, multipliers, Xf))
+        if start == "best":
+            opened = open_loop(None)
+            use_f = jnp.isfinite(feedback[-1]) & ~(feedback[-1] > opened[-1])
+            X, U, cost, vals, J = _where(use_f, feedback, opened)
+        else:
+            X, U, cost, vals, J = jax.lax.cond(jnp.isfinite(feedback[-1]),
+                                               lambda _: feedback, open_loop, None)
 
     def iteration(carry, reg_k):
         """One Gauss-Newton iLQR step on L_A with a parallel line search
         (and the curvature scale of its ``Q_uu``)."""
-        X, U, J, lam, _, _, _, ok = carry
+        X, U, cost, vals, J, lam, _, _, _, ok = carry
         ad = (data, lam, penalties)
         lin = linearize(aug_dynamics, X, U, ad)
         quad = aug_quad(X, U, ad)
@@ -199,57 +227,67 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
 
         def trial(alpha):
             Xn, Un = forward_pass(aug_dynamics, x0, X, U, K, kff, alpha, lo, hi, ad)
-            Jn = merit_of(Xn, Un, lam)
-            return Xn, Un, jnp.where(jnp.isfinite(Jn) & all_finite(Xn), Jn, jnp.inf)
+            cn, vn = evaluate(Xn, Un)
+            return Xn, Un, cn, vn, merit_of(cn, vn, lam, Xn)
 
-        Xs, Us, Js = jax.vmap(trial)(a[1:])
-        Js = jnp.concatenate([J[None], Js])
-        i = jnp.argmin(jnp.where(bp_ok, Js, jnp.inf).at[0].set(J))
-        take = i > 0
-        Xn = jnp.where(take, Xs[jnp.maximum(i - 1, 0)], X)
-        Un = jnp.where(take, Us[jnp.maximum(i - 1, 0)], U)
+        def parallel(alphas):
+            """The best of keeping ``(X, U)`` and every step size in ``alphas``."""
+            trials = jax.vmap(trial)(alphas)
+            Js = jnp.concatenate([J[None], trials[-1]])
+            i = jnp.argmin(jnp.where(bp_ok, Js, jnp.inf).at[0].set(J))
+            best = jax.tree_util.tree_map(lambda v: v[jnp.maximum(i - 1, 0)], trials)
+            return _where(i > 0, best, (X, U, cost, vals, J)), i > 0
+
+        if full_step_first:
+            # near the optimum the first step size almost always decreases L_A:
+            # the others are rolled out only when it does not
+            full = trial(a[1])
+            (Xn, Un, cn, vn, Jn), take = jax.lax.cond(
+                bp_ok & (full[-1] < J), lambda _: (full, jnp.asarray(True)),
+                lambda _: parallel(a[2:]) if a.shape[0] > 2 else
+                ((X, U, cost, vals, J), jnp.asarray(False)), None)
+        else:
+            (Xn, Un, cn, vn, Jn), take = parallel(a[1:])
         ok = ok & bp_ok & all_finite((lin, quad, K, kff))
-        return (Xn, Un, Js[i], lam, K, -(dv1 + dv2), take, ok), scale
+        return (Xn, Un, cn, vn, Jn, lam, K, -(dv1 + dv2), take, ok), scale
 
     zero = jnp.zeros((), dtype)
-    K0 = jnp.zeros((N, m, n), dtype)
     ok0 = all_finite((X, J))
+    first = (X, U, cost, vals, J, multipliers, jnp.zeros((N, m, n), dtype), zero,
+             jnp.asarray(False), ok0)
     if tolerance is None:
-        init = (X, U, J, multipliers, K0, zero, jnp.asarray(False), ok0)
-        X, U, merit, _, K, expected, accepted, ok = jax.lax.fori_loop(
-            0, iterations, lambda _, c: iteration(c, jnp.asarray(reg, dtype))[0], init)
-        vals, violation = violation_of(X, U)
+        X, U, cost, vals, merit, _, K, expected, accepted, ok = jax.lax.fori_loop(
+            0, iterations, lambda _, c: iteration(c, jnp.asarray(reg, dtype))[0], first)
+        violation = violation_of(vals)
         lam = update(multipliers, vals, violation)
         done = jnp.asarray(iterations, jnp.int32)
         converged = jnp.isfinite(violation)
     else:
         def body(carry):
             inner, count, _, rho, scale = carry
-            (X, U, J, lam, K, expected, accepted, ok), scale = iteration(
+            (X, U, cost, vals, J, lam, K, expected, accepted, ok), scale = iteration(
                 inner, jnp.asarray(reg, dtype) + rho * scale)
             # Levenberg-Marquardt: damp the next step if no step size decreased
             # L_A (the model was wrong), relax it again after a step
             rho = jnp.where(accepted, jnp.where(rho > REG_STEP, rho / REG_GROWTH, 0.0),
                             jnp.maximum(rho * REG_GROWTH, REG_STEP))
-            vals, violation = violation_of(X, U)
+            violation = violation_of(vals)
             # an outer (PHR) step once the inner problem is solved: the iteration
             # was near-stationary or could not decrease L_A any more
             stationary = (expected <= stationarity) | ~accepted
             lam = _where(stationary, update(lam, vals, violation), lam)
-            J = merit_of(X, U, lam)  # the next line search's baseline, at the new multipliers
-            J = jnp.where(jnp.isfinite(J), J, jnp.inf)
-            return (X, U, J, lam, K, expected, accepted, ok), count + 1, violation, rho, scale
+            J = merit_of(cost, vals, lam, X)  # the next line search baseline, new multipliers
+            return ((X, U, cost, vals, J, lam, K, expected, accepted, ok), count + 1,
+                    violation, rho, scale)
 
         def more(carry):
             inner, count, violation, _, _ = carry
             return (count < iterations) & ~(violation <= tolerance) & inner[-1]
 
-        init = ((X, U, J, multipliers, K0, zero, jnp.asarray(False), ok0),
-                jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype), zero, zero)
+        init = (first, jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype), zero, zero)
         inner, done, violation, _, _ = jax.lax.while_loop(more, body, init)
-        X, U, merit, lam, K, expected, accepted, ok = inner
+        X, U, cost, vals, merit, lam, K, expected, accepted, ok = inner
         converged = violation <= tolerance
-    cost = trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, data)
     finite = ok & all_finite((X, U, K, lam, cost, merit))
     return RTIResult(states=X, controls=U, gains=K, multipliers=lam, penalties=penalties,
                      cost=cost, merit=merit, max_violation=violation,

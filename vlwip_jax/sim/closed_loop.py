@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from vlwip_jax.controller import Controller
+from vlwip_jax.controller import Controller, flat_controller
 from vlwip_jax.model.state import S
 from vlwip_jax.sim import mujoco_model as mm
 # one noise model for single and batched episodes (same seeds, same draws)
@@ -309,12 +309,14 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
     mm.state_from_template(model, data, state0)
     dtype = jnp.result_type(float)
     obs_fn = jax.jit(observe)
-    step = jax.jit(controller.step)
-    sense = None if controller.sense is None else jax.jit(controller.sense)
     timestep = float(model.opt.timestep)
     bad = faulty_readings(faults, timestep)
     obs0 = _corrupt(obs_fn(seed, 0, sigma, jnp.asarray(state0, dtype)), bad.get(0))
-    cstate = controller.init(obs0)
+    # the state as one buffer: a Python-side call dispatches per leaf
+    flat = flat_controller(controller, controller.init(obs0))
+    cstate = flat.state
+    step = jax.jit(flat.step)
+    sense = None if flat.sense is None else jax.jit(flat.sense)
     jax.block_until_ready(step(cstate, obs0, jnp.zeros((), dtype)))  # compile
     if sense is not None:
         jax.block_until_ready(sense(cstate, obs0, jnp.zeros((), dtype)))

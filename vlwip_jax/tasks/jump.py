@@ -104,9 +104,9 @@ class JumpMPCSettings:
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve (the
         plan's 40 / 20 / 40 split, scaled).
-      iterations, tolerance, stationarity, alphas, reg: the MPC engine's
-        settings of the same names (its ``RTISettings``; ``iterations`` is
-        the budget where ``tolerance`` is set).
+      iterations, tolerance, stationarity, alphas, full_step_first, reg: the
+        MPC engine's settings of the same names (its ``RTISettings``;
+        ``iterations`` is the budget where ``tolerance`` is set).
       post_min: shortest post-touchdown horizon [s] (after ``T`` the horizon
         recedes at this length: balancing at the goal).
       penalty_min: floor of every penalty taken from the initial plan (the
@@ -132,6 +132,7 @@ class JumpMPCSettings:
     tolerance: float | None = 1e-3
     stationarity: float = 1e-4
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    full_step_first: bool = True
     reg: float = 1e-6
     post_min: float = 1.0
     penalty_min: float = 10.0

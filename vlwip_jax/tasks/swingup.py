@@ -310,9 +310,9 @@ class SwingUpMPCSettings:
 
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve.
-      iterations, tolerance, stationarity, alphas, reg: the MPC engine's
-        settings of the same names (its ``RTISettings``; ``iterations`` is
-        the budget where ``tolerance`` is set).
+      iterations, tolerance, stationarity, alphas, full_step_first, reg: the
+        MPC engine's settings of the same names (its ``RTISettings``;
+        ``iterations`` is the budget where ``tolerance`` is set).
       horizon_min: shortest free-phase horizon [s] (after ``T - horizon_min``
         the horizon stops shrinking: balancing at rest).
       penalty_min: floor of every penalty taken from the initial plan.
@@ -337,6 +337,7 @@ class SwingUpMPCSettings:
     tolerance: float | None = 1e-3
     stationarity: float = 1e-5
     alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    full_step_first: bool = True
     reg: float = 1e-6
     horizon_min: float = 1.0
     penalty_min: float = 1.0
