@@ -4,7 +4,6 @@ and (slow) the drive MPC surviving 150 N both ways."""
 
 import json
 
-import mujoco
 import numpy as np
 import pytest
 

@@ -396,10 +396,10 @@ def mjx_episode(controller: Controller, mjx_model, mjx_data0, cstate0, steps: in
         mask, values = faults
         return jnp.where(mask[j], jnp.asarray(values[j], obs.dtype), obs)
 
-    sense = None
-    if controller.sense is not None:
-        def sense(c, j, state):
-            return controller.sense(c, read(j, state), j * timestep)
+    def sense_reading(c, j, state):
+        return controller.sense(c, read(j, state), j * timestep)
+
+    sense = None if controller.sense is None else sense_reading
 
     def body(carry, k):
         d, c = carry

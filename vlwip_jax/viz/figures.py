@@ -28,7 +28,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from vlwip_jax.model import contact, dynamics
+from vlwip_jax.model import dynamics
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 
