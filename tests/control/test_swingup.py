@@ -153,9 +153,8 @@ def test_mpc_swings_up_in_mujoco(plan):
     """The MPC re-solving every step with the default settings (iterations to
     a plan feasible to 1e-3 within a budget, phases shifting with time and
     the detected lift-off): the same outcome as the tracker; every step
-    either applied a plan within the tolerance or is counted as a fallback
-    (measured: 59 of 700 fallbacks, in the swing while the leg sits on its
-    stop, 1.6 iterations per step)."""
+    either applied a plan within the tolerance or is counted as a fallback,
+    and fallbacks are rare (measurements: docs/control.md)."""
     settings = su.SwingUpMPCSettings()
     assert settings.tolerance == 1e-3
     # StepInfo.converged at the tolerance itself: "applied a plan within 1e-3"
@@ -165,6 +164,6 @@ def test_mpc_swings_up_in_mujoco(plan):
     _assert_swung_up(ep, plan, "mpc")
     assert np.all(ep.converged != ep.fallback)
     assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.iterations))
-    assert np.mean(ep.fallback) < 0.15 and ep.iterations.mean() < 3.0
+    assert np.mean(ep.fallback) < 0.05 and ep.iterations.mean() < 2.0
     # from T on (balancing at rest) every plan converges
     assert not np.any(ep.fallback[ep.t[:-1] >= TASK.horizon])

@@ -315,7 +315,10 @@ class SwingUpMPCSettings:
         ``iterations`` is the budget where ``tolerance`` is set).
       horizon_min: shortest free-phase horizon [s] (after ``T - horizon_min``
         the horizon stops shrinking: balancing at rest).
-      penalty_min: floor of every penalty taken from the initial plan.
+      penalty_min: floor of every penalty taken from the initial plan. The
+        plan's own (about 1) let the re-solved plans' leg sag 1-5 cm below
+        ``l_min`` while lying, beyond the tolerance: 55 of 700 steps fell
+        back; with 100, 7 did (measurements: docs/control.md).
       liftoff_pitch: the body counts as lifted off once the observed pitch
         is this far above ``theta0`` [rad] (a lift-off seen before the plan's
         moves the schedule's lift-off to then).
@@ -340,7 +343,7 @@ class SwingUpMPCSettings:
     full_step_first: bool = True
     reg: float = 1e-6
     horizon_min: float = 1.0
-    penalty_min: float = 1.0
+    penalty_min: float = 100.0
     liftoff_pitch: float = 0.01
     update_multipliers: bool = True
     converged_violation: float = 1e-2
