@@ -1,4 +1,4 @@
-"""Planner benchmark: AL-iLQR (this package) on T1 and T3, and the same problems
+"""Planner benchmark: AL-iLQR (this package) on T1, T2 and T3, and the same problems
 as direct multiple shooting with CasADi + IPOPT (optional reference extra).
 
 Per task: compile time (first call minus the median solve), median solve time
@@ -19,7 +19,10 @@ Writes (replaces) its section between ``<!-- plan:begin -->`` and
 ``<!-- plan:end -->`` of ``docs/benchmarks.md``. Without casadi the reference
 columns are skipped with a note.
 
-    python benchmarks/plan.py [--repeats 5] [--tasks drive,jump] [--no-write]
+T3 twice: by continuation (``jump``) and by one multiple-shooting solve
+(``jump_ms``, also from the ballistic knots).
+
+    python benchmarks/plan.py [--repeats 5] [--tasks drive,swingup,jump,jump_ms] [--no-write]
 """
 
 from __future__ import annotations
@@ -121,6 +124,13 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return ot.solve_swingup(d, swing)
+    elif task == "jump_ms":
+        d = ot.jump_data(p)
+        prob = ot.jump_problem()
+        x0, U0 = ot.jump_initial_guess(p)
+
+        def run():
+            return ot.solve_jump_shooting(d)
     else:
         d = ot.jump_data(p)
         prob = ot.jump_problem()
@@ -134,14 +144,22 @@ def bench_ours(task: str, repeats: int):
         out, t = _timed(run)
         times.append(t)
     med = statistics.median(times)
-    if task == "drive":
+    if task in ("drive", "jump_ms"):
         sol = out
         iters = f"{int(sol.inner_iterations)} iLQR ({int(sol.outer_iterations)} AL)"
     else:
         sol = out.solution
         iters = (f"{int(out.inner_iterations)} iLQR over {int(out.solves)} solves "
                  f"({int(out.failures)} failed)")
-    return dict(prob=prob, data=d, x0=x0, U0=U0, compile=first - med, solve=med,
+    extra = {}
+    if task == "jump_ms":  # the same solver from the ballistic knots
+        ball, t_ball = _timed(lambda: ot.solve_jump_shooting(d, guess="ballistic"))
+        ball, t_ball = _timed(lambda: ot.solve_jump_shooting(d, guess="ballistic"))
+        extra = dict(ballistic=dict(solve=t_ball, cost=float(ball.cost),
+                                    viol=float(ball.max_violation),
+                                    converged=bool(ball.converged),
+                                    iters=int(ball.inner_iterations)))
+    return dict(**extra, prob=prob, data=d, x0=x0, U0=U0, compile=first - med, solve=med,
                 times=times, iters=iters, cost=float(sol.cost),
                 viol=float(sol.max_violation), converged=bool(sol.converged),
                 X=np.asarray(sol.states), U=np.asarray(sol.controls))
@@ -151,6 +169,7 @@ def bench_ipopt(task: str, ours: dict, repeats: int):
     p = default_params()
     t0 = time.perf_counter()
     nlp = {"drive": lambda: co.drive_nlp(p), "jump": lambda: co.jump_nlp(p),
+           "jump_ms": lambda: co.jump_nlp(p),
            "swingup": lambda: co.swingup_nlp(p, ot.SwingUpTask(),
                                              ot.SwingUpTask().liftoff_window[1])}[task]()
     build = time.perf_counter() - t0
@@ -203,7 +222,7 @@ def _fmt(v, spec):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--tasks", default="drive,swingup,jump")
+    ap.add_argument("--tasks", default="drive,swingup,jump,jump_ms")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
@@ -227,6 +246,14 @@ def main() -> None:
                 lines_l.append(f"- T1 IPOPT: {_l_drive(r['X'], dt)}.")
         elif task == "swingup":
             lines_l.append(f"- T2 ours: l {o['X'][:, 1].min():.3f} .. {o['X'][:, 1].max():.3f} m.")
+        elif task == "jump_ms":
+            lines_l.append(f"- T3 ours, multiple shooting: {_l_jump(o['X'])}.")
+            b = o["ballistic"]
+            extra.append(
+                f"T3, ours (multiple shooting, one solve) from the ballistic knots of "
+                f"`ot.jump_initial_guess(states=True)`: {b['solve']:.3f} s, {b['iters']} iLQR "
+                f"iterations, cost {b['cost']:.6f}, max violation {b['viol']:.1e}, converged "
+                f"{b['converged']}.")
         else:
             lines_l.append(f"- T3 ours: {_l_jump(o['X'])}.")
             if r is not None:
@@ -244,7 +271,8 @@ def main() -> None:
 
     name = {"drive": "T1 drive (N = 50, T = 3 s)",
             "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, continuation)",
-            "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)"}
+            "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)",
+            "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)"}
     head = ("| task | ours compile [s] | ours solve [s] | ours iterations | ours cost "
             "| ours max viol. |")
     sep = "| --- | ---: | ---: | --- | ---: | ---: |"
@@ -291,6 +319,8 @@ def main() -> None:
         "",
         f"Ours: `vlwip_jax.ocp.augmented_lagrangian.solve` (T1, from the naive guess) and "
         f"`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
+        f"`vlwip_jax.tasks.solve_jump_shooting` (T3, `vlwip_jax.ocp.shooting.solve_shooting`: "
+        f"one multiple-shooting solve from IPOPT's naive guess, the start state at every knot), "
         f"compile = first call minus the median solve, solve = median of {args.repeats} calls "
         "after compilation. Max violation: `augmented_lagrangian.max_violation` on the "
         "rollout of the plan's controls (contact rows in units of m_t g).",

@@ -58,3 +58,20 @@ def test_parameters_pass_through():
     ode = lambda s, v: oscillator(2.0, s, v)  # noqa: E731
     np.testing.assert_array_equal(rk4(ode)(x, u, dt), rk4(oscillator)(2.0, x, u, dt))
     assert rk4(oscillator).__name__ == "rk4_oscillator"
+
+
+def test_rk4_scan_is_rk4():
+    """The stages in a ``lax.scan`` (one copy of the ODE when compiled) give
+    RK4's step to round-off, under jit too, and its order."""
+    import jax
+
+    from vlwip_jax.ocp.integrators import rk4_scan
+
+    x, u = jnp.array([0.7, -0.4]), jnp.array([0.25])
+    for omega, dt in ((1.0, 0.05), (3.0, 0.2)):
+        np.testing.assert_allclose(rk4_scan(oscillator)(omega, x, u, dt),
+                                   rk4(oscillator)(omega, x, u, dt), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(jax.jit(rk4_scan(oscillator))(omega, x, u, dt),
+                                   rk4(oscillator)(omega, x, u, dt), rtol=0, atol=1e-15)
+    errors = [error(rk4_scan(oscillator), 2.0, dt) for dt in (0.1, 0.05)]
+    assert 14.0 < errors[0] / errors[1] < 18.0

@@ -205,3 +205,25 @@ def test_timing_descent_lowers_the_cost_and_checks_every_visit():
         np.testing.assert_allclose(np.asarray(r.durations) / r.horizon, [0.4, 0.2, 0.4])
     with pytest.raises(ValueError, match="6"):
         timing.optimize_jump_timing(horizon=6.0)
+
+
+@pytest.mark.slow
+def test_jump_in_one_multiple_shooting_solve_from_the_naive_guess():
+    """T3 in one solve (no continuation) from the start state at every knot:
+    converged, the plan passes the independent checks, and it is the local
+    optimum the continuation reaches (the same cost)."""
+    p, task = default_params(), JumpTask()
+    d = tasks.jump_data(p, task)
+    sol = jax.device_get(tasks.solve_jump_shooting(d))
+    assert bool(sol.converged), sol.status
+    assert float(sol.max_violation) <= tasks.JUMP_SHOOTING_OPTIONS.solver.constraint_tol
+    labels = tasks.jump_phase_labels(task)
+    c = checks.check_plan(p, sol.states, sol.controls, labels == 1,
+                          np.asarray(tasks.jump_interval_dts(d, task)), x_goal=task.x_goal,
+                          gap=(task.gap_start, task.gap_end), z_max=task.z_max)
+    assert c.defect_max < 2e-3 and c.com_flight_error < 1e-4 and c.flight_force_max < 0.05
+    assert c.control_violation == 0.0 and c.limit_violation < 1e-4 and c.z_violation < 1e-4
+    assert c.lambda_z_min >= -1e-4 and c.friction_violation < 1e-4
+    assert c.gap_violation == 0.0 and c.ground_constraint_error < 1e-6 and c.goal_error < 1e-4
+    ref = tasks.solve_jump(d).solution
+    assert abs(float(sol.cost) - float(ref.cost)) < 1e-4 * float(ref.cost)

@@ -13,6 +13,9 @@ Small pure functions in the style of trajax/optax, every one jittable and
 * :mod:`~vlwip_jax.ocp.augmented_lagrangian` -- :func:`solve`: PHR augmented
   Lagrangian around the iLQR for path and terminal constraints, optionally
   from an infeasible state guess;
+* :mod:`~vlwip_jax.ocp.shooting` -- :func:`solve_shooting`: the same
+  augmented Lagrangian over state knots and controls (multiple shooting,
+  gaps closed by the iterations), from a state guess;
 * :mod:`~vlwip_jax.ocp.realtime` -- :func:`rti_solve`: a fixed number of
   augmented-Lagrangian iLQR iterations from a warm start, for MPC;
 * :mod:`~vlwip_jax.ocp.continuation`, :mod:`~vlwip_jax.ocp.sensitivity`,
@@ -25,7 +28,7 @@ problems end INFEASIBLE.
 """
 
 from vlwip_jax.ocp import (augmented_lagrangian, box_qp, continuation, ilqr, integrators, lqr,
-                           problem, realtime, sensitivity)
+                           problem, realtime, sensitivity, shooting)
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, max_violation, solve
 from vlwip_jax.ocp.ilqr import (backward_pass, forward_pass, linearize, quadratize, rollout,
                                 trajectory_cost)
@@ -34,13 +37,14 @@ from vlwip_jax.ocp.problem import (
     ILQROptions, ILQRSolution, Multipliers, Problem, Solution, SolverOptions, Status,
 )
 from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, RTIResult, rti_solve
+from vlwip_jax.ocp.shooting import ShootingOptions, solve_shooting
 
 __all__ = [
     "Problem", "Status", "ILQROptions", "SolverOptions", "ILQRSolution",
     "Solution", "Multipliers", "solve", "constraint_values", "max_violation",
-    "rti_solve", "RTIResult", "DEFAULT_ALPHAS",
+    "rti_solve", "RTIResult", "DEFAULT_ALPHAS", "solve_shooting", "ShootingOptions",
     "rollout", "trajectory_cost", "linearize", "quadratize", "backward_pass", "forward_pass",
     "LinearModel", "QuadraticModel", "BackwardPassResult",
     "augmented_lagrangian", "box_qp", "continuation", "ilqr", "integrators", "lqr", "problem",
-    "realtime", "sensitivity",
+    "realtime", "sensitivity", "shooting",
 ]

@@ -28,7 +28,8 @@ from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS, JumpCo
                                   fast_jump_schedule_problem, jump_data, jump_homotopy_start,
                                   jump_initial_guess, jump_interval_dts, jump_phase_labels,
                                   jump_problem,
-                                  jump_schedule_data, jump_schedule_problem, solve_jump)
+                                  jump_schedule_data, jump_schedule_problem, solve_jump,
+                                  JUMP_SHOOTING_OPTIONS, solve_jump_shooting)
 from vlwip_jax.tasks.drive import DriveMPC, linearize, lqr_cost_to_go, reduced_step
 from vlwip_jax.tasks.noise import GoalTracking, NoiseSweep, goal_problem
 from vlwip_jax.tasks.rough_terrain import SpeedTracking, TerrainSweep, speed_problem
@@ -60,6 +61,7 @@ __all__ = [
     "JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_schedule_problem",
     "fast_jump_schedule_problem", "jump_schedule_data", "jump_data", "jump_initial_guess",
     "jump_phase_labels", "jump_interval_dts", "jump_homotopy_start", "solve_jump",
+    "solve_jump_shooting", "JUMP_SHOOTING_OPTIONS",
     "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION", "JumpContact", "JumpMPCSettings",
     "DriveMPC", "reduced_step", "linearize", "lqr_cost_to_go",
     "NoiseSweep", "GoalTracking", "goal_problem",

@@ -30,8 +30,9 @@ from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, upright_at_rest
 from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
                                         solve_continuation)
-from vlwip_jax.ocp.integrators import rk4
-from vlwip_jax.ocp.problem import Problem, SolverOptions
+from vlwip_jax.ocp.integrators import rk4, rk4_scan
+from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
+from vlwip_jax.ocp.shooting import ShootingOptions, solve_shooting
 from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
 from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
                                     hold_control, state_limit_rows)
@@ -41,6 +42,7 @@ __all__ = ["JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_sch
            "fast_jump_schedule_problem", "jump_schedule_data", "jump_data",
            "jump_initial_guess", "jump_phase_labels", "jump_interval_dts",
            "jump_homotopy_start", "solve_jump", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION",
+           "solve_jump_shooting", "JUMP_SHOOTING_OPTIONS",
            "JumpContact", "JumpMPCSettings"]
 
 
@@ -196,9 +198,12 @@ class JumpData(NamedTuple):
     td_speed_max: jax.Array
 
 
-# the KKT model (the planner's); jitted once, shared by every call site
-_rk4_ground10 = jax.jit(rk4(_dyn.ground_ode))
-_rk4_flight10 = jax.jit(rk4(_dyn.flight_ode))
+# the KKT model (the planner's); jitted once, shared by every call site. The
+# RK4 stages in a scan: one copy of each ODE in a solver's compiled program
+# (the planners trace the step 5-7 times; compiling the multiple-shooting solve
+# took 32 s before, 14 s after on the loaded 2-core machine; the same iterates).
+_rk4_ground10 = jax.jit(rk4_scan(_dyn.ground_ode))
+_rk4_flight10 = jax.jit(rk4_scan(_dyn.flight_ode))
 _impact = jax.jit(_dyn.touchdown_impact)
 _ground_force10 = jax.jit(lambda p, s, u: _dyn.ground_dynamics(p, *_dyn.split_state(s), u).lam)
 
@@ -459,6 +464,39 @@ def solve_jump(data: JumpData, task: JumpTask = JumpTask(),
         start, U = warm
     return solve_continuation(jump_problem(_jump_intervals(task)), s0, U, start, data,
                               options=options, continuation=continuation)
+
+
+# Multiple shooting from the naive knots: one solve. The loose inner
+# tolerances while the rows are violated cut the iterations by a fifth (89 ->
+# 64 on T3) and converged on all 22 variants measured (docs/planning.md).
+JUMP_SHOOTING_OPTIONS = ShootingOptions(solver=SolverOptions(
+    constraint_tol=1e-5, max_outer_iterations=30, max_total_iterations=1000,
+    intermediate_cost_tol=1e-5, intermediate_step_tol=1e-3))
+
+
+def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
+                        options: ShootingOptions = JUMP_SHOOTING_OPTIONS,
+                        guess: str = "naive") -> Solution:
+    """Solve T3 on ``data`` in one multiple-shooting AL-iLQR solve
+    (:func:`vlwip_jax.ocp.shooting.solve_shooting`), no continuation.
+
+    ``guess``: ``"naive"`` -- the start state at every knot, ``u = [0, m_b
+    g]`` held (IPOPT's naive guess in ``benchmarks/plan.py``); ``"ballistic"``
+    -- the knots of :func:`jump_initial_guess` ``(states=True)`` with the same
+    controls (built with NumPy: not traceable). The naive variant is
+    jit/vmap-able over ``data``; both share one compilation of the solver.
+    """
+    if guess not in ("naive", "ballistic"):
+        raise ValueError(f"guess must be 'naive' or 'ballistic', got {guess!r}")
+    p = data.params
+    s0 = _start_state10(p)
+    N = sum(_jump_intervals(task))
+    U = jnp.broadcast_to(hold_control(p), (N, 2))
+    if guess == "naive":
+        X = jnp.broadcast_to(s0, (N + 1, s0.shape[0]))
+    else:
+        X = jump_initial_guess(p, task, data, states=True)[2]
+    return solve_shooting(jump_problem(_jump_intervals(task)), s0, U, data, X, options=options)
 
 
 def _start_state10(p: VLWIPParams) -> jax.Array:

@@ -1,0 +1,139 @@
+"""Multiple-shooting AL-iLQR (vlwip_jax.ocp.shooting): on an LQ problem from
+knots far off the dynamics it must close the gaps and land on the closed-form
+optimum (the KKT system solved directly); on the constrained double
+integrator it must agree with the single-shooting solver; the pieces (defect
+shift of the Riccati step, linear direction) are checked against their
+definitions."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+from vlwip_jax import ocp  # noqa: E402
+from vlwip_jax.ocp import shooting  # noqa: E402
+
+DT, N = 0.1, 20
+A = np.array([[1.0, DT], [0.0, 1.0]])
+B = np.array([[0.5 * DT**2], [DT]])
+Q, R, QF = np.diag([1.0, 0.1]), np.array([[0.01]]), np.diag([100.0, 10.0])
+GOAL = np.array([1.0, 0.0])
+
+
+def _lq_problem(terminal_eq=False):
+    def dynamics(x, u, k, d):
+        return jnp.asarray(A) @ x + jnp.asarray(B) @ u
+
+    def stage_cost(x, u, k, d):
+        e = x - d
+        return 0.5 * (e @ jnp.asarray(Q) @ e + u @ jnp.asarray(R) @ u)
+
+    def terminal_cost(x, d):
+        e = x - d
+        return 0.5 * e @ jnp.asarray(QF) @ e
+
+    return ocp.Problem(dynamics, stage_cost, terminal_cost, horizon=N, state_dim=2,
+                       control_dim=1, terminal_eq=(lambda x, d: x - d) if terminal_eq else None)
+
+
+def _lq_closed_form(x0, terminal_eq=False):
+    """Minimiser of the LQ problem from its KKT system (all knots and
+    controls, dynamics as equality rows; the terminal equality too)."""
+    n, m = 2, 1
+    nz = (N + 1) * n + N * m
+    H = np.zeros((nz, nz))
+    g = np.zeros(nz)
+    xi = lambda k: slice(k * n, (k + 1) * n)  # noqa: E731
+    ui = lambda k: slice((N + 1) * n + k * m, (N + 1) * n + (k + 1) * m)  # noqa: E731
+    for k in range(N):
+        H[xi(k), xi(k)] += Q
+        g[xi(k)] -= Q @ GOAL
+        H[ui(k), ui(k)] += R
+    H[xi(N), xi(N)] += QF
+    g[xi(N)] -= QF @ GOAL
+    rows, rhs = [], []
+    E = np.zeros((n, nz)); E[:, xi(0)] = np.eye(n); rows.append(E); rhs.append(x0)
+    for k in range(N):
+        E = np.zeros((n, nz))
+        E[:, xi(k + 1)] = np.eye(n); E[:, xi(k)] = -A; E[:, ui(k)] = -B
+        rows.append(E); rhs.append(np.zeros(n))
+    if terminal_eq:
+        E = np.zeros((n, nz)); E[:, xi(N)] = np.eye(n); rows.append(E); rhs.append(GOAL)
+    C, c = np.vstack(rows), np.concatenate(rhs)
+    K = np.block([[H, C.T], [C, np.zeros((C.shape[0], C.shape[0]))]])
+    z = np.linalg.solve(K, np.concatenate([-g, c]))[:nz]
+    return z[:(N + 1) * n].reshape(N + 1, n), z[(N + 1) * n:].reshape(N, m)
+
+
+def _far_knots(seed=0):
+    rng = np.random.default_rng(seed)
+    return jnp.asarray(rng.normal(scale=2.0, size=(N + 1, 2)))
+
+
+def test_lq_from_knots_off_the_dynamics_reaches_the_closed_form():
+    x0 = jnp.array([0.0, 0.3])
+    X_star, U_star = _lq_closed_form(np.asarray(x0))
+    X_init = _far_knots()
+    d0 = shooting.defects(_lq_problem().dynamics, X_init.at[0].set(x0), jnp.zeros((N, 1)),
+                          jnp.asarray(GOAL))
+    assert float(jnp.max(jnp.abs(d0))) > 1.0  # the guess is far off the dynamics
+    sol = shooting.solve_shooting(_lq_problem(), x0, jnp.zeros((N, 1)), jnp.asarray(GOAL),
+                                  X_init)
+    assert bool(sol.converged), sol.status
+    np.testing.assert_allclose(sol.controls, U_star, atol=1e-6)
+    np.testing.assert_allclose(sol.states, X_star, atol=1e-6)
+    # the returned states are a rollout of the returned controls
+    X_roll = ocp.rollout(_lq_problem().dynamics, x0, sol.controls, jnp.asarray(GOAL))
+    np.testing.assert_allclose(sol.states, X_roll, atol=1e-12)
+    # a linear problem: the first Gauss-Newton step closes every gap
+    assert int(sol.inner_iterations) <= 3
+
+
+def test_lq_with_terminal_equality_matches_the_kkt_solution():
+    x0 = jnp.array([0.2, -0.5])
+    X_star, U_star = _lq_closed_form(np.asarray(x0), terminal_eq=True)
+    sol = shooting.solve_shooting(_lq_problem(True), x0, jnp.zeros((N, 1)), jnp.asarray(GOAL),
+                                  _far_knots(1))
+    assert bool(sol.converged), sol.status
+    assert float(sol.max_violation) <= 1e-6
+    np.testing.assert_allclose(sol.controls, U_star, atol=1e-4)
+    np.testing.assert_allclose(sol.states[-1], GOAL, atol=1e-6)
+
+
+def test_constrained_problem_agrees_with_single_shooting(double_integrator):
+    """Box, state inequality and terminal equality: the same optimum as
+    :func:`vlwip_jax.ocp.solve`, from a rollout and from straight-line knots."""
+    di = double_integrator
+    x0, U0 = jnp.zeros(2), jnp.zeros((di.horizon, 1))
+    ref = ocp.solve(di.problem, x0, U0, di.data)
+    assert bool(ref.converged)
+    t = jnp.linspace(0.0, 1.0, di.horizon + 1)
+    line = jnp.stack([1.5 * t, jnp.zeros_like(t)], axis=1)  # at the goal, but at rest
+    for X_init in (None, line):
+        sol = shooting.solve_shooting(di.problem, x0, U0, di.data, X_init)
+        assert bool(sol.converged), sol.status
+        assert float(sol.max_violation) <= 1e-6
+        assert abs(float(sol.cost) - float(ref.cost)) <= 1e-6 * abs(float(ref.cost))
+        np.testing.assert_allclose(sol.controls, ref.controls, atol=1e-3)
+        assert float(jnp.max(jnp.abs(sol.controls))) <= di.umax + 1e-12
+
+
+def test_linear_direction_closes_the_linearised_gaps():
+    """``dx_{k+1} = A dx_k + B du_k + d_k``: after the full step the linear
+    model's gaps are zero, and the step obeys the box."""
+    rng = np.random.default_rng(3)
+    n, m = 3, 2
+    lin = ocp.LinearModel(jnp.asarray(rng.normal(size=(N, n, n))),
+                          jnp.asarray(rng.normal(size=(N, n, m))))
+    D = jnp.asarray(rng.normal(size=(N, n)))
+    K = jnp.asarray(rng.normal(size=(N, m, n)))
+    kff = jnp.asarray(rng.normal(size=(N, m)))
+    U = jnp.zeros((N, m))
+    lo, hi = -0.5 * jnp.ones((N, m)), 0.5 * jnp.ones((N, m))
+    dX, dU = shooting.linear_direction(lin, K, kff, D, U, lo, hi)
+    assert float(jnp.max(jnp.abs(dX[0]))) == 0.0
+    resid = dX[1:] - (jnp.einsum("kij,kj->ki", lin.A, dX[:-1])
+                      + jnp.einsum("kij,kj->ki", lin.B, dU) + D)
+    assert float(jnp.max(jnp.abs(resid))) < 1e-12
+    assert float(jnp.max(jnp.abs(dU))) <= 0.5
