@@ -483,8 +483,8 @@ def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
     ``guess``: ``"naive"`` -- the start state at every knot, ``u = [0, m_b
     g]`` held (IPOPT's naive guess in ``benchmarks/plan.py``); ``"ballistic"``
     -- the knots of :func:`jump_initial_guess` ``(states=True)`` with the same
-    controls (built with NumPy: not traceable). The naive variant is
-    jit/vmap-able over ``data``; both share one compilation of the solver.
+    controls (built with NumPy: not traceable). The naive variant traces
+    (``jit`` over ``data``); both share one compilation of the solver.
     """
     if guess not in ("naive", "ballistic"):
         raise ValueError(f"guess must be 'naive' or 'ballistic', got {guess!r}")
