@@ -199,9 +199,11 @@ class _Point(NamedTuple):
     cost: jax.Array
 
 
-def _evaluate(problem: Problem, X, U, data) -> _Point:
+def _evaluate(problem: Problem, X, U, data, with_defects: bool = True) -> _Point:
     """Defects, constraint rows and cost at the knots, one ``vmap`` (each of
-    the problem's functions appears once here, however often it is called)."""
+    the problem's functions appears once here, however often it is called).
+    ``with_defects=False``: zeros instead (a rollout's; the dynamics are then
+    not traced, which saves compile time)."""
     def zero(x, *args):
         return jnp.zeros((0,), x.dtype)
 
@@ -209,7 +211,8 @@ def _evaluate(problem: Problem, X, U, data) -> _Point:
     t_ineq, t_eq = problem.terminal_ineq or zero, problem.terminal_eq or zero
 
     def knot(x, u, x_next, k):
-        return (problem.dynamics(x, u, k, data) - x_next, f_ineq(x, u, k, data),
+        d = problem.dynamics(x, u, k, data) - x_next if with_defects else jnp.zeros_like(x)
+        return (d, f_ineq(x, u, k, data),
                 f_eq(x, u, k, data), problem.stage_cost(x, u, k, data))
 
     ks = jnp.arange(U.shape[0], dtype=jnp.int32)
@@ -524,7 +527,7 @@ def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None
     s = lax.while_loop(lambda s: ~s.done, body, tie(state, ref))
 
     X, U = feedback_rollout(problem.dynamics, x0, s.X, s.U, s.K, lo, hi, data)
-    point = _evaluate(problem, X, U, data)
+    point = _evaluate(problem, X, U, data, with_defects=False)
     viol = jnp.where(all_finite(point.values), tree_max(violations(point.values)), jnp.nan)
     converged = (s.status == Status.CONVERGED) & (viol <= tol)
     status = jnp.where((s.status == Status.CONVERGED) & ~converged, Status.MAX_ITERATIONS,
