@@ -31,6 +31,19 @@ def test_plan_jump_converges_from_the_naive_guess_and_writes_gif(tmp_path):
         assert gif.format == "GIF" and gif.n_frames > 10
 
 
+@pytest.mark.slow
+def test_plan_jump_by_one_shooting_solve(tmp_path):
+    """``--solver shooting``: one multiple-shooting solve, no walk; the plan
+    passes the same checks as the continuation's."""
+    out = tmp_path / "jump_ms"
+    assert main(["plan", "jump", "--solver", "shooting", "--no-gif", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is True and summary["max_violation"] < 1e-4
+    assert summary["continuation"] == {"solver": "shooting", "solves": 1, "failures": 0}
+    assert summary["defect_max"] < 2e-3 and summary["com_flight_error"] < 1e-4
+    assert abs(summary["final_state"]["x"] - 2.5) < 1e-4
+
+
 PLAN_INTERVALS = 50
 
 

@@ -20,6 +20,9 @@ def test_every_planner_is_a_task_of_the_task_table():
     ("drive", planning.PlanOptions(optimize_time="total"), "optimize-time"),
     ("jump", planning.PlanOptions(optimize_time="never"), "never"),
     ("jump", planning.PlanOptions(intervals=2), "2"),
+    ("jump", planning.PlanOptions(solver="newton"), "newton"),
+    ("drive", planning.PlanOptions(solver="shooting"), "scheduled jump"),
+    ("jump", planning.PlanOptions(solver="shooting", contact_implicit=True), "scheduled jump"),
 ])
 def test_bad_requests_are_refused(name, options, named):
     with pytest.raises(RequestError, match=named):

@@ -137,3 +137,15 @@ def test_linear_direction_closes_the_linearised_gaps():
                       + jnp.einsum("kij,kj->ki", lin.B, dU) + D)
     assert float(jnp.max(jnp.abs(resid))) < 1e-12
     assert float(jnp.max(jnp.abs(dU))) <= 0.5
+
+
+def test_bad_options_and_shapes_are_refused():
+    import pytest
+
+    x0 = jnp.zeros(2)
+    with pytest.raises(ValueError, match="forward"):
+        shooting.solve_shooting(_lq_problem(), x0, jnp.zeros((N, 1)), jnp.asarray(GOAL),
+                                options=shooting.ShootingOptions(forward="sideways"))
+    with pytest.raises(ValueError, match="X_init"):
+        shooting.solve_shooting(_lq_problem(), x0, jnp.zeros((N, 1)), jnp.asarray(GOAL),
+                                jnp.zeros((N, 2)))

@@ -51,6 +51,10 @@ def add(subparsers) -> None:
                    "dJ*/dT): 'total' (the default when given) the total T with the fixed "
                    f"split within [{jump.horizon_bounds[0]:g}, {jump.horizon_bounds[1]:g}] s, "
                    "'phases' each phase's duration")
+    p.add_argument("--solver", choices=planning.JUMP_SOLVERS, default="continuation",
+                   help="jump: 'continuation' (the default: a walk of AL-iLQR solves from an "
+                   "easy hop) or 'shooting' (one multiple-shooting solve from the start state "
+                   "at every knot; the walk if it does not converge)")
     p.add_argument("--timing-steps", type=common.positive_int,
                    default=planning.PlanOptions().timing_steps,
                    help="jump --optimize-time, swingup lift-off: optimiser steps "
@@ -84,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         gap_start=args.gap_start, gap_end=args.gap_end, optimize_time=args.optimize_time,
         timing_steps=args.timing_steps, theta0=args.theta0, liftoff_window=args.liftoff_window,
         liftoff_time=args.liftoff_time, contact_implicit=args.contact_implicit,
-        step_height=args.step_height)
+        step_height=args.step_height, solver=args.solver)
     result = planning.plan_task(args.task, params, options, args.out, gif=not args.no_gif,
                                 fps=args.fps, progress=common.progress)
     if not result.converged:

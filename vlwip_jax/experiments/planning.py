@@ -38,9 +38,11 @@ from vlwip_jax.tasks import DriveTask, JumpTask, SwingUpTask
 from vlwip_jax.tasks.checks import PlanCheck, check_plan, check_swingup_plan
 
 __all__ = ["PlanOptions", "PlanSpec", "Planner", "PlanResult", "PLANNERS", "TIMING_MODES",
+           "JUMP_SOLVERS",
            "build_plan", "solve_plan", "write_plan", "plan_task"]
 
 TIMING_MODES = ("total", "phases")
+JUMP_SOLVERS = ("continuation", "shooting")
 FLIGHT = 1  # phase label of the flight intervals
 
 
@@ -61,6 +63,10 @@ class PlanOptions(NamedTuple):
         schedule (:mod:`vlwip_jax.tasks.contact_jump`).
       step_height: jump --contact-implicit: a step up of this rise [m] at
         x = 1 m instead of the pit.
+      solver: jump: ``"continuation"`` (the walk of :func:`vlwip_jax.tasks.
+        solve_jump`) or ``"shooting"`` (one multiple-shooting solve from the
+        naive knots, :func:`vlwip_jax.tasks.solve_jump_shooting`; the walk if
+        that one does not converge).
     """
 
     horizon: float | None = None
@@ -75,6 +81,7 @@ class PlanOptions(NamedTuple):
     liftoff_time: float | None = None
     contact_implicit: bool = False
     step_height: float | None = None
+    solver: str = "continuation"
 
 
 class PlanSpec(NamedTuple):
@@ -94,6 +101,7 @@ class PlanSpec(NamedTuple):
     reduced: bool  # states are the reduced ground state (lift them)
     task: object  # the task dataclass
     warm: object = None  # a converged solution at these numbers (to start the final solve from)
+    solver: str = "continuation"  # jump: one of JUMP_SOLVERS
 
 
 class Planner(NamedTuple):
@@ -239,7 +247,8 @@ def _jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     return PlanSpec("jump", task_lib.jump_problem(counts), s0, U0, data,
                     np.asarray(task_lib.jump_interval_dts(data, task)),
                     task_lib.jump_phase_labels(task).astype(np.int64), x_goal,
-                    (gap_start, gap_end), task.z_max, task.terrain(), False, task)
+                    (gap_start, gap_end), task.z_max, task.terrain(), False, task,
+                    solver=o.solver)
 
 
 # -- solving and forces --------------------------------------------------------------
@@ -250,9 +259,19 @@ def _solve_direct(spec: PlanSpec):
 
 
 def _solve_by_continuation(spec: PlanSpec):
-    """From the naive guess along the homotopy of :func:`vlwip_jax.tasks.solve_jump`."""
+    """From the naive guess along the homotopy of :func:`vlwip_jax.tasks.solve_jump`;
+    with ``spec.solver == "shooting"`` first one multiple-shooting solve
+    (:func:`vlwip_jax.tasks.solve_jump_shooting`), the walk only if that one
+    did not converge."""
+    if spec.solver == "shooting":
+        sol = jax.block_until_ready(task_lib.solve_jump_shooting(spec.data, spec.task))
+        if bool(sol.converged):
+            return sol, {"solver": "shooting", "solves": 1, "failures": 0}
     res = jax.block_until_ready(task_lib.solve_jump(spec.data, spec.task))
-    return res.solution, {"solves": int(res.solves), "failures": int(res.failures)}
+    walk = {"solves": int(res.solves), "failures": int(res.failures)}
+    if spec.solver == "shooting":
+        walk["solver"] = "shooting did not converge; continuation"
+    return res.solution, walk
 
 
 def _solve_swingup(spec: PlanSpec):
@@ -439,6 +458,10 @@ def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOption
     if options.step_height is not None and not options.contact_implicit:
         raise RequestError("--step-height needs --contact-implicit (the scheduled jump "
                            "knows the pit only)")
+    if options.solver not in JUMP_SOLVERS:
+        raise RequestError(f"--solver {options.solver!r}: choose from {', '.join(JUMP_SOLVERS)}")
+    if options.solver != "continuation" and (name != "jump" or options.contact_implicit):
+        raise RequestError(f"--solver {options.solver} applies to the scheduled jump only")
     if options.contact_implicit:
         if name != "jump":
             raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")

@@ -63,6 +63,10 @@ class ShootingOptions(NamedTuple):
       solver: the augmented-Lagrangian and inner settings (:class:`SolverOptions`;
         ``solver.ilqr`` gives the regularisation schedule, line-search steps,
         Armijo constant, tolerances and box-QP settings of the inner loop).
+      forward: ``"linear"`` -- trial points ``(X + alpha dX, U + alpha dU)``
+        (the default); ``"nonlinear"`` -- FDDP's gap-closing rollout
+        (:func:`gap_closing_rollout`; on T3 from the naive knots it failed
+        where the linear step converges: docs/planning.md).
       filter_margin: ``gamma`` of the filter: a step must cut the gaps
         ``theta = sum_k |d_k|_1`` to ``(1 - gamma) theta`` or ``L_A`` by
         ``gamma theta`` (against the current point and every filter entry).
@@ -431,6 +435,9 @@ def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None
       violation is too. ``inner_iterations`` counts Gauss-Newton iterations.
       Never raises on numerical failure.
     """
+    if options.forward not in ("linear", "nonlinear"):
+        raise ValueError(f"ShootingOptions.forward must be 'linear' or 'nonlinear', got "
+                         f"{options.forward!r}")
     so = options.solver
     N, n, m = problem.horizon, problem.state_dim, problem.control_dim
     x0 = jnp.asarray(x0)
