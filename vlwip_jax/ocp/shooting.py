@@ -320,7 +320,7 @@ def _inner_solve(problem, aug, X, U, point, K, lam, mu, data, lower, upper, reg,
         inflate = 1.0 + reg / (bp.hess_scale + jnp.finfo(dtype).tiny)
         small_step = inflate * jnp.max(jnp.abs(dU), initial=0.0) <= step_tol * (
             1.0 + jnp.max(jnp.abs(s.U), initial=0.0))
-        predicted = inflate * -g
+        predicted = inflate * jnp.abs(g)  # an uphill model step is no stationary point
         stationary = (finite & bp.ok & (gap_max <= defect_tol) & (predicted < tol)
                       & small_step)
         skip = stationary | ~bp.ok | ~finite
