@@ -10,8 +10,9 @@ it finishes:
   mean is the batch gradient), their spread across seeds, and the batch
   gradient against central differences (``--fd-steps``) per gain; the same
   with truncated backprop (``--truncate`` segments of 0.1 s).
-* ``simgap`` -- the sweeps' metrics of the paper's and the ``--tuned`` PD in
-  the JAX simulator on the sweeps' seeds and levels (beside C MuJoCo's).
+* ``simgap`` -- the sweeps' metrics of the untuned and the ``--tuned``
+  controller (``--controller pd``: the paper's PD; ``mpc``: the current MPC)
+  in the JAX simulator on the sweeps' seeds and levels (beside C MuJoCo's).
 * ``memory`` -- the compiled memory (``memory_analysis``) of the gradient of
   a ``--batch`` batch of ``--episode`` s episodes, checkpointed segments vs
   one segment (no inner remat), and peak RSS; the wall time of one such
@@ -161,22 +162,33 @@ def memory(args, out):
 
 def simgap(args, out):
     """The sweeps' metrics in the JAX simulator on the sweeps' own seeds
-    (0..trials-1) and levels, for the paper's and the tuned gains."""
+    (0..trials-1) and levels, for the untuned and the tuned controller."""
     from vlwip_jax.tasks import NoiseSweep, PDGains, TerrainSweep
-    from vlwip_jax.tuning.controllers import read_tuned_gains
+    from vlwip_jax.tuning.controllers import read_tuned_gains, read_tuned_weights
     from vlwip_jax.tuning.losses import batch_metrics
+    from vlwip_jax.tuning.parameters import tunable
+    from vlwip_jax.tuning.tasks import mpc_factory
 
     task = args.task
     plan = None
-    if task == "noise":
+    if task == "noise" and args.controller == "pd":
         from vlwip_jax.experiments.sweeps import drive_plan
         plan = drive_plan(ROBOT, cache=Path(args.tuned) / "plan_t1.npz")
     levels = TerrainSweep().heights if task == "terrain" else NoiseSweep().sigmas
-    factory = pd_factory(task, ROBOT, plan, period=S.pd_period)
-    cfg = EpisodeConfig(duration=args.episode, segment_steps=S.segment_steps)
+    if args.controller == "pd":
+        factory = pd_factory(task, ROBOT, plan, period=S.pd_period)
+        pairs = (("pd", PDGains()), ("pd-tuned", read_tuned_gains(args.tuned, task)))
+        segment = S.segment_steps
+    else:
+        factory = mpc_factory(task, ROBOT, period=S.mpc_period)
+        pairs = (("mpc", tunable("mpc", task).reference),
+                 ("mpc-tuned", read_tuned_weights(args.tuned, task)))
+        segment = 10
+    cfg = EpisodeConfig(duration=args.episode, segment_steps=segment)
     metric = "mean_abs_thetad" if task == "terrain" else "final_error"
-    res = {"task": task, "episode_s": args.episode, "trials": args.trials, "results": {}}
-    for name, gains in (("pd", PDGains()), ("pd-tuned", read_tuned_gains(args.tuned, task))):
+    res = {"task": task, "controller": args.controller, "episode_s": args.episode,
+           "trials": args.trials, "results": {}}
+    for name, gains in pairs:
         run = jax.jit(lambda d, g=gains: jax.vmap(lambda e: run_episode(factory(g), ROBOT, e, cfg))(d))
         res["results"][name] = {}
         for level in levels:
@@ -186,7 +198,8 @@ def simgap(args, out):
                 metric: float(np.mean(m[metric])), "std": float(np.std(m[metric])),
                 "falls": int(np.sum(m["fell"]))}
             _log(f"{name} {level}: {res['results'][name][repr(float(level))]}")
-        (out / f"simgap-{task}.json").write_text(json.dumps(res, indent=2) + "\n")
+        suffix = "" if args.controller == "pd" else f"-{args.controller}"
+        (out / f"simgap-{task}{suffix}.json").write_text(json.dumps(res, indent=2) + "\n")
 
 
 def main(argv=None):
@@ -204,6 +217,8 @@ def main(argv=None):
                    default=[1.0], help="memory: further checkpointed horizons [s] (compile only)")
     p.add_argument("--task", default="terrain", help="gradients, simgap: terrain or noise")
     p.add_argument("--tuned", type=Path, default=None, help="simgap: a tuning's output folder")
+    p.add_argument("--controller", default="pd", choices=("pd", "mpc"),
+                   help="simgap: the controller tuned in --tuned")
     p.add_argument("--trials", type=int, default=20, help="simgap: seeds 0..trials-1")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)

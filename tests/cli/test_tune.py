@@ -15,7 +15,8 @@ from vlwip_jax.experiments import sweeps  # noqa: F401
     (["tune", "pd", "--task", "swamp"], "swamp"),
     (["tune", "pd", "--train-seeds", "0"], "train_seeds"),
     (["tune", "lqr"], "lqr"),
-    (["tune", "mpc"], "mpc"),
+    (["tune", "mpc", "--task", "swamp"], "swamp"),
+    (["tune", "mpc", "--steps", "0"], "steps"),
     (["tune", "pd", "--episode", "-1"], "episode"),
 ])
 def test_bad_input_is_refused_with_one_line(tmp_path, capsys, argv, needle):
@@ -48,6 +49,29 @@ def test_read_tuned_gains_checks_every_gain(tmp_path):
         {"controller": "pd", "task": "terrain", "tuned": dict(good, kd_x=-1.0)}))
     with pytest.raises(TuningError, match="kd_x"):
         read_tuned_gains(tmp_path, "terrain")
+
+
+def test_read_tuned_weights_checks_every_weight(tmp_path, capsys):
+    from vlwip_jax.tasks import SpeedTracking
+    from vlwip_jax.tuning.controllers import read_tuned_weights
+    from vlwip_jax.tuning.settings import TuningError
+
+    good = dict(SpeedTracking().weights(), q_thetad=2.0)
+    (tmp_path / "params.json").write_text(json.dumps(
+        {"controller": "mpc", "task": "terrain", "tuned": good}))
+    assert read_tuned_weights(tmp_path, "terrain") == good
+    with pytest.raises(TuningError, match="'terrain' task, not 'noise'"):
+        read_tuned_weights(tmp_path, "noise")
+    with pytest.raises(TuningError, match="not 'pd'"):
+        from vlwip_jax.tuning.controllers import read_tuned_gains
+        read_tuned_gains(tmp_path, "terrain")
+    (tmp_path / "params.json").write_text(json.dumps(
+        {"controller": "mpc", "task": "terrain", "tuned": dict(good, q_theta=0.0)}))
+    with pytest.raises(TuningError, match="weight q_theta"):
+        read_tuned_weights(tmp_path, "terrain")
+    assert main(["sweep", "terrain", "--controllers", "mpc-tuned", "--trials", "1",
+                 "--levels", "0.1", "--out", str(tmp_path / "s")]) == 2
+    assert "--tuned" in capsys.readouterr().err
 
 
 def test_sweep_runs_pd_tuned_beside_pd(tmp_path):

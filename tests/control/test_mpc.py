@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from vlwip_jax import tasks as ocp_tasks
-from vlwip_jax.control.mpc import (NOISE_SETTINGS, NOISE_TRACKING, TERRAIN_SETTINGS, GoalTracking,
-                                   MPCSettings, goal_problem, mpc_controller, sweep_controller)
+from vlwip_jax.control.mpc import (NOISE_SETTINGS, NOISE_TRACKING, SPEED_TRACKING,
+                                   TERRAIN_SETTINGS, GoalTracking, MPCSettings, goal_problem,
+                                   mpc_controller, sweep_controller)
+from vlwip_jax.tasks.noise import goal_cost
 from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import DriveTask
 
@@ -131,6 +133,37 @@ def test_sweep_controller_kinds():
         sweep_controller("jump", P)
 
 
+@pytest.mark.parametrize("kind", ["terrain", "noise"])
+def test_tracking_weights_are_data_of_one_compiled_step(kind):
+    """The T5/T4 MPC with its default weights passed as (traced) data steps
+    exactly as the default MPC; other weights change the control through the
+    same compiled step (no retrace), and a bad weight is named."""
+    default = sweep_controller(kind, P)
+    ref = (SPEED_TRACKING if kind == "terrain" else NOISE_TRACKING).weights()
+    obs0 = jnp.asarray(DriveTask().start_state(P))
+    s0 = default.init(obs0)
+    obs = obs0.at[4].add(0.05).at[9].add(0.2)  # leaning and pitching forward
+    traces = []
+
+    @jax.jit
+    def step(weights, state, obs, t):
+        traces.append(1)
+        return sweep_controller(kind, P, tracking_weights=weights).step(state, obs, t)
+
+    _, u_ref, _ = jax.jit(default.step)(s0, obs, 0.01)
+    _, u_data, _ = step(ref, s0, obs, 0.01)
+    np.testing.assert_allclose(np.asarray(u_data), np.asarray(u_ref), rtol=1e-12, atol=1e-12)
+    _, u_other, _ = step(dict(ref, q_theta=10 * ref["q_theta"], q_thetad=10 * ref["q_thetad"]),
+                         s0, obs, 0.01)
+    assert len(traces) == 1
+    assert np.all(np.isfinite(np.asarray(u_other)))
+    assert abs(float(u_other[0] - u_ref[0])) > 1e-3  # stiffer pitch weights, another torque
+    with pytest.raises(ValueError, match="q_theta"):
+        sweep_controller(kind, P, tracking_weights=dict(ref, q_theta=-1.0))
+    with pytest.raises(ValueError, match="keys"):
+        sweep_controller(kind, P, tracking_weights={"q_theta": 1.0})
+
+
 @pytest.mark.slow
 def test_terrain_mpc_drives_upright_on_flat_ground_in_mujoco():
     """T5's MPC on flat ground, C MuJoCo, noise-free, 3 s: upright and at
@@ -157,9 +190,10 @@ def test_goal_problem_is_tracking_with_lqr_terminal_cost():
     """T4's problem: no terminal equality, an LQR terminal cost positive
     definite on all six reduced states (``x`` included) and zero at the goal;
     the T1 MPC without ``tracking`` keeps T1's terminal equality."""
-    prob = goal_problem(20, 1.0, GoalTracking(), P, 0.05)
+    prob = goal_problem(20, 1.0, GoalTracking(), P)
     assert prob.terminal_eq is None
-    d = ocp_tasks.drive_data(P)._replace(dt=jnp.asarray(0.05))
+    d = ocp_tasks.drive_data(P)._replace(dt=jnp.asarray(0.05),
+                                         cost=goal_cost(GoalTracking(), P, 1.0, 0.05))
     goal = jnp.asarray([1.0, P.l_nominal, 0.0, 0.0, 0.0, 0.0])
     assert abs(float(prob.terminal_cost(goal, d))) < 1e-12
     assert np.all(np.linalg.eigvalsh(np.asarray(jax.hessian(prob.terminal_cost)(goal, d))) > 0)

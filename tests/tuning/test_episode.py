@@ -91,3 +91,42 @@ def test_bad_config_is_named(robot, kwargs, match):
     data = jax.tree.map(lambda a: a[0], _data(robot))
     with pytest.raises(ValueError, match=match):
         run_episode(ctrl, robot, data, EpisodeConfig(**kwargs))
+
+
+@pytest.mark.slow
+def test_mpc_episode_gradient_matches_central_differences(robot):
+    """The T5 MPC (3 real-time iterations per 10 ms step, tracking weights as
+    data) in a 0.2 s episode: reverse mode through its fixed iterations
+    matches central differences of the same function to 1e-5, and the full
+    derivative (whose first plan, a converged solve, also moves with the
+    weights; the gradient leaves that out) to a cosine of 0.99."""
+    from vlwip_jax.control.mpc import SPEED_TRACKING, sweep_controller
+    from vlwip_jax.controller import Controller
+
+    ref = SPEED_TRACKING.weights()
+    data = _data(robot, sigma=0.02)
+    config = EpisodeConfig(duration=0.2, segment_steps=10)
+
+    def loss(theta, init_follows=False):
+        w = {k: ref[k] * jnp.exp(theta[k]) for k in ref}
+        mpc = sweep_controller("terrain", robot, tracking_weights=w)
+        first = mpc if init_follows else sweep_controller("terrain", robot)
+        ctrl = Controller(init=first.init, step=mpc.step, period=mpc.period, name="mpc")
+        rec = jax.vmap(lambda d: run_episode(ctrl, robot, d, config))(data)
+        return jnp.mean(rec.sum_thetad2 / rec.steps + (rec.final_state[:, 5] - 1.0) ** 2)
+
+    theta = {k: jnp.asarray(0.1 * i - 0.2) for i, k in enumerate(ref)}
+    g = jax.jit(jax.grad(loss))(theta)
+    f_same = jax.jit(loss)
+    f_full = jax.jit(lambda th: loss(th, True))
+    h = 1e-4
+    fd_same, fd_full = {}, {}
+    for k in ref:
+        up, dn = dict(theta, **{k: theta[k] + h}), dict(theta, **{k: theta[k] - h})
+        fd_same[k] = (float(f_same(up)) - float(f_same(dn))) / (2 * h)
+        fd_full[k] = (float(f_full(up)) - float(f_full(dn))) / (2 * h)
+    a = np.array([float(g[k]) for k in ref])
+    b, c = np.array([fd_same[k] for k in ref]), np.array([fd_full[k] for k in ref])
+    assert np.max(np.abs(a)) > 1e-3  # informative
+    np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 * np.max(np.abs(b)))
+    assert a @ c / (np.linalg.norm(a) * np.linalg.norm(c)) > 0.99

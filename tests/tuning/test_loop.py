@@ -71,7 +71,7 @@ def test_gains_stay_positive_and_inside_the_box():
 
 @pytest.mark.parametrize("change, match", [
     (dict(steps=-1), "steps"), (dict(task="swamp"), "task"), (dict(train_seeds=0), "train_seeds"),
-    (dict(learning_rate=float("nan")), "learning_rate"), (dict(controller="mpc"), "mpc"),
+    (dict(learning_rate=float("nan")), "learning_rate"), (dict(controller="lqr"), "controller"),
     (dict(levels=(-0.1,)), "levels"),
 ])
 def test_bad_settings_are_named(change, match):
@@ -90,6 +90,11 @@ def test_task_defaults_and_overrides():
     t4 = TuneSettings.for_task("noise")
     assert t4.episode_clip == TASK_DEFAULTS["noise"]["episode_clip"] and t4.truncate_segments is None
     assert all(v > 0 for v in t4.resolved_levels())  # sigma 0 is not trained on
+    m5 = TuneSettings.for_task("terrain", controller="mpc", steps=None).validate()
+    assert m5.segment_steps * m5.mpc_period == pytest.approx(0.1)  # 0.1 s segments, as the PD's
+    assert m5.truncate_segments == 3 and m5.episode_clip == 10.0 and m5.steps == 20
+    m4 = TuneSettings.for_task("noise", controller="mpc").validate()
+    assert m4.episode_clip == TASK_DEFAULTS["noise"]["episode_clip"] and m4.truncate_segments is None
 
 
 def test_speed_term_prices_the_speed_error():
@@ -104,3 +109,26 @@ def test_speed_term_prices_the_speed_error():
                  jnp.asarray(0), jnp.asarray(False), jnp.zeros(10), jnp.asarray(10))
     assert float(episode_loss("terrain", rec, 20.0)) == pytest.approx(0.0)
     assert float(episode_loss("terrain", rec, 20.0, speed_weight=2.0)) == pytest.approx(0.5)
+
+
+@pytest.mark.slow
+def test_one_mpc_step_lowers_the_loss_on_a_fixed_batch(tmp_path, robot):
+    """``vlwip tune mpc``'s loop on T5 (two 0.3 s episodes, the MPC's tracking
+    weights): the second step's loss is lower; what it writes is read back by
+    the sweeps' ``mpc-tuned``."""
+    from vlwip_jax.control.mpc import SPEED_TRACKING
+    from vlwip_jax.tuning.controllers import read_tuned_weights
+    from vlwip_jax.tuning.outputs import write_outputs
+
+    settings = TuneSettings.for_task("terrain", controller="mpc", train_seeds=2, steps=2,
+                                     episode=0.3, levels=(0.2,))
+    r = tune(settings, tmp_path, robot, progress=None)
+    assert r.history[0]["grad_norm"] > 0
+    assert r.history[1]["loss"] < r.history[0]["loss"]
+    assert {k: r.history[0][k] for k in SPEED_TRACKING.weights()} == pytest.approx(
+        SPEED_TRACKING.weights())  # starts at the current MPC's
+    write_outputs(tmp_path, settings, r, 1.0)
+    params = json.loads((tmp_path / "params.json").read_text())
+    assert params["default"] == SPEED_TRACKING.weights()
+    assert read_tuned_weights(tmp_path, "terrain") == pytest.approx(params["tuned"])
+    assert params["tuned"] != params["default"]

@@ -56,7 +56,8 @@ def add(subparsers) -> None:
     p.add_argument("--fresh", action="store_true", help="discard finished chunks in --out")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--tuned", type=Path, default=None, metavar="DIR",
-                   help="output folder of `vlwip tune pd` (for controller pd-tuned)")
+                   help="output folder of `vlwip tune pd` (for controller pd-tuned) or "
+                   "`vlwip tune mpc` (for mpc-tuned)")
     p.add_argument("--out", type=Path, default=None,
                    help=f"output folder (default: {DEFAULT_OUT})")
     common.add_params_option(p)

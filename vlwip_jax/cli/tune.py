@@ -1,12 +1,13 @@
 """``vlwip tune {pd,mpc} --task {terrain,noise} --train-seeds N --steps K --out DIR``.
 
-Tunes the controller's parameters by gradient descent through closed-loop
-episodes in the JAX contact simulator (:mod:`vlwip_jax.tuning.loop`) and writes
-to ``DIR``: ``params.json`` (tuned gains beside the paper's), ``history.csv``,
+Tunes the controller's parameters (the PD's six gains, or the T5/T4 MPC's
+tracking weights) by gradient descent through closed-loop episodes in the JAX
+contact simulator (:mod:`vlwip_jax.tuning.loop`) and writes to ``DIR``:
+``params.json`` (tuned parameters beside the defaults), ``history.csv``,
 ``loss.png``, ``summary.json`` (and ``settings.json``, ``checkpoint.npz``; a
 rerun resumes). Validate with ``vlwip sweep terrain --controllers pd,pd-tuned
---tuned DIR`` (C MuJoCo, the sweeps' seeds 0-19). Bad input: a one-line
-message, exit status 2.
+--tuned DIR`` (``mpc,mpc-tuned`` likewise; C MuJoCo, the sweeps' seeds 0-19).
+Bad input: a one-line message, exit status 2.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from vlwip_jax.tuning import outputs
 from vlwip_jax.tuning.controllers import PARAMS_FILE
-from vlwip_jax.tuning.settings import TASK_DEFAULTS, TuneSettings, TuningError
+from vlwip_jax.tuning.settings import CONTROLLER_DEFAULTS, TASK_DEFAULTS, TuneSettings, TuningError
 
 __all__ = ["add_parser", "run", "write_outputs", "DEFAULT_OUT"]
 
@@ -40,23 +41,28 @@ def add(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "tune", help="tune a controller by gradient descent through closed-loop episodes",
         description=__doc__.split("\n\n")[1].replace("\n", " "))
-    p.add_argument("controller", help="pd (mpc: not yet)")
+    p.add_argument("controller", help="pd (the six gains) or mpc (the tracking weights)")
     p.add_argument("--task", default=d.task, help=f"terrain (T5) or noise (T4) (default: {d.task})")
-    p.add_argument("--train-seeds", type=int, default=d.train_seeds,
-                   help=f"training episodes, seeds FIRST.. (default: {d.train_seeds})")
+    mpc = CONTROLLER_DEFAULTS["mpc"]
+    p.add_argument("--train-seeds", type=int, default=None,
+                   help=f"training episodes, seeds FIRST.. (default: pd {d.train_seeds}, "
+                   f"mpc {mpc['train_seeds']})")
     p.add_argument("--first-seed", type=int, default=d.first_seed,
                    help=f"first training seed (default: {d.first_seed}; the sweeps test on 0-19)")
-    p.add_argument("--steps", type=int, default=d.steps, help=f"optimiser steps (default: {d.steps})")
+    p.add_argument("--steps", type=int, default=None,
+                   help=f"optimiser steps (default: pd {d.steps}, mpc {mpc['steps']})")
     per_task = ", ".join(f"{k}: {v}" for k, v in TASK_DEFAULTS.items())
     p.add_argument("--episode", type=float, default=None,
-                   help=f"training horizon [s] (per-task defaults: {per_task})")
+                   help=f"training horizon [s] (per-task defaults: {per_task}; mpc: "
+                   f"{mpc['episode']:g})")
     p.add_argument("--levels", type=_levels, default=None, metavar="VALUES",
                    help="training heights H [m] (terrain) or sigmas (noise), cycled over the "
                    "batch (default: the task's non-zero levels)")
-    p.add_argument("--lr", type=float, default=d.learning_rate,
-                   help=f"Adam step size, log-gain units (default: {d.learning_rate:g})")
+    p.add_argument("--lr", type=float, default=None,
+                   help=f"Adam step size, log-ratio units (default: pd {d.learning_rate:g}, "
+                   f"mpc {mpc['learning_rate']:g})")
     p.add_argument("--truncate-segments", type=int, default=None, metavar="M",
-                   help=f"truncated backprop every M segments of {d.segment_steps} steps "
+                   help="truncated backprop every M segments of 0.1 s "
                    "(0: off; default per task)")
     p.add_argument("--episode-clip", type=float, default=None, metavar="NORM",
                    help="clip each episode's gradient to NORM before the batch mean "
@@ -107,7 +113,7 @@ def run(args) -> int:
         plan = None
         wall0 = time.perf_counter()
         with jax.enable_x64(True):
-            if settings.task == "noise":
+            if settings.task == "noise" and settings.controller == "pd":
                 from vlwip_jax.experiments.sweeps import drive_plan
 
                 print(f"{PROG}: the T1 plan (cached in {out / 'plan_t1.npz'})", file=sys.stderr,

@@ -20,6 +20,12 @@ one reading per step. They differ in the schedule and the cost:
   (:func:`vlwip_jax.tasks.rough_terrain.speed_problem`) on a fixed 1 s
   receding horizon, flat-ground model, 3 iterations per step.
 
+T4's and T5's tracking weights are data (``tracking_weights``: a dict pytree,
+in ``DriveData.cost`` with their LQR terminal matrix): one compiled step
+serves any weights, and with a fixed number of iterations
+(``tolerance=None``) the step is reverse-differentiable in them through those
+iterations (``vlwip tune mpc``; the first plan, a converged solve, is not).
+
 Design notes and measurements: ``docs/control.md``.
 """
 
@@ -44,8 +50,8 @@ from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
 from vlwip_jax.tasks.common import CONTROL_PERIOD, SENSOR_PERIOD, CostWeights, hold_control_value
 from vlwip_jax.tasks.drive import (DriveMPC, DriveTask, drive_data, drive_initial_guess,
                                    drive_problem, fast_drive_problem)
-from vlwip_jax.tasks.noise import GoalTracking, NoiseSweep, goal_problem
-from vlwip_jax.tasks.rough_terrain import SpeedTracking, TerrainSweep, speed_problem
+from vlwip_jax.tasks.noise import GoalTracking, NoiseSweep, goal_cost, goal_problem
+from vlwip_jax.tasks.rough_terrain import SpeedTracking, TerrainSweep, speed_cost, speed_problem
 
 __all__ = ["MPCSettings", "MPCState", "mpc_controller", "sweep_controller", "speed_problem",
            "SpeedTracking", "SPEED_TRACKING", "TERRAIN_SETTINGS", "GoalTracking",
@@ -191,15 +197,19 @@ def _drive_estimator(params: VLWIPParams, task: DriveTask, settings: MPCSettings
 
 def _drive_shell(params: VLWIPParams, task: DriveTask, weights: CostWeights,
                  settings: MPCSettings, problem: Problem,
-                 fixed_horizon: float | None) -> Shell:
+                 fixed_horizon: float | None, cost=None) -> Shell:
     """Reduced ground state, ``N`` uniform knots over ``max(T - t, T_min)`` or,
     with ``fixed_horizon`` [s], a receding horizon of that length; the first
     plan solved from the first estimate (or, if that fails, from the task's
     nominal start: a noisy first reading can make the held-control guess
-    fall over; the real-time steps then pull the plan to the estimate)."""
+    fall over; the real-time steps then pull the plan to the estimate).
+    ``cost``: the problem's cost data (``DriveData.cost``: a tracking
+    problem's weights, may be traced). The first plan is not differentiated
+    (a full solve's while loops are not reverse-differentiable): gradients
+    w.r.t. the cost data flow through the real-time steps only."""
     N = settings.intervals
     T, T_min = float(task.horizon), float(settings.horizon_min)
-    base = drive_data(params, task, weights)
+    base = drive_data(params, task, weights)._replace(cost=cost)
     dtype = base.dt.dtype
     hold = jnp.asarray(hold_control_value(params), dtype)
     y_nominal = jnp.asarray(reduce_ground_state(np.asarray(task.start_state(params))), dtype)
@@ -218,8 +228,9 @@ def _drive_shell(params: VLWIPParams, task: DriveTask, weights: CostWeights,
 
     def first_plan(y0, sched: Schedule):
         U0 = jnp.tile(hold, (N, 1))
-        sol_obs = solve(problem, y0, U0, sched.data, options=settings.init_options)
-        sol_nom = solve(problem, y_nominal, U0, sched.data, options=settings.init_options)
+        y0, data = jax.lax.stop_gradient((y0, sched.data))
+        sol_obs = solve(problem, y0, U0, data, options=settings.init_options)
+        sol_nom = solve(problem, y_nominal, U0, data, options=settings.init_options)
         use_obs = sol_obs.converged | ~sol_nom.converged
         sol = jax.tree_util.tree_map(lambda a, b: jnp.where(use_obs, a, b), sol_obs, sol_nom)
         plan = Plan(sched.t, sol.states, sol.controls, sol.gains, sol.multipliers,
@@ -234,9 +245,9 @@ def _drive_shell(params: VLWIPParams, task: DriveTask, weights: CostWeights,
 
 def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
                settings: MPCSettings, period: float, problem: Problem | None = None,
-               fixed_horizon: float | None = None) -> Controller:
+               fixed_horizon: float | None = None, cost=None) -> Controller:
     problem = fast_drive_problem(settings.intervals) if problem is None else problem
-    shell = _drive_shell(params, task, weights, settings, problem, fixed_horizon)
+    shell = _drive_shell(params, task, weights, settings, problem, fixed_horizon, cost)
     return realtime_mpc(shell, _drive_estimator(params, task, settings, period),
                         settings.rti(), params, period)
 
@@ -250,7 +261,8 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
                    period: float = CONTROL_PERIOD["mpc"], settings: MPCSettings = MPCSettings(),
                    drive_task: DriveTask = DriveTask(),
                    weights: CostWeights = CostWeights(),
-                   tracking: GoalTracking | None = None) -> Controller:
+                   tracking: GoalTracking | None = None,
+                   tracking_weights: dict | None = None) -> Controller:
     """The MPC of ``task`` as a :class:`~vlwip_jax.controller.Controller`.
 
     Args:
@@ -267,6 +279,9 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
       tracking: ``None``: T1's problem (minimum energy, terminal goal,
         shrinking horizon); a :class:`GoalTracking`: T4's design
         (:func:`goal_problem`; use it with :data:`NOISE_SETTINGS`).
+      tracking_weights: with ``tracking``, its weights as data (a dict of
+        :data:`~vlwip_jax.tasks.noise.GOAL_WEIGHTS`, may be traced: the
+        step is differentiable in them); ``None``: ``tracking``'s.
 
     ``init(obs0 (10,))`` solves the full problem (seconds the first time:
     compilation); ``step(state, obs (10,), t)`` is the real-time step (jit it).
@@ -282,25 +297,29 @@ def mpc_controller(task: str = "drive", params: VLWIPParams | None = None,
         raise ValueError(f"horizon_min {settings.horizon_min} s exceeds the task's "
                          f"horizon {drive_task.horizon} s")
     if tracking is None:
+        if tracking_weights is not None:
+            raise ValueError("tracking_weights need a tracking cost (tracking=GoalTracking())")
         return _drive_mpc(params, drive_task, weights, settings, period)
     if not isinstance(tracking, GoalTracking):
         raise TypeError(f"tracking must be a GoalTracking or None, got {tracking!r}")
     tracking = tracking.validate()
     H = tracking.horizon
     knot_dt = (settings.horizon_min if H is None else float(H)) / settings.intervals
-    problem = goal_problem(settings.intervals, drive_task.x_goal, tracking, params, knot_dt)
+    problem = goal_problem(settings.intervals, drive_task.x_goal, tracking, params)
+    cost = goal_cost(tracking, params, drive_task.x_goal, knot_dt, tracking_weights)
     return _drive_mpc(params, drive_task, weights, settings, period, problem=problem,
-                      fixed_horizon=None if H is None else float(H))
+                      fixed_horizon=None if H is None else float(H), cost=cost)
 
 
-def _noise_mpc(params, period, settings, tracking) -> Controller:
+def _noise_mpc(params, period, settings, tracking, tracking_weights=None) -> Controller:
     """T4: T1's goal with a tracking cost and an LQR terminal cost."""
     if not isinstance(tracking, GoalTracking):
         raise TypeError(f"T4's tracking must be a GoalTracking, got {tracking!r}")
-    return mpc_controller("drive", params, period=period, settings=settings, tracking=tracking)
+    return mpc_controller("drive", params, period=period, settings=settings, tracking=tracking,
+                          tracking_weights=tracking_weights)
 
 
-def _terrain_mpc(params, period, settings, tracking) -> Controller:
+def _terrain_mpc(params, period, settings, tracking, tracking_weights=None) -> Controller:
     """T5: upright at the target speed on a receding horizon, flat-ground model."""
     if not isinstance(tracking, SpeedTracking):
         raise TypeError(f"T5's tracking must be a SpeedTracking, got {tracking!r}")
@@ -308,10 +327,12 @@ def _terrain_mpc(params, period, settings, tracking) -> Controller:
     settings = settings.validate()
     params = default_params() if params is None else params
     sweep = TerrainSweep()
-    problem = speed_problem(settings.intervals, sweep.target_speed, tracking, params,
-                            float(sweep.mpc_horizon))
+    H = float(sweep.mpc_horizon)
+    problem = speed_problem(settings.intervals, sweep.target_speed, tracking, params)
+    cost = speed_cost(tracking, params, sweep.target_speed, H / settings.intervals,
+                      tracking_weights)
     return _drive_mpc(params, DriveTask(), CostWeights(), settings, period, problem=problem,
-                      fixed_horizon=float(sweep.mpc_horizon))
+                      fixed_horizon=H, cost=cost)
 
 
 # kind -> (builder, default settings, default tracking)
@@ -321,7 +342,8 @@ SWEEP_MPCS = {"noise": (_noise_mpc, NOISE_SETTINGS, NOISE_TRACKING),
 
 def sweep_controller(kind: str, params: VLWIPParams | None = None,
                      period: float = CONTROL_PERIOD["mpc"], settings: MPCSettings | None = None,
-                     tracking: SpeedTracking | GoalTracking | None = None) -> Controller:
+                     tracking: SpeedTracking | GoalTracking | None = None,
+                     tracking_weights: dict | None = None) -> Controller:
     """The MPC of a robustness sweep (:mod:`vlwip_jax.experiments.sweeps`).
 
     Args:
@@ -334,12 +356,17 @@ def sweep_controller(kind: str, params: VLWIPParams | None = None,
       settings: :class:`MPCSettings` (default: the kind's).
       tracking: the cost, a :class:`GoalTracking` (T4) or :class:`SpeedTracking`
         (T5) (default: the kind's).
+      tracking_weights: its weights as data, a dict of
+        :data:`~vlwip_jax.tasks.noise.GOAL_WEIGHTS` (T4) or
+        :data:`~vlwip_jax.tasks.rough_terrain.SPEED_WEIGHTS` (T5); may be
+        traced (the MPC step is then differentiable in them: the gradients
+        of ``vlwip tune mpc``); ``None``: ``tracking``'s.
     """
     if kind not in SWEEP_MPCS:
         raise ValueError(f"kind must be one of {tuple(SWEEP_MPCS)}, got {kind!r}")
     build, default_settings, default_tracking = SWEEP_MPCS[kind]
     return build(params, period, default_settings if settings is None else settings,
-                 default_tracking if tracking is None else tracking)
+                 default_tracking if tracking is None else tracking, tracking_weights)
 
 
 def drive_plan(params: VLWIPParams | None = None, task: DriveTask = DriveTask(),

@@ -248,6 +248,18 @@ def _mpc(config: SweepConfig, plan, period: float, mpc_period: float, tuned=None
     return sweep_controller(config.kind, config.params, period=mpc_period)
 
 
+def _mpc_tuned(config: SweepConfig, plan, period: float, mpc_period: float,
+               tuned=None) -> Controller:
+    from vlwip_jax.tuning.controllers import read_tuned_weights
+
+    try:
+        weights = read_tuned_weights(tuned, config.kind)
+    except ValueError as err:
+        raise SweepError(str(err)) from None
+    c = sweep_controller(config.kind, config.params, period=mpc_period, tracking_weights=weights)
+    return c._replace(name="mpc-tuned")
+
+
 def _pd_kalman(config: SweepConfig, plan, period: float, mpc_period: float,
                tuned=None) -> Controller:
     p = config.params
@@ -255,7 +267,8 @@ def _pd_kalman(config: SweepConfig, plan, period: float, mpc_period: float,
                            start_state=DriveTask().start_state(p))
 
 
-_FACTORIES = {"pd": _pd, "mpc": _mpc, "pd-kf": _pd_kalman, "pd-tuned": _pd_tuned}
+_FACTORIES = {"pd": _pd, "mpc": _mpc, "pd-kf": _pd_kalman, "pd-tuned": _pd_tuned,
+              "mpc-tuned": _mpc_tuned}
 CONTROLLERS = tuple(_FACTORIES)
 
 
@@ -272,7 +285,9 @@ def make_controller(name: str, config: SweepConfig, plan=None, period: float = P
     started from the task's start state), to tell the filter's share of the
     MPC's advantage from the MPC's. ``"pd-tuned"``: the PD with the gains of
     ``tuned/params.json`` (the output of ``vlwip tune pd``,
-    :func:`vlwip_jax.tuning.controllers.read_tuned_gains`). Periods [s]:
+    :func:`vlwip_jax.tuning.controllers.read_tuned_gains`); ``"mpc-tuned"``:
+    the MPC with the tracking weights of ``tuned/params.json`` (``vlwip tune
+    mpc``, :func:`~vlwip_jax.tuning.controllers.read_tuned_weights`). Periods [s]:
     ``period`` the PD's, ``mpc_period`` the MPC's."""
     if name not in _FACTORIES:
         raise SweepError(f"unknown controller {name!r}; choose from {', '.join(CONTROLLERS)}")

@@ -30,8 +30,10 @@ from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS, JumpCo
                                   jump_problem,
                                   jump_schedule_data, jump_schedule_problem, solve_jump)
 from vlwip_jax.tasks.drive import DriveMPC, linearize, lqr_cost_to_go, reduced_step
-from vlwip_jax.tasks.noise import GoalTracking, NoiseSweep, goal_problem
-from vlwip_jax.tasks.rough_terrain import SpeedTracking, TerrainSweep, speed_problem
+from vlwip_jax.tasks.drive import TrackingCost, tracking_cost
+from vlwip_jax.tasks.noise import GOAL_WEIGHTS, GoalTracking, NoiseSweep, goal_cost, goal_problem
+from vlwip_jax.tasks.rough_terrain import (SPEED_WEIGHTS, SpeedTracking, TerrainSweep, speed_cost,
+                                           speed_problem)
 from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpData, SwingUpTask,
                                      liftoff_capability, liftoff_gradient, optimize_liftoff,
                                      solve_swingup, support_forces, swingup_data,
@@ -62,7 +64,8 @@ __all__ = [
     "jump_phase_labels", "jump_interval_dts", "jump_homotopy_start", "solve_jump",
     "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION", "JumpContact", "JumpMPCSettings",
     "DriveMPC", "reduced_step", "linearize", "lqr_cost_to_go",
-    "NoiseSweep", "GoalTracking", "goal_problem",
-    "TerrainSweep", "SpeedTracking", "speed_problem",
+    "TrackingCost", "tracking_cost",
+    "NoiseSweep", "GoalTracking", "GOAL_WEIGHTS", "goal_problem", "goal_cost",
+    "TerrainSweep", "SpeedTracking", "SPEED_WEIGHTS", "speed_problem", "speed_cost",
     "ground_ode", "ground_force", "lift_ground_state", "reduce_ground_state",
 ]

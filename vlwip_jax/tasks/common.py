@@ -16,7 +16,7 @@ __all__ = ["CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T"
            "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control", "interval_length",
            "hold_control_value", "interval_length", "param_key", "params_of_key",
            "state_limit_rows",
-           "friction_cone_rows", "control_box", "as_data_params"]
+           "friction_cone_rows", "control_box", "as_data_params", "check_weights"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,3 +110,20 @@ def control_box(p: VLWIPParams, dtype) -> tuple[jax.Array, jax.Array]:
     """``(lower, upper)`` (2,) of ``|tau| <= tau_max``, ``|f| <= f_max``."""
     hi = jnp.stack([jnp.asarray(p.tau_max, dtype), jnp.asarray(p.f_max, dtype)])
     return -hi, hi
+
+
+def check_weights(weights: dict, names: tuple[str, ...]) -> dict:
+    """``weights`` (a dict pytree of () values, possibly traced) with exactly
+    the keys ``names``; a concrete value must be finite and >= 0. Raises
+    ``ValueError`` naming the bad key or value."""
+    if not isinstance(weights, dict) or set(weights) != set(names):
+        got = sorted(weights) if isinstance(weights, dict) else type(weights).__name__
+        raise ValueError(f"weights must be a dict with the keys {list(names)}, got {got}")
+    for n in names:
+        v = weights[n]
+        if isinstance(v, jax.core.Tracer):
+            continue
+        a = np.asarray(v)
+        if a.shape != () or not (np.isfinite(a) and a >= 0):
+            raise ValueError(f"weight {n} must be a finite number >= 0, got {v!r}")
+    return {n: weights[n] for n in names}

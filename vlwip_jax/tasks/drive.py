@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,12 +25,14 @@ from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y, reduce_ground_state, upright_at_rest
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem
+from vlwip_jax.ocp.riccati import dare
 from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
                                     hold_control, interval_length, state_limit_rows)
 
 __all__ = ["DriveTask", "DriveMPC", "DriveData", "drive_problem", "fast_drive_problem",
            "drive_data", "drive_initial_guess", "state_limits", "zero_terminal_cost",
-           "reduced_step", "linearize", "lqr_cost_to_go"]
+           "reduced_step", "linearize", "lqr_cost_to_go", "TrackingCost", "tracking_cost",
+           "tracking_cost_of"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,12 +87,25 @@ class DriveData(NamedTuple):
         (non-uniform knots, e.g. an MPC's graded grid).
       x_goal: goal wheel position [m].
       W: (2, 2) cost weight [1/(N m)^2, 1/N^2].
+      cost: the cost data of a problem built on T1's (a :class:`TrackingCost`
+        for the T4/T5 MPCs' tracking problems); ``None`` for T1 itself.
     """
 
     params: VLWIPParams
     dt: jax.Array
     x_goal: jax.Array
     W: jax.Array
+    cost: Any = None
+
+
+class TrackingCost(NamedTuple):
+    """The weights of a quadratic tracking cost on the reduced state, as
+    data (:func:`tracking_cost`): ``q`` (6,) the diagonal of ``Q`` over
+    ``[x, l, theta, xd, ld, thetad]``, ``P`` (6, 6) the LQR cost-to-go of that
+    stage cost (the terminal cost)."""
+
+    q: jax.Array
+    P: jax.Array
 
 
 _rk4_kkt = jax.jit(rk4(reduced.ground_ode))  # traced once, shared by every call site
@@ -172,7 +187,8 @@ def _fast_dynamics(y, u, k, d):
 def linearize(params: VLWIPParams, y_ref, u_ref, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """``(A (6, 6), B (6, 2))``: the Jacobians of :data:`reduced_step` at
     ``(y_ref, u_ref)`` for the step ``dt`` [s], in float64 (NumPy)."""
-    with jax.enable_x64(True):
+    # constants, also when called while a controller is built under a trace
+    with jax.enable_x64(True), jax.ensure_compile_time_eval():
         p64 = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float64), params)
         f = lambda y, u: reduced_step(p64, y, u, jnp.asarray(dt, jnp.float64))  # noqa: E731
         y0 = jnp.asarray(y_ref, jnp.float64)
@@ -200,6 +216,30 @@ def lqr_cost_to_go(params: VLWIPParams, y_ref, u_ref, dt: float, Q, W,
     if not np.all(np.isfinite(P)):
         raise RuntimeError("the LQR terminal cost did not converge")
     return P
+
+
+def tracking_cost(params: VLWIPParams, y_ref, u_ref, dt: float, q, W) -> TrackingCost:
+    """The :class:`TrackingCost` of the stage cost ``dt (dy^T diag(q) dy + du^T
+    W du)`` at ``(y_ref, u_ref)`` (NumPy, static: the linearisation point) for
+    the knot step ``dt`` [s]: ``q`` (6,) may be traced (the weights as data,
+    e.g. under ``jax.grad``); ``P`` is :func:`vlwip_jax.ocp.riccati.dare` of
+    :func:`linearize` (the same ``P`` as :func:`lqr_cost_to_go`, to its
+    1e-11 tolerance, and differentiable in ``q``)."""
+    A, B = linearize(params, y_ref, u_ref, dt)
+    q = jnp.asarray(q)
+    dtype = jnp.result_type(q.dtype, float)
+    q = q.astype(dtype)
+    P = dare(jnp.asarray(A, dtype), jnp.asarray(B, dtype), dt * jnp.diag(q),
+             jnp.asarray(dt * np.asarray(W, float), dtype))
+    return TrackingCost(q=q, P=P)
+
+
+def tracking_cost_of(d: DriveData) -> TrackingCost:
+    """``d.cost``, checked: a tracking problem reads its weights from its data."""
+    if not isinstance(d.cost, TrackingCost):
+        raise ValueError("a tracking problem reads its weights from its data: set DriveData.cost "
+                         f"(speed_cost / goal_cost), got {d.cost!r}")
+    return d.cost
 
 
 def _fast_stage_ineq(y, u, k, d):

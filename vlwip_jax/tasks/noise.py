@@ -19,11 +19,12 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import (CostWeights, hold_control_value, interval_length, param_key,
-                                    params_of_key)
-from vlwip_jax.tasks.drive import fast_drive_problem, lqr_cost_to_go
+from vlwip_jax.tasks.common import (CostWeights, check_weights, hold_control_value,
+                                    interval_length, param_key, params_of_key)
+from vlwip_jax.tasks.drive import (TrackingCost, fast_drive_problem, tracking_cost,
+                                   tracking_cost_of)
 
-__all__ = ["NoiseSweep", "GoalTracking", "goal_problem"]
+__all__ = ["NoiseSweep", "GoalTracking", "GOAL_WEIGHTS", "goal_problem", "goal_cost"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,15 +39,23 @@ class NoiseSweep:
     mpc_iterations: int = 1  # real-time iterations per MPC step (3 did no better)
 
 
+GOAL_WEIGHTS = ("q_x", "q_l", "q_theta", "q_xd", "q_ld", "q_thetad")
+"""The names of T4's tracking weights (:meth:`GoalTracking.weights`)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class GoalTracking:
-    """The cost of T4's MPC (:func:`goal_problem`), static.
+    """The cost of T4's MPC (:func:`goal_problem`, :func:`goal_cost`).
 
     Stage cost ``dt (u^T W u + e^T Q e)`` with T1's weight ``W`` and the
     deviation ``e = y - [x_goal, l_ref, 0, 0, 0, 0]`` of the reduced state from
     the goal at rest, ``Q = diag(q_x, q_l, q_theta, q_xd, q_ld, q_thetad)``;
     terminal cost ``e_N^T P e_N``, ``P`` the discrete LQR cost-to-go of the
     same stage cost at the goal (``u* = [0, m_b g]``).
+
+    The weights are data (``Q`` and ``P`` in the problem's data,
+    :func:`goal_cost`): one compiled MPC serves any weights; these fields are
+    the defaults (:meth:`weights`).
 
     Attributes:
       q_x, q_l, q_theta, q_xd, q_ld, q_thetad: the diagonal of ``Q``.
@@ -65,50 +74,74 @@ class GoalTracking:
     horizon: float | None = 1.0
 
     def validate(self) -> "GoalTracking":
-        w = (self.q_x, self.q_l, self.q_theta, self.q_xd, self.q_ld, self.q_thetad)
-        if not all(np.isfinite(v) and v >= 0 for v in w):
-            raise ValueError(f"tracking weights must be finite and >= 0, got {w}")
+        check_weights(self.weights(), GOAL_WEIGHTS)
         if self.horizon is not None and not (np.isfinite(self.horizon) and self.horizon > 0):
             raise ValueError(f"horizon must be a positive number of seconds or None, "
                              f"got {self.horizon!r}")
         return self
 
+    def weights(self) -> dict:
+        """``{name: float}`` of :data:`GOAL_WEIGHTS`: the pytree :func:`goal_cost` takes."""
+        return {n: float(getattr(self, n)) for n in GOAL_WEIGHTS}
 
-def goal_problem(intervals: int, x_goal: float, tracking: GoalTracking,
-                 params: VLWIPParams | None = None, knot_dt: float = 0.05) -> Problem:
-    """T4's planning problem: T1's closed-form model and path rows
-    (:func:`~vlwip_jax.tasks.drive.fast_drive_problem`) with the cost of
-    ``tracking`` toward ``x = x_goal`` [m] at rest; the LQR terminal cost is
-    computed for the knot step ``knot_dt`` [s]. One object per set of numbers
-    (they are baked into the cost, so the problem is cached on them)."""
-    tracking = tracking.validate()
-    params = default_params() if params is None else params
-    return _goal_problem(int(intervals), float(x_goal), tracking, param_key(params),
-                         float(knot_dt))
+    def with_weights(self, weights: dict) -> "GoalTracking":
+        """These settings with the (concrete) ``weights`` of :data:`GOAL_WEIGHTS`."""
+        w = check_weights(weights, GOAL_WEIGHTS)
+        return dataclasses.replace(self, **{n: float(v) for n, v in w.items()}).validate()
+
+    def static(self) -> "GoalTracking":
+        """The part the problem is built from: the weights at their defaults."""
+        return dataclasses.replace(self, **GoalTracking().weights())
 
 
-@functools.cache
-def _goal_problem(intervals: int, x_goal: float, tracking: GoalTracking, pkey: tuple,
-                  knot_dt: float) -> Problem:
-    params = params_of_key(pkey)
+def _goal_target(tracking: GoalTracking, params: VLWIPParams, x_goal: float):
     l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
     y_ref = np.zeros(len(Y))
     y_ref[Y.x], y_ref[Y.l] = x_goal, l_ref
-    u_ref = hold_control_value(params)
-    q = np.array([tracking.q_x, tracking.q_l, tracking.q_theta, tracking.q_xd,
-                  tracking.q_ld, tracking.q_thetad])
+    return y_ref
+
+
+def goal_cost(tracking: GoalTracking, params: VLWIPParams | None, x_goal: float,
+              knot_dt: float = 0.05, weights: dict | None = None) -> TrackingCost:
+    """The data of :func:`goal_problem`'s cost (``DriveData.cost``): ``Q`` of
+    ``weights`` (a dict of :data:`GOAL_WEIGHTS`, may be traced; ``None``:
+    ``tracking``'s) and ``P``, the LQR cost-to-go at the goal ``x_goal`` [m]
+    for the knot step ``knot_dt`` [s], differentiable in the weights."""
+    tracking = tracking.validate()
+    params = default_params() if params is None else params
+    w = check_weights(tracking.weights() if weights is None else weights, GOAL_WEIGHTS)
+    dtype = jnp.result_type(float)
+    q = jnp.stack([jnp.asarray(w[n], dtype) for n in GOAL_WEIGHTS])
     W = np.asarray(CostWeights().matrix(), float)
-    P = lqr_cost_to_go(params, y_ref, u_ref, knot_dt, np.diag(q), W)
-    y_ref_j, q_j, P_j = (jnp.asarray(a) for a in (y_ref, q, P))
+    return tracking_cost(params, _goal_target(tracking, params, float(x_goal)),
+                         hold_control_value(params), float(knot_dt), q, W)
+
+
+def goal_problem(intervals: int, x_goal: float, tracking: GoalTracking,
+                 params: VLWIPParams | None = None) -> Problem:
+    """T4's planning problem: T1's closed-form model and path rows
+    (:func:`~vlwip_jax.tasks.drive.fast_drive_problem`) with the cost of
+    ``tracking`` toward ``x = x_goal`` [m] at rest, its weights and terminal
+    matrix read from ``DriveData.cost`` (:func:`goal_cost`). One object per
+    static part of the settings (not per weights: one compile serves them)."""
+    tracking = tracking.validate()
+    params = default_params() if params is None else params
+    return _goal_problem(int(intervals), float(x_goal), tracking.static(), param_key(params))
+
+
+@functools.cache
+def _goal_problem(intervals: int, x_goal: float, tracking: GoalTracking, pkey: tuple) -> Problem:
+    # a NumPy constant: the problem is cached and may first be built under a trace
+    y_ref_j = _goal_target(tracking, params_of_key(pkey), x_goal)
 
     def stage_cost(y, u, k, d):
-        e = y - y_ref_j.astype(y.dtype)
+        e = y - jnp.asarray(y_ref_j, y.dtype)
         dt = interval_length(d.dt, k)
-        return dt * (u @ d.W @ u + jnp.sum(q_j.astype(y.dtype) * e * e))
+        return dt * (u @ d.W @ u + jnp.sum(tracking_cost_of(d).q.astype(y.dtype) * e * e))
 
     def terminal_cost(y, d):
-        e = y - y_ref_j.astype(y.dtype)
-        return e @ P_j.astype(y.dtype) @ e
+        e = y - jnp.asarray(y_ref_j, y.dtype)
+        return e @ tracking_cost_of(d).P.astype(y.dtype) @ e
 
     return dataclasses.replace(fast_drive_problem(intervals), stage_cost=stage_cost,
                                terminal_cost=terminal_cost, terminal_eq=None)

@@ -22,11 +22,12 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import (CostWeights, hold_control_value, interval_length, param_key,
-                                    params_of_key)
-from vlwip_jax.tasks.drive import fast_drive_problem, lqr_cost_to_go
+from vlwip_jax.tasks.common import (CostWeights, check_weights, hold_control_value,
+                                    interval_length, param_key, params_of_key)
+from vlwip_jax.tasks.drive import (TrackingCost, fast_drive_problem, tracking_cost,
+                                   tracking_cost_of)
 
-__all__ = ["TerrainSweep", "SpeedTracking", "speed_problem"]
+__all__ = ["TerrainSweep", "SpeedTracking", "SPEED_WEIGHTS", "speed_problem", "speed_cost"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,9 +47,13 @@ class TerrainSweep:
     flat_until: float = 0.5  # m
 
 
+SPEED_WEIGHTS = ("q_l", "q_theta", "q_xd", "q_ld", "q_thetad")
+"""The names of T5's tracking weights (:meth:`SpeedTracking.weights`)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class SpeedTracking:
-    """The cost of T5's MPC (:func:`speed_problem`), static.
+    """The cost of T5's MPC (:func:`speed_problem`, :func:`speed_cost`).
 
     Stage cost ``dt (du^T W du + e^T Q e)``: T1's weight ``W`` on ``du = u``
     (``effort="energy"``, the paper's term) or ``u - [0, m_b g]``
@@ -59,6 +64,11 @@ class SpeedTracking:
     cost-to-go at the target; ``"equality"``: minimum energy alone with the
     hard terminal equality ``[theta, xd - speed, ld, thetad] = 0`` (the
     previous design, kept for comparison; it falls).
+
+    The weights are data: the problem is built from the rest (static) and
+    reads ``Q`` and ``P`` from its data (:func:`speed_cost`), so one compiled
+    MPC serves any weights and they can be differentiated; these fields are
+    the defaults (:meth:`weights`).
 
     Attributes:
       q_l, q_theta, q_xd, q_ld, q_thetad: the diagonal of ``Q`` [1/(m^2 s),
@@ -78,34 +88,70 @@ class SpeedTracking:
     effort: str = "energy"
 
     def validate(self) -> "SpeedTracking":
-        w = (self.q_l, self.q_theta, self.q_xd, self.q_ld, self.q_thetad)
-        if not all(np.isfinite(v) and v >= 0 for v in w):
-            raise ValueError(f"tracking weights must be finite and >= 0, got {w}")
+        check_weights(self.weights(), SPEED_WEIGHTS)
         if self.terminal not in ("lqr", "equality"):
             raise ValueError(f"terminal must be 'lqr' or 'equality', got {self.terminal!r}")
         if self.effort not in ("energy", "deviation"):
             raise ValueError(f"effort must be 'energy' or 'deviation', got {self.effort!r}")
         return self
 
+    def weights(self) -> dict:
+        """``{name: float}`` of :data:`SPEED_WEIGHTS`: the pytree :func:`speed_cost` takes."""
+        return {n: float(getattr(self, n)) for n in SPEED_WEIGHTS}
+
+    def with_weights(self, weights: dict) -> "SpeedTracking":
+        """These settings with the (concrete) ``weights`` of :data:`SPEED_WEIGHTS`."""
+        w = check_weights(weights, SPEED_WEIGHTS)
+        return dataclasses.replace(self, **{n: float(v) for n, v in w.items()}).validate()
+
+    def static(self) -> "SpeedTracking":
+        """The part the problem is built from: the weights at their defaults."""
+        return dataclasses.replace(self, **SpeedTracking().weights())
+
+
+def _speed_target(tracking: SpeedTracking, params: VLWIPParams, speed: float):
+    l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
+    y_ref = np.zeros(len(Y))
+    y_ref[Y.l], y_ref[Y.xd] = l_ref, speed
+    return y_ref
+
+
+def speed_cost(tracking: SpeedTracking, params: VLWIPParams | None, speed: float,
+               knot_dt: float, weights: dict | None = None) -> TrackingCost | None:
+    """The data of :func:`speed_problem`'s cost (``DriveData.cost``): ``Q`` of
+    ``weights`` (a dict of :data:`SPEED_WEIGHTS`, may be traced; ``None``:
+    ``tracking``'s) and ``P``, the LQR cost-to-go at the target ``speed``
+    [m/s] for the knot step ``knot_dt`` [s] (the plan's data must use the
+    same step), differentiable in the weights. ``None`` for
+    ``terminal="equality"`` (minimum energy: no tracking data)."""
+    tracking = tracking.validate()
+    if tracking.terminal == "equality":
+        return None
+    params = default_params() if params is None else params
+    w = check_weights(tracking.weights() if weights is None else weights, SPEED_WEIGHTS)
+    dtype = jnp.result_type(float)
+    q = jnp.stack([jnp.zeros((), dtype)] + [jnp.asarray(w[n], dtype) for n in SPEED_WEIGHTS])
+    W = np.asarray(CostWeights().matrix(), float)
+    return tracking_cost(params, _speed_target(tracking, params, float(speed)),
+                         hold_control_value(params), float(knot_dt), q, W)
+
 
 def speed_problem(intervals: int, speed: float, tracking: SpeedTracking = SpeedTracking(),
-                  params: VLWIPParams | None = None, horizon: float = 1.0) -> Problem:
+                  params: VLWIPParams | None = None) -> Problem:
     """T5's planning problem: T1's closed-form flat-ground model and path rows
     (:func:`~vlwip_jax.tasks.drive.fast_drive_problem`), no position goal
     (``DriveData.x_goal`` unused), the cost of ``tracking`` toward ``speed``
-    [m/s]; the LQR terminal cost is computed for the knot step ``horizon /
-    intervals`` [s] (the plan's data must use the same step). One object per
-    set of numbers (they are baked into the cost, so the problem is cached on
-    them)."""
+    [m/s] with its weights and terminal matrix read from ``DriveData.cost``
+    (:func:`speed_cost`). One object per static part of the settings (not
+    per weights: one compile serves them all)."""
     tracking = tracking.validate()
     params = default_params() if params is None else params
-    return _speed_problem(int(intervals), float(speed), tracking, param_key(params),
-                          float(horizon))
+    return _speed_problem(int(intervals), float(speed), tracking.static(), param_key(params))
 
 
 @functools.cache
-def _speed_problem(intervals: int, speed: float, tracking: SpeedTracking, pkey: tuple,
-                   horizon: float) -> Problem:
+def _speed_problem(intervals: int, speed: float, tracking: SpeedTracking,
+                   pkey: tuple) -> Problem:
     base = fast_drive_problem(intervals)
     if tracking.terminal == "equality":
         def terminal_eq(y, d):
@@ -113,26 +159,21 @@ def _speed_problem(intervals: int, speed: float, tracking: SpeedTracking, pkey: 
 
         return dataclasses.replace(base, terminal_eq=terminal_eq)
     params = params_of_key(pkey)
-    l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
-    y_ref = np.zeros(len(Y))
-    y_ref[Y.l], y_ref[Y.xd] = l_ref, speed
-    u_ref = hold_control_value(params)
-    q = np.array([0.0, tracking.q_l, tracking.q_theta, tracking.q_xd, tracking.q_ld,
-                  tracking.q_thetad])
-    W = np.asarray(CostWeights().matrix(), float)
-    P = lqr_cost_to_go(params, y_ref, u_ref, horizon / intervals, np.diag(q), W)
-    u_off = u_ref if tracking.effort == "deviation" else np.zeros(2)
-    y_ref_j, q_j, P_j, u_off_j = (jnp.asarray(a) for a in (y_ref, q, P, u_off))
+    y_ref = _speed_target(tracking, params, speed)
+    u_off = hold_control_value(params) if tracking.effort == "deviation" else np.zeros(2)
+    # NumPy constants: the problem is cached and may first be built under a trace
+    y_ref_j, u_off_j = y_ref, u_off
 
     def stage_cost(y, u, k, d):
-        e = (y - y_ref_j.astype(y.dtype)).at[Y.x].set(0.0)
-        du = u - u_off_j.astype(u.dtype)
+        c = tracking_cost_of(d)
+        e = (y - jnp.asarray(y_ref_j, y.dtype)).at[Y.x].set(0.0)
+        du = u - jnp.asarray(u_off_j, u.dtype)
         dt = interval_length(d.dt, k)
-        return dt * (du @ d.W @ du + jnp.sum(q_j.astype(y.dtype) * e * e))
+        return dt * (du @ d.W @ du + jnp.sum(c.q.astype(y.dtype) * e * e))
 
     def terminal_cost(y, d):
-        e = (y - y_ref_j.astype(y.dtype)).at[Y.x].set(0.0)
-        return e @ P_j.astype(y.dtype) @ e
+        e = (y - jnp.asarray(y_ref_j, y.dtype)).at[Y.x].set(0.0)
+        return e @ tracking_cost_of(d).P.astype(y.dtype) @ e
 
     return dataclasses.replace(base, stage_cost=stage_cost, terminal_cost=terminal_cost,
                                terminal_eq=None)

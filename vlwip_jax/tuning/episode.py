@@ -11,8 +11,9 @@ trajectory, and the scan is cut into segments of ``segment_steps`` control
 steps, each rematerialised (``jax.checkpoint``) on the backward pass: memory
 is one carry per segment plus one segment's residuals.
 
-``truncate_segments = m`` cuts the gradient through the state every ``m``
-segments (truncated backprop through time); ``None`` keeps it whole.
+``truncate_segments = m`` cuts the gradient through the state (the robot's
+and the controller's) every ``m`` segments (truncated backprop through
+time); ``None`` keeps it whole.
 
 Shapes: states (10,) ``[x, z, phi, l, theta, xd, zd, phid, ld, thetad]`` [m,
 rad, m/s, rad/s], controls (2,) ``[tau, f]`` [N m, N]; vmap
@@ -203,9 +204,12 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
 
     def outer(carry, seg):
         if config.truncate_segments is not None:
+            # the controller's state too (an MPC's plan and estimate carry the
+            # past as much as the robot's state does; the PD's holds no gains)
             state, cstate, rec = carry
             cut = (seg % config.truncate_segments) == 0
-            state = jnp.where(cut, jax.lax.stop_gradient(state), state)
+            state, cstate = jax.tree.map(lambda a: jnp.where(cut, jax.lax.stop_gradient(a), a),
+                                         (state, cstate))
             carry = (state, cstate, rec)
         ks = seg * config.segment_steps + jnp.arange(config.segment_steps)
         return segment(carry, ks), None

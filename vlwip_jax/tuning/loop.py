@@ -1,4 +1,6 @@
-"""The tuning loop: optax (clip + Adam) on the log-gains, one progress line
+"""The tuning loop: optax (clip + Adam) on the log-ratios of the controller's
+parameters (:mod:`~vlwip_jax.tuning.parameters`: the PD's gains or the MPC's
+tracking weights), one progress line
 per step, a checkpoint after every step, resume on rerun.
 
 Files in ``out``:
@@ -8,7 +10,8 @@ Files in ``out``:
 * ``checkpoint.npz`` -- step, theta, optimiser state, best theta so far, and
   a checksum of them (checked when read back);
 * ``history.csv`` -- one row per step (at the parameters *before* its update):
-  ``step, loss, grad_norm, falls, metric, wall_s`` and the six gains.
+  ``step, loss, grad_norm, falls, metric, wall_s`` and the parameters (the
+  PD's six gains, or the MPC's tracking weights).
 """
 
 from __future__ import annotations
@@ -34,12 +37,20 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.losses import batch_metrics
 from vlwip_jax.tuning.objective import loss_and_grad, training_batch
+from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.settings import TuneSettings, TuningError
 
-__all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMNS"]
+__all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMNS",
+           "history_columns"]
 
 _norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
-HISTORY_COLUMNS = ("step", "loss", "grad_norm", "falls", "metric", "wall_s") + gains_lib.GAIN_NAMES
+_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "metric", "wall_s")
+HISTORY_COLUMNS = _STEP_COLUMNS + gains_lib.GAIN_NAMES  # the PD's
+
+
+def history_columns(settings: TuneSettings) -> tuple[str, ...]:
+    """The columns of ``history.csv``: the step's numbers, then the parameters."""
+    return _STEP_COLUMNS + tunable(settings.controller, settings.task).names
 
 
 class TuneResult(NamedTuple):
@@ -115,9 +126,9 @@ def _read_history(out: Path) -> list[dict]:
                 for r in csv.DictReader(f)]
 
 
-def _write_history(out: Path, rows: list[dict]) -> None:
+def _write_history(out: Path, rows: list[dict], columns=HISTORY_COLUMNS) -> None:
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(HISTORY_COLUMNS), lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
     w.writeheader()
     for r in rows:
         w.writerow({k: (repr(float(v)) if k != "step" else int(v)) for k, v in r.items()})
@@ -176,7 +187,7 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
       progress: a text stream for the progress lines, ``None``, or
         ``"stderr"`` (``sys.stderr`` at the time of the call).
       fresh: discard a checkpoint in ``out``.
-      theta0: start log-gains (default: the paper's, all 0).
+      theta0: start log-ratios (default: the untuned controller's, all 0).
     """
     settings = settings.validate()
     if isinstance(progress, str) and progress == "stderr":
@@ -185,7 +196,9 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
     out = Path(out)
     resume = _prepare_out(out, settings, fresh)
     opt = optimizer(settings)
-    theta = gains_lib.zero_theta(jnp.result_type(float)) if theta0 is None else theta0
+    param = tunable(settings.controller, settings.task)
+    columns = history_columns(settings)
+    theta = param.zero(jnp.result_type(float)) if theta0 is None else theta0
     theta = {k: jnp.asarray(v, jnp.result_type(float)) for k, v in theta.items()}
     opt_state = opt.init(theta)
     best_theta, best_loss, best_step, start = theta, math.inf, -1, 0
@@ -213,7 +226,7 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         step_times.append(wall)
         m = batch_metrics(settings.task, recs)
         falls = int(np.sum(m["fell"]))
-        gains = gains_lib.gains_dict(gains_lib.gains_from(gains_lib.project(theta, settings.log_bound)))
+        gains = param.floats(theta, settings.log_bound)
         finite = math.isfinite(loss) and math.isfinite(gnorm)
         row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls,
                    metric=float(np.mean(m[metric])), wall_s=wall, **gains)
@@ -231,6 +244,6 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
                   f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, {metric} "
                   f"{row['metric']:.4f}, {wall:.1f} s"
                   + ("" if finite else " (not finite: update skipped)"), file=progress, flush=True)
-        _write_history(out, history)
+        _write_history(out, history, columns)
         _save_checkpoint(out, step + 1, theta, opt_state, best_theta, best_loss, best_step)
     return TuneResult(theta, best_theta, best_loss, best_step, history, step_times)

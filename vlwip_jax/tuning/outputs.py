@@ -1,5 +1,6 @@
-"""What a finished tuning writes: ``params.json`` (the best gains beside the
-paper's), ``summary.json`` and ``loss.png``."""
+"""What a finished tuning writes: ``params.json`` (the best parameters beside
+the untuned ones: the paper's PD gains, the current MPC's weights),
+``summary.json`` and ``loss.png``."""
 
 from __future__ import annotations
 
@@ -8,9 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vlwip_jax.tasks import PDGains
-from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.controllers import PARAMS_FILE
+from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.settings import TuneSettings
 
 __all__ = ["write_outputs", "plot_history"]
@@ -38,15 +38,19 @@ def plot_history(history: list, path: Path, title: str) -> None:
 
 
 def write_outputs(out: Path, settings: TuneSettings, result, wall: float) -> None:
-    """``params.json`` (the best gains beside the paper's), ``summary.json``
-    and ``loss.png`` of a finished :func:`~vlwip_jax.tuning.loop.tune`."""
+    """``params.json`` (the best parameters beside the untuned ones:
+    ``"default"``, and ``"paper"`` for the PD), ``summary.json`` and
+    ``loss.png`` of a finished :func:`~vlwip_jax.tuning.loop.tune`."""
     import jax
 
     out = Path(out)
-    best = gains_lib.gains_from(gains_lib.project(result.best_theta, settings.log_bound))
+    param = tunable(settings.controller, settings.task)
+    reference = {"default": dict(param.reference)}
+    if settings.controller == "pd":
+        reference["paper"] = dict(param.reference)
     params = {
-        "controller": settings.controller, "task": settings.task,
-        "paper": gains_lib.gains_dict(PDGains()), "tuned": gains_lib.gains_dict(best),
+        "controller": settings.controller, "task": settings.task, **reference,
+        "tuned": param.floats(result.best_theta, settings.log_bound),
         "log_ratio": {k: float(v) for k, v in result.best_theta.items()},
         "best_step": result.best_step, "best_loss": result.best_loss,
         "settings": settings.to_json(),

@@ -5,9 +5,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from vlwip_jax.tasks import NoiseSweep, TerrainSweep
+from vlwip_jax.tasks import CONTROL_PERIOD, NoiseSweep, TerrainSweep
 
-__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS"]
+__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS"]
 
 CONTROLLERS = ("pd", "mpc")
 # Per-task defaults over the dataclass's (docs/tuning.md says why): T5 on rough
@@ -18,6 +18,16 @@ TASK_DEFAULTS = {
     "terrain": dict(episode=3.0, truncate_segments=3, episode_clip=None),
     "noise": dict(episode=5.0, truncate_segments=None, episode_clip=2.0),
 }
+# The MPC's over those: a segment of 10 control steps is 0.1 s at its 10 ms
+# period (the PD's 100 steps at 1 ms), so truncation keeps 0.3 s windows; an
+# MPC episode's gradient costs ~20x the PD's, hence the smaller batch and
+# horizon (docs/tuning.md).
+CONTROLLER_DEFAULTS = {
+    "mpc": dict(segment_steps=10, train_seeds=16, episode=2.0, steps=20, learning_rate=0.1),
+}
+# ... and per task: T5's MPC gradient per episode (clipped at 10, i.e. only
+# where it explodes; a non-finite one counts as zero), T4's as the PD's.
+MPC_TASK_DEFAULTS = {"terrain": dict(episode_clip=10.0)}
 
 
 class TuningError(ValueError):
@@ -29,7 +39,8 @@ class TuneSettings:
     """A tuning run (JSON-able; a rerun with other settings is refused).
 
     Attributes:
-      controller: ``"pd"`` (``"mpc"`` is not tunable yet).
+      controller: ``"pd"`` (the six gains) or ``"mpc"`` (the T5/T4 MPC's
+        tracking weights).
       task: ``"terrain"`` (T5) or ``"noise"`` (T4).
       train_seeds: episodes in the fixed training batch (seeds
         ``first_seed ..``; the sweeps' test seeds are 0-19).
@@ -52,6 +63,7 @@ class TuneSettings:
         batch mean (``None``: off), so a few exploding episodes cannot steer.
       dt: physics step [s].
       pd_period: the PD's control period [s] (the sweeps': every physics step).
+      mpc_period: the MPC's control period [s] (the sweeps').
     """
 
     controller: str = "pd"
@@ -73,12 +85,18 @@ class TuneSettings:
     episode_clip: float | None = None
     dt: float = 1e-3
     pd_period: float = 1e-3
+    mpc_period: float = CONTROL_PERIOD["mpc"]
 
     @classmethod
     def for_task(cls, task: str, **overrides) -> "TuneSettings":
-        """The settings of ``task`` (:data:`TASK_DEFAULTS`), then ``overrides``
-        (``None`` values are ignored)."""
+        """The settings of ``task`` (:data:`TASK_DEFAULTS`), the controller's
+        (:data:`CONTROLLER_DEFAULTS`, :data:`MPC_TASK_DEFAULTS`), then
+        ``overrides`` (``None`` values are ignored)."""
         kw = dict(TASK_DEFAULTS.get(task, {}))
+        controller = overrides.get("controller") or "pd"
+        kw.update(CONTROLLER_DEFAULTS.get(controller, {}))
+        if controller == "mpc":
+            kw.update(MPC_TASK_DEFAULTS.get(task, {}))
         kw.update({k: v for k, v in overrides.items() if v is not None})
         return cls(task=task, **kw)
 
@@ -91,9 +109,6 @@ class TuneSettings:
     def validate(self) -> "TuneSettings":
         if self.controller not in CONTROLLERS:
             raise TuningError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
-        if self.controller == "mpc":
-            raise TuningError("controller 'mpc' cannot be tuned yet (its RTI step is not "
-                              "differentiated); tune 'pd'")
         if self.task not in ("terrain", "noise"):
             raise TuningError(f"task must be 'terrain' or 'noise', got {self.task!r}")
         for name in ("train_seeds", "steps", "segment_steps"):
@@ -105,7 +120,7 @@ class TuneSettings:
             raise TuningError(f"first_seed must be an integer in [0, 2^31 - train_seeds), "
                               f"got {self.first_seed!r}")
         for name in ("episode", "learning_rate", "clip_norm", "log_bound", "fall_weight",
-                     "fall_threshold", "fall_width", "dt", "pd_period"):
+                     "fall_threshold", "fall_width", "dt", "pd_period", "mpc_period"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise TuningError(f"{name} must be a positive number, got {v!r}")

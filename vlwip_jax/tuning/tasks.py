@@ -16,13 +16,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax.model import terrain as terrain_lib
+from vlwip_jax.control.mpc import sweep_controller
 from vlwip_jax.control.pd import pd_speed_controller, pd_tracking_controller
 from vlwip_jax.controller import Controller
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.tasks import DriveTask, PDGains, TerrainSweep
 from vlwip_jax.tuning.episode import EpisodeData
 
-__all__ = ["TASKS", "terrain_of", "make_batch", "pd_factory"]
+__all__ = ["TASKS", "terrain_of", "make_batch", "pd_factory", "mpc_factory",
+           "controller_factory"]
 
 TASKS = ("terrain", "noise")
 
@@ -67,3 +69,26 @@ def pd_factory(task: str, robot: VLWIPParams, plan=None, period: float = 1e-3
         t, states, controls = (jnp.asarray(a) for a in plan)
         return lambda gains: pd_tracking_controller(robot, t, states, controls, gains, period=period)
     raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+
+
+def mpc_factory(task: str, robot: VLWIPParams, period: float = 1e-2
+                ) -> Callable[[dict], Controller]:
+    """``weights -> Controller``: the sweeps' MPC for ``task`` (T5 speed
+    tracking, T4 goal tracking, :func:`vlwip_jax.control.mpc.sweep_controller`)
+    with its tracking weights as data (a dict, may be traced)."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+    return lambda weights: sweep_controller(task, robot, period=period, tracking_weights=weights)
+
+
+def controller_factory(controller: str, task: str, robot: VLWIPParams, plan=None,
+                       pd_period: float = 1e-3, mpc_period: float = 1e-2
+                       ) -> Callable[[dict], Controller]:
+    """``values -> Controller`` for the :class:`~vlwip_jax.tuning.parameters.Tunable`
+    of ``controller`` (``"pd"``: the six gains by name; ``"mpc"``: the tracking weights)."""
+    if controller == "pd":
+        pd = pd_factory(task, robot, plan, period=pd_period)
+        return lambda values: pd(PDGains(**values))
+    if controller == "mpc":
+        return mpc_factory(task, robot, period=mpc_period)
+    raise ValueError(f"controller must be 'pd' or 'mpc', got {controller!r}")
