@@ -136,8 +136,10 @@ def test_sweep_controller_kinds():
 @pytest.mark.parametrize("kind", ["terrain", "noise"])
 def test_tracking_weights_are_data_of_one_compiled_step(kind):
     """The T5/T4 MPC with its default weights passed as (traced) data steps
-    exactly as the default MPC; other weights change the control through the
-    same compiled step (no retrace), and a bad weight is named."""
+    as the default MPC (to the 1e-11 by which the traced weights' terminal
+    matrix, by doubling, differs from the value iteration's); other weights
+    change the control through the same compiled step (no retrace), and a
+    bad weight is named."""
     default = sweep_controller(kind, P)
     ref = (SPEED_TRACKING if kind == "terrain" else NOISE_TRACKING).weights()
     obs0 = jnp.asarray(DriveTask().start_state(P))
@@ -152,10 +154,14 @@ def test_tracking_weights_are_data_of_one_compiled_step(kind):
 
     _, u_ref, _ = jax.jit(default.step)(s0, obs, 0.01)
     _, u_data, _ = step(ref, s0, obs, 0.01)
-    np.testing.assert_allclose(np.asarray(u_data), np.asarray(u_ref), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(u_data), np.asarray(u_ref), rtol=1e-8, atol=1e-8)
     _, u_other, _ = step(dict(ref, q_theta=10 * ref["q_theta"], q_thetad=10 * ref["q_thetad"]),
                          s0, obs, 0.01)
     assert len(traces) == 1
+    # concrete default weights: the same controller as the default, bit for bit
+    explicit = sweep_controller(kind, P, tracking_weights=ref)
+    _, u_same, _ = jax.jit(explicit.step)(explicit.init(obs0), obs, 0.01)
+    assert np.array_equal(np.asarray(u_same), np.asarray(u_ref))
     assert np.all(np.isfinite(np.asarray(u_other)))
     assert abs(float(u_other[0] - u_ref[0])) > 1e-3  # stiffer pitch weights, another torque
     with pytest.raises(ValueError, match="q_theta"):

@@ -95,6 +95,7 @@ def test_task_defaults_and_overrides():
     assert m5.truncate_segments == 3 and m5.episode_clip == 10.0 and m5.steps == 20
     m4 = TuneSettings.for_task("noise", controller="mpc").validate()
     assert m4.episode_clip == TASK_DEFAULTS["noise"]["episode_clip"] and m4.truncate_segments is None
+    assert m4.episode == TASK_DEFAULTS["noise"]["episode"] and m5.episode == 2.0
 
 
 def test_speed_term_prices_the_speed_error():

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from vlwip_jax.tuning import outputs
 from vlwip_jax.tuning.controllers import PARAMS_FILE
-from vlwip_jax.tuning.settings import CONTROLLER_DEFAULTS, TASK_DEFAULTS, TuneSettings, TuningError
+from vlwip_jax.tuning.settings import (CONTROLLER_DEFAULTS, MPC_TASK_DEFAULTS, TASK_DEFAULTS,
+                                      TuneSettings, TuningError)
 
 __all__ = ["add_parser", "run", "write_outputs", "DEFAULT_OUT"]
 
@@ -53,8 +54,8 @@ def add(subparsers) -> argparse.ArgumentParser:
                    help=f"optimiser steps (default: pd {d.steps}, mpc {mpc['steps']})")
     per_task = ", ".join(f"{k}: {v}" for k, v in TASK_DEFAULTS.items())
     p.add_argument("--episode", type=float, default=None,
-                   help=f"training horizon [s] (per-task defaults: {per_task}; mpc: "
-                   f"{mpc['episode']:g})")
+                   help=f"training horizon [s] (per-task defaults: {per_task}; mpc "
+                   f"terrain: {MPC_TASK_DEFAULTS['terrain']['episode']:g})")
     p.add_argument("--levels", type=_levels, default=None, metavar="VALUES",
                    help="training heights H [m] (terrain) or sigmas (noise), cycled over the "
                    "batch (default: the task's non-zero levels)")

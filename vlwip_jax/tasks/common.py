@@ -16,7 +16,8 @@ __all__ = ["CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T"
            "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control", "interval_length",
            "hold_control_value", "interval_length", "param_key", "params_of_key",
            "state_limit_rows",
-           "friction_cone_rows", "control_box", "as_data_params", "check_weights"]
+           "friction_cone_rows", "control_box", "as_data_params", "check_weights",
+           "weight_vector"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,3 +128,12 @@ def check_weights(weights: dict, names: tuple[str, ...]) -> dict:
         if a.shape != () or not (np.isfinite(a) and a >= 0):
             raise ValueError(f"weight {n} must be a finite number >= 0, got {v!r}")
     return {n: weights[n] for n in names}
+
+
+def weight_vector(values) -> jax.Array | np.ndarray:
+    """The () ``values`` as one (n,) vector: NumPy float64 if all are
+    concrete, else a stacked JAX array (weights traced as data)."""
+    if any(isinstance(v, jax.core.Tracer) for v in values):
+        dtype = jnp.result_type(float)
+        return jnp.stack([jnp.asarray(v, dtype) for v in values])
+    return np.array([float(v) for v in values])

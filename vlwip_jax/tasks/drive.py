@@ -221,17 +221,23 @@ def lqr_cost_to_go(params: VLWIPParams, y_ref, u_ref, dt: float, Q, W,
 def tracking_cost(params: VLWIPParams, y_ref, u_ref, dt: float, q, W) -> TrackingCost:
     """The :class:`TrackingCost` of the stage cost ``dt (dy^T diag(q) dy + du^T
     W du)`` at ``(y_ref, u_ref)`` (NumPy, static: the linearisation point) for
-    the knot step ``dt`` [s]: ``q`` (6,) may be traced (the weights as data,
-    e.g. under ``jax.grad``); ``P`` is :func:`vlwip_jax.ocp.riccati.dare` of
-    :func:`linearize` (the same ``P`` as :func:`lqr_cost_to_go`, to its
-    1e-11 tolerance, and differentiable in ``q``)."""
-    A, B = linearize(params, y_ref, u_ref, dt)
-    q = jnp.asarray(q)
-    dtype = jnp.result_type(q.dtype, float)
-    q = q.astype(dtype)
-    P = dare(jnp.asarray(A, dtype), jnp.asarray(B, dtype), dt * jnp.diag(q),
-             jnp.asarray(dt * np.asarray(W, float), dtype))
-    return TrackingCost(q=q, P=P)
+    the knot step ``dt`` [s]. ``q`` (6,) may be traced (the weights as data,
+    e.g. under ``jax.grad``): ``P`` is then :func:`vlwip_jax.ocp.riccati.dare`
+    of :func:`linearize`, differentiable in ``q``; concrete weights get
+    :func:`lqr_cost_to_go` (the same ``P`` to its 1e-11 tolerance, and bit
+    for bit the terminal cost the MPCs had before their weights were data:
+    the closed loops on rough terrain are chaotic enough to turn a 1e-11
+    change into another fall at H = 0.4 m)."""
+    dtype = jnp.result_type(float)
+    if isinstance(q, jax.core.Tracer):
+        A, B = linearize(params, y_ref, u_ref, dt)
+        q = jnp.asarray(q).astype(dtype)
+        P = dare(jnp.asarray(A, dtype), jnp.asarray(B, dtype), dt * jnp.diag(q),
+                 jnp.asarray(dt * np.asarray(W, float), dtype))
+        return TrackingCost(q=q, P=P)
+    q = np.asarray(q, float)
+    P = lqr_cost_to_go(params, y_ref, u_ref, dt, np.diag(q), W)
+    return TrackingCost(q=jnp.asarray(q, dtype), P=jnp.asarray(P, dtype))
 
 
 def tracking_cost_of(d: DriveData) -> TrackingCost:

@@ -20,7 +20,7 @@ from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
 from vlwip_jax.tasks.common import (CostWeights, check_weights, hold_control_value,
-                                    interval_length, param_key, params_of_key)
+                                    interval_length, param_key, params_of_key, weight_vector)
 from vlwip_jax.tasks.drive import (TrackingCost, fast_drive_problem, tracking_cost,
                                    tracking_cost_of)
 
@@ -110,8 +110,7 @@ def goal_cost(tracking: GoalTracking, params: VLWIPParams | None, x_goal: float,
     tracking = tracking.validate()
     params = default_params() if params is None else params
     w = check_weights(tracking.weights() if weights is None else weights, GOAL_WEIGHTS)
-    dtype = jnp.result_type(float)
-    q = jnp.stack([jnp.asarray(w[n], dtype) for n in GOAL_WEIGHTS])
+    q = weight_vector([w[n] for n in GOAL_WEIGHTS])
     W = np.asarray(CostWeights().matrix(), float)
     return tracking_cost(params, _goal_target(tracking, params, float(x_goal)),
                          hold_control_value(params), float(knot_dt), q, W)

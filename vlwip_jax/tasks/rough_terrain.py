@@ -23,7 +23,7 @@ from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
 from vlwip_jax.tasks.common import (CostWeights, check_weights, hold_control_value,
-                                    interval_length, param_key, params_of_key)
+                                    interval_length, param_key, params_of_key, weight_vector)
 from vlwip_jax.tasks.drive import (TrackingCost, fast_drive_problem, tracking_cost,
                                    tracking_cost_of)
 
@@ -129,8 +129,7 @@ def speed_cost(tracking: SpeedTracking, params: VLWIPParams | None, speed: float
         return None
     params = default_params() if params is None else params
     w = check_weights(tracking.weights() if weights is None else weights, SPEED_WEIGHTS)
-    dtype = jnp.result_type(float)
-    q = jnp.stack([jnp.zeros((), dtype)] + [jnp.asarray(w[n], dtype) for n in SPEED_WEIGHTS])
+    q = weight_vector([0.0] + [w[n] for n in SPEED_WEIGHTS])
     W = np.asarray(CostWeights().matrix(), float)
     return tracking_cost(params, _speed_target(tracking, params, float(speed)),
                          hold_control_value(params), float(knot_dt), q, W)

@@ -7,7 +7,8 @@ import math
 
 from vlwip_jax.tasks import CONTROL_PERIOD, NoiseSweep, TerrainSweep
 
-__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS"]
+__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS",
+           "MPC_TASK_DEFAULTS"]
 
 CONTROLLERS = ("pd", "mpc")
 # Per-task defaults over the dataclass's (docs/tuning.md says why): T5 on rough
@@ -23,11 +24,12 @@ TASK_DEFAULTS = {
 # MPC episode's gradient costs ~20x the PD's, hence the smaller batch and
 # horizon (docs/tuning.md).
 CONTROLLER_DEFAULTS = {
-    "mpc": dict(segment_steps=10, train_seeds=16, episode=2.0, steps=20, learning_rate=0.1),
+    "mpc": dict(segment_steps=10, train_seeds=16, steps=20, learning_rate=0.1),
 }
-# ... and per task: T5's MPC gradient per episode (clipped at 10, i.e. only
-# where it explodes; a non-finite one counts as zero), T4's as the PD's.
-MPC_TASK_DEFAULTS = {"terrain": dict(episode_clip=10.0)}
+# ... and per task: T5's on 2 s episodes with the gradient per episode
+# (clipped at 10, i.e. only where it explodes; a non-finite one counts as
+# zero); T4's as the PD's (5 s, the final error).
+MPC_TASK_DEFAULTS = {"terrain": dict(episode=2.0, episode_clip=10.0)}
 
 
 class TuningError(ValueError):
