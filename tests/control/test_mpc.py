@@ -133,7 +133,7 @@ def test_sweep_controller_kinds():
         sweep_controller("jump", P)
 
 
-@pytest.mark.parametrize("kind", ["terrain", "noise"])
+@pytest.mark.parametrize("kind", ["terrain", pytest.param("noise", marks=pytest.mark.slow)])
 def test_tracking_weights_are_data_of_one_compiled_step(kind):
     """The T5/T4 MPC with its default weights passed as (traced) data steps
     as the default MPC (to the 1e-11 by which the traced weights' terminal
