@@ -46,7 +46,7 @@ from jax import lax
 from vlwip_jax.ocp.augmented_lagrangian import (augmented_problem, update_multipliers,
                                                 violations)
 from vlwip_jax.ocp.box_qp import box_qp, unconstrained_qp
-from vlwip_jax.ocp.ilqr import linearize
+from vlwip_jax.ocp.ilqr import _decrease, _increase, linearize  # the iLQR's schedule of rho
 from vlwip_jax.ocp.lqr import BackwardPassResult, ValueFunction, riccati_step
 from vlwip_jax.ocp.problem import (ILQROptions, Multipliers, Problem, Solution, SolverOptions,
                                    Status, control_limits)
@@ -259,15 +259,6 @@ class _Inner(NamedTuple):
     status: jax.Array
 
 
-def _increase(reg, delta, o: ILQROptions):
-    delta = jnp.maximum(o.reg_factor, delta * o.reg_factor)
-    return jnp.maximum(o.reg_min, reg * delta), delta
-
-
-def _decrease(reg, delta, o: ILQROptions):
-    delta = jnp.minimum(1.0 / o.reg_factor, delta / o.reg_factor)
-    reg = reg * delta
-    return jnp.where(reg > o.reg_min, reg, 0.0), delta
 
 
 def _inner_solve(problem, aug, X, U, point, K, lam, mu, data, lower, upper, reg, theta_max, *,

@@ -12,7 +12,7 @@ import numpy as np
 
 from vlwip_jax.model.params import VLWIPParams, default_params
 
-__all__ = ["CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
+__all__ = ["TrackingWeights", "CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
            "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control", "interval_length",
            "hold_control_value", "interval_length", "param_key", "params_of_key",
            "state_limit_rows",
@@ -137,3 +137,24 @@ def weight_vector(values) -> jax.Array | np.ndarray:
         dtype = jnp.result_type(float)
         return jnp.stack([jnp.asarray(v, dtype) for v in values])
     return np.array([float(v) for v in values])
+
+
+class TrackingWeights:
+    """The weights-as-data face of a frozen tracking-settings dataclass: its
+    fields named in ``WEIGHT_NAMES`` (a class attribute) are the cost's
+    weights, which the problem reads from its data; the rest is static."""
+
+    WEIGHT_NAMES: tuple[str, ...] = ()
+
+    def weights(self) -> dict:
+        """``{name: float}`` of ``WEIGHT_NAMES``: the pytree the cost takes."""
+        return {n: float(getattr(self, n)) for n in self.WEIGHT_NAMES}
+
+    def with_weights(self, weights: dict):
+        """These settings with the (concrete) ``weights`` of ``WEIGHT_NAMES``."""
+        w = check_weights(weights, self.WEIGHT_NAMES)
+        return dataclasses.replace(self, **{n: float(v) for n, v in w.items()}).validate()
+
+    def static(self):
+        """The part the problem is built from: the weights at their defaults."""
+        return dataclasses.replace(self, **type(self)().weights())

@@ -19,7 +19,7 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import (CostWeights, check_weights, hold_control_value,
+from vlwip_jax.tasks.common import (CostWeights, TrackingWeights, check_weights, hold_control_value,
                                     interval_length, param_key, params_of_key, weight_vector)
 from vlwip_jax.tasks.drive import (TrackingCost, fast_drive_problem, tracking_cost,
                                    tracking_cost_of)
@@ -44,7 +44,7 @@ GOAL_WEIGHTS = ("q_x", "q_l", "q_theta", "q_xd", "q_ld", "q_thetad")
 
 
 @dataclasses.dataclass(frozen=True)
-class GoalTracking:
+class GoalTracking(TrackingWeights):
     """The cost of T4's MPC (:func:`goal_problem`, :func:`goal_cost`).
 
     Stage cost ``dt (u^T W u + e^T Q e)`` with T1's weight ``W`` and the
@@ -64,6 +64,8 @@ class GoalTracking:
         horizon ``max(T - t, T_min)``.
     """
 
+    WEIGHT_NAMES = GOAL_WEIGHTS  # the weights (data); the other fields are static
+
     q_x: float = 3.0
     q_l: float = 100.0
     q_theta: float = 30.0
@@ -79,19 +81,6 @@ class GoalTracking:
             raise ValueError(f"horizon must be a positive number of seconds or None, "
                              f"got {self.horizon!r}")
         return self
-
-    def weights(self) -> dict:
-        """``{name: float}`` of :data:`GOAL_WEIGHTS`: the pytree :func:`goal_cost` takes."""
-        return {n: float(getattr(self, n)) for n in GOAL_WEIGHTS}
-
-    def with_weights(self, weights: dict) -> "GoalTracking":
-        """These settings with the (concrete) ``weights`` of :data:`GOAL_WEIGHTS`."""
-        w = check_weights(weights, GOAL_WEIGHTS)
-        return dataclasses.replace(self, **{n: float(v) for n, v in w.items()}).validate()
-
-    def static(self) -> "GoalTracking":
-        """The part the problem is built from: the weights at their defaults."""
-        return dataclasses.replace(self, **GoalTracking().weights())
 
 
 def _goal_target(tracking: GoalTracking, params: VLWIPParams, x_goal: float):

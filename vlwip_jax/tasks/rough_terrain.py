@@ -22,7 +22,7 @@ import numpy as np
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
-from vlwip_jax.tasks.common import (CostWeights, check_weights, hold_control_value,
+from vlwip_jax.tasks.common import (CostWeights, TrackingWeights, check_weights, hold_control_value,
                                     interval_length, param_key, params_of_key, weight_vector)
 from vlwip_jax.tasks.drive import (TrackingCost, fast_drive_problem, tracking_cost,
                                    tracking_cost_of)
@@ -52,7 +52,7 @@ SPEED_WEIGHTS = ("q_l", "q_theta", "q_xd", "q_ld", "q_thetad")
 
 
 @dataclasses.dataclass(frozen=True)
-class SpeedTracking:
+class SpeedTracking(TrackingWeights):
     """The cost of T5's MPC (:func:`speed_problem`, :func:`speed_cost`).
 
     Stage cost ``dt (du^T W du + e^T Q e)``: T1's weight ``W`` on ``du = u``
@@ -78,6 +78,8 @@ class SpeedTracking:
       effort: ``"energy"`` or ``"deviation"``.
     """
 
+    WEIGHT_NAMES = SPEED_WEIGHTS  # the weights (data); the other fields are static
+
     q_l: float = 100.0
     q_theta: float = 30.0
     q_xd: float = 3.0
@@ -94,19 +96,6 @@ class SpeedTracking:
         if self.effort not in ("energy", "deviation"):
             raise ValueError(f"effort must be 'energy' or 'deviation', got {self.effort!r}")
         return self
-
-    def weights(self) -> dict:
-        """``{name: float}`` of :data:`SPEED_WEIGHTS`: the pytree :func:`speed_cost` takes."""
-        return {n: float(getattr(self, n)) for n in SPEED_WEIGHTS}
-
-    def with_weights(self, weights: dict) -> "SpeedTracking":
-        """These settings with the (concrete) ``weights`` of :data:`SPEED_WEIGHTS`."""
-        w = check_weights(weights, SPEED_WEIGHTS)
-        return dataclasses.replace(self, **{n: float(v) for n, v in w.items()}).validate()
-
-    def static(self) -> "SpeedTracking":
-        """The part the problem is built from: the weights at their defaults."""
-        return dataclasses.replace(self, **SpeedTracking().weights())
 
 
 def _speed_target(tracking: SpeedTracking, params: VLWIPParams, speed: float):
