@@ -24,7 +24,7 @@ from vlwip_jax.tuning.controllers import PARAMS_FILE
 from vlwip_jax.tuning.settings import (CONTROLLER_DEFAULTS, MPC_TASK_DEFAULTS, TASK_DEFAULTS,
                                       TuneSettings, TuningError)
 
-__all__ = ["add_parser", "run", "write_outputs", "DEFAULT_OUT"]
+__all__ = ["add", "run", "DEFAULT_OUT"]
 
 DEFAULT_OUT = "out/tune-{controller}-{task}"
 PROG = "vlwip tune"

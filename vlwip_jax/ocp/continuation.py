@@ -123,7 +123,7 @@ def solve_continuation(problem: Problem, x0: jax.Array, U_init: jax.Array, data_
     x0 = jnp.asarray(x0)
     dtype = x0.dtype
     U_init = jnp.asarray(U_init, dtype)
-    N, m, n = problem.horizon, problem.control_dim, problem.state_dim
+    N, n = problem.horizon, problem.state_dim
 
     def solve_at(s, U):
         return solve(problem, x0, U, interpolate_data(data_start, data_end, s), options=options)
