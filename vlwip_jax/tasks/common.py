@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax.model.params import VLWIPParams, default_params
+from vlwip_jax.model.state import Y
 
 __all__ = ["TrackingWeights", "CostWeights", "PDGains", "PAPER_MPC_RATE_HZ", "PAPER_JUMP_OPTIMAL_T",
            "PHYSICS_STEP", "SENSOR_PERIOD", "CONTROL_PERIOD", "hold_control", "interval_length",
@@ -158,3 +159,13 @@ class TrackingWeights:
     def static(self):
         """The part the problem is built from: the weights at their defaults."""
         return dataclasses.replace(self, **type(self)().weights())
+
+    def target(self, params: VLWIPParams, **components: float) -> np.ndarray:
+        """The tracked reduced state (``len(Y)``,): the leg at ``self.l_ref``
+        (``None``: ``params.l_nominal``), the named ``components`` (e.g.
+        ``x=1.0``, ``xd=1.0``) set, the rest 0."""
+        y_ref = np.zeros(len(Y))
+        y_ref[Y.l] = float(params.l_nominal) if self.l_ref is None else float(self.l_ref)
+        for name, value in components.items():
+            y_ref[getattr(Y, name)] = float(value)
+        return y_ref

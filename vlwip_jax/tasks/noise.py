@@ -17,7 +17,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax.model.params import VLWIPParams, default_params
-from vlwip_jax.model.state import Y
 from vlwip_jax.ocp.problem import Problem
 from vlwip_jax.tasks.common import (CostWeights, TrackingWeights, check_weights, hold_control_value,
                                     interval_length, param_key, params_of_key, weight_vector)
@@ -83,13 +82,6 @@ class GoalTracking(TrackingWeights):
         return self
 
 
-def _goal_target(tracking: GoalTracking, params: VLWIPParams, x_goal: float):
-    l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
-    y_ref = np.zeros(len(Y))
-    y_ref[Y.x], y_ref[Y.l] = x_goal, l_ref
-    return y_ref
-
-
 def goal_cost(tracking: GoalTracking, params: VLWIPParams | None, x_goal: float,
               knot_dt: float = 0.05, weights: dict | None = None) -> TrackingCost:
     """The data of :func:`goal_problem`'s cost (``DriveData.cost``): ``Q`` of
@@ -101,7 +93,7 @@ def goal_cost(tracking: GoalTracking, params: VLWIPParams | None, x_goal: float,
     w = check_weights(tracking.weights() if weights is None else weights, GOAL_WEIGHTS)
     q = weight_vector([w[n] for n in GOAL_WEIGHTS])
     W = np.asarray(CostWeights().matrix(), float)
-    return tracking_cost(params, _goal_target(tracking, params, float(x_goal)),
+    return tracking_cost(params, tracking.target(params, x=float(x_goal)),
                          hold_control_value(params), float(knot_dt), q, W)
 
 
@@ -120,7 +112,7 @@ def goal_problem(intervals: int, x_goal: float, tracking: GoalTracking,
 @functools.cache
 def _goal_problem(intervals: int, x_goal: float, tracking: GoalTracking, pkey: tuple) -> Problem:
     # a NumPy constant: the problem is cached and may first be built under a trace
-    y_ref_j = _goal_target(tracking, params_of_key(pkey), x_goal)
+    y_ref_j = tracking.target(params_of_key(pkey), x=x_goal)
 
     def stage_cost(y, u, k, d):
         e = y - jnp.asarray(y_ref_j, y.dtype)

@@ -98,13 +98,6 @@ class SpeedTracking(TrackingWeights):
         return self
 
 
-def _speed_target(tracking: SpeedTracking, params: VLWIPParams, speed: float):
-    l_ref = float(params.l_nominal) if tracking.l_ref is None else float(tracking.l_ref)
-    y_ref = np.zeros(len(Y))
-    y_ref[Y.l], y_ref[Y.xd] = l_ref, speed
-    return y_ref
-
-
 def speed_cost(tracking: SpeedTracking, params: VLWIPParams | None, speed: float,
                knot_dt: float, weights: dict | None = None) -> TrackingCost | None:
     """The data of :func:`speed_problem`'s cost (``DriveData.cost``): ``Q`` of
@@ -120,7 +113,7 @@ def speed_cost(tracking: SpeedTracking, params: VLWIPParams | None, speed: float
     w = check_weights(tracking.weights() if weights is None else weights, SPEED_WEIGHTS)
     q = weight_vector([0.0] + [w[n] for n in SPEED_WEIGHTS])
     W = np.asarray(CostWeights().matrix(), float)
-    return tracking_cost(params, _speed_target(tracking, params, float(speed)),
+    return tracking_cost(params, tracking.target(params, xd=float(speed)),
                          hold_control_value(params), float(knot_dt), q, W)
 
 
@@ -147,7 +140,7 @@ def _speed_problem(intervals: int, speed: float, tracking: SpeedTracking,
 
         return dataclasses.replace(base, terminal_eq=terminal_eq)
     params = params_of_key(pkey)
-    y_ref = _speed_target(tracking, params, speed)
+    y_ref = tracking.target(params, xd=speed)
     u_off = hold_control_value(params) if tracking.effort == "deviation" else np.zeros(2)
     # NumPy constants: the problem is cached and may first be built under a trace
     y_ref_j, u_off_j = y_ref, u_off
