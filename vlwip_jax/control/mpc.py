@@ -229,7 +229,7 @@ def _drive_shell(params: VLWIPParams, task: DriveTask, weights: CostWeights,
             H = jnp.maximum(T - t, T_min)
         else:
             H = jnp.full_like(t, float(fixed_horizon))
-        if grading == 0.0:
+        if grading == 0.0:  # one scalar dt: the T4/T5 sweeps' data and plans, bit for bit
             return Schedule(t=t + knots * (H / N), data=base._replace(dt=H / N), mode=None)
         t_knots = graded_knots(t, H, N, grading)
         return Schedule(t=t_knots, data=base._replace(dt=jnp.diff(t_knots)), mode=None)

@@ -46,7 +46,8 @@ from jax import lax
 from vlwip_jax.ocp.augmented_lagrangian import (augmented_problem, update_multipliers,
                                                 violations)
 from vlwip_jax.ocp.box_qp import box_qp, unconstrained_qp
-from vlwip_jax.ocp.ilqr import _decrease, _increase, linearize  # the iLQR's schedule of rho
+# the iLQR's regularisation schedule and forward pass, shared
+from vlwip_jax.ocp.ilqr import _decrease, _increase, forward_pass, linearize
 from vlwip_jax.ocp.lqr import BackwardPassResult, ValueFunction, riccati_step
 from vlwip_jax.ocp.problem import (ILQROptions, Multipliers, Problem, Solution, SolverOptions,
                                    Status, control_limits)
@@ -147,23 +148,10 @@ def linear_direction(lin, K, kff, D, U, lower, upper):
 
 
 def feedback_rollout(dynamics, x0, X, U, K, lower, upper, data):
-    """Close the gaps: roll out ``u = clip(u_k + K_k (x - x_k))`` from ``x0``.
-    Returns ``(X (N+1, n), U (N, m))``, a rollout of its controls."""
-    bounded = lower is not None
-    lo = lower if bounded else U
-    hi = upper if bounded else U
-
-    def step(x, inp):
-        xr, ur, Kk, lo_k, hi_k, k = inp
-        u = ur + Kk @ (x - xr)
-        if bounded:
-            u = jnp.clip(u, lo_k, hi_k)
-        x_next = dynamics(x, u, k, data)
-        return x_next, (x_next, u)
-
-    ks = jnp.arange(U.shape[0], dtype=jnp.int32)
-    _, (xs, us) = lax.scan(step, x0, (X[:-1], U, K, lo, hi, ks))
-    return jnp.concatenate([x0[None], xs]), us
+    """Close the gaps: roll out ``u = clip(u_k + K_k (x - x_k))`` from ``x0``
+    (the iLQR's :func:`~vlwip_jax.ocp.ilqr.forward_pass` with no feed-forward
+    step). Returns ``(X (N+1, n), U (N, m))``, a rollout of its controls."""
+    return forward_pass(dynamics, x0, X, U, K, jnp.zeros_like(U), 0.0, lower, upper, data)
 
 
 def gap_closing_rollout(dynamics, x0, X, U, K, kff, D, alpha, lower, upper, data):
@@ -518,7 +506,8 @@ def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None
              Status.LINE_SEARCH_FAILED], Status.MAX_ITERATIONS).astype(jnp.int32)
         return _Outer(X=res.X, U=res.U, point=res.point, K=res.K, lam=lam, mu=mu,
                       prev_viol=viol, viol=max_viol, capped=all_violated_capped(mu),
-                      reg=jnp.where(failed, so.ilqr.reg_init, res.reg), outer=outer, inner=inner_total, done=done, status=status)
+                      reg=jnp.where(failed, so.ilqr.reg_init, res.reg), outer=outer,
+                      inner=inner_total, done=done, status=status)
 
     ref = sum(jnp.sum(jnp.asarray(leaf, dtype)) for leaf in
               jax.tree_util.tree_leaves((x0, U0, X0, data)))
