@@ -46,6 +46,7 @@ jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax.control.mpc import MPCSettings, mpc_controller  # noqa: E402
 from vlwip_jax.control.mpc_engine import graded_knots  # noqa: E402
+from vlwip_jax.ocp.realtime import with_rti  # noqa: E402
 from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.sim import mujoco_model as mm  # noqa: E402
 from vlwip_jax.sim.closed_loop import rate_stats, run_mujoco, summarize  # noqa: E402
@@ -175,7 +176,7 @@ def _swingup(P, args, have_ipopt):
     task = SwingUpTask()
     print("T2: solving the plan (lift-off optimised; minutes on one core) ...", flush=True)
     plan = su.swingup_plan(P, task)
-    settings = dataclasses.replace(su.SwingUpMPCSettings(), converged_violation=APPLIED_TOL)
+    settings = with_rti(su.SwingUpMPCSettings(), converged_violation=APPLIED_TOL)
     c = su.swingup_mpc_controller(P, plan, period=args.period, task=task, settings=settings)
     scene = mm.make_scene(P, "flat", geometry=mm.RobotGeometry(support_pitch=task.theta0))
     ep = run_mujoco(c, scene, swingup_start(scene, P, task), args.swingup_duration)
@@ -186,8 +187,9 @@ def _swingup(P, args, have_ipopt):
                f"{m['fell_back']}, {'success' if m['success'] else 'FAILED'}")
     fb, unc = int(np.sum(ep.fallback)), int(np.sum(~ep.converged & ~ep.fallback))
     paper = PAPER_MPC_RATE_HZ["swingup"]
-    scheme = (f"iterations to {settings.tolerance:g}, at most {settings.iterations}"
-              if settings.tolerance is not None else f"{settings.iterations} fixed iterations")
+    rti = settings.rti
+    scheme = (f"iterations to {rti.tolerance:g}, at most {rti.iterations}"
+              if rti.tolerance is not None else f"{rti.iterations} fixed iterations")
     rows = [_row(f"T2, this (JAX, {settings.intervals} knots, {scheme}; mean "
                  f"{np.mean(ep.iterations):.2f}, shifting phases)", r, ep.controls.shape[0],
                  fb, unc, outcome,
@@ -249,10 +251,10 @@ def main() -> None:
         model = mm.make_scene(P, "flat")
         paper = PAPER_MPC_RATE_HZ["drive"]
         ep_last = settings_last = None
-        default = dataclasses.replace(MPCSettings(), intervals=args.intervals,
-                                      converged_violation=APPLIED_TOL)
+        default = with_rti(dataclasses.replace(MPCSettings(), intervals=args.intervals),
+                           converged_violation=APPLIED_TOL)
         variants = [("default", default)] + [
-            (f"{int(v)} fixed", dataclasses.replace(default, tolerance=None, iterations=int(v)))
+            (f"{int(v)} fixed", with_rti(default, tolerance=None, iterations=int(v)))
             for v in args.fixed_iterations.split(",") if v.strip()]
         for label, settings in variants:
             c = mpc_controller("drive", P, period=args.period, settings=settings,
@@ -273,8 +275,9 @@ def main() -> None:
             unc = sum(x["unconverged"] - x["fallbacks"] for x in summaries)
             steps = sum(x["steps"] for x in summaries)
             it_mean = float(np.mean(np.concatenate(its)))
-            scheme = (f"to {settings.tolerance:g}, budget {settings.iterations}"
-                      if settings.tolerance is not None else f"{settings.iterations} fixed")
+            rti = settings.rti
+            scheme = (f"to {rti.tolerance:g}, budget {rti.iterations}"
+                      if rti.tolerance is not None else f"{rti.iterations} fixed")
             grid = (f"{settings.intervals} knots graded {settings.grading:g}"
                     if settings.grading else f"{settings.intervals} uniform knots")
             table.append(_row(f"T1, this (JAX, {grid}, iterations {scheme}; mean "
@@ -323,11 +326,11 @@ def main() -> None:
         paper = PAPER_MPC_RATE_HZ["jump"]
         print("T3: solving the plan (continuation; minutes on one core) ...", flush=True)
         plan = jump_plan(P, task)
-        jset = dataclasses.replace(JumpMPCSettings(), converged_violation=APPLIED_TOL)
+        jset = with_rti(JumpMPCSettings(), converged_violation=APPLIED_TOL)
         jump_desc = f"{jset.intervals} knots spread over the time left in each phase, " + (
-            f"iterations to {jset.tolerance:g}, at most {jset.iterations} per step"
+            f"iterations to {jset.rti.tolerance:g}, at most {jset.rti.iterations} per step"
             if getattr(jset, "tolerance", None) is not None
-            else f"{jset.iterations} fixed real-time iteration(s) per step")
+            else f"{jset.rti.iterations} fixed real-time iteration(s) per step")
         c = jump_mpc_controller(P, plan, period=args.period, task=task, settings=jset)
         scene = mm.make_scene(P, "pit", terrain=terrain.pit(task.gap_start, task.gap_end,
                                                             task.pit_depth))
@@ -406,7 +409,7 @@ def main() -> None:
         "MuJoCo closed-loop episode (box inertia), after compilation. T1 "
         "(`vlwip_jax.control.mpc`, `vlwip_jax.ocp.realtime`): the knots over the shrinking "
         f"horizon max(3 s - t, {d.horizon_min:g} s); by default AL-iLQR iterations until the "
-        f"plan is within {d.tolerance:g} of feasibility, at most {d.iterations} per step "
+        f"plan is within {d.rti.tolerance:g} of feasibility, at most {d.rti.iterations} per step "
         "(a plan that does not get there is not applied: the last converged plan's "
         "feedback policy is, and the step counts as a fallback); the 'fixed' rows run the "
         "plain real-time iteration (that many iterations, applied whatever the violation). "

@@ -45,6 +45,7 @@ jax.config.update("jax_enable_x64", True)
 from vlwip_jax.control.mpc import MPCSettings, mpc_controller  # noqa: E402
 from vlwip_jax.controller import flat_controller  # noqa: E402
 from vlwip_jax.control.mpc_engine import graded_knots, resample  # noqa: E402
+from vlwip_jax.ocp.realtime import with_rti  # noqa: E402
 from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.ocp import augmented_lagrangian as al  # noqa: E402
 from vlwip_jax.ocp.box_qp import box_qp_enumerate  # noqa: E402
@@ -149,12 +150,12 @@ def main() -> None:
                                                          adata))(alphas))),
     ]
     fixed = mpc_controller("drive", P, period=0.01, drive_task=task,
-                           settings=dataclasses.replace(settings, tolerance=None, iterations=1))
+                           settings=with_rti(settings, tolerance=None, iterations=1))
     fixed_flat = flat_controller(fixed, fixed.init(obs))
     step_1 = median_us(fixed_flat.step, fixed_flat.state, obs, t, repeats=r)
     step_d = median_us(flat.step, flat.state, obs, t, repeats=r)
     rows += [("whole step, 1 fixed iteration (flat state)", step_1),
-             (f"whole step, default (to {settings.tolerance:g}, at most {settings.iterations}; "
+             (f"whole step, default (to {settings.rti.tolerance:g}, at most {settings.rti.iterations}; "
               "1 here; flat state)", step_d)]
     for name, us in rows:
         print(f"{us:8.1f} us  {name}")

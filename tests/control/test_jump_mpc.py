@@ -1,7 +1,6 @@
 """The T3 MPC (vlwip_jax.control.jump_mpc): the knot schedule, its problem
 against the planner's, and the closed loop over C MuJoCo's real pit."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -11,6 +10,7 @@ import pytest
 from vlwip_jax import tasks as ot
 from vlwip_jax.control.jump import jump_metrics
 from vlwip_jax.control.jump_mpc import JumpMPCSettings, jump_mpc_controller, schedule
+from vlwip_jax.ocp.realtime import with_rti
 from vlwip_jax.model.params import default_params
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values
 from vlwip_jax.ocp.ilqr import rollout, trajectory_cost
@@ -76,9 +76,9 @@ def test_settings_are_validated():
     with pytest.raises(ValueError, match="post_min"):
         JumpMPCSettings(post_min=-1.0).validate()
     with pytest.raises(ValueError, match="tolerance"):
-        JumpMPCSettings(tolerance=0.0).validate()
+        with_rti(JumpMPCSettings(), tolerance=0.0).validate()
     with pytest.raises(ValueError, match="stationarity"):
-        JumpMPCSettings(stationarity=np.nan).validate()
+        with_rti(JumpMPCSettings(), stationarity=np.nan).validate()
 
 
 @pytest.mark.slow
@@ -92,10 +92,10 @@ def test_jump_mpc_clears_the_real_pit_and_rests_at_the_goal(jump_t3_plan):
     step); then a NaN observation gives a finite control, flagged as a
     fallback."""
     settings = JumpMPCSettings()
-    assert settings.tolerance == 1e-3
+    assert settings.rti.tolerance == 1e-3
     # StepInfo.converged at the tolerance itself: "applied a plan within 1e-3"
     c = jump_mpc_controller(P, jump_t3_plan, period=0.01, task=TASK,
-                            settings=dataclasses.replace(settings, converged_violation=1e-3))
+                            settings=with_rti(settings, converged_violation=1e-3))
     scene = mujoco_model.make_scene(
         P, "pit", terrain=TASK.terrain(),
         geometry=mujoco_model.RobotGeometry(body_inertia="box"))
@@ -112,8 +112,8 @@ def test_jump_mpc_clears_the_real_pit_and_rests_at_the_goal(jump_t3_plan):
     assert np.all(np.abs(ep.controls) <= np.array([float(P.tau_max), float(P.f_max)]) + 1e-9)
     # every step: a plan within the tolerance applied, or a counted fallback
     assert np.all(ep.converged != ep.fallback)
-    assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.iterations))
-    assert np.all(ep.iterations[ep.fallback] == settings.iterations)
+    assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.rti.iterations))
+    assert np.all(ep.iterations[ep.fallback] == settings.rti.iterations)
     assert int(ep.fallback.sum()) <= 10 and ep.iterations.mean() < 3.0
     step = jax.jit(c.step)
     s = c.init(jnp.asarray(TASK.start_state(P)))

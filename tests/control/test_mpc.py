@@ -12,6 +12,7 @@ from vlwip_jax.control.mpc import (NOISE_SETTINGS, NOISE_TRACKING, SPEED_TRACKIN
                                    TERRAIN_SETTINGS, GoalTracking, MPCSettings, goal_problem,
                                    mpc_controller, sweep_controller)
 from vlwip_jax.tasks.noise import goal_cost
+from vlwip_jax.ocp.realtime import with_rti
 from vlwip_jax.model.params import default_params
 from vlwip_jax.tasks import DriveTask
 
@@ -83,7 +84,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="period"):
         mpc_controller("drive", P, period=0.0)
     with pytest.raises(ValueError, match="iterations"):
-        mpc_controller("drive", P, settings=MPCSettings(iterations=0))
+        mpc_controller("drive", P, settings=with_rti(MPCSettings(), iterations=0))
     with pytest.raises(ValueError, match="horizon_min"):
         mpc_controller("drive", P, settings=dataclasses.replace(MPCSettings(), horizon_min=5.0))
     c = mpc_controller("drive", P)

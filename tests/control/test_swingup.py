@@ -5,7 +5,6 @@ the plan's continuation, about a minute, dominates) -- the robot with the
 real box inertia on support wheels on its leg's outer tube, settled at
 theta0 and given 3 m/s."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +14,7 @@ import pytest
 from vlwip_jax.control import swingup as su
 from vlwip_jax.experiments.episodes import swingup_start
 from vlwip_jax.model.params import default_params
+from vlwip_jax.ocp.realtime import with_rti
 from vlwip_jax.model.state import S, Y
 from vlwip_jax.sim import closed_loop, mujoco_model
 from vlwip_jax.tasks import SwingUpTask
@@ -104,10 +104,10 @@ def test_tracker_detects_liftoff_and_is_nan_safe():
 
 def test_mpc_settings_are_validated():
     with pytest.raises(ValueError, match="tolerance"):
-        su.SwingUpMPCSettings(tolerance=-1e-3).validate()
+        with_rti(su.SwingUpMPCSettings(), tolerance=-1e-3).validate()
     with pytest.raises(ValueError, match="stationarity"):
-        su.SwingUpMPCSettings(stationarity=-1.0).validate()
-    assert su.SwingUpMPCSettings().validate().tolerance == 1e-3
+        with_rti(su.SwingUpMPCSettings(), stationarity=-1.0).validate()
+    assert su.SwingUpMPCSettings().validate().rti.tolerance == 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -156,14 +156,14 @@ def test_mpc_swings_up_in_mujoco(plan):
     either applied a plan within the tolerance or is counted as a fallback,
     and fallbacks are rare (measurements: docs/control.md)."""
     settings = su.SwingUpMPCSettings()
-    assert settings.tolerance == 1e-3
+    assert settings.rti.tolerance == 1e-3
     # StepInfo.converged at the tolerance itself: "applied a plan within 1e-3"
-    c = su.swingup_mpc_controller(P, plan, period=0.01, task=TASK, settings=dataclasses.replace(
+    c = su.swingup_mpc_controller(P, plan, period=0.01, task=TASK, settings=with_rti(
         settings, converged_violation=1e-3))
     ep = _run(c)
     _assert_swung_up(ep, plan, "mpc")
     assert np.all(ep.converged != ep.fallback)
-    assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.iterations))
+    assert np.all((ep.iterations >= 1) & (ep.iterations <= settings.rti.iterations))
     assert np.mean(ep.fallback) < 0.05 and ep.iterations.mean() < 2.0
     # from T on (balancing at rest) every plan converges
     assert not np.any(ep.fallback[ep.t[:-1] >= TASK.horizon])

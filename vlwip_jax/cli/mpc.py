@@ -85,7 +85,7 @@ def add(subparsers) -> None:
                    f"{jump_mpc.intervals})")
     p.add_argument("--iterations", type=common.positive_int, default=None,
                    help="MPC iLQR iterations per step (default: drive "
-                   f"{mpc.iterations}, jump {jump_mpc.iterations})")
+                   f"{mpc.rti.iterations}, jump {jump_mpc.rti.iterations})")
     p.add_argument("--design", choices=episodes.DESIGNS, default=defaults.design,
                    help="drive MPC: energy = T1's minimum energy with the terminal goal (the "
                    "paper's formulation); goal = T4's goal tracking with an LQR terminal cost "

@@ -22,7 +22,7 @@ ground the template's plastic touchdown impulse, which removes the wheel's
 vertical speed and slip right after a touchdown). No estimator. Lift and
 touchdown are seen above the ground height learnt from the readings
 (:mod:`vlwip_jax.control.touchdown`), not the model's radius. Each step
-iterates to a plan feasible to ``JumpMPCSettings.tolerance`` within a
+iterates to a plan feasible to ``JumpMPCSettings.rti.tolerance`` within a
 budget (a PHR multiplier update whenever an inner problem is solved); a
 step whose budget runs out applies the last converged plan's feedback
 policy and counts as a fallback (:mod:`vlwip_jax.control.mpc_engine`).
@@ -39,7 +39,7 @@ import numpy as np
 from vlwip_jax.control.estimation import no_estimator
 from vlwip_jax.control.jump import JumpPlan, jump_plan
 from vlwip_jax.control.touchdown import ContactTrack, contact_start, contact_update
-from vlwip_jax.control.mpc_engine import (MPCState, Plan, RTISettings, Schedule, Shell,
+from vlwip_jax.control.mpc_engine import (MPCState, Plan, Schedule, Shell,
                                           realtime_mpc, resample)
 from vlwip_jax.controller import Controller
 from vlwip_jax.model.params import VLWIPParams, default_params
@@ -157,20 +157,6 @@ def _jump_shell(params: VLWIPParams, plan: JumpPlan, period: float, task: JumpTa
                  first_plan=first_plan, hold=hold, tail_gain=lambda p: no_gain)
 
 
-def _rti_settings(settings: JumpMPCSettings) -> RTISettings:
-    return RTISettings(iterations=settings.iterations, tolerance=settings.tolerance,
-                       stationarity=settings.stationarity, alphas=settings.alphas,
-                       full_step_first=settings.full_step_first, reg=settings.reg,
-                       penalty_min=settings.penalty_min,
-                       multiplier_update=("never" if not settings.update_multipliers else
-                                          "gated" if np.isfinite(settings.multiplier_gate)
-                                          else "always"),
-                       multiplier_gate=(settings.multiplier_gate
-                                        if np.isfinite(settings.multiplier_gate) else 1.0),
-                       converged_violation=settings.converged_violation,
-                       violation_from_knot=0, anchor_start=True)
-
-
 def jump_mpc_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = None,
                         period: float = CONTROL_PERIOD["mpc"], task: JumpTask = JumpTask(),
                         settings: JumpMPCSettings = JumpMPCSettings(),
@@ -195,4 +181,4 @@ def jump_mpc_controller(params: VLWIPParams | None = None, plan: JumpPlan | None
     params = default_params() if params is None else params
     plan = jump_plan(params, task) if plan is None else plan
     shell = _jump_shell(params, plan, float(period), task, settings, weights)
-    return realtime_mpc(shell, no_estimator(), _rti_settings(settings), params, period)
+    return realtime_mpc(shell, no_estimator(), settings.rti, params, period)

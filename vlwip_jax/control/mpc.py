@@ -46,7 +46,6 @@ from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import lift_ground_state, reduce_ground_state
 from vlwip_jax.ocp.augmented_lagrangian import solve
 from vlwip_jax.ocp.problem import Problem, SolverOptions
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
 from vlwip_jax.tasks.common import CONTROL_PERIOD, SENSOR_PERIOD, CostWeights, hold_control_value
 from vlwip_jax.tasks.drive import (DriveMPC, DriveTask, drive_data, drive_initial_guess,
                                    drive_problem, fast_drive_problem)
@@ -76,33 +75,14 @@ class MPCSettings:
       intervals: knots ``N`` of every plan.
       horizon_min: ``T_min`` [s], the shortest horizon (balancing after
         ``T - T_min``; unused on a fixed horizon).
-      iterations: AL-iLQR iterations per control step (with ``tolerance``:
-        their budget).
-      tolerance: ``None``: exactly ``iterations`` per step; a violation: iterate
-        until the plan is that feasible (knot 0's rows left out), and fall back
-        to the previous plan's feedback policy if the budget runs out first.
-      stationarity: with ``tolerance``, the predicted decrease below which an
-        iteration has solved the inner problem (a multiplier update follows).
       grading: knot grading ``c`` of :func:`~vlwip_jax.control.mpc_engine.graded_knots`
         (0: uniform knots).
-      alphas: line-search step sizes tried in parallel per iteration.
-      full_step_first: the line search tries ``alphas[0]`` alone first.
-      start: the trajectory each step's first iteration starts from
-        (``"best"``, ``"feedback"``: :class:`~vlwip_jax.control.mpc_engine.RTISettings`).
-      fallback_violation: a fresh plan violating a constraint (knot 0's rows
-        left out) by more than this falls back; ``inf``: only non-finite
-        plans do (an unconverged but finite iterate is the best available).
-      converged_violation: ``StepInfo.converged`` threshold on the violation.
       init_options: :class:`SolverOptions` of the full solve in ``init``.
-      penalty_min: floor on every penalty after that solve (1: no floor in
-        effect; larger floors made the single iteration overshoot).
-      multiplier_update: ``"always"``, ``"gated"`` (when the fresh plan's
-        violation is ``<= multiplier_gate``) or ``"never"`` (the initial
-        solve's multipliers, shifted in time: T4's and T5's choice, whose
-        fixed iterations update from unconverged plans).
-      multiplier_gate: the violation threshold of ``"gated"``.
-      multiplier_bound: clip every multiplier to ``[-bound, bound]`` after
-        an update (``inf``: no clip).
+      rti: the real-time iterations (:class:`~vlwip_jax.ocp.realtime.RTISettings`;
+        T1 iterates to a tolerance within a budget, from the warm plan's
+        feedback rollout, the full step tried first; knot 0's rows are left
+        out of the violation: at the observed start they measure the
+        reading's noise).
       clip_observation: project the observed ``l`` and ``theta`` onto their
         bounds before planning.
       observer_gain: ``L`` in (0, 1] of the fixed-gain observer (``kalman=None``).
@@ -110,7 +90,6 @@ class MPCSettings:
         Off for T1: ``R_w`` is the model's radius, and a real wheel 10 %
         larger makes the fused speed 5 % slow and the robot stop 7.7 cm past
         the goal (issue 14); on for T4 and T5 (their sweeps' design).
-      reg: constant regularisation of ``Q_uu`` in the real-time iterations.
       kalman: :class:`~vlwip_jax.control.estimation.KalmanSettings`: a Kalman
         filter on the planner's model, started from the task's start state and
         fed every sensor reading (``Controller.sense``); ``None``: the
@@ -120,24 +99,14 @@ class MPCSettings:
 
     intervals: int = DriveMPC.intervals
     horizon_min: float = DriveMPC.horizon_min
-    iterations: int = DriveMPC.iterations
-    tolerance: float | None = DriveMPC.tolerance
-    stationarity: float = 1e-6
     grading: float = DriveMPC.grading
-    alphas: tuple[float, ...] = DEFAULT_ALPHAS
-    start: str = "feedback"
-    full_step_first: bool = True
-    fallback_violation: float = np.inf
-    converged_violation: float = 1e-2
     init_options: SolverOptions = SolverOptions()
-    penalty_min: float = 1.0
-    multiplier_update: str = DriveMPC.multiplier_update
-    multiplier_gate: float = 1e-2
-    multiplier_bound: float = np.inf
+    rti: RTISettings = RTISettings(iterations=DriveMPC.iterations, tolerance=DriveMPC.tolerance,
+                                   multiplier_update=DriveMPC.multiplier_update,
+                                   start="feedback", full_step_first=True, violation_from_knot=1)
     clip_observation: bool = True
     observer_gain: float = 0.3
     fuse_wheel: bool = False
-    reg: float = 0.0
     kalman: KalmanSettings | None = KalmanSettings()
     sensor_period: float = SENSOR_PERIOD
 
@@ -154,41 +123,30 @@ class MPCSettings:
                              f"got {self.sensor_period!r}")
         if self.kalman is not None:
             self.kalman.validate()
-        self.rti().validate()
+        self.rti.validate()
         return self
-
-    def rti(self) -> RTISettings:
-        """The engine's part of these settings."""
-        return RTISettings(iterations=self.iterations, tolerance=self.tolerance,
-                           stationarity=self.stationarity, alphas=self.alphas, reg=self.reg,
-                           penalty_min=self.penalty_min,
-                           multiplier_update=self.multiplier_update,
-                           multiplier_gate=self.multiplier_gate,
-                           multiplier_bound=self.multiplier_bound,
-                           fallback_violation=self.fallback_violation,
-                           converged_violation=self.converged_violation,
-                           violation_from_knot=1, anchor_start=False,
-                           start=self.start, full_step_first=self.full_step_first)
 
 
 NOISE_TRACKING = GoalTracking()
 """T4's MPC cost (:class:`~vlwip_jax.tasks.noise.GoalTracking`): fixed 1 s horizon."""
 
 NOISE_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals, grading=0.0,
-                             iterations=NoiseSweep.mpc_iterations, tolerance=None,
-                             multiplier_update="never", kalman=KalmanSettings(),
-                             fuse_wheel=True, start="best", full_step_first=False)
+                             rti=RTISettings(iterations=NoiseSweep.mpc_iterations,
+                                             multiplier_update="never"),
+                             kalman=KalmanSettings(), fuse_wheel=True)
 """T4's MPC settings: one real-time iteration per step and the Kalman filter
 fed every 1 ms sensor reading (with :data:`NOISE_TRACKING`); the parallel line
-search and best start its sweeps were measured with."""
+search and best start its sweeps were measured with, and the initial solve's
+multipliers shifted in time (updates from its unconverged fixed iterations
+drift)."""
 
 SPEED_TRACKING = SpeedTracking()
 """T5's MPC cost (:class:`~vlwip_jax.tasks.rough_terrain.SpeedTracking`)."""
 
 TERRAIN_SETTINGS = MPCSettings(intervals=DriveMPC.receding_intervals, grading=0.0,
-                               iterations=TerrainSweep.mpc_iterations, tolerance=None,
-                               multiplier_update="never", kalman=None, fuse_wheel=True,
-                               start="best", full_step_first=False)
+                               rti=RTISettings(iterations=TerrainSweep.mpc_iterations,
+                                               multiplier_update="never"),
+                               kalman=None, fuse_wheel=True)
 """T5's MPC settings: three real-time iterations per step (with one the
 shifted warm start drifts and the robot falls), the fixed-gain observer (T5
 is noise-free), the parallel line search and best start of its sweeps."""
@@ -257,7 +215,7 @@ def _drive_mpc(params: VLWIPParams, task: DriveTask, weights: CostWeights,
     problem = fast_drive_problem(settings.intervals) if problem is None else problem
     shell = _drive_shell(params, task, weights, settings, problem, fixed_horizon, cost)
     return realtime_mpc(shell, _drive_estimator(params, task, settings, period),
-                        settings.rti(), params, period)
+                        settings.rti, params, period)
 
 
 def _check_period(period) -> None:

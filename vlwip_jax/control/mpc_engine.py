@@ -40,7 +40,6 @@ first plan (``_drive_shell`` in :mod:`vlwip_jax.control.mpc` and
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -53,13 +52,10 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.problem import Multipliers, Problem
 from vlwip_jax.ocp.pytree import all_finite
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS, STARTS, rti_solve
+from vlwip_jax.ocp.realtime import RTISettings, rti_solve
 
 __all__ = ["Plan", "Schedule", "Shell", "RTISettings", "MPCState", "resample", "graded_knots",
            "realtime_mpc"]
-
-MULTIPLIER_UPDATES = ("always", "gated", "never")
-
 
 class Plan(NamedTuple):
     """A plan on its knots: the MPC's warm start (``N`` intervals, state
@@ -121,87 +117,6 @@ class Shell(NamedTuple):
     hold: Any
     tail_gain: Callable
     average_controls: bool = False
-
-
-@dataclasses.dataclass(frozen=True)
-class RTISettings:
-    """The engine's settings (static: changing them recompiles).
-
-    Attributes:
-      iterations: AL-iLQR iterations per control step (with ``tolerance``:
-        their budget).
-      tolerance: ``None``: exactly ``iterations`` per step; a violation
-        ``eps``: iterate until the fresh plan is within ``eps`` of
-        feasibility (a multiplier update after every iteration), at most
-        ``iterations`` times, and fall back if it is not.
-      stationarity: with ``tolerance``, the predicted decrease of the
-        augmented Lagrangian below which an iteration has solved the inner
-        problem and the multipliers are updated (units of the cost).
-      alphas: line-search step sizes tried in parallel.
-      full_step_first: try ``alphas[0]`` alone first and take it if it
-        decreases the merit; the others only if it does not.
-      reg: constant regularisation of ``Q_uu``.
-      penalty_min: floor on every penalty of the first plan.
-      multiplier_update: ``"always"`` (one PHR update per step), ``"gated"``
-        (only when the fresh plan's violation is ``<= multiplier_gate``) or
-        ``"never"`` (the first plan's multipliers, re-sampled in time).
-      multiplier_gate: the violation threshold of ``"gated"``.
-      multiplier_bound: clip the multipliers to ``[-bound, bound]`` after an
-        update (``inf``: no clip).
-      fallback_violation: a fresh plan violating a constraint by more than
-        this falls back (``inf``: only non-finite plans do).
-      converged_violation: ``StepInfo.converged`` threshold on the violation.
-      violation_from_knot: 1: the violation leaves out knot 0's stage rows
-        (at the observed start they measure the reading's noise, not the
-        plan); 0: every row, as ``rti_solve`` reports it.
-      anchor_start: the warm plan's first knot is moved to the estimated
-        start, so its feedback rollout applies no feedback on the first
-        interval (and the fallback is the warm control itself).
-      start: the trajectory each step's first iteration starts from
-        (:func:`~vlwip_jax.ocp.realtime.rti_solve`): ``"best"``, the better
-        of the warm plan's feedback rollout from the estimate and the warm
-        controls' open-loop rollout; ``"feedback"``, the feedback rollout
-        (the open-loop one only where it is not finite).
-    """
-
-    iterations: int = 1
-    tolerance: float | None = None
-    stationarity: float = 1e-6
-    alphas: tuple[float, ...] = DEFAULT_ALPHAS
-    reg: float = 0.0
-    penalty_min: float = 1.0
-    multiplier_update: str = "never"
-    multiplier_gate: float = 1e-2
-    multiplier_bound: float = np.inf
-    fallback_violation: float = np.inf
-    converged_violation: float = 1e-2
-    violation_from_knot: int = 1
-    anchor_start: bool = False
-    start: str = "best"
-    full_step_first: bool = False
-
-    def validate(self) -> "RTISettings":
-        if not (isinstance(self.iterations, int) and self.iterations >= 1):
-            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
-        if self.tolerance is not None and not (isinstance(self.tolerance, (int, float))
-                                               and self.tolerance > 0):
-            raise ValueError(f"tolerance must be None or a positive violation, "
-                             f"got {self.tolerance!r}")
-        if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
-            raise ValueError(f"alphas must be step sizes in (0, 1], got {self.alphas!r}")
-        if self.multiplier_update not in MULTIPLIER_UPDATES:
-            raise ValueError(f"multiplier_update must be one of {MULTIPLIER_UPDATES}, got "
-                             f"{self.multiplier_update!r}")
-        if not (self.multiplier_bound > 0 and self.multiplier_gate > 0 and self.reg >= 0):
-            raise ValueError("multiplier_bound and multiplier_gate must be positive, reg >= 0")
-        if not (self.fallback_violation > 0 and self.converged_violation > 0):
-            raise ValueError("fallback_violation and converged_violation must be positive")
-        if self.start not in STARTS:
-            raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
-        if self.violation_from_knot not in (0, 1):
-            raise ValueError(f"violation_from_knot must be 0 or 1, "
-                             f"got {self.violation_from_knot!r}")
-        return self
 
 
 class MPCState(NamedTuple):

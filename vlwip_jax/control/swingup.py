@@ -23,7 +23,7 @@ seen) the observation is put on the support's manifold, ``theta = theta0``,
   lift-off), the horizon shrinking to ``T`` and then receding at
   ``horizon_min`` (balancing at rest, the terminal goal held), re-solved at
   every step by AL-iLQR iterations from the observed state to a plan
-  feasible to ``SwingUpMPCSettings.tolerance`` within a budget (else the
+  feasible to ``SwingUpMPCSettings.rti.tolerance`` within a budget (else the
   last converged plan's policy, a counted fallback); the first plan is the
   converged plan re-sampled (no solve in ``init``).
 
@@ -41,7 +41,7 @@ import numpy as np
 from vlwip_jax import tasks
 from vlwip_jax.control.estimation import no_estimator
 from vlwip_jax.control.jump import balance_gain
-from vlwip_jax.control.mpc_engine import Plan, RTISettings, Schedule, Shell, realtime_mpc, resample
+from vlwip_jax.control.mpc_engine import Plan, Schedule, Shell, realtime_mpc, resample
 from vlwip_jax.controller import Controller, StepInfo, clip_to_limits
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, Y, reduce_ground_state
@@ -261,15 +261,7 @@ def swingup_mpc_controller(params: VLWIPParams | None = None, plan: SwingUpPlan 
     params = default_params() if params is None else params
     plan = swingup_plan(params, task) if plan is None else plan
     shell = _swingup_shell(params, plan, task, settings, weights)
-    rti = RTISettings(iterations=settings.iterations, tolerance=settings.tolerance,
-                      stationarity=settings.stationarity, alphas=settings.alphas,
-                      full_step_first=settings.full_step_first, reg=settings.reg,
-                      penalty_min=settings.penalty_min,
-                      multiplier_update="always" if settings.update_multipliers else "never",
-                      converged_violation=settings.converged_violation,
-                      fallback_violation=settings.fallback_violation,
-                      violation_from_knot=0, anchor_start=False)
-    return realtime_mpc(shell, no_estimator(), rti, params, period)
+    return realtime_mpc(shell, no_estimator(), settings.rti, params, period)
 
 
 def swingup_metrics(t, states, params: VLWIPParams, task: SwingUpTask = SwingUpTask(),

@@ -24,6 +24,7 @@ from vlwip_jax.control.mpc import MPCSettings
 from vlwip_jax.experiments.common import (PlanFailed, Progress, RequestError, check_writable,
                                           quiet)
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.ocp.realtime import with_rti
 from vlwip_jax.tasks import CONTROL_PERIOD, DriveTask, JumpTask, NoiseSweep, SwingUpTask
 from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE, SETTLE_START
 
@@ -153,7 +154,7 @@ def gate_readings(controller, params: VLWIPParams, options: EpisodeOptions):
 
 
 def _mpc_settings(settings, model, period: float, options: EpisodeOptions):
-    """``settings`` (a dataclass with ``intervals``, ``iterations`` and
+    """``settings`` (a dataclass with ``intervals``, ``rti`` and
     ``validate``) with the episode's ``--intervals``/``--iterations``, checked
     together with ``period`` against ``model``'s timestep; a bad value is a
     :class:`RequestError` naming it."""
@@ -164,7 +165,7 @@ def _mpc_settings(settings, model, period: float, options: EpisodeOptions):
         if options.intervals is not None:
             settings = dataclasses.replace(settings, intervals=options.intervals)
         if options.iterations is not None:
-            settings = dataclasses.replace(settings, iterations=options.iterations)
+            settings = with_rti(settings, iterations=options.iterations)
         return settings.validate()
     except ValueError as err:
         raise RequestError(str(err)) from None
@@ -172,10 +173,11 @@ def _mpc_settings(settings, model, period: float, options: EpisodeOptions):
 
 def _iterations(settings) -> str:
     """What a step of the jump or swing-up MPC iterates, for the summary."""
-    if getattr(settings, "tolerance", None) is None:
-        return f"{settings.iterations} iLQR iteration(s)"
-    return (f"iLQR iterations to a violation of {settings.tolerance:g} (budget "
-            f"{settings.iterations}; else the last converged plan's policy, a fallback)")
+    rti = settings.rti
+    if rti.tolerance is None:
+        return f"{rti.iterations} iLQR iteration(s)"
+    return (f"iLQR iterations to a violation of {rti.tolerance:g} (budget "
+            f"{rti.iterations}; else the last converged plan's policy, a fallback)")
 
 
 def _title(name: str, options: EpisodeOptions) -> str:
@@ -199,11 +201,11 @@ def _drive_mpc(params, task, options: EpisodeOptions, period: float):
     overrides = dict(horizon_min=options.horizon_min)
     if options.intervals is not None:
         overrides["intervals"] = options.intervals
-    if options.iterations is not None:
-        overrides["iterations"] = options.iterations
     if options.estimator == "observer":
         overrides["kalman"] = None
     settings = dataclasses.replace(base, **overrides)
+    if options.iterations is not None:
+        settings = with_rti(settings, iterations=options.iterations)
     if options.design == "energy":
         return mpc_controller("drive", params, period=period, settings=settings,
                               drive_task=task)

@@ -24,10 +24,12 @@ is bounded by the budget).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from vlwip_jax.ocp import augmented_lagrangian as al
 from vlwip_jax.ocp.box_qp import box_qp_enumerate
@@ -36,11 +38,115 @@ from vlwip_jax.ocp.lqr import riccati_recursion
 from vlwip_jax.ocp.problem import Multipliers, Problem, control_limits
 from vlwip_jax.ocp.pytree import all_finite, tree_max
 
-__all__ = ["RTIResult", "rti_solve", "DEFAULT_ALPHAS", "STARTS"]
+__all__ = ["RTIResult", "rti_solve", "RTISettings", "with_rti", "DEFAULT_ALPHAS", "STARTS",
+           "MULTIPLIER_UPDATES"]
 
 STARTS = ("best", "feedback")
 DEFAULT_ALPHAS = (1.0, 0.5, 0.25, 0.1)  # line-search step sizes tried in parallel
+MULTIPLIER_UPDATES = ("always", "gated", "never")
 REG_STEP, REG_GROWTH = 1e-2, 10.0  # tolerance mode: damping added after a failed step, x mean |diag Q_uu|
+
+
+@dataclasses.dataclass(frozen=True)
+class RTISettings:
+    """Settings of a real-time MPC built on :func:`rti_solve` (static:
+    changing them recompiles). A task's MPC settings hold one as their
+    ``rti`` field (change it with :func:`with_rti`).
+
+    Attributes:
+      iterations: AL-iLQR iterations per control step (with ``tolerance``:
+        their budget).
+      tolerance: ``None``: exactly ``iterations`` per step; a violation
+        ``eps``: iterate until the fresh plan is within ``eps`` of
+        feasibility (a multiplier update after every iteration), at most
+        ``iterations`` times, and fall back if it is not.
+      stationarity: with ``tolerance``, the predicted decrease of the
+        augmented Lagrangian below which an iteration has solved the inner
+        problem and the multipliers are updated (units of the cost).
+      alphas: line-search step sizes tried in parallel.
+      full_step_first: try ``alphas[0]`` alone first and take it if it
+        decreases the merit; the others only if it does not.
+      reg: constant regularisation of ``Q_uu``.
+      penalty_min: floor on every penalty of the first plan.
+      multiplier_update: ``"always"`` (one PHR update per step), ``"gated"``
+        (only when the fresh plan's violation is ``<= multiplier_gate``) or
+        ``"never"`` (the first plan's multipliers, re-sampled in time).
+      multiplier_gate: the violation threshold of ``"gated"``.
+      multiplier_bound: clip the multipliers to ``[-bound, bound]`` after an
+        update (``inf``: no clip).
+      fallback_violation: a fresh plan violating a constraint by more than
+        this falls back (``inf``: only non-finite plans do).
+      converged_violation: ``StepInfo.converged`` threshold on the violation.
+      violation_from_knot: 1: the violation leaves out knot 0's stage rows
+        (at the observed start they measure the reading's noise, not the
+        plan); 0: every row, as ``rti_solve`` reports it.
+      anchor_start: the warm plan's first knot is moved to the estimated
+        start, so its feedback rollout applies no feedback on the first
+        interval (and the fallback is the warm control itself).
+      start: the trajectory each step's first iteration starts from
+        (:func:`~vlwip_jax.ocp.realtime.rti_solve`): ``"best"``, the better
+        of the warm plan's feedback rollout from the estimate and the warm
+        controls' open-loop rollout; ``"feedback"``, the feedback rollout
+        (the open-loop one only where it is not finite).
+    """
+
+    iterations: int = 1
+    tolerance: float | None = None
+    stationarity: float = 1e-6
+    alphas: tuple[float, ...] = DEFAULT_ALPHAS
+    reg: float = 0.0
+    penalty_min: float = 1.0
+    multiplier_update: str = "never"
+    multiplier_gate: float = 1e-2
+    multiplier_bound: float = np.inf
+    fallback_violation: float = np.inf
+    converged_violation: float = 1e-2
+    violation_from_knot: int = 1
+    anchor_start: bool = False
+    start: str = "best"
+    full_step_first: bool = False
+
+    def validate(self) -> "RTISettings":
+        if not (isinstance(self.iterations, int) and self.iterations >= 1):
+            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
+        if self.tolerance is not None and not (isinstance(self.tolerance, (int, float))
+                                               and self.tolerance > 0):
+            raise ValueError(f"tolerance must be None or a positive violation, "
+                             f"got {self.tolerance!r}")
+        if not self.alphas or any(not 0 < a <= 1 for a in self.alphas):
+            raise ValueError(f"alphas must be step sizes in (0, 1], got {self.alphas!r}")
+        if self.multiplier_update not in MULTIPLIER_UPDATES:
+            raise ValueError(f"multiplier_update must be one of {MULTIPLIER_UPDATES}, got "
+                             f"{self.multiplier_update!r}")
+        if not (np.isfinite(self.stationarity) and self.stationarity >= 0):
+            raise ValueError(f"stationarity must be >= 0, got {self.stationarity!r}")
+        if not (np.isfinite(self.reg) and self.reg >= 0):
+            raise ValueError(f"reg must be >= 0, got {self.reg!r}")
+        if not self.multiplier_gate > 0:
+            raise ValueError(f"multiplier_gate must be positive, got {self.multiplier_gate!r}")
+        if not self.multiplier_bound > 0:
+            raise ValueError(f"multiplier_bound must be positive, got {self.multiplier_bound!r}")
+        if not (np.isfinite(self.penalty_min) and self.penalty_min > 0):
+            raise ValueError(f"penalty_min must be positive, got {self.penalty_min!r}")
+        if not self.fallback_violation > 0:
+            raise ValueError(f"fallback_violation must be positive, "
+                             f"got {self.fallback_violation!r}")
+        if not (np.isfinite(self.converged_violation) and self.converged_violation > 0):
+            raise ValueError(f"converged_violation must be positive and finite, "
+                             f"got {self.converged_violation!r}")
+        if self.start not in STARTS:
+            raise ValueError(f"start must be one of {STARTS}, got {self.start!r}")
+        if self.violation_from_knot not in (0, 1):
+            raise ValueError(f"violation_from_knot must be 0 or 1, "
+                             f"got {self.violation_from_knot!r}")
+        return self
+
+
+def with_rti(settings, **changes):
+    """``settings`` (a frozen dataclass with an ``rti`` :class:`RTISettings`
+    field) with those fields of its ``rti`` changed, e.g.
+    ``with_rti(settings, iterations=2)``."""
+    return dataclasses.replace(settings, rti=dataclasses.replace(settings.rti, **changes))
 
 
 class RTIResult(NamedTuple):

@@ -33,7 +33,7 @@ from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolutio
 from vlwip_jax.ocp.integrators import rk4, rk4_scan
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
 from vlwip_jax.ocp.shooting import ShootingOptions, solve_shooting
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
+from vlwip_jax.ocp.realtime import RTISettings
 from vlwip_jax.tasks.common import (CostWeights, as_data_params, control_box, friction_cone_rows,
                                     hold_control, state_limit_rows)
 from vlwip_jax.tasks.drive import zero_terminal_cost
@@ -106,68 +106,42 @@ class JumpMPCSettings:
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve (the
         plan's 40 / 20 / 40 split, scaled).
-      iterations, tolerance, stationarity, alphas, full_step_first, reg: the
-        MPC engine's settings of the same names (its ``RTISettings``;
-        ``iterations`` is the budget where ``tolerance`` is set).
       post_min: shortest post-touchdown horizon [s] (after ``T`` the horizon
         recedes at this length: balancing at the goal).
-      penalty_min: floor of every penalty taken from the initial plan (the
-        plan's own are mostly 1: too soft to reach 1e-3 in a few iterations).
       airborne_height, contact_height, takeoff_window, min_flight: contact
         detection (:class:`JumpContact`).
-      update_multipliers: PHR multiplier updates (else the initial plan's
-        multipliers, re-sampled in time, are kept).
-      multiplier_gate: ... but only from a fresh plan whose largest
-        violation is at most this (``inf``: from every plan). With one
-        update after every fixed iteration, updates from the infeasible
-        plans of a robot unlike the model inflated the multipliers until
-        the iterations diverged (issue 14: gated at 0.02); updated only once
-        an inner problem is solved (``tolerance``), they stay bounded in all
-        eight wrong-model cases, while a gate leaves a terminal multiplier
-        stale and the violation stuck just above it.
-      converged_violation: ``StepInfo.converged`` threshold on the plan's
-        largest constraint violation.
+      rti: the real-time iterations (:class:`~vlwip_jax.ocp.realtime.RTISettings`).
+        The penalty floor 10: the plan's own penalties (mostly 1) are too
+        soft to reach 1e-3 in a few iterations. Multipliers updated after
+        every solved inner problem (``"always"`` with ``tolerance``): a
+        violation gate left a terminal multiplier stale and the violation
+        stuck just above it, and updates after every fixed iteration
+        diverged on wrong models (docs/reliability.md). The warm plan is
+        anchored at the estimate (no feedback on the first interval).
     """
 
     intervals: int = 50
-    iterations: int = 8
-    tolerance: float | None = 1e-3
-    stationarity: float = 1e-4
-    alphas: tuple[float, ...] = DEFAULT_ALPHAS
-    full_step_first: bool = True
-    reg: float = 1e-6
     post_min: float = 1.0
-    penalty_min: float = 10.0
     airborne_height: float = JumpContact.airborne_height
     contact_height: float = JumpContact.contact_height
     takeoff_window: float = JumpContact.takeoff_window
     min_flight: float = JumpContact.min_flight
-    update_multipliers: bool = True
-    multiplier_gate: float = np.inf
-    converged_violation: float = 1e-2
+    rti: RTISettings = RTISettings(iterations=8, tolerance=1e-3, stationarity=1e-4,
+                                   full_step_first=True, reg=1e-6, penalty_min=10.0,
+                                   multiplier_update="always", violation_from_knot=0,
+                                   anchor_start=True)
 
     def validate(self) -> "JumpMPCSettings":
         if not (isinstance(self.intervals, int) and self.intervals >= 3):
             raise ValueError(f"intervals must be an int >= 3, got {self.intervals!r}")
-        if not (isinstance(self.iterations, int) and self.iterations >= 1):
-            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
-        if not self.multiplier_gate > 0:
-            raise ValueError(f"multiplier_gate must be positive, got {self.multiplier_gate!r}")
-        if self.tolerance is not None and not (np.isfinite(self.tolerance)
-                                               and self.tolerance > 0):
-            raise ValueError(f"tolerance must be None or positive, got {self.tolerance!r}")
-        if not (np.isfinite(self.stationarity) and self.stationarity >= 0):
-            raise ValueError(f"stationarity must be >= 0, got {self.stationarity!r}")
-        for name in ("post_min", "airborne_height", "contact_height", "min_flight",
-                     "converged_violation"):
+        for name in ("post_min", "airborne_height", "contact_height", "min_flight"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
         if self.contact_height >= self.airborne_height:
             raise ValueError(f"contact_height {self.contact_height} must be below "
                              f"airborne_height {self.airborne_height}")
-        if not (np.isfinite(self.reg) and self.reg >= 0):
-            raise ValueError(f"reg must be >= 0, got {self.reg!r}")
+        self.rti.validate()
         return self
 
     def contact(self) -> JumpContact:

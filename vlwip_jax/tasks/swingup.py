@@ -44,7 +44,7 @@ from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolutio
                                         solve_continuation, warm_start)
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
-from vlwip_jax.ocp.realtime import DEFAULT_ALPHAS
+from vlwip_jax.ocp.realtime import RTISettings
 from vlwip_jax.ocp.sensitivity import value_gradient
 from vlwip_jax.tasks.common import (CostWeights, PDGains, as_data_params, control_box,
                                     friction_cone_rows, state_limit_rows)
@@ -310,63 +310,35 @@ class SwingUpMPCSettings:
 
     Attributes:
       intervals: the constant number of knots ``N`` of every re-solve.
-      iterations, tolerance, stationarity, alphas, full_step_first, reg: the
-        MPC engine's settings of the same names (its ``RTISettings``;
-        ``iterations`` is the budget where ``tolerance`` is set).
       horizon_min: shortest free-phase horizon [s] (after ``T - horizon_min``
         the horizon stops shrinking: balancing at rest).
-      penalty_min: floor of every penalty taken from the initial plan. The
-        plan's own (about 1) let the re-solved plans' leg sag 1-5 cm below
-        ``l_min`` while lying, beyond the tolerance: 55 of 700 steps fell
-        back; with 100, 7 did (measurements: docs/control.md).
       liftoff_pitch: the body counts as lifted off once the observed pitch
         is this far above ``theta0`` [rad] (a lift-off seen before the plan's
         moves the schedule's lift-off to then).
-      update_multipliers: PHR multiplier updates (off: the plan's
-        multipliers, re-sampled in time). With one update after every fixed
-        iteration the unconverged iterates' multipliers drifted and the robot
-        fell in one of two episodes (docs/planning.md); with ``tolerance``
-        the updates follow solved inner problems only, and without them far
-        more steps miss 1e-3.
-      converged_violation: ``StepInfo.converged`` threshold on the plan's
-        largest constraint violation.
-      fallback_violation: a fresh plan violating a constraint by more than
-        this is not applied: the warm plan's feedback policy is (``inf``:
-        only non-finite plans fall back).
+      rti: the real-time iterations (:class:`~vlwip_jax.ocp.realtime.RTISettings`).
+        The penalty floor 100: with the plan's own (about 1) the re-solved
+        plans' leg sagged 1-5 cm below ``l_min`` while lying, beyond the
+        tolerance. Multipliers updated after every solved inner problem
+        (``"always"`` with ``tolerance``): after every fixed iteration the
+        unconverged iterates' multipliers drifted and the robot fell; without
+        updates far more steps miss 1e-3 (docs/control.md, docs/planning.md).
     """
 
     intervals: int = 80
-    iterations: int = 8
-    tolerance: float | None = 1e-3
-    stationarity: float = 1e-5
-    alphas: tuple[float, ...] = DEFAULT_ALPHAS
-    full_step_first: bool = True
-    reg: float = 1e-6
     horizon_min: float = 1.0
-    penalty_min: float = 100.0
     liftoff_pitch: float = 0.01
-    update_multipliers: bool = True
-    converged_violation: float = 1e-2
-    fallback_violation: float = np.inf
+    rti: RTISettings = RTISettings(iterations=8, tolerance=1e-3, stationarity=1e-5,
+                                   full_step_first=True, reg=1e-6, penalty_min=100.0,
+                                   multiplier_update="always", violation_from_knot=0)
 
     def validate(self) -> "SwingUpMPCSettings":
         if not (isinstance(self.intervals, int) and self.intervals >= 2):
             raise ValueError(f"intervals must be an int >= 2, got {self.intervals!r}")
-        if not (isinstance(self.iterations, int) and self.iterations >= 1):
-            raise ValueError(f"iterations must be an int >= 1, got {self.iterations!r}")
-        for name in ("horizon_min", "liftoff_pitch", "converged_violation"):
+        for name in ("horizon_min", "liftoff_pitch"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be positive and finite, got {v!r}")
-        if not self.fallback_violation > 0:
-            raise ValueError(f"fallback_violation must be positive, got {self.fallback_violation!r}")
-        if self.tolerance is not None and not (np.isfinite(self.tolerance)
-                                               and self.tolerance > 0):
-            raise ValueError(f"tolerance must be None or positive, got {self.tolerance!r}")
-        if not (np.isfinite(self.stationarity) and self.stationarity >= 0):
-            raise ValueError(f"stationarity must be >= 0, got {self.stationarity!r}")
-        if not (np.isfinite(self.reg) and self.reg >= 0):
-            raise ValueError(f"reg must be >= 0, got {self.reg!r}")
+        self.rti.validate()
         return self
 
 
