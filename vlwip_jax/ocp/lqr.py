@@ -115,8 +115,9 @@ def riccati_step(value: ValueFunction, A, B, lx, lu, lxx, luu, lux, lower, upper
     h_free = jnp.where(free[:, None] & free[None, :], h, eye_m)
     K = -solve_small(h_free, jnp.where(free[:, None], qux, 0.0))
     K = jnp.where(free[:, None], K, 0.0)
-    vx_new = qx + _mv(K.T, _mv(quu, kff)) + _mv(K.T, qu) + _mv(qux.T, kff)
-    vxx_new = qxx + _mm(K.T, _mm(quu, K)) + _mm(K.T, qux) + _mm(qux.T, K)
+    # K^T (Q_uu K + Q_ux): one product fewer than the sum of the docstring's terms
+    vx_new = qx + _mv(K.T, _mv(quu, kff) + qu) + _mv(qux.T, kff)
+    vxx_new = qxx + _mm(K.T, _mm(quu, K) + qux) + _mm(qux.T, K)
     vxx_new = 0.5 * (vxx_new + vxx_new.T)
     step = BackwardPassResult(K, kff, kff @ qu, 0.5 * kff @ _mv(quu, kff), ok,
                               jnp.mean(jnp.abs(jnp.diag(quu))))
