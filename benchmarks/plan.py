@@ -108,6 +108,36 @@ def _knot_violation(problem, X, U, data) -> float:
     return max(float(al.max_violation(problem, X, U, data)), defect)
 
 
+def _compile_times(task: str, d):
+    """``(lower, compile)`` [s] of the task's solve as one jitted function of
+    its data: ``jax.jit(f).lower(d)`` (tracing to StableHLO) and ``.compile()``
+    (XLA), measured apart; a fresh jit, so nothing is cached in-process (the
+    persistent cache, ``JAX_COMPILATION_CACHE_DIR``, must be off for this)."""
+    p = default_params()
+    if task == "drive":
+        prob = ot.drive_problem()
+        x0, U0 = ot.drive_initial_guess(p)
+
+        def f(d):
+            return al.solve(prob, x0, U0, d)
+    elif task == "swingup":
+        swing = ot.SwingUpTask()
+
+        def f(d):
+            return ot.solve_swingup(d, swing)
+    elif task == "jump_ms":
+        def f(d):
+            return ot.solve_jump_shooting(d)
+    else:
+        def f(d):
+            return ot.solve_jump(d)
+    t0 = time.perf_counter()
+    lowered = jax.jit(f).lower(d)
+    t1 = time.perf_counter()
+    lowered.compile()
+    return t1 - t0, time.perf_counter() - t1
+
+
 def bench_ours(task: str, repeats: int):
     p = default_params()
     if task == "drive":
@@ -138,6 +168,7 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return ot.solve_jump(d)
+    lower, compile_ = _compile_times(task, d)
     out, first = _timed(run)
     times = []
     for _ in range(repeats):
@@ -160,6 +191,7 @@ def bench_ours(task: str, repeats: int):
                                     converged=bool(ball.converged),
                                     iters=int(ball.inner_iterations)))
     return dict(**extra, prob=prob, data=d, x0=x0, U0=U0, compile=first - med, solve=med,
+                lower=lower, xla_compile=compile_,
                 times=times, iters=iters, cost=float(sol.cost),
                 viol=float(sol.max_violation), converged=bool(sol.converged),
                 X=np.asarray(sol.states), U=np.asarray(sol.controls))
@@ -273,16 +305,17 @@ def main() -> None:
             "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, continuation)",
             "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)",
             "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)"}
-    head = ("| task | ours compile [s] | ours solve [s] | ours iterations | ours cost "
-            "| ours max viol. |")
-    sep = "| --- | ---: | ---: | --- | ---: | ---: |"
+    head = ("| task | ours compile [s] | ours trace + XLA compile [s] | ours solve [s] "
+            "| ours iterations | ours cost | ours max viol. |")
+    sep = "| --- | ---: | ---: | ---: | --- | ---: | ---: |"
     if co is not None:
         head += (" IPOPT build [s] | IPOPT solve [s] | IPOPT iterations | IPOPT cost "
                  "| IPOPT max viol. | IPOPT converged | solve time IPOPT / ours |")
         sep += " ---: | ---: | ---: | ---: | ---: | --- | ---: |"
     table = [head, sep]
     for task, o, r in rows:
-        row = (f"| {name[task]} | {o['compile']:.1f} | {o['solve']:.3f} | {o['iters']} "
+        row = (f"| {name[task]} | {o['compile']:.1f} | {o['lower']:.1f} + {o['xla_compile']:.1f} "
+               f"| {o['solve']:.3f} | {o['iters']} "
                f"| {o['cost']:.6f} | {o['viol']:.1e} |")
         if r is not None:
             row += (f" {r['build']:.1f} | {r['solve']:.3f} | {r['iters']} | {r['cost']:.6f} "
@@ -321,7 +354,9 @@ def main() -> None:
         f"`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
         f"`vlwip_jax.tasks.solve_jump_shooting` (T3, `vlwip_jax.ocp.shooting.solve_shooting`: "
         f"one multiple-shooting solve from IPOPT's naive guess, the start state at every knot), "
-        f"compile = first call minus the median solve, solve = median of {args.repeats} calls "
+        f"compile = first call minus the median solve; trace + XLA compile = "
+        "`jax.jit(solve).lower(data)` and `.compile()` of a fresh jit of the whole solve, timed "
+        "apart; solve = median of {args.repeats} calls "
         "after compilation. Max violation: `augmented_lagrangian.max_violation` on the "
         "rollout of the plan's controls (contact rows in units of m_t g).",
         ref_line,

@@ -149,3 +149,30 @@ def test_bad_options_and_shapes_are_refused():
     with pytest.raises(ValueError, match="X_init"):
         shooting.solve_shooting(_lq_problem(), x0, jnp.zeros((N, 1)), jnp.asarray(GOAL),
                                 jnp.zeros((N, 2)))
+
+
+def test_multiplier_warm_start_keeps_a_converged_neighbour(double_integrator):
+    """Warm-started from a converged solution of a neighbouring problem (its
+    knots, controls, multipliers and penalties) the solve reaches the new
+    optimum in fewer iterations than from zero multipliers, at the same cost.
+    (Every call passes knots and multipliers: one compilation.)"""
+    from vlwip_jax.ocp.augmented_lagrangian import constraint_values
+
+    di = double_integrator
+    x0, U0 = jnp.zeros(2), jnp.zeros((di.horizon, 1))
+    X0 = jnp.zeros((di.horizon + 1, 2))
+    shapes = jax.eval_shape(lambda X, U: constraint_values(di.problem, X, U, di.data), X0, U0)
+    zeros = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+    ones = jax.tree_util.tree_map(lambda a: jnp.ones(a.shape, a.dtype), shapes)
+
+    def solve(U, data, X, lam, mu):
+        return shooting.solve_shooting(di.problem, x0, U, data, X, multipliers=lam, penalties=mu)
+
+    base = solve(U0, di.data, X0, zeros, ones)
+    assert bool(base.converged)
+    data = dict(di.data, vmax=jnp.asarray(0.66))  # the speed limit binds: multipliers matter
+    cold = solve(base.controls, data, base.states, zeros, ones)
+    warm = solve(base.controls, data, base.states, base.multipliers, base.penalties)
+    assert bool(cold.converged) and bool(warm.converged)
+    assert abs(float(warm.cost) - float(cold.cost)) <= 1e-6 * abs(float(cold.cost))
+    assert int(warm.inner_iterations) < int(cold.inner_iterations)

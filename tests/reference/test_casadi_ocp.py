@@ -74,6 +74,29 @@ def test_drive_nlp_converges_from_naive_guess():
     assert abs(r.cost - 0.1905) < 2e-3
 
 
+def test_jump_nlp_with_free_phase_durations():
+    """The three phase durations as decision variables: IPOPT converges from
+    the naive guess to durations inside their bounds and a cost below the
+    fixed 40/20/40 split's optimum; the fixed-duration NLP at those durations,
+    started there, is already at its optimum (the same cost, few iterations)."""
+    p = default_params()
+    nlp = co.jump_nlp(p, free_durations=True, min_phase=0.05)
+    s0, U = ot.jump_initial_guess(p)
+    X0 = np.tile(np.asarray(s0), (nlp.N + 1, 1))
+    r = nlp.solve(X0, np.asarray(U))
+    assert r.success, r.status
+    D = r.durations
+    assert D.shape == (3,) and np.all(D >= 0.05 - 1e-9)
+    lo, hi = ot.JumpTask().horizon_bounds
+    assert lo - 1e-9 <= D.sum() <= hi + 1e-9
+    fixed = co.jump_nlp(p).solve(X0, np.asarray(U))  # the task's 2.3 s
+    assert fixed.success and r.cost < fixed.cost - 0.01
+    at = co.jump_nlp(p, durations=D).solve(r.X, r.U)
+    assert at.success and abs(at.cost - r.cost) < 1e-6 * r.cost and at.iterations < 30
+    with pytest.raises(ValueError):  # the guess of the durations is checked in shape
+        nlp.solve(X0, np.asarray(U), durations0=[1.0, 1.0])
+
+
 @pytest.mark.slow  # a T2 solve and an IPOPT solve
 def test_swingup_lying_phase_and_ipopt_agree_with_ours():
     """The CasADi lying phase (a 4 x 4 KKT solve) equals the closed form, and

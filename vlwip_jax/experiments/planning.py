@@ -262,14 +262,21 @@ def _solve_by_continuation(spec: PlanSpec):
     """From the naive guess along the homotopy of :func:`vlwip_jax.tasks.solve_jump`;
     with ``spec.solver == "shooting"`` first one multiple-shooting solve
     (:func:`vlwip_jax.tasks.solve_jump_shooting`), the walk only if that one
-    did not converge."""
-    if spec.solver == "shooting":
+    did not converge. With ``spec.warm`` (the timing optimisation's best
+    plan) first one multiple-shooting solve warm from it, whatever the solver."""
+    if spec.warm is not None:
+        sol = jax.block_until_ready(task_lib.solve_jump_shooting(spec.data, spec.task,
+                                                                 warm=spec.warm))
+        if bool(sol.converged):
+            return sol, {"solver": "shooting, warm from the timing's best plan", "solves": 1,
+                         "failures": 0}
+    if spec.solver == "shooting" or spec.warm is not None:
         sol = jax.block_until_ready(task_lib.solve_jump_shooting(spec.data, spec.task))
         if bool(sol.converged):
             return sol, {"solver": "shooting", "solves": 1, "failures": 0}
     res = jax.block_until_ready(task_lib.solve_jump(spec.data, spec.task))
     walk = {"solves": int(res.solves), "failures": int(res.failures)}
-    if spec.solver == "shooting":
+    if spec.solver == "shooting" or spec.warm is not None:
         walk["solver"] = "shooting did not converge; continuation"
     return res.solution, walk
 
@@ -580,17 +587,26 @@ def _optimize_timing(spec: PlanSpec, params: VLWIPParams, options: PlanOptions,
                  f"defect {r.defect_max:.2g}, CoM error {r.com_flight_error:.2g} m, "
                  f"{'converged' if r.converged else 'NOT converged'} ({r.solve_time_s:.1f} s)")
 
-    history, best = jump_timing.optimize_jump_timing(
+    result = jump_timing.optimize_jump_timing(
         params, spec.task, mode=mode, steps=options.timing_steps,
         horizon=float(np.sum(spec.dts)), progress=report)
+    history, best = result.history, result.best
     if best is None:
         raise RequestError("--optimize-time: no timing visited gave a converged plan")
     durations = np.asarray(history[best].durations)
     progress(f"best timing: T = {durations.sum():.4f} s, durations "
-             f"[{', '.join(f'{v:.4f}' for v in durations)}] s, cost {history[best].cost:.6g}")
+             f"[{', '.join(f'{v:.4f}' for v in durations)}] s, cost {history[best].cost:.6g} "
+             f"({result.stop}: projected gradient {result.projected_gradient:.2g} 1/s, "
+             f"{len(history)} solves)")
     data = spec.data._replace(durations=jnp.asarray(durations))
-    spec = spec._replace(data=data, dts=np.asarray(task_lib.jump_interval_dts(data, spec.task)))
-    timing = {"mode": mode, "best_index": best, "history": [r._asdict() for r in history]}
+    # the final solve starts from the best timing's plan (the same compiled
+    # multiple-shooting solve as the descent's)
+    spec = spec._replace(data=data, dts=np.asarray(task_lib.jump_interval_dts(data, spec.task)),
+                         warm=result.solution)
+    timing = {"mode": mode, "best_index": best, "stop": result.stop,
+              "converged": result.stop in ("gradient", "step"),
+              "projected_gradient": result.projected_gradient,
+              "history": [r._asdict() for r in history]}
     if out is not None:
         progress(f"wrote {_plot_timing(Path(out), history, best)}")
     return spec, timing

@@ -393,7 +393,9 @@ class _Outer(NamedTuple):
 @functools.partial(jax.jit, static_argnames=("problem", "options"))
 def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
                    X_init: Optional[jax.Array] = None,
-                   options: ShootingOptions = ShootingOptions()) -> Solution:
+                   options: ShootingOptions = ShootingOptions(),
+                   multipliers: Optional[Multipliers] = None,
+                   penalties: Optional[Multipliers] = None) -> Solution:
     """Solve ``problem`` by multiple-shooting AL-iLQR.
 
     Args:
@@ -404,6 +406,13 @@ def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None
       X_init: initial state knots (N+1, n) (row 0 replaced by ``x0``);
         ``None``: the rollout of ``U_init``. Whether it is given is static.
       options: :class:`ShootingOptions` (static).
+      multipliers, penalties: a warm start of the PHR multipliers and
+        penalties (:class:`Multipliers`-shaped, e.g. a neighbouring
+        problem's ``Solution.multipliers`` / ``.penalties``); ``None``: zeros
+        and ``solver.penalty_init``. From a converged neighbour's plan with
+        zero multipliers the first inner solve minimises a quadratic penalty
+        alone and walks away from that plan; with its multipliers it starts
+        at (near) a KKT point. Whether each is given is static.
 
     Returns:
       :class:`Solution` (the fields of :func:`vlwip_jax.ocp.solve`):
@@ -439,8 +448,13 @@ def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None
 
     aug = augmented_problem(problem)
     point0 = _evaluate(problem, X0, U0, data)
-    lam0 = jax.tree_util.tree_map(jnp.zeros_like, point0.values)
-    mu0 = jax.tree_util.tree_map(lambda a: jnp.full_like(a, so.penalty_init), point0.values)
+    lam0 = (jax.tree_util.tree_map(jnp.zeros_like, point0.values) if multipliers is None
+            else jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
+                                        point0.values, multipliers))
+    mu0 = (jax.tree_util.tree_map(lambda a: jnp.full_like(a, so.penalty_init), point0.values)
+           if penalties is None else
+           jax.tree_util.tree_map(lambda a, b: jnp.asarray(b, a.dtype).reshape(a.shape),
+                                  point0.values, penalties))
     inf_viol = jax.tree_util.tree_map(lambda a: jnp.full_like(a, jnp.inf), point0.values)
     tol = so.constraint_tol
     theta_max = options.theta_max_factor * jnp.maximum(1.0, jnp.sum(jnp.abs(point0.D)))

@@ -221,6 +221,7 @@ class IpoptResult:
     iterations: int
     solve_time: float
     nlp_violation: float
+    durations: np.ndarray | None = None  # free phase durations [s] (JumpNLP(free_durations=True))
 
 
 class _NLP:
@@ -251,13 +252,16 @@ class _NLP:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.lbw, self.ubw = lbw, ubw
 
-    def solve(self, X0: np.ndarray, U0: np.ndarray) -> IpoptResult:
+    def solve(self, X0: np.ndarray, U0: np.ndarray, extra0=None) -> IpoptResult:
         """Solve from the guess ``X0 (N+1, n)``, ``U0 (N, m)`` (``X0[0]`` is the
-        start state, fixed)."""
+        start state, fixed); ``extra0``: the guess of further variables after
+        the controls (e.g. free phase durations), returned as ``durations``."""
         N, n = self.N, self.n
         lbw, ubw = self.lbw.copy(), self.ubw.copy()
         lbw[:n] = ubw[:n] = X0[0]
-        w0 = np.concatenate([np.asarray(X0, float).ravel(), np.asarray(U0, float).ravel()])
+        extra0 = np.zeros(0) if extra0 is None else np.asarray(extra0, float).ravel()
+        w0 = np.concatenate([np.asarray(X0, float).ravel(), np.asarray(U0, float).ravel(),
+                             extra0])
         t0 = time.perf_counter()
         r = self.solver(x0=w0, lbx=lbw, ubx=ubw, lbg=self.lbg, ubg=self.ubg)
         t = time.perf_counter() - t0
@@ -267,10 +271,11 @@ class _NLP:
         viol = max(float(np.max(np.maximum(self.lbg - gv, 0.0), initial=0.0)),
                    float(np.max(np.maximum(gv - self.ubg, 0.0), initial=0.0)))
         X = wopt[: (N + 1) * n].reshape(N + 1, n)
-        U = wopt[(N + 1) * n:].reshape(N, -1)
+        U = wopt[(N + 1) * n: wopt.size - extra0.size].reshape(N, -1)
         return IpoptResult(X=X, U=U, cost=float(r["f"]), success=bool(st["success"]),
                            status=str(st["return_status"]), iterations=int(st["iter_count"]),
-                           solve_time=t, nlp_violation=viol)
+                           solve_time=t, nlp_violation=viol,
+                           durations=wopt[wopt.size - extra0.size:] if extra0.size else None)
 
 
 class DriveNLP(_NLP):
@@ -311,20 +316,33 @@ class DriveNLP(_NLP):
 
 class JumpNLP(_NLP):
     """T3: full state (10,), ``(n_pre, n_flight, n_post)`` intervals with the
-    phase steps ``durations / counts``; the constraints of :func:`vlwip_jax.tasks.jump_problem`."""
+    phase steps ``durations / counts``; the constraints of :func:`vlwip_jax.tasks.jump_problem`.
+
+    ``free_durations``: the three phase durations are decision variables as
+    well (each ``>= min_phase``, their sum within ``horizon_bounds``; the
+    per-phase mode of :func:`vlwip_jax.tasks.jump_timing.optimize_jump_timing`),
+    started at ``durations``; :meth:`solve` returns IPOPT's in ``durations``."""
 
     def __init__(self, model: Model,
                  intervals=(_JUMP.intervals_pre, _JUMP.intervals_flight, _JUMP.intervals_post),
                  durations=None, gap=(_JUMP.gap_start, _JUMP.gap_end), x_goal: float = _JUMP.x_goal,
-                 z_max: float = _JUMP.z_max, W=_W, ipopt_options=None):
+                 z_max: float = _JUMP.z_max, W=_W, ipopt_options=None,
+                 free_durations: bool = False, min_phase: float = 0.05,
+                 horizon_bounds=_JUMP.horizon_bounds):
         n_pre, n_fl, n_post = intervals
         N = n_pre + n_fl + n_post
         self.model, self.N, self.n = model, N, 10
+        self.free_durations = free_durations
         m = model
         k_to, k_td = n_pre, n_pre + n_fl
         if durations is None:  # the task's T split in proportion to the interval counts
             durations = _JUMP.horizon * np.asarray(intervals, float) / N
-        dts = np.asarray(durations, float) / np.asarray(intervals, float)
+        self.durations = np.asarray(durations, float)
+        if free_durations:  # the phase durations are decision variables too
+            Dv = ca.SX.sym("D", 3)
+            dts = [Dv[i] / intervals[i] for i in range(3)]
+        else:
+            dts = self.durations / np.asarray(intervals, float)
         fns = step_functions(m)
         Fg, Ff, imp = fns["rk4_ground10"], fns["rk4_flight10"], fns["impact"]
         s_, u_ = ca.SX.sym("s", 10), ca.SX.sym("u", 2)
@@ -361,8 +379,25 @@ class JumpNLP(_NLP):
         add(ca.vertcat(sN[0] - x_goal, sN[4], sN[5], sN[8], sN[9]), 0.0, 0.0)
         lbu = np.tile([-m.tau_max, -m.f_max], (N, 1))
         w = ca.vertcat(*X, *U)
-        self._build(w, f, g, lbg, ubg, np.concatenate([lbx.ravel(), lbu.ravel()]),
-                    np.concatenate([ubx.ravel(), -lbu.ravel()]), ipopt_options)
+        lbw = np.concatenate([lbx.ravel(), lbu.ravel()])
+        ubw = np.concatenate([ubx.ravel(), -lbu.ravel()])
+        if free_durations:  # each phase >= min_phase, the total within the bounds
+            add(Dv[0] + Dv[1] + Dv[2], horizon_bounds[0], horizon_bounds[1])
+            w = ca.vertcat(w, Dv)
+            lbw = np.concatenate([lbw, np.full(3, min_phase)])
+            ubw = np.concatenate([ubw, np.full(3, np.inf)])
+        self._build(w, f, g, lbg, ubg, lbw, ubw, ipopt_options)
+
+    def solve(self, X0: np.ndarray, U0: np.ndarray, durations0=None) -> IpoptResult:
+        """As :meth:`_NLP.solve`; with ``free_durations`` the durations start
+        at ``durations0`` (default: those given to the constructor) and the
+        result's ``durations`` are IPOPT's."""
+        if not self.free_durations:
+            return super().solve(X0, U0)
+        D0 = self.durations if durations0 is None else np.asarray(durations0, float)
+        if D0.shape != (3,):
+            raise ValueError(f"durations0 must be (3,) phase durations [s], got shape {D0.shape}")
+        return super().solve(X0, U0, extra0=D0)
 
 
 class SwingUpNLP(_NLP):

@@ -37,7 +37,7 @@ import numpy as np
 from vlwip_jax.model import dynamics as _dyn
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
-from vlwip_jax.ocp.integrators import rk4_step
+from vlwip_jax.ocp.integrators import rk4_scan_step
 
 __all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
            "SwingUpCheck", "check_swingup_plan",
@@ -55,10 +55,27 @@ def _integrate(params, s, u, dt, flight, impact, substeps_arr):
     h = dt / substeps
     ode = lambda s_, u_: _ode(params, s_, u_, flight)
 
-    def step(s, _):
-        return rk4_step(ode, s, u, h), None
+    def step(s, _):  # the RK4 stages in a scan: one copy of each ODE to compile
+        return rk4_scan_step(ode, s, u, h), None
 
     return jax.lax.scan(step, s, None, length=substeps)[0]
+
+
+@jax.jit  # one compiled call for all intervals (eager vmap dispatches op by op)
+def _integrate_all(params, S, U, dts, flight, impact, substeps_arr):
+    return jax.vmap(lambda s, u, dt, f, i: _integrate(params, s, u, dt, f, i, substeps_arr))(
+        S, U, dts, flight, impact)
+
+
+@jax.jit
+def _knot_quantities(params, X, U, td):
+    """CoM velocity at every knot, the ground force at every interval start
+    (after the impact where ``td``)."""
+    vcom = jax.vmap(lambda s: _dyn.center_of_mass_velocity(params, s[:5], s[5:]))(X)
+    starts = jnp.where(td[:, None], jax.vmap(lambda s: _dyn.touchdown_impact(params, s)[0])(
+        X[:-1]), X[:-1])
+    lam = jax.vmap(lambda s, u: _dyn.ground_dynamics(params, s[:5], s[5:], u).lam)(starts, U)
+    return vcom, lam
 
 
 def integrate_interval(params: VLWIPParams, s, u, dt, flight: bool, impact: bool,
@@ -67,6 +84,12 @@ def integrate_interval(params: VLWIPParams, s, u, dt, flight: bool, impact: bool
     flight or ground dynamics, after the plastic impact if ``impact``."""
     return _integrate(params, jnp.asarray(s), jnp.asarray(u), jnp.asarray(dt),
                       jnp.asarray(flight), jnp.asarray(impact), jnp.zeros(substeps))
+
+
+@jax.jit
+def _com_and_velocity(params, X):
+    return (jax.vmap(lambda s: _dyn.center_of_mass(params, s[:5]))(X),
+            jax.vmap(lambda s: _dyn.center_of_mass_velocity(params, s[:5], s[5:]))(X))
 
 
 def touchdown_intervals(flight: np.ndarray) -> np.ndarray:
@@ -84,10 +107,7 @@ def com_flight_error(params: VLWIPParams, states, flight, dts) -> float:
     flight = np.asarray(flight, bool)
     dts = np.asarray(dts, float)
     g = float(params.g)
-    com = jax.vmap(lambda s: _dyn.center_of_mass(params, s[:5]))(jnp.asarray(states))
-    vcom = jax.vmap(lambda s: _dyn.center_of_mass_velocity(params, s[:5], s[5:]))(
-        jnp.asarray(states))
-    com, vcom = np.asarray(com), np.asarray(vcom)
+    com, vcom = (np.asarray(a) for a in _com_and_velocity(params, jnp.asarray(states)))
     worst = 0.0
     k, N = 0, len(flight)
     while k < N:
@@ -147,9 +167,8 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
     p = params
     R, mu = float(p.R_w), float(p.mu)
 
-    fine = jax.vmap(lambda s, u, dt, f, i: _integrate(p, s, u, dt, f, i, jnp.zeros(substeps)))(
-        jnp.asarray(Xk[:-1]), jnp.asarray(U), jnp.asarray(dts), jnp.asarray(flight),
-        jnp.asarray(td))
+    fine = _integrate_all(p, jnp.asarray(Xk[:-1]), jnp.asarray(U), jnp.asarray(dts),
+                          jnp.asarray(flight), jnp.asarray(td), jnp.zeros(substeps))
     defects = np.max(np.abs(np.asarray(fine) - Xk[1:]), axis=1)
 
     ctrl = max(float(np.max(np.abs(U[:, 0]) - float(p.tau_max))),
@@ -174,18 +193,14 @@ def check_plan(params: VLWIPParams, states, controls, flight: Sequence[bool], dt
     goal_err = float(np.max(np.abs(goal)))
 
     # flight: net external force from the CoM's velocity change
-    vcom = np.asarray(jax.vmap(lambda s: _dyn.center_of_mass_velocity(p, s[:5], s[5:]))(
-        jnp.asarray(Xk)))
+    vcom, lam = (np.array(a) for a in _knot_quantities(p, jnp.asarray(Xk), jnp.asarray(U),
+                                                          jnp.asarray(td)))
     mt, g = float(p.m_t), float(p.g)
     F = mt * (vcom[1:] - vcom[:-1]) / dts[:, None] + np.array([0.0, mt * g])
     ffm = float(np.max(np.abs(F[flight]), initial=0.0))
     com_err = com_flight_error(p, Xk, flight, dts)
 
     # ground: contact force at the (post-impact) interval start
-    starts = jnp.where(jnp.asarray(td)[:, None], jax.vmap(lambda s: _dyn.touchdown_impact(p, s)[0])(
-        jnp.asarray(Xk[:-1])), jnp.asarray(Xk[:-1]))
-    lam = np.array(jax.vmap(lambda s, u: _dyn.ground_dynamics(p, s[:5], s[5:], u).lam)(
-        starts, jnp.asarray(U)))
     lam[flight] = 0.0
     gr = ~flight
     lz_min = float(np.min(lam[gr, 1], initial=np.inf))

@@ -28,6 +28,7 @@ from vlwip_jax.model import reduced
 from vlwip_jax.model import terrain as _terrain
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, upright_at_rest
+from vlwip_jax.ocp.augmented_lagrangian import constraint_values
 from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
                                         solve_continuation)
 from vlwip_jax.ocp.integrators import rk4, rk4_scan
@@ -477,27 +478,42 @@ JUMP_SHOOTING_OPTIONS = ShootingOptions(solver=SolverOptions(
 
 def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
                         options: ShootingOptions = JUMP_SHOOTING_OPTIONS,
-                        guess: str = "naive") -> Solution:
+                        guess: str = "naive", warm: Solution | None = None) -> Solution:
     """Solve T3 on ``data`` in one multiple-shooting AL-iLQR solve
     (:func:`vlwip_jax.ocp.shooting.solve_shooting`), no continuation.
 
     ``guess``: ``"naive"`` -- the start state at every knot, ``u = [0, m_b
     g]`` held (IPOPT's naive guess in ``benchmarks/plan.py``); ``"ballistic"``
     -- the knots of :func:`jump_initial_guess` ``(states=True)`` with the same
-    controls (built with NumPy: not traceable). The naive variant traces
-    (``jit`` over ``data``); both share one compilation of the solver.
+    controls (built with NumPy: not traceable). ``warm``: a converged
+    solution of a neighbouring problem (e.g. the previous step of a timing
+    optimisation): its states, controls, multipliers and penalties start the
+    solve instead (``guess`` is then ignored). The multipliers and penalties
+    are always passed (zeros and ``penalty_init`` when cold), so cold and
+    warm calls share one compilation of the solver; the naive and warm
+    variants trace (``jit`` over ``data``).
     """
     if guess not in ("naive", "ballistic"):
         raise ValueError(f"guess must be 'naive' or 'ballistic', got {guess!r}")
     p = data.params
     s0 = _start_state10(p)
     N = sum(_jump_intervals(task))
-    U = jnp.broadcast_to(hold_control(p), (N, 2))
-    if guess == "naive":
-        X = jnp.broadcast_to(s0, (N + 1, s0.shape[0]))
+    problem = jump_problem(_jump_intervals(task))
+    if warm is not None:
+        X, U = warm.states, warm.controls
+        lam, mu = warm.multipliers, warm.penalties
     else:
-        X = jump_initial_guess(p, task, data, states=True)[2]
-    return solve_shooting(jump_problem(_jump_intervals(task)), s0, U, data, X, options=options)
+        U = jnp.broadcast_to(hold_control(p), (N, 2))
+        if guess == "naive":
+            X = jnp.broadcast_to(s0, (N + 1, s0.shape[0]))
+        else:
+            X = jump_initial_guess(p, task, data, states=True)[2]
+        shapes = jax.eval_shape(lambda X, U, d: constraint_values(problem, X, U, d), X, U, data)
+        lam = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
+        mu = jax.tree_util.tree_map(
+            lambda a: jnp.full(a.shape, options.solver.penalty_init, a.dtype), shapes)
+    return solve_shooting(problem, s0, U, data, X, options=options, multipliers=lam,
+                          penalties=mu)
 
 
 def _start_state10(p: VLWIPParams) -> jax.Array:
