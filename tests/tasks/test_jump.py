@@ -71,6 +71,25 @@ def test_jump_dynamics_per_phase_and_impact():
                                atol=1e-12)
 
 
+def test_closed_form_jump_problem_is_the_kkt_problem_to_rounding():
+    """``jump_problem(closed_form=True)`` (model.reduced, RK4 stages in a
+    scan) against the KKT model's problem: the same step in every phase and
+    at the touchdown, the same constraint rows, to rounding."""
+    p, task = default_params(), JumpTask()
+    kkt, cf = tasks.jump_problem(), tasks.jump_problem(closed_form=True)
+    assert cf is tasks.jump_problem(closed_form=True) and cf is not kkt  # cached per model
+    d = tasks.jump_data(p, task)
+    u = jnp.array([0.7, 70.0])
+    ground = jnp.array([0.4, p.R_w, 0.4 / p.R_w, 0.45, 0.1, 0.8, 0.0, 0.8 / p.R_w, 0.2, -0.3])
+    air = jnp.array([1.4, 0.25, 3.0, 0.5, -0.1, 1.2, -1.0, 6.0, -0.2, 0.4])
+    for k, s in [(10, ground), (40, ground), (50, air), (60, air), (70, ground)]:
+        k = jnp.int32(k)
+        np.testing.assert_allclose(cf.dynamics(s, u, k, d), kkt.dynamics(s, u, k, d),
+                                   rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(cf.stage_ineq(s, u, k, d), kkt.stage_ineq(s, u, k, d),
+                                   rtol=1e-10, atol=1e-10)
+
+
 def test_jump_constraint_rows_switch_by_phase():
     p, task = default_params(), JumpTask()
     prob, d = tasks.jump_problem(), tasks.jump_data(p, task)

@@ -102,6 +102,7 @@ class PlanSpec(NamedTuple):
     task: object  # the task dataclass
     warm: object = None  # a converged solution at these numbers (to start the final solve from)
     solver: str = "continuation"  # jump: one of JUMP_SOLVERS
+    closed_form: bool = False  # jump, with warm: the warm plan's model (jump_problem(closed_form=))
 
 
 class Planner(NamedTuple):
@@ -265,8 +266,8 @@ def _solve_by_continuation(spec: PlanSpec):
     did not converge. With ``spec.warm`` (the timing optimisation's best
     plan) first one multiple-shooting solve warm from it, whatever the solver."""
     if spec.warm is not None:
-        sol = jax.block_until_ready(task_lib.solve_jump_shooting(spec.data, spec.task,
-                                                                 warm=spec.warm))
+        sol = jax.block_until_ready(task_lib.solve_jump_shooting(
+            spec.data, spec.task, warm=spec.warm, closed_form=spec.closed_form))
         if bool(sol.converged):
             return sol, {"solver": "shooting, warm from the timing's best plan", "solves": 1,
                          "failures": 0}
@@ -602,7 +603,7 @@ def _optimize_timing(spec: PlanSpec, params: VLWIPParams, options: PlanOptions,
     # the final solve starts from the best timing's plan (the same compiled
     # multiple-shooting solve as the descent's)
     spec = spec._replace(data=data, dts=np.asarray(task_lib.jump_interval_dts(data, spec.task)),
-                         warm=result.solution)
+                         warm=result.solution, closed_form=result.closed_form)
     timing = {"mode": mode, "best_index": best, "stop": result.stop,
               "converged": result.stop in ("gradient", "step"),
               "projected_gradient": result.projected_gradient,

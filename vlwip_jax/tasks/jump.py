@@ -302,8 +302,17 @@ def _phased_jump_fns(horizon: int, phase_of, dt_of, ground_step=None, flight_ste
                    terminal_eq=terminal_eq, control_bounds=control_bounds)
 
 
-@functools.cache  # one Problem object per split: one compilation
-def _jump_fns(n_pre: int, n_flight: int, n_post: int) -> Problem:
+# The same model in closed form (model.reduced; equal to the KKT solve to
+# rounding), RK4 stages in a scan: the planner's alternative with a third less
+# to compile and a 3x faster solve (docs/planning.md, "Compile time").
+_CLOSED_FORM_SCAN = dict(ground_step=jax.jit(rk4_scan(reduced.ground_ode_full)),
+                         flight_step=jax.jit(rk4_scan(reduced.flight_ode_full)),
+                         ground_force=reduced.ground_force_full,
+                         impact=reduced.touchdown_impact)
+
+
+@functools.cache  # one Problem object per split and model: one compilation
+def _jump_fns(n_pre: int, n_flight: int, n_post: int, closed_form: bool = False) -> Problem:
     k_to, k_td = n_pre, n_pre + n_flight
     counts = (n_pre, n_flight, n_post)
 
@@ -314,16 +323,23 @@ def _jump_fns(n_pre: int, n_flight: int, n_post: int) -> Problem:
         dts = d.durations / jnp.asarray(counts, d.durations.dtype)
         return dts[phase_of(k, d)]
 
-    return _phased_jump_fns(n_pre + n_flight + n_post, phase_of, dt_of)
+    return _phased_jump_fns(n_pre + n_flight + n_post, phase_of, dt_of,
+                            **(_CLOSED_FORM_SCAN if closed_form else {}))
 
 
 def _jump_intervals(task: JumpTask) -> tuple[int, int, int]:
     return (task.intervals_pre, task.intervals_flight, task.intervals_post)
 
 
-def jump_problem(intervals: tuple[int, int, int] = _jump_intervals(JumpTask())) -> Problem:
+def jump_problem(intervals: tuple[int, int, int] = _jump_intervals(JumpTask()),
+                 closed_form: bool = False) -> Problem:
     """The T3 :class:`Problem` for ``(N_pre, N_flight, N_post)`` intervals
-    (cached per triple: one object, one compilation).
+    (cached per triple and model: one object, one compilation).
+
+    ``closed_form``: the ground and flight dynamics, the ground force and the
+    impact of :mod:`vlwip_jax.model.reduced` (the same physics to rounding,
+    RK4 stages in a scan) instead of the KKT solves of
+    :mod:`vlwip_jax.model.dynamics`: the same rows, less to compile, faster.
 
     State ``[q, qd]`` (10,), controls ``[tau, f]``. Constraints (rows fixed,
     switched per knot with ``jnp.where`` on ``k``):
@@ -345,7 +361,7 @@ def jump_problem(intervals: tuple[int, int, int] = _jump_intervals(JumpTask())) 
     On the ground the hard constraints ``z = R_w``, ``zd = 0``, ``xd = R_w phid``
     are invariants of the KKT dynamics (exact under RK4), so they need no rows.
     """
-    return _jump_fns(*(int(n) for n in intervals))
+    return _jump_fns(*(int(n) for n in intervals), closed_form=bool(closed_form))
 
 
 class JumpScheduleData(NamedTuple):
@@ -478,7 +494,8 @@ JUMP_SHOOTING_OPTIONS = ShootingOptions(solver=SolverOptions(
 
 def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
                         options: ShootingOptions = JUMP_SHOOTING_OPTIONS,
-                        guess: str = "naive", warm: Solution | None = None) -> Solution:
+                        guess: str = "naive", warm: Solution | None = None,
+                        closed_form: bool = False) -> Solution:
     """Solve T3 on ``data`` in one multiple-shooting AL-iLQR solve
     (:func:`vlwip_jax.ocp.shooting.solve_shooting`), no continuation.
 
@@ -491,14 +508,15 @@ def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
     solve instead (``guess`` is then ignored). The multipliers and penalties
     are always passed (zeros and ``penalty_init`` when cold), so cold and
     warm calls share one compilation of the solver; the naive and warm
-    variants trace (``jit`` over ``data``).
+    variants trace (``jit`` over ``data``). ``closed_form``: the problem of
+    :func:`jump_problem` ``(closed_form=True)``.
     """
     if guess not in ("naive", "ballistic"):
         raise ValueError(f"guess must be 'naive' or 'ballistic', got {guess!r}")
     p = data.params
     s0 = _start_state10(p)
     N = sum(_jump_intervals(task))
-    problem = jump_problem(_jump_intervals(task))
+    problem = jump_problem(_jump_intervals(task), closed_form)
     if warm is not None:
         X, U = warm.states, warm.controls
         lam, mu = warm.multipliers, warm.penalties
@@ -530,8 +548,12 @@ def jump_phase_labels(task: JumpTask = JumpTask()) -> np.ndarray:
 
 def jump_interval_dts(data: JumpData, task: JumpTask = JumpTask()) -> jax.Array:
     """Step of every interval, (N,) [s] (works on batched ``data`` too)."""
-    n = _jump_intervals(task)
-    dts = data.durations / jnp.asarray(n, data.durations.dtype)
+    return _interval_dts(data.durations, _jump_intervals(task))
+
+
+@functools.partial(jax.jit, static_argnums=1)  # eager, jnp.repeat dispatches (and compiles) op by op
+def _interval_dts(durations, n):
+    dts = durations / jnp.asarray(n, durations.dtype)
     return jnp.repeat(dts, np.asarray(n), axis=-1, total_repeat_length=sum(n))
 
 

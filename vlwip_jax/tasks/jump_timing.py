@@ -132,20 +132,24 @@ def secant_descent(initial_step: float = 0.1, max_step: float = 0.3
 
 # -- gradient, records, solves ---------------------------------------------------------
 
-def jump_duration_gradient(data: _tasks.JumpData, solution) -> jax.Array:
-    """``dJ*/dD`` (3,) [1/s] at a converged T3 ``solution`` on ``data``."""
+def jump_duration_gradient(data: _tasks.JumpData, solution, task: JumpTask = JumpTask(),
+                           closed_form: bool = False) -> jax.Array:
+    """``dJ*/dD`` (3,) [1/s] at a converged T3 ``solution`` on ``data``
+    (``closed_form``: of :func:`~vlwip_jax.tasks.jump_problem` ``(closed_form=True)``)."""
     s0 = _tasks._start_state10(data.params)
-    _, g = value_gradient(_tasks.jump_problem(), s0, solution, data)
+    problem = _tasks.jump_problem(_tasks._jump_intervals(task), closed_form)
+    _, g = value_gradient(problem, s0, solution, data)
     return g.durations
 
 
-_gradient_jit = jax.jit(jump_duration_gradient)
+_gradient_jit = jax.jit(jump_duration_gradient, static_argnames=("task", "closed_form"))
 
 
-def _record(params, task, data, sol, seconds, accepted=True) -> TimingRecord:
+def _record(params, task, data, sol, seconds, accepted=True, closed_form=False) -> TimingRecord:
     ok = bool(sol.converged)
     dur = np.asarray(data.durations, float)
-    grad = np.asarray(_gradient_jit(data, sol)) if ok else np.full(3, np.nan)
+    grad = (np.asarray(_gradient_jit(data, sol, task=task, closed_form=closed_form)) if ok
+            else np.full(3, np.nan))
     check = _checks.check_plan(params, np.asarray(sol.states), np.asarray(sol.controls),
                                _tasks.jump_phase_labels(task) == 1,
                                np.asarray(_tasks.jump_interval_dts(data, task)),
@@ -161,12 +165,13 @@ def _record(params, task, data, sol, seconds, accepted=True) -> TimingRecord:
                         accepted=accepted)
 
 
-def _solve(data, task, warm):
+def _solve(data, task, warm, closed_form=False):
     """One multiple-shooting solve (``warm``: a converged neighbour's
     :class:`~vlwip_jax.ocp.Solution`, or ``None`` for the naive knots); cold
     and warm calls share one compilation. Returns ``(solution, seconds)``."""
     t = time.perf_counter()
-    sol = jax.block_until_ready(_tasks.solve_jump_shooting(data, task, warm=warm))
+    sol = jax.block_until_ready(_tasks.solve_jump_shooting(data, task, warm=warm,
+                                                           closed_form=closed_form))
     return sol, time.perf_counter() - t
 
 
@@ -190,6 +195,7 @@ class TimingResult:
         if none converged).
       solution: the converged :class:`~vlwip_jax.ocp.Solution` at ``best``
         (a warm start for the final solve), or ``None``.
+      closed_form: the model it was solved on (``jump_problem(closed_form=)``).
       stop: why the loop ended: ``"gradient"`` (projected gradient below
         ``grad_tol``: converged), ``"step"`` (step below ``step_tol``:
         converged), ``"steps"`` (out of steps), ``"failed"`` (no acceptable
@@ -202,6 +208,7 @@ class TimingResult:
     solution: object
     stop: str
     projected_gradient: float
+    closed_form: bool = False
 
     def __iter__(self):  # ``history, best = optimize_jump_timing(...)``
         return iter((self.history, self.best))
@@ -211,7 +218,7 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
                          steps: int = 25, optimizer: Optional[optax.GradientTransformation] = None,
                          horizon: Optional[float] = None, min_phase: float = 0.05,
                          grad_tol: float = 1e-3, step_tol: float = 1e-3,
-                         backtracks: int = 3, durations=None,
+                         backtracks: int = 3, durations=None, closed_form: bool = True,
                          progress: Optional[Callable[[int, TimingRecord], None]] = None
                          ) -> TimingResult:
     """Projected gradient descent on the jump's timing.
@@ -233,6 +240,10 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
       backtracks: halvings of a step whose solve fails or raises the cost.
       durations: start durations (3,) [s] instead of the split of ``horizon``
         (``mode="phases"`` only).
+      closed_form: solve and differentiate the problem of
+        :func:`~vlwip_jax.tasks.jump_problem` ``(closed_form=True)`` (the same
+        physics to rounding, a third less to compile, 3x faster solves); the
+        checks stay on the KKT model. ``False``: the KKT model's problem.
       progress: called with ``(step, record)`` after every solve.
 
     Returns:
@@ -275,11 +286,12 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
         return float(np.linalg.norm(project(D - g) - D))
 
     data = base._replace(durations=jnp.asarray(D))
-    sol, sec = _solve(data, task, None)
-    history = [_record(params, task, data, sol, sec)]
+    sol, sec = _solve(data, task, None, closed_form)
+    history = [_record(params, task, data, sol, sec, closed_form=closed_form)]
     if progress:
         progress(0, history[-1])
     state = opt.init(jnp.asarray(D))
+    update = jax.jit(opt.update)  # one compiled call, not op-by-op dispatch
     stop, current, current_sol = "steps", 0, sol
     if not history[0].converged:
         stop = "failed"
@@ -290,7 +302,7 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
         if projected_norm(D, g) < grad_tol:
             stop = "gradient"
             break
-        updates, state = opt.update(jnp.asarray(g), state, jnp.asarray(D))
+        updates, state = update(jnp.asarray(g), state, jnp.asarray(D))
         trial_step = project(D + np.asarray(updates)) - D
         if np.linalg.norm(trial_step) < step_tol:
             stop = "step"
@@ -299,10 +311,11 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
         for attempt in range(backtracks + 1):
             D_new = D + trial_step
             data = base._replace(durations=jnp.asarray(D_new))
-            new_sol, sec = _solve(data, task, current_sol)
+            new_sol, sec = _solve(data, task, current_sol, closed_form)
             # a rise below the solves' own accuracy (warm vs cold: ~1e-6 relative) is noise
             ok = bool(new_sol.converged) and float(new_sol.cost) <= rec.cost * (1 + 1e-6)
-            history.append(_record(params, task, data, new_sol, sec, accepted=ok))
+            history.append(_record(params, task, data, new_sol, sec, accepted=ok,
+                                   closed_form=closed_form))
             if progress:
                 progress(step, history[-1])
             if ok:
@@ -318,7 +331,8 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
     best = int(np.argmin(ok_costs)) if np.isfinite(min(ok_costs)) else None
     pg = (projected_norm(np.asarray(history[best].durations), descent_gradient(history[best]))
           if best is not None else float("nan"))
-    return TimingResult(history, best, current_sol if best is not None else None, stop, pg)
+    return TimingResult(history, best, current_sol if best is not None else None, stop, pg,
+                        closed_form)
 
 
 def jump_cost_curve(params=None, task: JumpTask = JumpTask(), horizons=None,
