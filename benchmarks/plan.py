@@ -22,7 +22,11 @@ columns are skipped with a note.
 T3 twice: by continuation (``jump``) and by one multiple-shooting solve
 (``jump_ms``, also from the ballistic knots).
 
-    python benchmarks/plan.py [--repeats 5] [--tasks drive,swingup,jump,jump_ms] [--no-write]
+T3 also on the closed-form model (``jump_ms_cf``: ``jump_problem(closed_form=True)``, the
+same physics to rounding; its violation is measured on the KKT model's rollout).
+
+    python benchmarks/plan.py [--repeats 5] [--tasks drive,swingup,jump,jump_ms,jump_ms_cf]
+                              [--no-write]
 """
 
 from __future__ import annotations
@@ -125,9 +129,11 @@ def _compile_times(task: str, d):
 
         def f(d):
             return ot.solve_swingup(d, swing)
-    elif task == "jump_ms":
+    elif task in ("jump_ms", "jump_ms_cf"):
+        closed_form = task == "jump_ms_cf"
+
         def f(d):
-            return ot.solve_jump_shooting(d)
+            return ot.solve_jump_shooting(d, closed_form=closed_form)
     else:
         def f(d):
             return ot.solve_jump(d)
@@ -154,13 +160,14 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return ot.solve_swingup(d, swing)
-    elif task == "jump_ms":
+    elif task in ("jump_ms", "jump_ms_cf"):
+        closed_form = task == "jump_ms_cf"
         d = ot.jump_data(p)
-        prob = ot.jump_problem()
+        prob = ot.jump_problem()  # the violation is measured on the KKT model's problem
         x0, U0 = ot.jump_initial_guess(p)
 
         def run():
-            return ot.solve_jump_shooting(d)
+            return ot.solve_jump_shooting(d, closed_form=closed_form)
     else:
         d = ot.jump_data(p)
         prob = ot.jump_problem()
@@ -175,7 +182,7 @@ def bench_ours(task: str, repeats: int):
         out, t = _timed(run)
         times.append(t)
     med = statistics.median(times)
-    if task in ("drive", "jump_ms"):
+    if task in ("drive", "jump_ms", "jump_ms_cf"):
         sol = out
         iters = f"{int(sol.inner_iterations)} iLQR ({int(sol.outer_iterations)} AL)"
     else:
@@ -201,7 +208,7 @@ def bench_ipopt(task: str, ours: dict, repeats: int):
     p = default_params()
     t0 = time.perf_counter()
     nlp = {"drive": lambda: co.drive_nlp(p), "jump": lambda: co.jump_nlp(p),
-           "jump_ms": lambda: co.jump_nlp(p),
+           "jump_ms": lambda: co.jump_nlp(p), "jump_ms_cf": lambda: co.jump_nlp(p),
            "swingup": lambda: co.swingup_nlp(p, ot.SwingUpTask(),
                                              ot.SwingUpTask().liftoff_window[1])}[task]()
     build = time.perf_counter() - t0
@@ -254,7 +261,7 @@ def _fmt(v, spec):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--tasks", default="drive,swingup,jump,jump_ms")
+    ap.add_argument("--tasks", default="drive,swingup,jump,jump_ms,jump_ms_cf")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
@@ -278,6 +285,8 @@ def main() -> None:
                 lines_l.append(f"- T1 IPOPT: {_l_drive(r['X'], dt)}.")
         elif task == "swingup":
             lines_l.append(f"- T2 ours: l {o['X'][:, 1].min():.3f} .. {o['X'][:, 1].max():.3f} m.")
+        elif task == "jump_ms_cf":
+            lines_l.append(f"- T3 ours, multiple shooting, closed-form model: {_l_jump(o['X'])}.")
         elif task == "jump_ms":
             lines_l.append(f"- T3 ours, multiple shooting: {_l_jump(o['X'])}.")
             b = o["ballistic"]
@@ -304,7 +313,9 @@ def main() -> None:
     name = {"drive": "T1 drive (N = 50, T = 3 s)",
             "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, continuation)",
             "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)",
-            "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)"}
+            "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)",
+            "jump_ms_cf": "T3 jump (the same, multiple shooting, closed-form model: "
+                          "`jump_problem(closed_form=True)`)"}
     head = ("| task | ours compile [s] | ours trace + XLA compile [s] | ours solve [s] "
             "| ours iterations | ours cost | ours max viol. |")
     sep = "| --- | ---: | ---: | ---: | --- | ---: | ---: |"
