@@ -44,6 +44,27 @@ def test_plan_jump_by_one_shooting_solve(tmp_path):
     assert abs(summary["final_state"]["x"] - 2.5) < 1e-4
 
 
+@pytest.mark.slow
+def test_plan_jump_optimize_time_converges_and_plans_at_the_best_timing(tmp_path):
+    """``--optimize-time``: the descent on T stops on its gradient test, the
+    final plan is solved at the best visit's timing (warm, one solve) and
+    passes the checks; the history is in summary.json, the plot written."""
+    out = tmp_path / "timing"
+    assert main(["plan", "jump", "--optimize-time", "--no-gif", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    timing = summary["timing"]
+    assert timing["mode"] == "total" and timing["converged"] is True
+    assert timing["stop"] in ("gradient", "step") and timing["projected_gradient"] < 1e-3
+    best = timing["history"][timing["best_index"]]
+    assert best["converged"] and best["accepted"]
+    assert abs(summary["horizon_s"] - best["horizon"]) < 1e-9
+    assert summary["converged"] is True and abs(summary["cost"] - best["cost"]) < 1e-6
+    assert summary["cost"] < timing["history"][0]["cost"]  # below the 2.3 s plan's
+    assert summary["continuation"]["solves"] == 1
+    assert summary["defect_max"] < 2e-3 and summary["com_flight_error"] < 1e-4
+    assert (out / "timing.png").stat().st_size > 0
+
+
 PLAN_INTERVALS = 50
 
 
