@@ -410,9 +410,10 @@ def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None
         penalties (:class:`Multipliers`-shaped, e.g. a neighbouring
         problem's ``Solution.multipliers`` / ``.penalties``); ``None``: zeros
         and ``solver.penalty_init``. From a converged neighbour's plan with
-        zero multipliers the first inner solve minimises a quadratic penalty
-        alone and walks away from that plan; with its multipliers it starts
-        at (near) a KKT point. Whether each is given is static.
+        zero multipliers the first inner solve minimises the cost plus a
+        quadratic penalty, whose minimiser is not that plan, and walks away
+        from it; with its multipliers it starts near a KKT point (on T3: 2-30
+        iterations instead of 46-156). Whether each is given is static.
 
     Returns:
       :class:`Solution` (the fields of :func:`vlwip_jax.ocp.solve`):
