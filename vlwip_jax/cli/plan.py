@@ -47,10 +47,13 @@ def add(subparsers) -> None:
                    f"(default: {jump.gap_end:g})")
     p.add_argument("--optimize-time", nargs="?", const="total", default=None,
                    choices=planning.TIMING_MODES,
-                   help="jump: optimise the timing by gradient first (optax, envelope-theorem "
-                   "dJ*/dT): 'total' (the default when given) the total T with the fixed "
-                   f"split within [{jump.horizon_bounds[0]:g}, {jump.horizon_bounds[1]:g}] s, "
-                   "'phases' each phase's duration")
+                   help="jump: optimise the timing by gradient first (envelope-theorem "
+                   "dJ*/dT, secant steps, warm multiple-shooting re-solves, until its projected "
+                   "gradient vanishes): 'total' (the default when given) the total T "
+                   f"with the fixed split within [{jump.horizon_bounds[0]:g}, "
+                   f"{jump.horizon_bounds[1]:g}] s, 'phases' each phase's duration. "
+                   "Most of a first run is compilation; JAX_COMPILATION_CACHE_DIR=DIR keeps it "
+                   "for the next runs")
     p.add_argument("--solver", choices=planning.JUMP_SOLVERS, default="continuation",
                    help="jump: 'continuation' (the default: a walk of AL-iLQR solves from an "
                    "easy hop) or 'shooting' (one multiple-shooting solve from the start state "
