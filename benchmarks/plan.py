@@ -116,7 +116,9 @@ def _compile_times(task: str, d):
     """``(lower, compile)`` [s] of the task's solve as one jitted function of
     its data: ``jax.jit(f).lower(d)`` (tracing to StableHLO) and ``.compile()``
     (XLA), measured apart; a fresh jit, so nothing is cached in-process (the
-    persistent cache, ``JAX_COMPILATION_CACHE_DIR``, must be off for this)."""
+    persistent cache, ``JAX_COMPILATION_CACHE_DIR``, must be off for this).
+    T2's solve is not traceable over its data (Python reads it): its data are
+    closed over as constants there."""
     p = default_params()
     if task == "drive":
         prob = ot.drive_problem()
@@ -138,7 +140,10 @@ def _compile_times(task: str, d):
         def f(d):
             return ot.solve_jump(d)
     t0 = time.perf_counter()
-    lowered = jax.jit(f).lower(d)
+    if task == "swingup":  # solve_swingup reads its data in Python: closed over, constants
+        lowered = jax.jit(lambda: f(d)).lower()
+    else:
+        lowered = jax.jit(f).lower(d)
     t1 = time.perf_counter()
     lowered.compile()
     return t1 - t0, time.perf_counter() - t1
