@@ -22,7 +22,11 @@ columns are skipped with a note.
 T3 twice: by continuation (``jump``) and by one multiple-shooting solve
 (``jump_ms``, also from the ballistic knots).
 
-    python benchmarks/plan.py [--repeats 5] [--tasks drive,swingup,jump,jump_ms] [--no-write]
+T3 also on the closed-form model (``jump_ms_cf``: ``jump_problem(closed_form=True)``, the
+same physics to rounding; its violation is measured on the KKT model's rollout).
+
+    python benchmarks/plan.py [--repeats 5] [--tasks drive,swingup,jump,jump_ms,jump_ms_cf]
+                              [--no-write]
 """
 
 from __future__ import annotations
@@ -108,6 +112,43 @@ def _knot_violation(problem, X, U, data) -> float:
     return max(float(al.max_violation(problem, X, U, data)), defect)
 
 
+def _compile_times(task: str, d):
+    """``(lower, compile)`` [s] of the task's solve as one jitted function of
+    its data: ``jax.jit(f).lower(d)`` (tracing to StableHLO) and ``.compile()``
+    (XLA), measured apart; a fresh jit, so nothing is cached in-process (the
+    persistent cache, ``JAX_COMPILATION_CACHE_DIR``, must be off for this).
+    T2's solve is not traceable over its data (Python reads it): its data are
+    closed over as constants there."""
+    p = default_params()
+    if task == "drive":
+        prob = ot.drive_problem()
+        x0, U0 = ot.drive_initial_guess(p)
+
+        def f(d):
+            return al.solve(prob, x0, U0, d)
+    elif task == "swingup":
+        swing = ot.SwingUpTask()
+
+        def f(d):
+            return ot.solve_swingup(d, swing)
+    elif task in ("jump_ms", "jump_ms_cf"):
+        closed_form = task == "jump_ms_cf"
+
+        def f(d):
+            return ot.solve_jump_shooting(d, closed_form=closed_form)
+    else:
+        def f(d):
+            return ot.solve_jump(d)
+    t0 = time.perf_counter()
+    if task == "swingup":  # solve_swingup reads its data in Python: closed over, constants
+        lowered = jax.jit(lambda: f(d)).lower()
+    else:
+        lowered = jax.jit(f).lower(d)
+    t1 = time.perf_counter()
+    lowered.compile()
+    return t1 - t0, time.perf_counter() - t1
+
+
 def bench_ours(task: str, repeats: int):
     p = default_params()
     if task == "drive":
@@ -124,13 +165,14 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return ot.solve_swingup(d, swing)
-    elif task == "jump_ms":
+    elif task in ("jump_ms", "jump_ms_cf"):
+        closed_form = task == "jump_ms_cf"
         d = ot.jump_data(p)
-        prob = ot.jump_problem()
+        prob = ot.jump_problem()  # the violation is measured on the KKT model's problem
         x0, U0 = ot.jump_initial_guess(p)
 
         def run():
-            return ot.solve_jump_shooting(d)
+            return ot.solve_jump_shooting(d, closed_form=closed_form)
     else:
         d = ot.jump_data(p)
         prob = ot.jump_problem()
@@ -138,13 +180,14 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return ot.solve_jump(d)
+    lower, compile_ = _compile_times(task, d)
     out, first = _timed(run)
     times = []
     for _ in range(repeats):
         out, t = _timed(run)
         times.append(t)
     med = statistics.median(times)
-    if task in ("drive", "jump_ms"):
+    if task in ("drive", "jump_ms", "jump_ms_cf"):
         sol = out
         iters = f"{int(sol.inner_iterations)} iLQR ({int(sol.outer_iterations)} AL)"
     else:
@@ -160,6 +203,7 @@ def bench_ours(task: str, repeats: int):
                                     converged=bool(ball.converged),
                                     iters=int(ball.inner_iterations)))
     return dict(**extra, prob=prob, data=d, x0=x0, U0=U0, compile=first - med, solve=med,
+                lower=lower, xla_compile=compile_,
                 times=times, iters=iters, cost=float(sol.cost),
                 viol=float(sol.max_violation), converged=bool(sol.converged),
                 X=np.asarray(sol.states), U=np.asarray(sol.controls))
@@ -169,7 +213,7 @@ def bench_ipopt(task: str, ours: dict, repeats: int):
     p = default_params()
     t0 = time.perf_counter()
     nlp = {"drive": lambda: co.drive_nlp(p), "jump": lambda: co.jump_nlp(p),
-           "jump_ms": lambda: co.jump_nlp(p),
+           "jump_ms": lambda: co.jump_nlp(p), "jump_ms_cf": lambda: co.jump_nlp(p),
            "swingup": lambda: co.swingup_nlp(p, ot.SwingUpTask(),
                                              ot.SwingUpTask().liftoff_window[1])}[task]()
     build = time.perf_counter() - t0
@@ -222,7 +266,7 @@ def _fmt(v, spec):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--tasks", default="drive,swingup,jump,jump_ms")
+    ap.add_argument("--tasks", default="drive,swingup,jump,jump_ms,jump_ms_cf")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
@@ -246,6 +290,8 @@ def main() -> None:
                 lines_l.append(f"- T1 IPOPT: {_l_drive(r['X'], dt)}.")
         elif task == "swingup":
             lines_l.append(f"- T2 ours: l {o['X'][:, 1].min():.3f} .. {o['X'][:, 1].max():.3f} m.")
+        elif task == "jump_ms_cf":
+            lines_l.append(f"- T3 ours, multiple shooting, closed-form model: {_l_jump(o['X'])}.")
         elif task == "jump_ms":
             lines_l.append(f"- T3 ours, multiple shooting: {_l_jump(o['X'])}.")
             b = o["ballistic"]
@@ -272,17 +318,20 @@ def main() -> None:
     name = {"drive": "T1 drive (N = 50, T = 3 s)",
             "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, continuation)",
             "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)",
-            "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)"}
-    head = ("| task | ours compile [s] | ours solve [s] | ours iterations | ours cost "
-            "| ours max viol. |")
-    sep = "| --- | ---: | ---: | --- | ---: | ---: |"
+            "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)",
+            "jump_ms_cf": "T3 jump (the same, multiple shooting, closed-form model: "
+                          "`jump_problem(closed_form=True)`)"}
+    head = ("| task | ours compile [s] | ours trace + XLA compile [s] | ours solve [s] "
+            "| ours iterations | ours cost | ours max viol. |")
+    sep = "| --- | ---: | ---: | ---: | --- | ---: | ---: |"
     if co is not None:
         head += (" IPOPT build [s] | IPOPT solve [s] | IPOPT iterations | IPOPT cost "
                  "| IPOPT max viol. | IPOPT converged | solve time IPOPT / ours |")
         sep += " ---: | ---: | ---: | ---: | ---: | --- | ---: |"
     table = [head, sep]
     for task, o, r in rows:
-        row = (f"| {name[task]} | {o['compile']:.1f} | {o['solve']:.3f} | {o['iters']} "
+        row = (f"| {name[task]} | {o['compile']:.1f} | {o['lower']:.1f} + {o['xla_compile']:.1f} "
+               f"| {o['solve']:.3f} | {o['iters']} "
                f"| {o['cost']:.6f} | {o['viol']:.1e} |")
         if r is not None:
             row += (f" {r['build']:.1f} | {r['solve']:.3f} | {r['iters']} | {r['cost']:.6f} "
@@ -321,7 +370,9 @@ def main() -> None:
         f"`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
         f"`vlwip_jax.tasks.solve_jump_shooting` (T3, `vlwip_jax.ocp.shooting.solve_shooting`: "
         f"one multiple-shooting solve from IPOPT's naive guess, the start state at every knot), "
-        f"compile = first call minus the median solve, solve = median of {args.repeats} calls "
+        f"compile = first call minus the median solve; trace + XLA compile = "
+        "`jax.jit(solve).lower(data)` and `.compile()` of a fresh jit of the whole solve, timed "
+        "apart; solve = median of {args.repeats} calls "
         "after compilation. Max violation: `augmented_lagrangian.max_violation` on the "
         "rollout of the plan's controls (contact rows in units of m_t g).",
         ref_line,
