@@ -37,7 +37,7 @@ import numpy as np
 from vlwip_jax.model import dynamics as _dyn
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
-from vlwip_jax.ocp.integrators import rk4_scan_step
+from vlwip_jax.ocp.integrators import rk4_scan_step, rk4_step
 
 __all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
            "SwingUpCheck", "check_swingup_plan",
