@@ -329,7 +329,7 @@ def main() -> None:
         jset = with_rti(JumpMPCSettings(), converged_violation=APPLIED_TOL)
         jump_desc = f"{jset.intervals} knots spread over the time left in each phase, " + (
             f"iterations to {jset.rti.tolerance:g}, at most {jset.rti.iterations} per step"
-            if getattr(jset, "tolerance", None) is not None
+            if jset.rti.tolerance is not None
             else f"{jset.rti.iterations} fixed real-time iteration(s) per step")
         c = jump_mpc_controller(P, plan, period=args.period, task=task, settings=jset)
         scene = mm.make_scene(P, "pit", terrain=terrain.pit(task.gap_start, task.gap_end,
