@@ -24,6 +24,10 @@ touchdown are whatever the contact forces of the plan do.
   A level that fails is bisected toward the last one that succeeded.
 * Take-off and touchdown are read off the plan's wheel force
   (:func:`contact_phases`, :func:`flights`).
+* A level can also be solved by multiple shooting
+  (:func:`solve_level_shooting`, the knots as unknowns) from
+  :func:`straight_line_guess` (knots over the pit at standing height); on
+  the pit it does not close its defects, so the walk stays single shooting.
 
 Float64 throughout (the solver's tolerances and the contact model's 1 ms
 steps need it). Measurements: ``docs/planning.md``.
