@@ -65,9 +65,9 @@ from vlwip_jax.tasks.jump import JumpTask
 __all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
-           "solve_contact_jump", "solve_level", "plan_gains", "main_flight_phases", "CONTACT_JUMP_SOLVER_OPTIONS",
-           "AIRBORNE_FORCE_FRACTION", "straight_line_guess", "solve_level_shooting",
-           "CONTACT_JUMP_SHOOTING_OPTIONS"]
+           "solve_contact_jump", "solve_level", "plan_gains", "main_flight_phases",
+           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION", "straight_line_guess",
+           "solve_level_shooting", "CONTACT_JUMP_SHOOTING_OPTIONS"]
 
 # An interval is airborne when its mean wheel force is below this fraction of
 # the robot's weight (the softplus leaves ~1e-6 of it on an open contact).
