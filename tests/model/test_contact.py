@@ -144,3 +144,42 @@ def test_impulses_stay_in_the_friction_cone_for_random_inputs():
             jnp.array([0.8, 0.3]), 1e-3, contact.ContactParams())
         assert bool(jnp.all(out.normal >= 0))
         assert bool(jnp.all(jnp.abs(out.tangential) <= jnp.array([0.8, 0.3]) * out.normal + 1e-12))
+
+
+_CONTACT_AT_RIMS = """
+import sys
+import jax
+early = sys.argv[1] == "early"
+if early:
+    jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp
+from vlwip_jax.model import contact, terrain
+with jax.enable_x64(True):
+    pit = terrain.pit(1.0, 1.5, 1.0)
+    for x, z in [(0.98, 0.16), (1.02, 0.15), (1.47, 0.1), (1.53, 0.165)]:
+        c = contact.disc_contact(pit, jnp.array([x, z]), 0.17)
+        print(*(float(v).hex() for v in (c.gap, *c.point, *c.normal)))
+"""
+
+
+def test_the_contact_frame_does_not_depend_on_when_float64_was_enabled():
+    """A caller that enables float64 after importing the package (the CLI's
+    scoped ``enable_x64``) gets the contact of one that enabled it first, to
+    the bit (the search grids once took the dtype of the moment of import)."""
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    root = str(pathlib.Path(__file__).resolve().parents[2])  # this checkout's package
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [root, *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+    def run(when):
+        out = subprocess.run([sys.executable, "-c", _CONTACT_AT_RIMS, when], env=env,
+                             capture_output=True, text=True, check=True, timeout=120)
+        return out.stdout.split()
+
+    early, late = run("early"), run("late")
+    assert len(early) == 20
+    assert late == early

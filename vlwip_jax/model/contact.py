@@ -43,6 +43,7 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = ["ContactParams", "DiscContact", "Impulses", "disc_contact", "disc_contacts", "impulses"]
 
@@ -86,9 +87,14 @@ class DiscContact(NamedTuple):
 
 # Closest-point search: a coarse grid over +/-1.25 radii around the centre, a
 # fine grid over +/-1 coarse spacing around the best coarse point (sharp pit
-# rims defeat Newton alone), then Newton steps.
-_COARSE = jnp.linspace(-1.25, 1.25, 41)
-_FINE = jnp.linspace(-1.0, 1.0, 41)
+# rims defeat Newton alone), then Newton steps. The grids are float64 NumPy
+# whatever the setting at import: a jnp array made at import takes that
+# moment's dtype, so a caller that enabled float64 after importing (the
+# CLI's scoped ``enable_x64``) searched float32-rounded grids, and its plans
+# differed from a script's with the same inputs.
+with jax.enable_x64(True):
+    _COARSE = np.asarray(jnp.linspace(-1.25, 1.25, 41))  # [radii]
+    _FINE = np.asarray(jnp.linspace(-1.0, 1.0, 41))  # [coarse spacings]
 _NEWTON_STEPS = 3
 
 
@@ -116,14 +122,15 @@ def disc_contact(terrain, center: jax.Array, radius, exclude=None) -> DiscContac
         dist2 = (candidates - x) ** 2 + (z - jax.vmap(h)(candidates)) ** 2
         return jax.lax.stop_gradient(candidates[jnp.argmin(dist2)])
 
-    coarse_spacing = (_COARSE[1] - _COARSE[0]) * radius
-    coarse = x + _COARSE * radius
+    coarse_grid, fine_grid = jnp.asarray(_COARSE), jnp.asarray(_FINE)
+    coarse_spacing = (coarse_grid[1] - coarse_grid[0]) * radius
+    coarse = x + coarse_grid * radius
     if exclude is not None:  # a second contact, away from the first one
         far = jnp.abs(coarse - exclude) > 0.5 * radius
         coarse = jnp.where(far, coarse, coarse[jnp.argmax(far)])
     s = best(coarse)
-    s = best(s + _FINE * coarse_spacing)
-    spacing = (_FINE[1] - _FINE[0]) * coarse_spacing
+    s = best(s + fine_grid * coarse_spacing)
+    spacing = (fine_grid[1] - fine_grid[0]) * coarse_spacing
 
     def newton(s, _):
         hs, slope, curv = h(s), dh(s), d2h(s)
