@@ -10,8 +10,10 @@ Files in ``out``:
 * ``checkpoint.npz`` -- step, theta, optimiser state, best theta so far, and
   a checksum of them (checked when read back);
 * ``history.csv`` -- one row per step (at the parameters *before* its update):
-  ``step, loss, grad_norm, falls, metric, wall_s`` and the parameters (the
-  PD's six gains, or the MPC's tracking weights).
+  ``step, loss, grad_norm, falls, dropped, metric, wall_s`` and the parameters (the
+  PD's six gains, or the MPC's tracking weights); ``dropped``: episodes whose
+  gradient was not finite and was left out of the batch mean (a descent blind
+  to them, e.g. to the falls whose gradients are NaN, shows here).
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ __all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMN
            "history_columns"]
 
 _norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
-_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "metric", "wall_s")
+_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "dropped", "metric", "wall_s")
 HISTORY_COLUMNS = _STEP_COLUMNS + gains_lib.GAIN_NAMES  # the PD's
 
 
@@ -131,7 +133,9 @@ def _write_history(out: Path, rows: list[dict], columns=HISTORY_COLUMNS) -> None
     w = csv.DictWriter(buf, fieldnames=list(columns), lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (repr(float(v)) if k != "step" else int(v)) for k, v in r.items()})
+        # a column a resumed folder's older rows lack is written as nan
+        w.writerow({k: (repr(float(r.get(k, math.nan))) if k != "step" else int(r[k]))
+                    for k in columns})
     _write_atomic(out / "history.csv", buf.getvalue().encode())
 
 
@@ -219,7 +223,8 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
     step_times = []
     for step in range(start, settings.steps):
         t0 = time.perf_counter()
-        (loss, recs), grads = grad_fn(theta, batch)
+        (loss, recs), grads, dropped = grad_fn(theta, batch)
+        dropped = int(dropped)
         loss = float(loss)
         gnorm = float(_norm(grads))
         wall = time.perf_counter() - t0
@@ -228,7 +233,7 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         falls = int(np.sum(m["fell"]))
         gains = param.floats(theta, settings.log_bound)
         finite = math.isfinite(loss) and math.isfinite(gnorm)
-        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls,
+        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls, dropped=dropped,
                    metric=float(np.mean(m[metric])), wall_s=wall, **gains)
         history.append(row)
         if finite and loss < best_loss:
@@ -243,6 +248,7 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
             print(f"tune {settings.task} step {step + 1}/{settings.steps}: loss {loss:.4f}, "
                   f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, {metric} "
                   f"{row['metric']:.4f}, {wall:.1f} s"
+                  + (f", {dropped} episode gradient(s) not finite, left out" if dropped else "")
                   + ("" if finite else " (not finite: update skipped)"), file=progress, flush=True)
         _write_history(out, history, columns)
         _save_checkpoint(out, step + 1, theta, opt_state, best_theta, best_loss, best_step)

@@ -59,12 +59,19 @@ def objective(settings: TuneSettings, robot: VLWIPParams, plan=None,
 
 def loss_and_grad(settings: TuneSettings, robot: VLWIPParams, plan=None,
                   config: EpisodeConfig | None = None) -> Callable:
-    """``g(theta, batch) -> ((loss, records), grads)``: the batch loss and its
-    gradient; with ``settings.episode_clip`` each episode's gradient is first
-    clipped to that norm (then the mean is taken), and an episode whose
-    gradient is not finite counts as zero."""
+    """``g(theta, batch) -> ((loss, records), grads, dropped)``: the batch
+    loss and its gradient; with ``settings.episode_clip`` each episode's
+    gradient is first clipped to that norm (then the mean is taken), and an
+    episode whose gradient is not finite counts as zero; ``dropped`` () int32
+    is how many did (0 without the clip: a non-finite episode makes the
+    whole gradient non-finite)."""
     if settings.episode_clip is None:
-        return jax.value_and_grad(objective(settings, robot, plan, config), has_aux=True)
+        f = jax.value_and_grad(objective(settings, robot, plan, config), has_aux=True)
+
+        def whole(theta, batch):
+            out, grads = f(theta, batch)
+            return out, grads, jnp.zeros((), jnp.int32)
+        return whole
     factory, param = _factory(settings, robot, plan)
     config = episode_config(settings) if config is None else config
     clip = settings.episode_clip
@@ -84,6 +91,6 @@ def loss_and_grad(settings: TuneSettings, robot: VLWIPParams, plan=None,
         # a fallen state) votes nothing instead of spoiling the batch
         finite = jnp.isfinite(norm)
         grads = {k: jnp.mean(jnp.where(finite, v * scale, 0.0)) for k, v in grads.items()}
-        return (jnp.mean(losses), recs), grads
+        return (jnp.mean(losses), recs), grads, jnp.sum(~finite).astype(jnp.int32)
 
     return g
