@@ -10,7 +10,7 @@ import pytest
 from vlwip_jax.control.touchdown import contact_start, contact_update
 from vlwip_jax.model.params import default_params
 from vlwip_jax.model.state import S
-from vlwip_jax.tasks.jump import JumpContact
+from vlwip_jax.tasks.jump_closed_loop import JumpContact
 from vlwip_jax.tasks.robustness import MISMATCH_CASES, ModelMismatch, mismatch_changes
 
 P = default_params()

@@ -78,7 +78,7 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.integrators import rk4_step
 from vlwip_jax.tasks.common import hold_control_value
-from vlwip_jax.tasks.jump import JumpContact
+from vlwip_jax.tasks.jump_closed_loop import JumpContact
 
 __all__ = ["GateSettings", "ReadingGate", "CoMCheck", "GatedState", "model_prediction",
            "reading_gate", "gate_reading", "gated", "centre_of_mass", "com_consistent",

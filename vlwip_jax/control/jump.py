@@ -39,8 +39,8 @@ from vlwip_jax.model.state import S, Y, reduce_ground_state
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax import tasks
 from vlwip_jax.tasks.common import CONTROL_PERIOD, hold_control_value
-from vlwip_jax.tasks.jump import (JumpContact, JumpTask, jump_data, jump_interval_dts,
-                                  jump_phase_labels)
+from vlwip_jax.tasks.jump import JumpTask, jump_data, jump_interval_dts, jump_phase_labels
+from vlwip_jax.tasks.jump_closed_loop import JumpContact
 
 __all__ = ["JumpPlan", "JumpState", "jump_plan", "jump_controller", "balance_gain", "jump_metrics"]
 
@@ -143,7 +143,7 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
       period: control period [s].
       task: the jump task (goal ``x_goal``).
       airborne_height, contact_height, takeoff_window, min_flight, ground_rate:
-        contact detection (:class:`~vlwip_jax.tasks.jump.JumpContact`,
+        contact detection (:class:`~vlwip_jax.tasks.jump_closed_loop.JumpContact`,
         :mod:`vlwip_jax.control.touchdown`) [m, m, s, s, 1/reading].
       handover: the balancing LQR takes over ``handover`` [s] before the
         plan's end (plan time ``tau >= T - handover``); 0: at the end.

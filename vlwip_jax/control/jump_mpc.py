@@ -46,8 +46,9 @@ from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.reduced import touchdown_impact
 from vlwip_jax.model.state import S
 from vlwip_jax.tasks.common import CONTROL_PERIOD, CostWeights, hold_control_value
-from vlwip_jax.tasks.jump import (JumpMPCSettings, JumpTask, fast_jump_schedule_problem,
-                                  jump_data, jump_schedule_data)
+from vlwip_jax.tasks.jump import (JumpTask, fast_jump_schedule_problem, jump_data,
+                                  jump_schedule_data)
+from vlwip_jax.tasks.jump_closed_loop import JumpMPCSettings
 
 __all__ = ["JumpMPCSettings", "JumpMPCState", "ContactEvents", "schedule",
            "jump_mpc_controller"]
@@ -169,7 +170,7 @@ def jump_mpc_controller(params: VLWIPParams | None = None, plan: JumpPlan | None
         :func:`vlwip_jax.control.jump.jump_plan`, solved here: about a minute).
       period: control period [s] (zero-order hold between steps).
       task: the jump task (gap, goal).
-      settings: :class:`~vlwip_jax.tasks.jump.JumpMPCSettings`.
+      settings: :class:`~vlwip_jax.tasks.jump_closed_loop.JumpMPCSettings`.
       weights: the minimum-energy cost weights.
 
     ``init(obs0)`` returns the plan re-sampled on the first schedule (no

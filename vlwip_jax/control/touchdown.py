@@ -32,7 +32,7 @@ import jax.numpy as jnp
 
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.pytree import all_finite
-from vlwip_jax.tasks.jump import JumpContact
+from vlwip_jax.tasks.jump_closed_loop import JumpContact
 
 __all__ = ["ContactTrack", "contact_start", "contact_update"]
 

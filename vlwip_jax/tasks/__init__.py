@@ -23,8 +23,9 @@ from vlwip_jax.tasks.common import (CONTROL_PERIOD, PAPER_JUMP_OPTIMAL_T, PAPER_
 from vlwip_jax.tasks.drive import (DriveData, DriveTask, drive_data, drive_initial_guess,
                                    drive_problem, fast_drive_problem, state_limits,
                                    zero_terminal_cost)
-from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS, JumpContact,
-                                  JumpData, JumpMPCSettings, JumpScheduleData, JumpTask,
+from vlwip_jax.tasks.jump_closed_loop import JumpContact, JumpMPCSettings
+from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS,
+                                  JumpData, JumpScheduleData, JumpTask,
                                   fast_jump_schedule_problem, jump_data, jump_homotopy_start,
                                   jump_initial_guess, jump_interval_dts, jump_phase_labels,
                                   jump_problem,

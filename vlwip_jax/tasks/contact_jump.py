@@ -25,9 +25,8 @@ touchdown are whatever the contact forces of the plan do.
 * Take-off and touchdown are read off the plan's wheel force
   (:func:`contact_phases`, :func:`flights`).
 * A level can also be solved by multiple shooting
-  (:func:`solve_level_shooting`, the knots as unknowns) from
-  :func:`straight_line_guess` (knots over the pit at standing height); on
-  the pit it does not close its defects, so the walk stays single shooting.
+  (:mod:`vlwip_jax.tasks.contact_jump_shooting`); on the pit it does not
+  close its defects, so the walk stays single shooting.
 
 Float64 throughout (the solver's tolerances and the contact model's 1 ms
 steps need it). Measurements: ``docs/planning.md``.
@@ -56,7 +55,6 @@ from vlwip_jax.ocp.ilqr import backward_pass, linearize
 from vlwip_jax.ocp.problem import control_limits
 from vlwip_jax.ocp.continuation import warm_start
 from vlwip_jax.ocp.problem import ILQROptions, Problem, Solution, SolverOptions, Status
-from vlwip_jax.ocp.shooting import ShootingOptions, solve_shooting
 from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, control_box,
                                     hold_control)
 from vlwip_jax.tasks.drive import zero_terminal_cost
@@ -66,8 +64,7 @@ __all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecor
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
            "solve_contact_jump", "solve_level", "plan_gains", "main_flight_phases",
-           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION", "straight_line_guess",
-           "solve_level_shooting", "CONTACT_JUMP_SHOOTING_OPTIONS"]
+           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
 
 # An interval is airborne when its mean wheel force is below this fraction of
 # the robot's weight (the softplus leaves ~1e-6 of it on an open contact).
@@ -482,60 +479,6 @@ def solve_level(params: VLWIPParams | None, task: ContactJumpTask, terrain_scale
     x0 = jnp.asarray(task.start_state(params), dtype)
     sol = jax.block_until_ready(_solve_level(_problem_of(task), x0, U0, data, options))
     return sol._replace(gains=plan_gains(_problem_of(task), sol, data)), data
-
-
-def straight_line_guess(params: VLWIPParams, task: ContactJumpTask) -> np.ndarray:
-    """State knots (N+1, 10) from the start to the goal along a straight line
-    at standing height: ``x(t) = x_goal s(t / T)`` with the cubic ``s(r) = 3r^2
-    - 2r^3`` (at rest at both ends), ``xd = dx/dt``, the wheel rolling
-    (``phi = x / R_w``), leg at ``l_nominal``, upright, ``z = R_w`` -- also
-    over the pit, where there is no floor.
-
-    The standard naive start of a direct (multiple-shooting) method: it
-    knows the start and the goal, nothing of the terrain between them, and
-    nothing of when or whether to leave the ground (no take-off, touchdown or
-    flight is encoded: every knot stands at wheel height). It is not a
-    trajectory: over the pit the knots float, and the solver has to close
-    those defects itself."""
-    N, T = task.intervals, task.horizon
-    r = np.linspace(0.0, 1.0, N + 1)
-    X = np.tile(np.asarray(task.start_state(params), float), (N + 1, 1))
-    X[:, S.x] = task.x_goal * (3 * r**2 - 2 * r**3)
-    X[:, S.xd] = task.x_goal * (6 * r - 6 * r**2) / T
-    X[:, S.phi] = X[:, S.x] / float(params.R_w)
-    X[:, S.phid] = X[:, S.xd] / float(params.R_w)
-    return X
-
-
-# The multiple-shooting solve of a level (float64, as the single-shooting one)
-CONTACT_JUMP_SHOOTING_OPTIONS = ShootingOptions(solver=SolverOptions(
-    ilqr=ILQROptions(max_iterations=100), constraint_tol=1e-3, max_outer_iterations=20,
-    max_total_iterations=300))
-
-
-def solve_level_shooting(params: VLWIPParams | None, task: ContactJumpTask,
-                         terrain_scale: float = 1.0, smoothing: float | None = None,
-                         X_init=None, U_init=None,
-                         options: ShootingOptions = CONTACT_JUMP_SHOOTING_OPTIONS
-                         ) -> tuple[Solution, ContactJumpData]:
-    """One level by multiple shooting (:func:`vlwip_jax.ocp.shooting.solve_shooting`,
-    the state knots as unknowns): ``(solution, data)`` from the knots
-    ``X_init`` (N+1, 10) (default :func:`straight_line_guess`) and controls
-    ``U_init`` (N, 2) (default the naive ``u = [0, m_b g]``). The solution's
-    states are a rollout of its controls (see there); ``status`` says whether
-    the defects were closed. Measured on the pit: it was not
-    (``docs/planning.md``)."""
-    task = task.validate()
-    params = default_params() if params is None else params
-    data = contact_jump_data(params, task, terrain_scale, smoothing)
-    dtype = jnp.result_type(float)
-    X0 = jnp.asarray(straight_line_guess(params, task) if X_init is None else X_init, dtype)
-    U0 = (jnp.broadcast_to(hold_control(data.params), (task.intervals, 2)) if U_init is None
-          else jnp.asarray(U_init, dtype))
-    x0 = jnp.asarray(task.start_state(params), dtype)
-    sol = jax.block_until_ready(solve_shooting(_problem_of(task), x0, U0, data, X0,
-                                               options=options))
-    return sol, data
 
 
 @functools.partial(jax.jit, static_argnames=("problem",))
