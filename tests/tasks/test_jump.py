@@ -213,7 +213,8 @@ def test_timing_descent_lowers_the_cost_and_checks_every_visit():
     near 2.3 s); every visited T is solved, converged and checked."""
     from vlwip_jax.tasks import jump_timing as timing
 
-    history, best = timing.optimize_jump_timing(mode="total", steps=2, horizon=1.8)
+    result = timing.optimize_jump_timing(mode="total", steps=2, horizon=1.8)
+    history, best = result.history, result.best
     assert len(history) >= 2 and all(r.converged for r in history)
     assert history[1].horizon > history[0].horizon  # dJ*/dT < 0 below the optimum
     assert history[-1].cost < history[0].cost

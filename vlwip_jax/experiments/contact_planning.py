@@ -1,6 +1,7 @@
 """``vlwip plan jump --contact-implicit``: the jump planned through the contact
-simulator (:mod:`vlwip_jax.tasks.contact_jump`), its independent check, and
-the plan in the form the jump tracker reads.
+simulator (:mod:`vlwip_jax.tasks.contact_jump`) as a :class:`Planner`
+(:data:`CONTACT_JUMP`), its independent check, and the plan in the form the
+jump tracker reads.
 
 The check re-simulates the plan's controls open loop in the JAX simulator
 (:func:`vlwip_jax.sim.rollout.rollout` at its own settings, 1 ms steps, the
@@ -17,13 +18,15 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from vlwip_jax.experiments.common import RequestError
+from vlwip_jax import tasks as task_lib
+from vlwip_jax.experiments.common import Progress, RequestError, quiet
+from vlwip_jax.experiments.plan_spec import PlanOptions, Planner, PlanSpec, check_reach
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.tasks import contact_jump as cj
 
 __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
-           "load_tracker_plan",
+           "load_tracker_plan", "CONTACT_JUMP",
            "GOAL_TOLERANCE", "UPRIGHT_TOLERANCE"]
 
 GOAL_TOLERANCE = 0.05  # m: the open-loop re-simulation must end this close to x_goal
@@ -177,3 +180,61 @@ def load_tracker_plan(path, task: cj.ContactJumpTask):
     if not np.all(np.isfinite(X)) or not np.all(np.isfinite(K)):
         raise ValueError("the plan holds non-finite numbers")
     return JumpPlan(t=t, X=X, U=U, K=K, phase=cj.main_flight_phases(phase))
+
+
+# -- the planner of `vlwip plan jump --contact-implicit` ----------------------------
+
+def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
+    """The jump through the contact simulator from the naive guess
+    (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
+    task = contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon, o.intervals,
+                        o.step_height)
+    check_reach(task.x_goal, task.horizon, params)
+    dtype = jnp.result_type(float)
+    s0 = jnp.asarray(task.start_state(params), dtype)
+    U0 = jnp.broadcast_to(task_lib.hold_control(params), (task.intervals, 2)).astype(dtype)
+    data = cj.contact_jump_data(params, task)
+    dts = np.full(task.intervals, task.horizon / task.intervals)
+    gap = (task.gap_start, task.gap_end) if task.has_pit else None
+    problem = cj.contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
+    return PlanSpec("jump", problem,
+                    s0, U0, data, dts, np.zeros(task.intervals, np.int64), task.x_goal, gap,
+                    np.inf, task.terrain(), False, task)
+
+
+def solve_contact_plan(spec: PlanSpec, progress: Progress = quiet):
+    """The annealing walk (:func:`vlwip_jax.tasks.contact_jump.solve_contact_jump`)."""
+    res = cj.solve_contact_jump(spec.data.params, spec.task,
+                                progress=lambda line: progress("  " + line))
+    sol = res.solution if res.solution is not None else res.last_solution
+    walk = {"annealing": [r._asdict() for r in res.levels],
+            "reached_final_level": res.reached_final,
+            "final_level_feasible": bool(res.reached_final and res.levels[-1].accepted)}
+    return sol, walk
+
+
+def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
+    """Open-loop re-simulation in the JAX simulator at its own settings; the
+    phases from its wheel force."""
+    task = spec.task
+    check = resimulate(params, task, states, controls)
+    wheel = check.wheel_force.reshape(task.intervals, task.substeps, 2)
+    phase = cj.contact_phases(wheel, params)
+    entries = resim_entries(check)
+    entries.update(terrain={"pit": list(spec.gap) if spec.gap else None,
+                            "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
+                            "step_height_m": task.step_height,
+                            "step_position_m": task.step_position},
+                   contact_implicit=True)
+    return check, entries, {"phase": phase}
+
+
+def contact_plan_forces(spec: PlanSpec, Y, V, check) -> np.ndarray:
+    """The re-simulation's wheel force averaged over each interval."""
+    task = spec.task
+    return check.wheel_force.reshape(task.intervals, task.substeps, 2).mean(axis=1)
+
+
+CONTACT_JUMP = Planner("T3 through the contact simulator: no mode schedule, no gap rows "
+                       "(--contact-implicit)", contact_jump_spec, solve_contact_plan,
+                       contact_plan_forces, check_contact_plan, solve_twice=False)

@@ -5,7 +5,10 @@ Each planning task (``drive`` T1, ``swingup`` T2, ``jump`` T3) is a
 :class:`Planner` in :data:`PLANNERS`: how to build its :class:`PlanSpec`,
 how to solve it (``jump``: continuation from the naive guess) and how to
 read the ground force off the solution. The solve runs twice: the first call
-compiles and solves, the second (warm) one times the solve alone.
+compiles and solves, the second (warm) one times the solve alone. The request
+and result types are in :mod:`~vlwip_jax.experiments.plan_spec`, the timing
+and lift-off optimisation in :mod:`~vlwip_jax.experiments.plan_timing`, the
+``--contact-implicit`` planner in :mod:`~vlwip_jax.experiments.contact_planning`.
 
 Outputs (:func:`write_plan`): ``plan.npz`` (``t`` (N+1,), ``states`` (N+1,
 10) full ``[q, qd]``, ``controls`` (N, 2) ``[tau, f]``, ``forces`` (N, 2)
@@ -22,140 +25,31 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Callable, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from vlwip_jax import ocp
 from vlwip_jax import tasks as task_lib
+from vlwip_jax.experiments import plan_timing
 from vlwip_jax.experiments.common import Progress, RequestError, check_writable, quiet
+from vlwip_jax.experiments.contact_planning import CONTACT_JUMP
+from vlwip_jax.experiments.plan_spec import (FLIGHT, JUMP_SOLVERS, TIMING_MODES, PlanOptions,
+                                             Planner, PlanResult, PlanSpec, check_reach,
+                                             or_default)
 from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import STATE_NAMES, S, lift_ground_state
 from vlwip_jax.tasks import DriveTask, JumpTask, SwingUpTask
 from vlwip_jax.tasks.checks import PlanCheck, check_plan, check_swingup_plan
+from vlwip_jax.tasks.contact_jump import ContactJumpTask
 
 __all__ = ["PlanOptions", "PlanSpec", "Planner", "PlanResult", "PLANNERS", "TIMING_MODES",
            "JUMP_SOLVERS",
            "build_plan", "solve_plan", "write_plan", "plan_task"]
 
-TIMING_MODES = ("total", "phases")
-JUMP_SOLVERS = ("continuation", "shooting")
-FLIGHT = 1  # phase label of the flight intervals
-
-
-class PlanOptions(NamedTuple):
-    """Overrides of a task's numbers (``None``: the task's own).
-
-    Attributes:
-      horizon: ``T`` [s].
-      intervals: ``N`` (jump: split in the task's pre:flight:post proportions).
-      x_goal: goal wheel position [m] (drive, jump).
-      gap_start, gap_end: wheel-centre x of the gap's edges [m] (jump).
-      optimize_time: jump: ``"total"`` or ``"phases"`` timing optimisation first.
-      timing_steps: optimiser steps of ``optimize_time`` and of the lift-off time.
-      theta0: swingup: the pitch lying on the support [rad].
-      liftoff_window: swingup: the end of the lift-off window [s] (it starts at 0).
-      liftoff_time: swingup: a fixed lift-off time [s] (``None``: optimised).
-      contact_implicit: jump: plan through the contact simulator, no mode
-        schedule (:mod:`vlwip_jax.tasks.contact_jump`).
-      step_height: jump --contact-implicit: a step up of this rise [m] at
-        x = 1 m instead of the pit.
-      solver: jump: ``"continuation"`` (the walk of :func:`vlwip_jax.tasks.
-        solve_jump`) or ``"shooting"`` (one multiple-shooting solve from the
-        naive knots, :func:`vlwip_jax.tasks.solve_jump_shooting`; the walk if
-        that one does not converge).
-    """
-
-    horizon: float | None = None
-    intervals: int | None = None
-    x_goal: float | None = None
-    gap_start: float | None = None
-    gap_end: float | None = None
-    optimize_time: str | None = None
-    timing_steps: int = 25
-    theta0: float | None = None
-    liftoff_window: float | None = None
-    liftoff_time: float | None = None
-    contact_implicit: bool = False
-    step_height: float | None = None
-    solver: str = "continuation"
-
-
-class PlanSpec(NamedTuple):
-    """One planning task ready to solve, plus what its outputs need."""
-
-    name: str
-    problem: ocp.Problem
-    x0: jax.Array
-    U0: jax.Array
-    data: object
-    dts: np.ndarray  # (N,) [s]
-    phase: np.ndarray  # (N,) int
-    x_goal: float | None
-    gap: tuple[float, float] | None
-    z_max: float
-    terrain: object
-    reduced: bool  # states are the reduced ground state (lift them)
-    task: object  # the task dataclass
-    warm: object = None  # a converged solution at these numbers (to start the final solve from)
-    solver: str = "continuation"  # jump: one of JUMP_SOLVERS
-    closed_form: bool = False  # jump, with warm: the warm plan's model (jump_problem(closed_form=))
-
-
-class Planner(NamedTuple):
-    """A planning task: one line of help, and its three steps.
-
-    Attributes:
-      help: one line for ``--help``.
-      build: ``(params, options) -> PlanSpec``; raises :class:`RequestError`.
-      solve: ``(spec) -> (solution, continuation summary or {})``.
-      forces: ``(spec, states, controls, check) -> (N, 2)`` ground force.
-      check: ``(spec, params, states (N+1, 10), controls (N, 2)) -> (check,
-        summary entries, extra arrays)``: the independent check of the plan.
-      optimize: ``None`` or ``(spec, params, options, out, progress) -> (spec,
-        timing summary or None)``: what to optimise before the final solve.
-      solve_twice: solve once to compile and once more to time the solve
-        (``False``: one solve, its time includes the compilation).
-    """
-
-    help: str
-    build: Callable[[VLWIPParams, PlanOptions], PlanSpec]
-    solve: Callable[[PlanSpec], tuple]
-    forces: Callable[[PlanSpec, jax.Array, jax.Array, PlanCheck], np.ndarray]
-    check: Callable | None = None
-    optimize: Callable | None = None
-    solve_twice: bool = True
-
-
-class PlanResult(NamedTuple):
-    """A solved, checked plan: the arrays of ``plan.npz`` and the summary."""
-
-    spec: PlanSpec
-    arrays: dict
-    summary: dict
-
-    @property
-    def converged(self) -> bool:
-        return self.summary["converged"]
-
 
 # -- building ----------------------------------------------------------------------
-
-def _or(value, default):
-    return default if value is None else value
-
-
-def _check_reach(x_goal: float, horizon: float, params: VLWIPParams) -> None:
-    """Rest to rest at the friction-limited acceleration ``mu g`` reaches
-    ``mu g T^2 / 4`` at most; a goal beyond that cannot be feasible."""
-    reach = float(params.mu) * float(params.g) * horizon**2 / 4.0
-    if abs(x_goal) > reach:
-        raise RequestError(f"--x-goal {x_goal:g} m is out of reach in --horizon {horizon:g} s: "
-                           f"rest to rest at mu g covers at most {reach:.3g} m")
-
 
 def _uniform(task) -> tuple[np.ndarray, np.ndarray]:
     """Interval lengths and phase labels of a one-phase task."""
@@ -165,10 +59,10 @@ def _uniform(task) -> tuple[np.ndarray, np.ndarray]:
 
 def _drive_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     task = DriveTask()
-    task = dataclasses.replace(task, x_goal=_or(o.x_goal, task.x_goal),
-                               horizon=_or(o.horizon, task.horizon),
-                               intervals=_or(o.intervals, task.intervals))
-    _check_reach(task.x_goal, task.horizon, params)
+    task = dataclasses.replace(task, x_goal=or_default(o.x_goal, task.x_goal),
+                               horizon=or_default(o.horizon, task.horizon),
+                               intervals=or_default(o.intervals, task.intervals))
+    check_reach(task.x_goal, task.horizon, params)
     y0, U0 = task_lib.drive_initial_guess(params, task)
     dts, phase = _uniform(task)
     return PlanSpec("drive", task_lib.drive_problem(task.intervals), y0, U0,
@@ -180,15 +74,15 @@ def _swingup_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     if o.x_goal is not None:
         raise RequestError(f"--x-goal {o.x_goal:g}: the swingup task leaves x free")
     task = SwingUpTask()
-    horizon, N = _or(o.horizon, task.horizon), _or(o.intervals, task.intervals)
+    horizon, N = or_default(o.horizon, task.horizon), or_default(o.intervals, task.intervals)
     n_lying = max(1, round(N * task.intervals_lying / task.intervals))
     if N - n_lying < 1:
         raise RequestError(f"--intervals {N} is too few for the lying and the free phase")
-    window = (0.0, _or(o.liftoff_window, task.liftoff_window[1]))
+    window = (0.0, or_default(o.liftoff_window, task.liftoff_window[1]))
     if window[1] >= horizon:  # the whole horizon: the body may coast on the support
         window = (0.0, horizon * (1.0 - 1.0 / N))
     task = dataclasses.replace(task, horizon=horizon, intervals=N, intervals_lying=n_lying,
-                               theta0=_or(o.theta0, task.theta0), liftoff_window=window,
+                               theta0=or_default(o.theta0, task.theta0), liftoff_window=window,
                                liftoff_time=o.liftoff_time)
     cap = task_lib.liftoff_capability(params, task.theta0)
     if cap["thetadd_max"] <= 0.0:
@@ -226,8 +120,8 @@ def _split_intervals(total: int, task: JumpTask) -> tuple[int, int, int]:
 
 def _jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     task = JumpTask()
-    gap_start, gap_end = _or(o.gap_start, task.gap_start), _or(o.gap_end, task.gap_end)
-    x_goal, horizon = _or(o.x_goal, task.x_goal), _or(o.horizon, task.horizon)
+    gap_start, gap_end = or_default(o.gap_start, task.gap_start), or_default(o.gap_end, task.gap_end)
+    x_goal, horizon = or_default(o.x_goal, task.x_goal), or_default(o.horizon, task.horizon)
     if gap_end <= gap_start:
         raise RequestError(f"--gap-end {gap_end:g} must exceed --gap-start {gap_start:g}")
     if gap_start <= 0:
@@ -235,7 +129,7 @@ def _jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     if x_goal < gap_end:
         raise RequestError(f"--x-goal {x_goal:g} lies before the gap's far edge "
                            f"--gap-end {gap_end:g}")
-    _check_reach(x_goal, horizon, params)
+    check_reach(x_goal, horizon, params)
     if o.intervals is not None:
         n_pre, n_fl, n_post = _split_intervals(o.intervals, task)
         task = dataclasses.replace(task, intervals_pre=n_pre, intervals_flight=n_fl,
@@ -319,52 +213,6 @@ def _check_swingup(spec: PlanSpec, params: VLWIPParams, states, controls):
     return check, entries, {"support_forces": check.support}
 
 
-def _optimize_liftoff(spec: PlanSpec, params: VLWIPParams, options: PlanOptions,
-                      out: Path | None, progress: Progress):
-    """Projected gradient descent on the lift-off time inside its window
-    (:func:`vlwip_jax.tasks.optimize_liftoff`); skipped for a fixed lift-off."""
-    task = spec.task
-    if task.liftoff_time is not None:
-        return spec, None
-    progress(f"optimising the lift-off time in [{task.liftoff_window[0]:g}, "
-             f"{task.liftoff_window[1]:g}] s from {task.first_liftoff_time():.3f} s, "
-             f"{options.timing_steps} steps at most")
-    history, best = task_lib.optimize_liftoff(params, task, steps=options.timing_steps,
-                                              progress=progress)
-    if best is None:
-        raise RequestError("no lift-off time visited gave a converged plan")
-    data, solution = best
-    t_best = float(data.durations[0])
-    progress(f"best lift-off time {t_best:.4f} s")
-    task = dataclasses.replace(task, liftoff_time=t_best)
-    spec = spec._replace(task=task, data=data, warm=solution,
-                         dts=np.asarray(task_lib.swingup_interval_dts(data, task)))
-    timing = {"mode": "liftoff", "history": [r._asdict() for r in history]}
-    if out is not None:
-        progress(f"wrote {_plot_liftoff(Path(out), history, t_best)}")
-    return spec, timing
-
-
-def _plot_liftoff(out: Path, history, t_best: float) -> Path:
-    """``out/timing.png``: the cost at the visited lift-off times."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out.mkdir(parents=True, exist_ok=True)
-    ok = [r for r in history if r.converged]
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    ax.plot([r.liftoff_time for r in ok], [r.cost for r in ok], "o-", ms=3)
-    ax.axvline(t_best, color="r", lw=0.8, label=f"best {t_best:.3f} s")
-    ax.set(xlabel="lift-off time [s]", ylabel="optimal cost J*",
-           title="swing-up: cost at the visited lift-off times")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "timing.png", dpi=120)
-    plt.close(fig)
-    return out / "timing.png"
-
-
 def _kkt_forces(force_fn):
     """The ground force of the reduced model's KKT system at each interval's start."""
     def forces(spec: PlanSpec, Y, V, check: PlanCheck) -> np.ndarray:
@@ -378,83 +226,21 @@ def _checked_forces(spec: PlanSpec, Y, V, check: PlanCheck) -> np.ndarray:
     return np.asarray(check.lam)
 
 
-# -- jump --contact-implicit (issue 13) ---------------------------------------------
-
-def _contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
-    """The jump through the contact simulator from the naive guess
-    (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
-    from vlwip_jax.experiments import contact_planning
-    from vlwip_jax.tasks import contact_jump
-
-    task = contact_planning.contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon,
-                                         o.intervals, o.step_height)
-    _check_reach(task.x_goal, task.horizon, params)
-    dtype = jnp.result_type(float)
-    s0 = jnp.asarray(task.start_state(params), dtype)
-    U0 = jnp.broadcast_to(task_lib.hold_control(params), (task.intervals, 2)).astype(dtype)
-    data = contact_jump.contact_jump_data(params, task)
-    dts = np.full(task.intervals, task.horizon / task.intervals)
-    gap = (task.gap_start, task.gap_end) if task.has_pit else None
-    return PlanSpec("jump", contact_jump.contact_jump_problem(task.intervals, task.substeps,
-                                                               float(task.physics_step)),
-                    s0, U0, data, dts, np.zeros(task.intervals, np.int64), task.x_goal, gap,
-                    np.inf, task.terrain(), False, task)
-
-
-def _solve_contact_jump(spec: PlanSpec, progress: Progress = quiet):
-    """The annealing walk (:func:`vlwip_jax.tasks.contact_jump.solve_contact_jump`)."""
-    from vlwip_jax.tasks import contact_jump
-
-    res = contact_jump.solve_contact_jump(spec.data.params, spec.task,
-                                          progress=lambda line: progress("  " + line))
-    sol = res.solution if res.solution is not None else res.last_solution
-    walk = {"annealing": [r._asdict() for r in res.levels],
-            "reached_final_level": res.reached_final,
-            "final_level_feasible": bool(res.reached_final and res.levels[-1].accepted)}
-    return sol, walk
-
-
-def _check_contact_jump(spec: PlanSpec, params: VLWIPParams, states, controls):
-    """Open-loop re-simulation in the JAX simulator at its own settings; the
-    phases from its wheel force."""
-    from vlwip_jax.experiments import contact_planning
-    from vlwip_jax.tasks import contact_jump
-
-    task = spec.task
-    check = contact_planning.resimulate(params, task, states, controls)
-    wheel = check.wheel_force.reshape(task.intervals, task.substeps, 2)
-    phase = contact_jump.contact_phases(wheel, params)
-    entries = contact_planning.resim_entries(check)
-    entries.update(terrain={"pit": list(spec.gap) if spec.gap else None,
-                            "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
-                            "step_height_m": task.step_height,
-                            "step_position_m": task.step_position},
-                   contact_implicit=True)
-    return check, entries, {"phase": phase}
-
-
-def _contact_forces(spec: PlanSpec, Y, V, check) -> np.ndarray:
-    """The re-simulation's wheel force averaged over each interval."""
-    task = spec.task
-    return check.wheel_force.reshape(task.intervals, task.substeps, 2).mean(axis=1)
-
-
-CONTACT_JUMP = Planner("T3 through the contact simulator: no mode schedule, no gap rows "
-                       "(--contact-implicit)", _contact_jump_spec, _solve_contact_jump,
-                       _contact_forces, _check_contact_jump, solve_twice=False)
-
-
 PLANNERS: dict[str, Planner] = {
     "drive": Planner("T1: drive to --x-goal upright and stop (reduced ground state)",
                      _drive_spec, _solve_direct, _kkt_forces(task_lib.ground_force)),
     "swingup": Planner("T2: from driving on four wheels (lying on the support) to balancing "
                        "on two", _swingup_spec, _solve_swingup,
                        lambda spec, Y, V, check: np.asarray(check.lam), _check_swingup,
-                       _optimize_liftoff),
+                       plan_timing.optimize_liftoff),
     "jump": Planner("T3: jump over the gap [--gap-start, --gap-end] to --x-goal (three phases)",
                     _jump_spec, _solve_by_continuation, _checked_forces),
 }
 TIMED_TASKS = ("jump",)  # the tasks --optimize-time applies to
+
+
+def _planner_of(spec: PlanSpec) -> Planner:
+    return CONTACT_JUMP if isinstance(spec.task, ContactJumpTask) else PLANNERS[spec.name]
 
 
 def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOptions()) -> PlanSpec:
@@ -505,7 +291,7 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
     progress(f"plan {spec.name}: {N} intervals over {float(np.sum(spec.dts)):g} s, {goal}{gap}")
     timing = None
     if options.optimize_time is not None:
-        spec, timing = _optimize_timing(spec, params, options, out, progress)
+        spec, timing = plan_timing.optimize_timing(spec, params, options, out, progress)
     elif planner.optimize is not None:
         spec, timing = planner.optimize(spec, params, options, out, progress)
 
@@ -562,77 +348,6 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
     if not planner.solve_twice:  # --contact-implicit: the tracker needs the gains
         arrays["gains"] = np.asarray(sol.gains)
     return PlanResult(spec, arrays, summary)
-
-
-def _planner_of(spec: PlanSpec) -> Planner:
-    from vlwip_jax.tasks.contact_jump import ContactJumpTask
-
-    return CONTACT_JUMP if isinstance(spec.task, ContactJumpTask) else PLANNERS[spec.name]
-
-
-def _optimize_timing(spec: PlanSpec, params: VLWIPParams, options: PlanOptions,
-                     out: Path | None, progress: Progress):
-    """Gradient descent on the jump's timing
-    (:func:`~vlwip_jax.tasks.jump_timing.optimize_jump_timing`); returns the
-    spec at the best converged timing and the history for the summary."""
-    from vlwip_jax.tasks import jump_timing
-
-    mode = options.optimize_time
-    progress(f"optimising the timing ({mode}) from T = {float(np.sum(spec.dts)):.3f} s, "
-             f"{options.timing_steps} steps at most")
-
-    def report(step, r):
-        progress(f"  step {step:3d}: T = {r.horizon:.4f} s, durations "
-                 f"[{', '.join(f'{v:.4f}' for v in r.durations)}] s, cost {r.cost:.6g}, "
-                 f"dJ/dD [{', '.join(f'{v:+.4f}' for v in r.gradient)}], "
-                 f"defect {r.defect_max:.2g}, CoM error {r.com_flight_error:.2g} m, "
-                 f"{'converged' if r.converged else 'NOT converged'} ({r.solve_time_s:.1f} s)")
-
-    result = jump_timing.optimize_jump_timing(
-        params, spec.task, mode=mode, steps=options.timing_steps,
-        horizon=float(np.sum(spec.dts)), progress=report)
-    history, best = result.history, result.best
-    if best is None:
-        raise RequestError("--optimize-time: no timing visited gave a converged plan")
-    durations = np.asarray(history[best].durations)
-    progress(f"best timing: T = {durations.sum():.4f} s, durations "
-             f"[{', '.join(f'{v:.4f}' for v in durations)}] s, cost {history[best].cost:.6g} "
-             f"({result.stop}: projected gradient {result.projected_gradient:.2g} 1/s, "
-             f"{len(history)} solves)")
-    data = spec.data._replace(durations=jnp.asarray(durations))
-    # the final solve starts from the best timing's plan (the same compiled
-    # multiple-shooting solve as the descent's)
-    spec = spec._replace(data=data, dts=np.asarray(task_lib.jump_interval_dts(data, spec.task)),
-                         warm=result.solution, closed_form=result.closed_form)
-    timing = {"mode": mode, "best_index": best, "stop": result.stop,
-              "converged": result.stop in ("gradient", "step"),
-              "projected_gradient": result.projected_gradient,
-              "history": [r._asdict() for r in history]}
-    if out is not None:
-        progress(f"wrote {_plot_timing(Path(out), history, best)}")
-    return spec, timing
-
-
-def _plot_timing(out: Path, history, best) -> Path:
-    """``out/timing.png``: the cost at the visited timings and its descent."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out.mkdir(parents=True, exist_ok=True)
-    T = [r.horizon for r in history]
-    J = [r.cost for r in history]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
-    ax[0].plot(T, J, "o-", ms=3)
-    ax[0].plot(T[best], J[best], "r*", ms=10, label=f"best T = {T[best]:.3f} s")
-    ax[0].set(xlabel="T [s]", ylabel="optimal cost J*", title="cost at the visited timings")
-    ax[0].legend()
-    ax[1].plot(range(len(J)), J, "o-", ms=3)
-    ax[1].set(xlabel="optimiser step", ylabel="J*", title="descent")
-    fig.tight_layout()
-    fig.savefig(out / "timing.png", dpi=120)
-    plt.close(fig)
-    return out / "timing.png"
 
 
 # -- outputs -------------------------------------------------------------------------

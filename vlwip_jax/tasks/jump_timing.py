@@ -210,9 +210,6 @@ class TimingResult:
     projected_gradient: float
     closed_form: bool = False
 
-    def __iter__(self):  # ``history, best = optimize_jump_timing(...)``
-        return iter((self.history, self.best))
-
 
 def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "total",
                          steps: int = 25, optimizer: Optional[optax.GradientTransformation] = None,
