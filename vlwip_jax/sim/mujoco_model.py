@@ -119,6 +119,9 @@ import numpy as np
 
 from vlwip_jax.model import terrain as _terrain
 from vlwip_jax.model.params import VLWIPParams
+from vlwip_jax.sim.mujoco_state import (ACTUATORS, JOINTS, apply_control, check_layout,
+                                        mj_from_template, qpos_to_state, state_from_template,
+                                        template_from_mj)
 from vlwip_jax.tasks.common import PHYSICS_STEP
 
 __all__ = [
@@ -150,20 +153,6 @@ DEFAULT_PERLIN_AMPLITUDE = 0.1  # m, H of the default "perlin" scene (seed 0)
 MIN_ELEVATION = 1e-3  # m: MuJoCo needs hfield size[2] > 0; used for an all-flat profile
 
 SCENES = ("flat", "pit", "perlin")
-
-# MuJoCo joint / actuator order. :func:`check_layout` asserts it on a model.
-JOINTS = ("x", "z", "pitch", "wheel", "leg")
-ACTUATORS = ("wheel", "leg")  # ctrl = [tau, f]
-
-# template q = _T @ qpos, with qpos = [x, z, theta, alpha, l], q = [x, z, phi, l, theta]
-_T = np.array([
-    [1, 0, 0, 0, 0],
-    [0, 1, 0, 0, 0],
-    [0, 0, 1, 1, 0],
-    [0, 0, 0, 0, 1],
-    [0, 0, 1, 0, 0],
-], dtype=float)
-_T_INV = np.linalg.inv(_T)
 
 # -- settings ----------------------------------------------------------------------
 
@@ -368,7 +357,6 @@ def robot_xml(params: VLWIPParams, geometry: RobotGeometry | None = None) -> str
     l_min, l_max, l_nom = float(params.l_min), float(params.l_max), float(params.l_nominal)
     t, width, length = geometry.base_size
     d, w = geometry.wheel_offset, geometry.wheel_width
-    r_s = geometry.support_radius
     robot = 'contype="1" conaffinity="0"'
     visual = 'contype="0" conaffinity="0" group="1"'
     wheel_type = "sphere" if geometry.wheel_collision == "sphere" else "cylinder"
@@ -587,60 +575,3 @@ def set_hfield_terrain(model: mujoco.MjModel, terrain, spec: HFieldSpec | None =
             f"heightfield's [0, {elevation:.4g}] m: pass a larger elevation"
         )
     model.hfield_data[:] = np.tile(np.clip(heights / elevation, 0.0, 1.0), spec.nrow).astype(np.float32)
-
-
-# -- state and control mapping --------------------------------------------------------
-
-def check_layout(model) -> None:
-    """Assert the joint/actuator layout the mapping functions rely on."""
-    names = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(model.njnt))
-    acts = tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i) for i in range(model.nu))
-    if names != JOINTS or acts != ACTUATORS or model.nq != 5 or model.nv != 5:
-        raise ValueError(f"unexpected model layout: joints {names}, actuators {acts}, nq={model.nq}")
-    if not (np.array_equal(model.jnt_qposadr, np.arange(5)) and np.array_equal(model.jnt_dofadr, np.arange(5))):
-        raise ValueError("joint addresses are not 0..4")
-
-
-def template_from_mj(qpos, qvel):
-    """MuJoCo ``(qpos, qvel)``, each (..., 5) ``[x, z, theta, alpha, l]`` ->
-    template state ``[x, z, phi, l, theta, xd, zd, phid, ld, thetad]`` (..., 10)
-    with ``phi = theta + alpha`` the absolute wheel angle. NumPy or JAX arrays."""
-    xp = jnp if isinstance(qpos, jax.Array) or isinstance(qvel, jax.Array) else np
-    return xp.concatenate([qpos @ _T.T, qvel @ _T.T], axis=-1)
-
-
-def mj_from_template(state):
-    """Template state (..., 10) -> MuJoCo ``(qpos, qvel)``, each (..., 5)."""
-    return state[..., :5] @ _T_INV.T, state[..., 5:] @ _T_INV.T
-
-
-def qpos_to_state(model, data) -> np.ndarray:
-    """The template state (10,) of a ``mujoco.MjData`` or ``mjx.Data``."""
-    del model  # layout fixed by construction (check_layout)
-    return template_from_mj(data.qpos, data.qvel)
-
-
-def state_from_template(model, data, state, forward: bool = True):
-    """Set ``data``'s ``qpos, qvel`` from a template state (10,).
-
-    ``mujoco.MjData`` is changed in place (and ``mj_forward`` run if
-    ``forward``, so positions and contacts are current); an ``mjx.Data`` is
-    returned replaced. Returns the data either way."""
-    qpos, qvel = mj_from_template(state)
-    if isinstance(data, mujoco.MjData):
-        data.qpos[:] = qpos
-        data.qvel[:] = qvel
-        if forward:
-            mujoco.mj_forward(model, data)
-        return data
-    return data.replace(qpos=jnp.asarray(qpos, data.qpos.dtype), qvel=jnp.asarray(qvel, data.qvel.dtype))
-
-
-def apply_control(data, u):
-    """Set ``ctrl = [tau, f]`` ([N m], [N]); MuJoCo clamps it to ``ctrlrange``.
-
-    ``mujoco.MjData``: in place; ``mjx.Data``: returned replaced."""
-    if isinstance(data, mujoco.MjData):
-        data.ctrl[:] = u
-        return data
-    return data.replace(ctrl=jnp.asarray(u, data.ctrl.dtype))
