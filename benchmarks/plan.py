@@ -366,7 +366,7 @@ def main() -> None:
         f"jax {jax.__version__} on {jax.default_backend()}; load average (1/5/15 min) "
         f"{load_before} before / {load_after} after (other processes share the cores).",
         "",
-        f"Ours: `vlwip_jax.ocp.augmented_lagrangian.solve` (T1, from the naive guess) and "
+        "Ours: `vlwip_jax.ocp.augmented_lagrangian.solve` (T1, from the naive guess) and "
         f"`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
         f"`vlwip_jax.tasks.solve_jump_shooting` (T3, `vlwip_jax.ocp.shooting.solve_shooting`: "
         f"one multiple-shooting solve from IPOPT's naive guess, the start state at every knot), "

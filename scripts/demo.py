@@ -2,7 +2,7 @@
 
     python scripts/demo.py [--out DIR] [other `vlwip mpc jump` options]
 
-Plans the jump from standing still (continuation from the naive guess, 1-3 min
+Plans the jump from standing still (one multiple-shooting solve from the naive guess, ~15 s
 with compilation), then jumps in closed loop in C MuJoCo, the real box-shaped
 body under the receding-horizon MPC warm-started from that plan, over a pit
 with no floor between x = 1.0 and 1.5 m, lands and comes to rest at x = 2.5 m.

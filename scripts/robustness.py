@@ -3,7 +3,7 @@
     python scripts/robustness.py [--out DIR] [--what push mismatch grid]
                                  [--controllers drive-mpc drive-pd jump-mpc jump-track]
 
-Builds the controllers for the nominal robot once (the T3 plan: 1-3 min),
+Builds the controllers for the nominal robot once (the T3 plan: ~15 s),
 then runs the episodes of :mod:`vlwip_jax.experiments.robustness`: ``push``
 (the largest 50 ms push on the body each survives, by bisection, at the
 times of ``PushTest``), ``mismatch`` (issue 14's eight cases: body mass,

@@ -54,7 +54,7 @@ def _t3_solved_once():
 
 @pytest.fixture(scope="session")
 def jump_t3_plan():
-    """The converged T3 plan (task numbers, naive guess, continuation): for
+    """The converged T3 plan (task numbers, naive guess, one shooting solve): for
     the jump tracker's and the jump MPC's closed loops."""
     from vlwip_jax.control.jump import jump_plan
     from vlwip_jax.model.params import default_params

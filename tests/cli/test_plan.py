@@ -25,21 +25,23 @@ def test_plan_jump_converges_from_the_naive_guess_and_writes_gif(tmp_path):
     assert summary["converged"] is True and summary["max_violation"] < 1e-4
     assert summary["horizon_s"] == pytest.approx(2.3)
     assert summary["defect_max"] < 2e-3 and summary["com_flight_error"] < 1e-4
-    assert summary["continuation"]["solves"] >= 2
+    assert summary["continuation"] == {"solver": "shooting", "solves": 1, "failures": 0}
     assert abs(summary["final_state"]["x"] - 2.5) < 1e-4
     with Image.open(out / "plan.gif") as gif:
         assert gif.format == "GIF" and gif.n_frames > 10
 
 
 @pytest.mark.slow
-def test_plan_jump_by_one_shooting_solve(tmp_path):
-    """``--solver shooting``: one multiple-shooting solve, no walk; the plan
-    passes the same checks as the continuation's."""
-    out = tmp_path / "jump_ms"
-    assert main(["plan", "jump", "--solver", "shooting", "--no-gif", "--out", str(out)]) == 0
+def test_plan_jump_by_the_continuation_walk(tmp_path):
+    """``--solver continuation``: the walk alone (several solves); the plan
+    passes the same checks as the one shooting solve's."""
+    out = tmp_path / "jump_walk"
+    assert main(["plan", "jump", "--solver", "continuation", "--no-gif", "--out",
+                 str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["converged"] is True and summary["max_violation"] < 1e-4
-    assert summary["continuation"] == {"solver": "shooting", "solves": 1, "failures": 0}
+    assert summary["continuation"]["solver"] == "continuation"
+    assert summary["continuation"]["solves"] >= 2
     assert summary["defect_max"] < 2e-3 and summary["com_flight_error"] < 1e-4
     assert abs(summary["final_state"]["x"] - 2.5) < 1e-4
 

@@ -54,10 +54,10 @@ def add(subparsers) -> None:
                    f"{jump.horizon_bounds[1]:g}] s, 'phases' each phase's duration. "
                    "Most of a first run is compilation; JAX_COMPILATION_CACHE_DIR=DIR keeps it "
                    "for the next runs")
-    p.add_argument("--solver", choices=planning.JUMP_SOLVERS, default="continuation",
-                   help="jump: 'continuation' (the default: a walk of AL-iLQR solves from an "
-                   "easy hop) or 'shooting' (one multiple-shooting solve from the start state "
-                   "at every knot; the walk if it does not converge)")
+    p.add_argument("--solver", choices=planning.JUMP_SOLVERS, default=None,
+                   help="jump: 'shooting' (the default: one multiple-shooting solve from the "
+                   "start state at every knot; the walk if it does not converge) or "
+                   "'continuation' (the walk of AL-iLQR solves from an easy hop alone)")
     p.add_argument("--timing-steps", type=common.positive_int,
                    default=planning.PlanOptions().timing_steps,
                    help="jump --optimize-time, swingup lift-off: optimiser steps "

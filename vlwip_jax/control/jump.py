@@ -37,6 +37,7 @@ from vlwip_jax.model import reduced
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, Y, reduce_ground_state
 from vlwip_jax.ocp.integrators import rk4
+from vlwip_jax.ocp.problem import Status
 from vlwip_jax import tasks
 from vlwip_jax.tasks.common import CONTROL_PERIOD, hold_control_value
 from vlwip_jax.tasks.jump import JumpTask, jump_data, jump_interval_dts, jump_phase_labels
@@ -83,14 +84,17 @@ class JumpState(NamedTuple):
 
 
 def jump_plan(params: VLWIPParams | None = None, task: JumpTask = JumpTask()) -> JumpPlan:
-    """Solve T3 (:func:`vlwip_jax.tasks.jump.solve_jump`, 1-3 min the first
-    time) and return the plan; ``RuntimeError`` if it did not converge."""
+    """Solve T3 (:func:`vlwip_jax.tasks.jump.solve_jump_default`: one
+    multiple-shooting solve, the walk if it fails; 15-30 s the first time,
+    mostly compilation) and return the plan; ``RuntimeError`` if it did not
+    converge."""
     params = default_params() if params is None else params
     d = jump_data(params, task)
-    res = tasks.solve_jump(d, task)
+    res = tasks.solve_jump_default(d, task)
     sol = res.solution
     if not bool(sol.converged):
-        raise RuntimeError(f"the T3 plan did not converge (reached s = {float(res.reached):.3g})")
+        raise RuntimeError(f"the T3 plan did not converge ({res.method}: "
+                           f"{Status(int(sol.status)).name}, violation {float(sol.max_violation):.3g})")
     dts = np.asarray(jump_interval_dts(d, task))
     return JumpPlan(t=np.concatenate([[0.0], np.cumsum(dts)]), X=np.asarray(sol.states),
                     U=np.asarray(sol.controls), K=np.asarray(sol.gains),

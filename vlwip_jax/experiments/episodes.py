@@ -274,7 +274,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     if the T3 plan does not converge."""
     from vlwip_jax.control.jump import jump_controller, jump_metrics, jump_plan
     from vlwip_jax.control.jump_mpc import jump_mpc_controller
-    from vlwip_jax.sim import closed_loop, mujoco_model
+    from vlwip_jax.sim import mujoco_model
 
     if options.controller == "pd":
         raise RequestError("jump: --controller mpc (re-solving) or track (the plan's LQR); "
@@ -290,7 +290,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
         geometry=mujoco_model.RobotGeometry(body_inertia=options.inertia))
     settings = JumpMPCSettings()
     settings = _mpc_settings(settings, model, period, options)
-    progress("mpc jump: solving the T3 plan (continuation, ~1-3 min) ...")
+    progress("mpc jump: solving the T3 plan (one multiple-shooting solve, ~15 s) ...")
     start = time.perf_counter()
     try:
         plan = jump_plan(params, task)
@@ -359,8 +359,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
     from ``T + 1 s`` to the end. Raises :class:`PlanFailed` if the plan does
     not converge."""
     from vlwip_jax.control import swingup as su
-    from vlwip_jax.model.state import S
-    from vlwip_jax.sim import closed_loop, mujoco_model
+    from vlwip_jax.sim import mujoco_model
 
     if options.controller == "pd":
         raise RequestError("swingup: --controller mpc (re-solving) or track (the plan's LQR); "

@@ -18,7 +18,7 @@ __all__ = ["PlanOptions", "PlanSpec", "Planner", "PlanResult", "TIMING_MODES",
            "JUMP_SOLVERS", "FLIGHT", "or_default", "check_reach"]
 
 TIMING_MODES = ("total", "phases")
-JUMP_SOLVERS = ("continuation", "shooting")
+JUMP_SOLVERS = ("shooting", "continuation")
 FLIGHT = 1  # phase label of the flight intervals
 
 
@@ -39,10 +39,10 @@ class PlanOptions(NamedTuple):
         schedule (:mod:`vlwip_jax.tasks.contact_jump`).
       step_height: jump --contact-implicit: a step up of this rise [m] at
         x = 1 m instead of the pit.
-      solver: jump: ``"continuation"`` (the walk of :func:`vlwip_jax.tasks.
-        solve_jump`) or ``"shooting"`` (one multiple-shooting solve from the
-        naive knots, :func:`vlwip_jax.tasks.solve_jump_shooting`; the walk if
-        that one does not converge).
+      solver: jump: ``"shooting"`` (``None`` means it: one multiple-shooting
+        solve from the naive knots, the walk if that one does not converge,
+        :func:`vlwip_jax.tasks.solve_jump_default`) or ``"continuation"``
+        (the walk of :func:`vlwip_jax.tasks.solve_jump` alone).
     """
 
     horizon: float | None = None
@@ -57,7 +57,7 @@ class PlanOptions(NamedTuple):
     liftoff_time: float | None = None
     contact_implicit: bool = False
     step_height: float | None = None
-    solver: str = "continuation"
+    solver: str | None = None
 
 
 class PlanSpec(NamedTuple):
@@ -77,7 +77,7 @@ class PlanSpec(NamedTuple):
     reduced: bool  # states are the reduced ground state (lift them)
     task: object  # the task dataclass
     warm: object = None  # a converged solution at these numbers (to start the final solve from)
-    solver: str = "continuation"  # jump: one of JUMP_SOLVERS
+    solver: str = JUMP_SOLVERS[0]  # jump: one of JUMP_SOLVERS
     closed_form: bool = False  # jump, with warm: the warm plan's model (jump_problem(closed_form=))
 
 

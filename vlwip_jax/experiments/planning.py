@@ -3,7 +3,7 @@ few overrides, solve it, check the plan independently, and write it.
 
 Each planning task (``drive`` T1, ``swingup`` T2, ``jump`` T3) is a
 :class:`Planner` in :data:`PLANNERS`: how to build its :class:`PlanSpec`,
-how to solve it (``jump``: continuation from the naive guess) and how to
+how to solve it (``jump``: one multiple-shooting solve from the naive guess) and how to
 read the ground force off the solution. The solve runs twice: the first call
 compiles and solves, the second (warm) one times the solve alone. The request
 and result types are in :mod:`~vlwip_jax.experiments.plan_spec`, the timing
@@ -143,7 +143,7 @@ def _jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
                     np.asarray(task_lib.jump_interval_dts(data, task)),
                     task_lib.jump_phase_labels(task).astype(np.int64), x_goal,
                     (gap_start, gap_end), task.z_max, task.terrain(), False, task,
-                    solver=o.solver)
+                    solver=or_default(o.solver, JUMP_SOLVERS[0]))
 
 
 # -- solving and forces --------------------------------------------------------------
@@ -153,12 +153,13 @@ def _solve_direct(spec: PlanSpec):
     return jax.block_until_ready(sol), {}
 
 
-def _solve_by_continuation(spec: PlanSpec):
-    """From the naive guess along the homotopy of :func:`vlwip_jax.tasks.solve_jump`;
-    with ``spec.solver == "shooting"`` first one multiple-shooting solve
-    (:func:`vlwip_jax.tasks.solve_jump_shooting`), the walk only if that one
-    did not converge. With ``spec.warm`` (the timing optimisation's best
-    plan) first one multiple-shooting solve warm from it, whatever the solver."""
+def _solve_jump(spec: PlanSpec):
+    """``spec.solver == "shooting"`` (the default): one multiple-shooting solve
+    from the naive knots on the closed-form model, the walk only if it did
+    not converge (:func:`vlwip_jax.tasks.solve_jump_default`);
+    ``"continuation"``: the walk of :func:`vlwip_jax.tasks.solve_jump` from
+    the naive guess. With ``spec.warm`` (the timing optimisation's best plan)
+    first one multiple-shooting solve warm from it, whatever the solver."""
     if spec.warm is not None:
         sol = jax.block_until_ready(task_lib.solve_jump_shooting(
             spec.data, spec.task, warm=spec.warm, closed_form=spec.closed_form))
@@ -166,14 +167,14 @@ def _solve_by_continuation(spec: PlanSpec):
             return sol, {"solver": "shooting, warm from the timing's best plan", "solves": 1,
                          "failures": 0}
     if spec.solver == "shooting" or spec.warm is not None:
-        sol = jax.block_until_ready(task_lib.solve_jump_shooting(spec.data, spec.task))
-        if bool(sol.converged):
-            return sol, {"solver": "shooting", "solves": 1, "failures": 0}
+        res = task_lib.solve_jump_default(spec.data, spec.task)
+        walk = {"solver": res.method, "solves": res.solves, "failures": res.failures}
+        if res.method != "shooting":
+            walk["solver"] = "shooting did not converge; continuation"
+        return res.solution, walk
     res = jax.block_until_ready(task_lib.solve_jump(spec.data, spec.task))
-    walk = {"solves": int(res.solves), "failures": int(res.failures)}
-    if spec.solver == "shooting" or spec.warm is not None:
-        walk["solver"] = "shooting did not converge; continuation"
-    return res.solution, walk
+    return res.solution, {"solver": "continuation", "solves": int(res.solves),
+                          "failures": int(res.failures)}
 
 
 def _solve_swingup(spec: PlanSpec):
@@ -234,7 +235,7 @@ PLANNERS: dict[str, Planner] = {
                        lambda spec, Y, V, check: np.asarray(check.lam), _check_swingup,
                        plan_timing.optimize_liftoff),
     "jump": Planner("T3: jump over the gap [--gap-start, --gap-end] to --x-goal (three phases)",
-                    _jump_spec, _solve_by_continuation, _checked_forces),
+                    _jump_spec, _solve_jump, _checked_forces),
 }
 TIMED_TASKS = ("jump",)  # the tasks --optimize-time applies to
 
@@ -252,9 +253,9 @@ def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOption
     if options.step_height is not None and not options.contact_implicit:
         raise RequestError("--step-height needs --contact-implicit (the scheduled jump "
                            "knows the pit only)")
-    if options.solver not in JUMP_SOLVERS:
+    if options.solver is not None and options.solver not in JUMP_SOLVERS:
         raise RequestError(f"--solver {options.solver!r}: choose from {', '.join(JUMP_SOLVERS)}")
-    if options.solver != "continuation" and (name != "jump" or options.contact_implicit):
+    if options.solver is not None and (name != "jump" or options.contact_implicit):
         raise RequestError(f"--solver {options.solver} applies to the scheduled jump only")
     if options.contact_implicit:
         if name != "jump":

@@ -58,7 +58,7 @@ def build_benches(names, params: VLWIPParams | None = None, plan=None,
                   progress: Progress = quiet) -> dict[str, Bench]:
     """The controllers ``names`` for the nominal robot ``params``; ``plan``
     a T3 :class:`~vlwip_jax.control.jump.JumpPlan` (solved here if a jump
-    controller needs it and none is given, 1-3 min). Raises
+    controller needs it and none is given, ~15 s). Raises
     :class:`RequestError` for an unknown name, :class:`PlanFailed` if a
     plan does not converge."""
     from vlwip_jax.control import pd_tracking_controller
@@ -73,7 +73,7 @@ def build_benches(names, params: VLWIPParams | None = None, plan=None,
     drive, jump = DriveTask(), JumpTask()
     episode = NoiseSweep().episode
     if plan is None and any(n.startswith("jump") for n in names):
-        progress("solving the T3 plan (continuation, 1-3 min) ...")
+        progress("solving the T3 plan (one multiple-shooting solve, ~15 s) ...")
         try:
             plan = jump_plan(params, jump)
         except RuntimeError as err:

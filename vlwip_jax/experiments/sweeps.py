@@ -82,7 +82,7 @@ from vlwip_jax.control.pd import pd_speed_controller, pd_tracking_controller
 from vlwip_jax.controller import Controller
 from vlwip_jax.experiments import sweep_store as store
 from vlwip_jax.experiments.sweep_figures import plot_noise, plot_terrain
-from vlwip_jax.experiments.sweep_store import SweepError, read_chunk, read_results
+from vlwip_jax.experiments.sweep_store import SweepError
 from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S

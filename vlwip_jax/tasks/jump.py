@@ -41,7 +41,7 @@ from vlwip_jax.tasks.drive import zero_terminal_cost
 __all__ = ["JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_schedule_problem",
            "fast_jump_schedule_problem", "jump_schedule_data", "jump_data",
            "jump_initial_guess", "jump_phase_labels", "jump_interval_dts",
-           "jump_homotopy_start", "solve_jump", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION",
+           "jump_homotopy_start", "solve_jump", "solve_jump_default", "JumpSolve", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION",
            "solve_jump_shooting", "JUMP_SHOOTING_OPTIONS"]
 
 
@@ -430,6 +430,34 @@ def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
             lambda a: jnp.full(a.shape, options.solver.penalty_init, a.dtype), shapes)
     return solve_shooting(problem, s0, U, data, X, options=options, multipliers=lam,
                           penalties=mu)
+
+
+class JumpSolve(NamedTuple):
+    """A T3 plan and how it was found (:func:`solve_jump_default`).
+
+    Attributes:
+      solution: the :class:`~vlwip_jax.ocp.Solution`.
+      method: ``"shooting"`` (one solve) or ``"continuation"`` (the walk).
+      solves, failures: AL-iLQR solves made, and those that did not converge.
+    """
+
+    solution: Solution
+    method: str
+    solves: int
+    failures: int
+
+
+def solve_jump_default(data: JumpData, task: JumpTask = JumpTask()) -> JumpSolve:
+    """T3 the project's default way: one multiple-shooting solve from the
+    naive knots on the closed-form model (:func:`solve_jump_shooting`; it
+    reaches the walk's optimum in a tenth of its time), the continuation walk
+    (:func:`solve_jump`) only if that one did not converge."""
+    sol = jax.block_until_ready(solve_jump_shooting(data, task, closed_form=True))
+    if bool(sol.converged):
+        return JumpSolve(sol, "shooting", 1, 0)
+    res = jax.block_until_ready(solve_jump(data, task))
+    return JumpSolve(res.solution, "continuation", 1 + int(res.solves),
+                     1 + int(res.failures))
 
 
 def _start_state10(p: VLWIPParams) -> jax.Array:
