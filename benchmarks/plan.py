@@ -229,7 +229,7 @@ def bench_ipopt(task: str, ours: dict, repeats: int):
                converged=r.success, status=r.status, X=r.X, U=r.U)
     if task == "jump":  # a second guess: the crude ballistic one of the task module
         _, Uc, Xc = ot.jump_initial_guess(p, states=True)
-        rc = nlp.solve(np.asarray(Xc), np.asarray(Uc))
+        rc = nlp.solve(np.asarray(Xc), np.asarray(Uc), start=x0)
         out["crude"] = dict(solve=rc.solve_time, iters=rc.iterations, cost=rc.cost,
                             viol=_knot_violation(ours["prob"], rc.X, rc.U, ours["data"]),
                             converged=rc.success, status=rc.status, X=rc.X)
@@ -367,12 +367,12 @@ def main() -> None:
         f"{load_before} before / {load_after} after (other processes share the cores).",
         "",
         "Ours: `vlwip_jax.ocp.augmented_lagrangian.solve` (T1, from the naive guess) and "
-        f"`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
-        f"`vlwip_jax.tasks.solve_jump_shooting` (T3, `vlwip_jax.ocp.shooting.solve_shooting`: "
-        f"one multiple-shooting solve from IPOPT's naive guess, the start state at every knot), "
-        f"compile = first call minus the median solve; trace + XLA compile = "
+        "`vlwip_jax.tasks.solve_jump` (T3, continuation from the naive guess), "
+        "`vlwip_jax.tasks.solve_jump_shooting` (T3, `vlwip_jax.ocp.shooting.solve_shooting`: "
+        "one multiple-shooting solve from IPOPT's naive guess, the start state at every knot), "
+        "compile = first call minus the median solve; trace + XLA compile = "
         "`jax.jit(solve).lower(data)` and `.compile()` of a fresh jit of the whole solve, timed "
-        "apart; solve = median of {args.repeats} calls "
+        f"apart; solve = median of {args.repeats} calls "
         "after compilation. Max violation: `augmented_lagrangian.max_violation` on the "
         "rollout of the plan's controls (contact rows in units of m_t g).",
         ref_line,

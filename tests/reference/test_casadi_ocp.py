@@ -97,6 +97,28 @@ def test_jump_nlp_with_free_phase_durations():
         nlp.solve(X0, np.asarray(U), durations0=[1.0, 1.0])
 
 
+def test_jump_nlp_fixes_the_given_start_and_the_crude_guess_finds_the_same_optimum():
+    """``start`` fixes the first knot whatever the guess holds; from the
+    crude ballistic guess (its first knot the task's start state) IPOPT
+    reaches the optimum it reaches from the naive guess: a guess whose
+    first knot rolled at 0.05 m/s once gave a "cheaper" 0.3294 that was the
+    optimum of a moving start."""
+    p = default_params()
+    nlp = co.jump_nlp(p)
+    s0, U, X = ot.jump_initial_guess(p, states=True)
+    s0, U, X = np.asarray(s0), np.asarray(U), np.asarray(X)
+    np.testing.assert_array_equal(X[0], s0)
+    naive = nlp.solve(np.tile(s0, (nlp.N + 1, 1)), U)
+    crude = nlp.solve(X, U)
+    assert naive.success and crude.success
+    assert abs(crude.cost - naive.cost) < 1e-6 * naive.cost
+    moving = X.copy()
+    moving[0, 5] = 0.05  # rolling at the start, given as the guess's first knot ...
+    r = nlp.solve(moving, U, start=s0)  # ... but the start given explicitly wins
+    np.testing.assert_array_equal(r.X[0], s0)
+    assert r.success and abs(r.cost - naive.cost) < 1e-6 * naive.cost
+
+
 @pytest.mark.slow  # a T2 solve and an IPOPT solve
 def test_swingup_lying_phase_and_ipopt_agree_with_ours():
     """The CasADi lying phase (a 4 x 4 KKT solve) equals the closed form, and

@@ -106,7 +106,9 @@ def test_jump_constraint_rows_switch_by_phase():
     assert np.all(c[41:60, 2:4] != -1.0) and np.all(c[:41, 2] == -1.0)
     assert np.all(c[1:41, 0] <= 0.0) and np.all(c[41:, 0] == -1.0)  # x <= g- before takeoff
     assert np.all(c[60:, 1] <= 0.0) and np.all(c[:60, 1] == -1.0)  # x >= g+ after touchdown
-    # the guess: ballistic wheel arc in flight, rest at the goal
+    # the guess: from the start state itself (not rolling), a ballistic wheel
+    # arc in flight, rest at the goal
+    np.testing.assert_array_equal(X[0], s0)
     assert np.all(X[41:60, 1] > p.R_w) and abs(float(X[60, 1] - p.R_w)) < 1e-12
     np.testing.assert_allclose(X[-1, [0, 4, 5, 8, 9]], [task.x_goal, 0, 0, 0, 0])
     d_on = tasks.jump_data(p, task, touchdown_speed_bound=0.5)

@@ -252,11 +252,17 @@ class _NLP:
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.lbw, self.ubw = lbw, ubw
 
-    def solve(self, X0: np.ndarray, U0: np.ndarray, extra0=None) -> IpoptResult:
-        """Solve from the guess ``X0 (N+1, n)``, ``U0 (N, m)`` (``X0[0]`` is the
-        start state, fixed); ``extra0``: the guess of further variables after
-        the controls (e.g. free phase durations), returned as ``durations``."""
+    def solve(self, X0: np.ndarray, U0: np.ndarray, extra0=None,
+              start: np.ndarray | None = None) -> IpoptResult:
+        """Solve from the guess ``X0 (N+1, n)``, ``U0 (N, m)``; ``start`` (n,)
+        is the start state, fixed (default ``X0[0]``: a guess whose first knot
+        is not the task's start state solves another problem); ``extra0``: the
+        guess of further variables after the controls (e.g. free phase
+        durations), returned as ``durations``."""
         N, n = self.N, self.n
+        X0 = np.array(X0, float)
+        if start is not None:
+            X0[0] = np.asarray(start, float)
         lbw, ubw = self.lbw.copy(), self.ubw.copy()
         lbw[:n] = ubw[:n] = X0[0]
         extra0 = np.zeros(0) if extra0 is None else np.asarray(extra0, float).ravel()
@@ -388,16 +394,17 @@ class JumpNLP(_NLP):
             ubw = np.concatenate([ubw, np.full(3, np.inf)])
         self._build(w, f, g, lbg, ubg, lbw, ubw, ipopt_options)
 
-    def solve(self, X0: np.ndarray, U0: np.ndarray, durations0=None) -> IpoptResult:
+    def solve(self, X0: np.ndarray, U0: np.ndarray, durations0=None,
+              start: np.ndarray | None = None) -> IpoptResult:
         """As :meth:`_NLP.solve`; with ``free_durations`` the durations start
         at ``durations0`` (default: those given to the constructor) and the
         result's ``durations`` are IPOPT's."""
         if not self.free_durations:
-            return super().solve(X0, U0)
+            return super().solve(X0, U0, start=start)
         D0 = self.durations if durations0 is None else np.asarray(durations0, float)
         if D0.shape != (3,):
             raise ValueError(f"durations0 must be (3,) phase durations [s], got shape {D0.shape}")
-        return super().solve(X0, U0, extra0=D0)
+        return super().solve(X0, U0, extra0=D0, start=start)
 
 
 class SwingUpNLP(_NLP):

@@ -535,6 +535,10 @@ def jump_initial_guess(params: VLWIPParams | None = None, task: JumpTask = JumpT
     X[~fl, 6] = 0.0
     X[fl, 7] = V / R
     X[fl, 5] = V
+    # the ends are the task's states: the one-sided differences would start
+    # the guess rolling (0.05 m/s), and a solver that fixes its first knot
+    # from the guess (IPOPT's transcription) would solve another problem
+    X[0] = np.asarray(s0)
     X[-1, 5:] = 0.0
     return s0, U, jnp.asarray(X, dtype)
 
