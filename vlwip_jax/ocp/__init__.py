@@ -8,6 +8,8 @@ Small pure functions in the style of trajax/optax, every one jittable and
 * :mod:`~vlwip_jax.ocp.box_qp` -- box-constrained QPs (projected Newton,
   closed-form enumeration);
 * :mod:`~vlwip_jax.ocp.lqr` -- the Riccati step and recursion, box QP pluggable;
+* :mod:`~vlwip_jax.ocp.parallel_lqr` -- the unconstrained LQR pass as an
+  associative scan over time (``O(log N)`` levels; for wide devices);
 * :mod:`~vlwip_jax.ocp.ilqr` -- box-constrained iLQR (the function
   ``ocp.ilqr.ilqr``; modules are not shadowed by functions);
 * :mod:`~vlwip_jax.ocp.augmented_lagrangian` -- :func:`solve`: PHR augmented
@@ -28,7 +30,7 @@ problems end INFEASIBLE.
 """
 
 from vlwip_jax.ocp import (augmented_lagrangian, box_qp, continuation, ilqr, integrators, lqr,
-                           problem, realtime, sensitivity, shooting)
+                           parallel_lqr, problem, realtime, sensitivity, shooting)
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, max_violation, solve
 from vlwip_jax.ocp.ilqr import (backward_pass, forward_pass, linearize, quadratize, rollout,
                                 trajectory_cost)
@@ -45,6 +47,7 @@ __all__ = [
     "rti_solve", "RTIResult", "DEFAULT_ALPHAS", "solve_shooting", "ShootingOptions",
     "rollout", "trajectory_cost", "linearize", "quadratize", "backward_pass", "forward_pass",
     "LinearModel", "QuadraticModel", "BackwardPassResult",
-    "augmented_lagrangian", "box_qp", "continuation", "ilqr", "integrators", "lqr", "problem",
+    "augmented_lagrangian", "box_qp", "continuation", "ilqr", "integrators", "lqr",
+    "parallel_lqr", "problem",
     "realtime", "sensitivity", "shooting",
 ]
