@@ -207,3 +207,29 @@ def test_wrong_gradient_reports_line_search_failure():
                jnp.zeros((N, NU)), to_jnp(d))
     assert int(sol.status) == ocp.Status.LINE_SEARCH_FAILED and not bool(sol.converged)
     assert np.all(np.isfinite(np.asarray(sol.controls)))
+
+
+def test_gains_given_are_kept_when_no_backward_pass_succeeds():
+    """A solve that starts with its regularisation above the cap makes no
+    backward pass: it returns the gains it was given (an outer loop's last
+    policy), zeros when none were given, and says it failed."""
+    from vlwip_jax.ocp.ilqr import ilqr_core
+
+    d, x0 = random_lq(3)
+    d = to_jnp(d)
+    U = jnp.zeros((N, NU))
+    K_prev = jnp.asarray(np.random.default_rng(0).normal(size=(N, NU, NX)))
+    opts = ocp.ILQROptions()
+    common = dict(options=opts, reg=jnp.asarray(10.0 * opts.reg_max))
+    kept = ilqr_core(lin_dynamics, quad_cost, quad_terminal, jnp.asarray(x0), U, d, None, None,
+                     gains=K_prev, **common)
+    np.testing.assert_array_equal(kept.gains, K_prev)
+    assert int(kept.status) != int(ocp.Status.CONVERGED)
+    fresh = ilqr_core(lin_dynamics, quad_cost, quad_terminal, jnp.asarray(x0), U, d, None, None,
+                      **common)
+    np.testing.assert_array_equal(fresh.gains, 0.0)
+    # with a usable regularisation the solve computes its own gains, whatever it was given
+    solved = ilqr_core(lin_dynamics, quad_cost, quad_terminal, jnp.asarray(x0), U, d, None, None,
+                       gains=K_prev, options=opts)
+    _, _, K_ref = riccati(jax.tree_util.tree_map(np.asarray, d), x0)
+    np.testing.assert_allclose(solved.gains, K_ref, rtol=1e-6, atol=1e-8)

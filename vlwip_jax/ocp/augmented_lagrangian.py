@@ -358,7 +358,7 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
         res = ilqr_core(
             aug_dynamics, aug_cost, aug_terminal, x0, s.U, (data, s.lam, s.mu),
             lower, upper, options=o.ilqr, quadratize_fn=aug_quad, reg=s.reg,
-            max_iterations=remaining,
+            max_iterations=remaining, gains=s.K,  # kept if no backward pass succeeds
             cost_tol=jnp.where(loose, max(o.intermediate_cost_tol, o.ilqr.cost_tol),
                                o.ilqr.cost_tol),
             step_tol=jnp.where(loose, max(o.intermediate_step_tol, o.ilqr.step_tol),

@@ -158,10 +158,11 @@ def _decrease(reg, delta, o: ILQROptions):
 
 def ilqr_core(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
           options: ILQROptions, quadratize_fn=None, reg=None,
-          max_iterations=None, cost_tol=None, step_tol=None) -> ILQRSolution:
+          max_iterations=None, cost_tol=None, step_tol=None, gains=None) -> ILQRSolution:
     """:func:`ilqr` without the ``jit`` and the argument checks, for use inside
     other jitted solvers; ``max_iterations``, ``cost_tol`` and ``step_tol``
-    (traced) override ``options``."""
+    (traced) override ``options``. ``gains`` (N, m, n): returned if no
+    backward pass succeeds (default zeros; an outer loop passes its last)."""
     o = options
     max_it = o.max_iterations if max_iterations is None else max_iterations
     cost_tol = o.cost_tol if cost_tol is None else cost_tol
@@ -192,8 +193,8 @@ def ilqr_core(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
     reg0 = jnp.asarray(o.reg_init if reg is None else reg, dtype)
     state = _State(
         X=X, U=U, J=J, lin=lin, quad=quad,
-        K=jnp.zeros((N, m, n), dtype), kff=jnp.zeros((N, m), dtype),
-        reg=reg0, delta=jnp.asarray(1.0, dtype), it=jnp.asarray(0, jnp.int32),
+        K=jnp.zeros((N, m, n), dtype) if gains is None else jnp.asarray(gains, dtype),
+        kff=jnp.zeros((N, m), dtype), reg=reg0, delta=jnp.asarray(1.0, dtype), it=jnp.asarray(0, jnp.int32),
         fresh=jnp.asarray(False),
         done=~finite,
         status=jnp.where(finite, Status.MAX_ITERATIONS, Status.NON_FINITE).astype(jnp.int32),
