@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from vlwip_jax import default_params
+from vlwip_jax.experiments import sweep_store as store
 from vlwip_jax.experiments import sweeps as sw
 
 P = default_params()
@@ -144,14 +145,14 @@ def test_a_damaged_chunk_is_named_and_recomputed(tmp_path, damage, capsys):
         "another chunk": (out / "chunks" / "pd-00001.csv").read_bytes(),
     }[damage])
     with pytest.raises(sw.SweepError, match="pd-00000.csv"):
-        sw.read_results(out)
+        store.read_results(out)
     import io
     log = io.StringIO()
     summary = sw.run_sweep(config, ["pd"], out, progress=log, figures=False)
     assert "pd-00000.csv" in log.getvalue() and "recomputing" in log.getvalue()
     assert summary["episodes_run"] == 2  # the damaged chunk alone
     assert _rows(out) == good
-    assert sw.read_chunk(chunk)  # whole again
+    assert store.read_chunk(chunk)  # whole again
 
 
 def test_noise_sweep_metric_and_figure(tmp_path):
