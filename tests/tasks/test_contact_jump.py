@@ -155,3 +155,121 @@ def test_the_step_terrain_replaces_the_pit():
     # same pytree structure as the pit: one compilation
     assert (jax.tree_util.tree_structure(t)
             == jax.tree_util.tree_structure(TASK.terrain()))
+
+
+# -- the annealing walk's order and cap; the planning-only assist -----------------------
+
+def _walk_pattern(annealing, outcomes):
+    """The levels an :class:`AnnealingWalk` hands out when its solves go as
+    ``outcomes`` (a list of bools, consumed in order; then True)."""
+    walk, seen, outcomes = cj.AnnealingWalk(annealing), [], list(outcomes)
+    while (level := walk.next()) is not None:
+        seen.append(level)
+        walk.report(outcomes.pop(0) if outcomes else True)
+    return walk, seen
+
+
+def test_the_walk_bisects_toward_a_failed_level_and_caps_its_solves():
+    smoothing = ContactParams().smoothing
+    base = cj.ContactAnnealing(levels=((0.04, smoothing), (1.0, smoothing)))
+    # a failed level is bisected in log scale toward the last accepted one
+    walk, seen = _walk_pattern(base, [True, False])
+    assert seen[2][0] == pytest.approx(0.2) and seen[3][0] == 1.0 and walk.reached_final
+    # accepted bisections reset the per-level count, but not the overall cap
+    capped = dataclasses.replace(base, max_bisections=3, max_solves=7)
+    walk, seen = _walk_pattern(capped, [True] + [False, True] * 20)
+    assert len(seen) == 7 and walk.solves == 7 and not walk.reached_final
+    # a first level that fails ends the walk; so do max_bisections failures in a row
+    assert len(_walk_pattern(base, [False])[1]) == 1
+    walk, seen = _walk_pattern(dataclasses.replace(base, max_bisections=2), [True] + [False] * 9)
+    assert len(seen) == 4 and not walk.reached_final
+    for bad, named in ((dict(max_solves=1), "max_solves"), (dict(max_solves=5.0), "max_solves"),
+                       (dict(max_bisections=-1), "max_bisections"),
+                       (dict(assist_stiffness=0.0), "assist_stiffness")):
+        with pytest.raises(ValueError, match=named):
+            dataclasses.replace(base, **bad).validate()
+
+
+def test_an_assisted_walk_ends_at_the_simulators_settings_without_the_assist():
+    smoothing = ContactParams().smoothing
+    annealing = cj.ContactAnnealing(levels=((1.0, smoothing, 1.0), (1.0, smoothing, 100.0),
+                                            (1.0, smoothing)))
+    task = dataclasses.replace(TASK, annealing=annealing).validate()
+    first, last = cj.annealing_levels(P, task)[0], cj.annealing_levels(P, task)[-1]
+    assert float(first.assist.price) == 1.0 and float(last.assist.price) == 0.0
+    assert annealing.steps()[-1] == (1.0, smoothing, np.inf)
+    assert float(last.contact.smoothing) == smoothing
+    # bisecting toward "no assist" raises the price tenfold
+    walk, seen = _walk_pattern(annealing, [True, True, False])
+    assert seen[3] == (1.0, smoothing, 1000.0) and seen[4] == annealing.steps()[-1]
+    for levels in (((1.0, smoothing, 1.0), (1.0, smoothing, 10.0)),  # ends assisted
+                   ((1.0, smoothing, 0.0), (1.0, smoothing))):  # a free assist
+        with pytest.raises(ValueError, match="simulator's own settings|assist_price"):
+            dataclasses.replace(annealing, levels=levels).validate()
+
+
+def _assisted():
+    return cj.contact_jump_assist_problem(TASK.intervals, TASK.substeps, TASK.physics_step)
+
+
+def test_with_the_assist_off_the_problem_is_the_contact_problem():
+    """At an assist price of ``inf`` (the walk's last level: gain 0) the
+    assisted problem's dynamics and cost are the plain one's, bit for bit,
+    over the pit too; with the floor on, nothing changes before the pit."""
+    plain, assisted = _problem(), _assisted()
+    off, on = cj.contact_jump_data(P, TASK), cj.contact_jump_data(P, TASK, assist_price=10.0)
+    assert float(off.assist.gain) == 0.0 and float(off.assist.price) == 0.0
+    u = jnp.asarray([0.7, 60.0])
+    dyn = jax.jit(lambda prob_dyn, s, d: prob_dyn(s, u, jnp.int32(0), d), static_argnums=0)
+    for x, z in ((0.3, float(P.R_w)), (1.25, float(P.R_w) - 0.01), (1.55, 0.0)):
+        s = np.asarray(TASK.start_state(P), float)
+        s[[S.x, S.z, S.xd]] = [x, z, 1.2]
+        s = jnp.asarray(s)
+        np.testing.assert_array_equal(dyn(assisted.dynamics, s, off), dyn(plain.dynamics, s, off))
+        assert float(assisted.stage_cost(s, u, 0, off)) == float(plain.stage_cost(s, u, 0, off))
+    s = jnp.asarray(TASK.start_state(P)).at[S.xd].set(1.2)
+    np.testing.assert_allclose(dyn(assisted.dynamics, s, on), dyn(plain.dynamics, s, on),
+                               rtol=0, atol=1e-12)
+
+
+def test_the_virtual_floor_pushes_the_wheel_up_and_its_derivatives_match_fd():
+    """Over the pit, 1 cm below the floor (the rim's height), the floor's
+    force is the stated formula; one contact step with it changes the
+    vertical momentum (the ``z`` row of ``M qd``) by ``dt F`` more than
+    without it; it is priced as stated; and ``jacfwd`` of the assisted
+    interval matches central differences there."""
+    from vlwip_jax.model import dynamics as dyn
+
+    d = cj.contact_jump_data(P, TASK, assist_price=10.0)
+    R, k, c = float(P.R_w), TASK.annealing.assist_stiffness, TASK.annealing.assist_damping
+    s = np.asarray(TASK.start_state(P), float)
+    s[[S.x, S.z, S.xd, S.zd]] = [1.25, R - 0.01, 1.5, -0.2]
+    q, qd = jnp.asarray(s[:5]), jnp.asarray(s[5:])
+    push = k * 0.01 + c * 0.2  # N, far above the softplus's 1 N
+    window = (1.0 / (1.0 + np.exp(-0.25 / TASK.annealing.assist_edge))) ** 2  # 0.25 m in
+    expected = window * push / (1.0 + np.exp(-0.01 / 0.005))
+    F = float(cj.assist_force(d.assist, q, qd))
+    np.testing.assert_allclose(F, expected, rtol=1e-9)
+    u, h = jnp.asarray([0.5, 52.0]), TASK.physics_step
+    with_f = dyn.contact_step(P, d.terrain, q, qd, u, h, d.contact,
+                              generalized_force=jnp.zeros(5).at[S.z].set(F))
+    without = dyn.contact_step(P, d.terrain, q, qd, u, h, d.contact)
+    M_z = dyn.mass_matrix(P, q)[S.z]
+    np.testing.assert_allclose(float(M_z @ (with_f.qd - without.qd)), h * F, rtol=1e-9)
+    extra = _assisted().stage_cost(jnp.asarray(s), u, 0, d) - _problem().stage_cost(
+        jnp.asarray(s), u, 0, d)
+    np.testing.assert_allclose(float(extra), float(d.dt) * 10.0 * (F / 200.0) ** 2, rtol=1e-9)
+    # far above the floor it does nothing
+    assert float(cj.assist_force(d.assist, q.at[S.z].set(R + 0.3), qd)) < 1e-12
+    # the derivatives the iLQR takes through the floor (no real contact over the pit)
+    f = jax.jit(lambda s_, u_: _assisted().dynamics(s_, u_, jnp.int32(0), d))
+    s, u = jnp.asarray(s), jnp.asarray(u)
+    A, B = jax.jit(jax.jacfwd(f, argnums=(0, 1)))(s, u)
+    e = 1e-6
+    central = jax.jit(jax.vmap(lambda ds, du: (f(s + ds, u + du) - f(s - ds, u - du)) / (2 * e)))
+    fd_A = np.asarray(central(e * jnp.eye(10), jnp.zeros((10, 2)))).T
+    fd_B = np.asarray(central(jnp.zeros((2, 10)), e * jnp.eye(2))).T
+    np.testing.assert_allclose(A, fd_A, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(B, fd_B, rtol=1e-4, atol=1e-7)
+    # the floor acts: the end height depends on the start height less than in free fall
+    assert float(A[S.z, S.z]) < 0.99

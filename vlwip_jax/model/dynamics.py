@@ -245,6 +245,7 @@ def contact_step(
     u: jax.Array,
     dt: float,
     contact_params: _contact.ContactParams | None = None,
+    generalized_force: jax.Array | None = None,
 ) -> ContactStep:
     """Advance the state by ``dt`` [s] with contact on ``terrain``.
 
@@ -259,10 +260,16 @@ def contact_step(
     radius ``R_w`` at the body point, so that the robot rests at
     ``theta = -pi/2`` when lying down) on the terrain, without friction; and
     the prismatic joint's end stops ``l_min <= l <= l_max``.
+
+    ``generalized_force`` (5,) [N, N, N m, N, N m], optional: an external
+    force on ``q`` added to the actuators' (e.g. a planner's virtual force; a
+    vertical force ``F`` on the wheel centre is ``F e_z``).
     """
     cp = _contact.ContactParams() if contact_params is None else contact_params
     M = mass_matrix(params, q)
     force = selection_matrix(params).T @ u - bias_forces(params, q, qd)
+    if generalized_force is not None:
+        force = force + generalized_force
     v_free = qd + dt * jnp.linalg.solve(M, force)
 
     wheel = _contact.disc_contacts(terrain, q[:2], params.R_w)  # two, see there

@@ -60,10 +60,12 @@ from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, c
 from vlwip_jax.tasks.drive import zero_terminal_cost
 from vlwip_jax.tasks.jump import JumpTask
 
-__all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecord",
+__all__ = ["ContactAnnealing", "AnnealingWalk", "ContactJumpTask", "ContactJumpData",
+           "AssistData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
-           "solve_contact_jump", "solve_level", "plan_gains", "main_flight_phases",
+           "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
+           "assist_window", "assist_force", "main_flight_phases",
            "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
 
 # An interval is airborne when its mean wheel force is below this fraction of
@@ -74,21 +76,33 @@ AIRBORNE_FORCE_FRACTION = 0.01
 @dataclasses.dataclass(frozen=True)
 class ContactAnnealing:
     """The continuation of the contact-implicit jump: ``levels`` of
-    ``(terrain_scale, smoothing)``, walked in order.
+    ``(terrain_scale, smoothing)`` or ``(terrain_scale, smoothing,
+    assist_price)``, walked in order.
 
     ``terrain_scale`` [-] multiplies the terrain's features (the pit's depth,
     the step's rise): a shallow pit is a dip the optimiser can roll into and
     out of, so its gradients say "stay high"; at full depth there is no floor
     to learn from. ``smoothing`` [m/s] is the softplus width of the normal
     impulses (:class:`~vlwip_jax.model.contact.ContactParams`): wider makes
-    make/break smoother. The last level must be ``(1, the simulator's
-    smoothing)``: the plan is then physical at the simulator's own settings
+    make/break smoother. ``assist_price`` [-] (default ``inf``: none) prices
+    the planning-only assist (:class:`AssistData`, a virtual floor under the
+    wheel over the feature, :func:`contact_jump_assist_problem`): cheap, the
+    robot can coast over the pit on it; dear, a jump is cheaper. The last
+    level must be ``(1, the simulator's smoothing, inf)``: the plan is then
+    physical at the simulator's own settings, with no assist
     (:meth:`validate`). ``erp`` is the simulator's throughout.
     """
 
     levels: tuple = tuple((scale, ContactParams().smoothing) for scale in
                           (0.03, 0.06, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0))
     max_bisections: int = 4  # per level: midpoints tried toward a failed level
+    max_solves: int = 40  # all solves of the walk together (bisections included)
+    # The planning-only assist (AssistData, a virtual floor over the feature):
+    # its window's logistic edges [m], stiffness [N/m] (the robot's weight
+    # sinks it ~1 cm) and damping [N s/m] (about critical on the wheel)
+    assist_edge: float = 0.02
+    assist_stiffness: float = 6000.0
+    assist_damping: float = 150.0
     # An intermediate level only has to be a good warm start: accepted at this
     # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
     accept_violation: float = 0.05
@@ -96,17 +110,41 @@ class ContactAnnealing:
     # the solver options' own)
     intermediate_iterations: int = 200
 
+    def steps(self) -> tuple:
+        """``levels`` as ``(terrain_scale, smoothing, assist_price)`` triples."""
+        return tuple((float(v[0]), float(v[1]), float(v[2]) if len(v) > 2 else math.inf)
+                     for v in self.levels)
+
     def validate(self) -> "ContactAnnealing":
         if not self.levels:
             raise ValueError("ContactAnnealing.levels is empty")
-        for scale, smoothing in self.levels:
+        for level in self.levels:
+            if len(level) not in (2, 3):
+                raise ValueError(f"a level is (terrain_scale, smoothing[, assist_price]), got "
+                                 f"{level!r}")
+        for scale, smoothing, price in self.steps():
             if not (0.0 < scale <= 1.0 and math.isfinite(scale)):
                 raise ValueError(f"terrain_scale must lie in (0, 1], got {scale!r}")
             if not (smoothing > 0.0 and math.isfinite(smoothing)):
                 raise ValueError(f"smoothing must be positive, got {smoothing!r}")
-        if tuple(self.levels[-1]) != (1.0, ContactParams().smoothing):
+            if not price > 0.0:
+                raise ValueError(f"assist_price must be positive (inf: no assist), got "
+                                 f"{price!r}")
+        own = (1.0, ContactParams().smoothing, math.inf)
+        if self.steps()[-1] != own:
             raise ValueError(f"the last level must be the simulator's own settings (1.0, "
-                             f"{ContactParams().smoothing}), got {self.levels[-1]!r}")
+                             f"{ContactParams().smoothing}) with no assist, got "
+                             f"{self.levels[-1]!r}")
+        if not (isinstance(self.max_solves, int) and self.max_solves >= len(self.levels)):
+            raise ValueError(f"max_solves must be an int >= the {len(self.levels)} levels, "
+                             f"got {self.max_solves!r}")
+        if not (isinstance(self.max_bisections, int) and self.max_bisections >= 0):
+            raise ValueError(f"max_bisections must be an int >= 0, got "
+                             f"{self.max_bisections!r}")
+        for name in ("assist_edge", "assist_stiffness", "assist_damping"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be positive, got {v!r}")
         return self
 
 
@@ -207,42 +245,103 @@ class ContactJumpData(NamedTuple):
     x_goal: jax.Array
     W: jax.Array
     dt: jax.Array
+    assist: "AssistData"
+
+
+class AssistData(NamedTuple):
+    """The planning-only assist of :func:`contact_jump_assist_problem` (a
+    pytree): a virtual floor under the wheel over the terrain's feature, an
+    upward force on the wheel centre (:func:`assist_force`)
+
+        ``F = gain w(x) s softplus((k p - c zd) / s) sigmoid(p / delta)``,
+        ``p = height - z`` (how far the wheel centre is below the floor),
+
+    ``w`` a smooth window that is 1 over ``[start, end]`` [m] (logistic edges
+    of ``width`` [m]), stiffness ``k`` [N/m], damping ``c`` [N s/m], ``s`` =
+    ``softness`` [N], ``delta`` [m]; priced in the stage cost at ``dt price
+    (F / scale)^2`` (``F`` at the knot). Not physics: the walk raises
+    ``price`` until the plan stays off it, then drops it (``gain = 0``: no
+    force, no price)."""
+
+    start: jax.Array
+    end: jax.Array
+    width: jax.Array
+    height: jax.Array
+    stiffness: jax.Array
+    damping: jax.Array
+    softness: jax.Array
+    delta: jax.Array
+    price: jax.Array
+    scale: jax.Array
+    gain: jax.Array
+
+
+def assist_window(assist: AssistData, x: jax.Array) -> jax.Array:
+    """``w(x)`` in [0, 1] of the wheel-centre position ``x`` [m]."""
+    return (jax.nn.sigmoid((x - assist.start) / assist.width)
+            * jax.nn.sigmoid((assist.end - x) / assist.width))
+
+
+def assist_force(assist: AssistData, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """The virtual floor's upward force ``F`` () [N] on the wheel centre at
+    ``q, qd`` (5,) each (:class:`AssistData`)."""
+    pen = assist.height - q[S.z]
+    push = assist.softness * jax.nn.softplus(
+        (assist.stiffness * pen - assist.damping * qd[S.z]) / assist.softness)
+    return (assist.gain * assist_window(assist, q[S.x]) * push
+            * jax.nn.sigmoid(pen / assist.delta))
 
 
 def contact_jump_data(params: VLWIPParams | None = None,
                       task: ContactJumpTask = ContactJumpTask(), terrain_scale: float = 1.0,
                       smoothing: float | None = None,
-                      weights: CostWeights = CostWeights()) -> ContactJumpData:
+                      weights: CostWeights = CostWeights(),
+                      assist_price: float = math.inf) -> ContactJumpData:
     """The data of one annealing level (default: the simulator's own contact
-    settings on the full terrain)."""
+    settings on the full terrain). ``assist_price``: the virtual floor's price
+    (:class:`AssistData`; ``inf``: no floor, gain and price 0)."""
     dtype = jnp.result_type(float)
     cp = ContactParams()
     smoothing = cp.smoothing if smoothing is None else smoothing
+    p = default_params() if params is None else params
+    a = task.annealing
+    if task.has_pit:
+        lo, hi, top = task.gap_start, task.gap_end, 0.0
+    else:  # the step's face: a ramp of floor before it, at its top's height
+        lo, hi, top = task.step_position - 0.3, task.step_position, task.step_height
+    on = math.isfinite(assist_price)
+    assist = AssistData(*(jnp.asarray(v, dtype) for v in (
+        lo, hi, a.assist_edge, float(p.R_w) + top, a.assist_stiffness, a.assist_damping,
+        1.0, 0.005, assist_price if on else 0.0, weights.f_scale, 1.0 if on else 0.0)))
     return ContactJumpData(
         params=as_data_params(params), terrain=task.terrain(terrain_scale),
         contact=ContactParams(smoothing=jnp.asarray(smoothing, dtype),
                               erp=jnp.asarray(cp.erp, dtype)),
         x_goal=jnp.asarray(task.x_goal, dtype), W=jnp.asarray(weights.matrix(), dtype),
-        dt=jnp.asarray(task.horizon / task.intervals, dtype))
+        dt=jnp.asarray(task.horizon / task.intervals, dtype), assist=assist)
 
 
 def annealing_levels(params: VLWIPParams | None, task: ContactJumpTask
                      ) -> list[ContactJumpData]:
     """The data of every level of ``task.annealing``, in order."""
-    return [contact_jump_data(params, task, scale, smoothing)
-            for scale, smoothing in task.annealing.validate().levels]
+    return [contact_jump_data(params, task, scale, smoothing, assist_price=price)
+            for scale, smoothing, price in task.annealing.validate().steps()]
 
 
 def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: int,
-              physics_step: float):
+              physics_step: float, assist: bool = False):
     """One interval: ``substeps`` contact steps of ``physics_step`` [s] under
-    the held control ``u`` (2,). Returns ``(state (10,), wheel force (substeps,
-    2), support force (substeps, 2))`` [N], world frame, per physics step."""
+    the held control ``u`` (2,) (with ``assist``, also ``data.assist``'s
+    virtual floor, :func:`assist_force`). Returns ``(state (10,), wheel force
+    (substeps, 2), support force (substeps, 2))`` [N], world frame, per
+    physics step."""
 
     def body(s, _):
         q, qd = _dyn.split_state(s)
+        extra = (jnp.zeros_like(q).at[S.z].set(assist_force(data.assist, q, qd)) if assist
+                 else None)
         out = _dyn.contact_step(data.params, data.terrain, q, qd, u, physics_step,
-                                data.contact)
+                                data.contact, generalized_force=extra)
         return jnp.concatenate([out.q, out.qd]), (out.wheel_force, out.support_force)
 
     state, (wheel, support) = jax.lax.scan(body, state, None, length=substeps)
@@ -272,17 +371,39 @@ def contact_jump_problem(intervals: int, substeps: int, physics_step: float) -> 
                    terminal_eq=terminal_eq, control_bounds=control_bounds)
 
 
+@functools.cache
+def contact_jump_assist_problem(intervals: int, substeps: int, physics_step: float) -> Problem:
+    """:func:`contact_jump_problem` with the planning-only assist
+    (:class:`AssistData`, a virtual floor over the terrain's feature, its force
+    priced in the stage cost). With ``data.assist.gain = 0`` its dynamics and
+    cost are :func:`contact_jump_problem`'s."""
+    plain = contact_jump_problem(intervals, substeps, physics_step)
+
+    def dynamics(s, u, k, d):
+        return knot_step(d, s, u, substeps, physics_step, assist=True)[0]
+
+    def stage_cost(s, u, k, d):
+        q, qd = _dyn.split_state(s)
+        return d.dt * (u @ d.W @ u + d.assist.price * (assist_force(d.assist, q, qd)
+                                                        / d.assist.scale) ** 2)
+
+    return dataclasses.replace(plain, dynamics=dynamics, stage_cost=stage_cost)
+
+
 def _problem_of(task: ContactJumpTask) -> Problem:
     return contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
 
 
-@functools.partial(jax.jit, static_argnames=("substeps", "physics_step"))
+@functools.partial(jax.jit, static_argnames=("substeps", "physics_step", "assist"))
 def plan_forces(data: ContactJumpData, states: jax.Array, controls: jax.Array, substeps: int,
-                physics_step: float):
+                physics_step: float, assist: bool = False):
     """The wheel and support forces of a plan, re-simulated from every knot:
-    ``(wheel (N, substeps, 2), support (N, substeps, 2))`` [N]."""
-    _, wheel, support = jax.vmap(lambda s, u: knot_step(data, s, u, substeps, physics_step))(
-        states[:-1], controls)
+    ``(wheel (N, substeps, 2), support (N, substeps, 2))`` [N] (``assist``:
+    with the virtual floor, :func:`contact_jump_assist_problem`)."""
+    def interval(s, u):
+        return knot_step(data, s, u, substeps, physics_step, assist=assist)
+
+    _, wheel, support = jax.vmap(interval)(states[:-1], controls)
     return wheel, support
 
 
@@ -385,6 +506,10 @@ class LevelRecord(NamedTuple):
       min_z_over_gap: lowest wheel-centre height over the pit [m] (``nan``
         if no knot lies over it).
       flights: the plan's airborne stretches (:class:`Flight` as dicts).
+      assist_price: the level's assist price (``inf``: no assist).
+      assist_impulse: the virtual floor's force the plan used, ``sum dt F``
+        at the knots [N s] (:func:`assist_force`).
+      assist_peak: its largest force at a knot [N].
     """
 
     terrain_scale: float
@@ -400,6 +525,9 @@ class LevelRecord(NamedTuple):
     final_theta: float
     min_z_over_gap: float
     flights: list
+    assist_price: float = math.inf
+    assist_impulse: float = 0.0
+    assist_peak: float = 0.0
 
 
 class ContactJumpResult(NamedTuple):
@@ -489,7 +617,7 @@ def _warm(problem, x0, previous, data):
 def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRecord:
     X = np.asarray(sol.states)
     wheel, _ = plan_forces(data, sol.states, sol.controls, task.substeps,
-                           float(task.physics_step))
+                           float(task.physics_step), assist=bool(float(data.assist.gain) > 0))
     wheel = np.asarray(wheel).reshape(-1, 2)
     t_fine = np.arange(wheel.shape[0] + 1) * task.physics_step
     # knot states at the fine grid's knots (x at take-off to the interval)
@@ -497,6 +625,12 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
     X_fine = np.concatenate([X_fine, X[-1:]])
     over = (X[:, S.x] > task.gap_start) & (X[:, S.x] < task.gap_end)
     viol = float(sol.max_violation)
+    price, impulse, peak = math.inf, 0.0, 0.0
+    if float(data.assist.gain) > 0.0:
+        force = np.asarray(jax.vmap(lambda s_: assist_force(data.assist, s_[:5], s_[5:]))(
+            sol.states[:-1]))
+        price = float(data.assist.price)
+        impulse, peak = float(np.sum(force) * float(data.dt)), float(np.max(force))
     return LevelRecord(
         terrain_scale=float(scale), smoothing=float(smoothing),
         status=Status(int(sol.status)).name, accepted=bool(np.isfinite(viol) and viol <= tol),
@@ -504,7 +638,70 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
         inner_iterations=int(sol.inner_iterations), seconds=float(seconds),
         final_x=float(X[-1, S.x]), final_theta=float(X[-1, S.theta]),
         min_z_over_gap=float(X[over, S.z].min()) if over.any() else math.nan,
-        flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)])
+        flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)],
+        assist_price=price, assist_impulse=impulse, assist_peak=peak)
+
+
+def _midpoint(last: tuple, target: tuple) -> tuple:
+    """The bisection level between ``last`` (accepted) and ``target``: the
+    geometric mean of each entry; toward an assist price of ``inf`` (none)
+    from a finite one, ten times the finite one."""
+    out = []
+    for a, b in zip(last, target):
+        if math.isinf(a) and math.isinf(b):
+            out.append(math.inf)
+        elif math.isinf(a) or math.isinf(b):
+            out.append(10.0 * min(a, b))
+        else:
+            out.append(float(np.sqrt(a * b)))
+    return tuple(out)
+
+
+class AnnealingWalk:
+    """The order of the walk's solves over ``annealing``'s levels: after a
+    failed level, its midpoint toward the last accepted one (:func:`_midpoint`),
+    at most ``max_bisections`` in a row; at most ``max_solves`` in all.
+
+    ``next()`` gives the next level ``(scale, smoothing, price)`` or ``None``
+    (done: the last level accepted, a level failed before any was accepted,
+    the bisections or the solves spent); ``report(accepted)`` says how it went.
+    """
+
+    def __init__(self, annealing: ContactAnnealing):
+        self.annealing = annealing.validate()
+        self.targets = list(annealing.steps())
+        self.index = 0
+        self.bisections = 0
+        self.solves = 0
+        self.last = None  # the last accepted level
+        self.stopped = False
+
+    def next(self):
+        if (self.stopped or self.index >= len(self.targets)
+                or self.solves >= self.annealing.max_solves):
+            return None
+        return self.targets[self.index]
+
+    @property
+    def final(self) -> bool:
+        """The level ``next()`` gave is the last one."""
+        return self.index == len(self.targets) - 1
+
+    @property
+    def reached_final(self) -> bool:
+        return self.last is not None and tuple(self.last) == self.annealing.steps()[-1]
+
+    def report(self, accepted: bool) -> None:
+        level = self.targets[self.index]
+        self.solves += 1
+        if accepted:
+            self.last, self.index, self.bisections = level, self.index + 1, 0
+            return
+        if self.last is None or self.bisections >= self.annealing.max_bisections:
+            self.stopped = True
+            return
+        self.bisections += 1
+        self.targets.insert(self.index, _midpoint(self.last, level))
 
 
 def solve_contact_jump(params: VLWIPParams | None = None,
@@ -514,15 +711,18 @@ def solve_contact_jump(params: VLWIPParams | None = None,
                        progress: Callable[[str], None] | None = None,
                        warm: str = "policy") -> ContactJumpResult:
     """Walk ``task.annealing`` from the naive guess (``u = [0, m_b g]`` held,
-    standing still; or ``U_init`` (N, 2)).
+    standing still, no assist; or ``U_init`` (N, 2)).
 
     Each level is one augmented-Lagrangian solve on that level's data,
-    warm-started by the previous accepted solution's feedback policy. A level
-    that is not feasible (``max_violation`` above ``task.annealing.accept_violation``,
-    the last level above ``options.constraint_tol``) is
-    retried at the midpoint (in ``log`` of scale and smoothing) between it
-    and the last accepted one, up to ``task.annealing.max_bisections`` times;
-    then the walk stops. ``progress`` gets one line per solve.
+    warm-started by the previous accepted solution's feedback policy; a level
+    with a finite assist price is solved on :func:`contact_jump_assist_problem`
+    (the virtual floor), one without on :func:`contact_jump_problem`. A level
+    that is not feasible (``max_violation`` above ``task.annealing.accept_violation``, the last level above
+    ``options.constraint_tol``) is retried at the midpoint (:func:`_midpoint`,
+    in ``log`` of scale, smoothing and price) between it and the last accepted
+    one, up to ``task.annealing.max_bisections`` times in a row; then the walk
+    stops. It also stops after ``task.annealing.max_solves`` solves.
+    ``progress`` gets one line per solve.
 
     ``warm``: how a level starts from the previous one: ``"policy"`` (its
     feedback policy rolled out on the new level) or ``"states"`` (its knots as
@@ -534,7 +734,9 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         raise ValueError(f"warm must be 'policy' or 'states', got {warm!r}")
     task = task.validate()
     params = default_params() if params is None else params
-    problem = _problem_of(task)
+    plain = _problem_of(task)
+    assisted = contact_jump_assist_problem(task.intervals, task.substeps,
+                                           float(task.physics_step))
     dtype = jnp.result_type(float)
     x0 = jnp.asarray(task.start_state(params), dtype)
     p = as_data_params(params)
@@ -542,16 +744,15 @@ def solve_contact_jump(params: VLWIPParams | None = None,
          else jnp.asarray(U_init, dtype))
     tol = options.constraint_tol
     records: list[LevelRecord] = []
-    best, best_data, last = None, None, None  # last accepted level (scale, smoothing)
-    last_sol = None
-    targets = list(task.annealing.levels)
-    i = 0
-    bisections = 0
-    while i < len(targets):
-        scale, smoothing = targets[i]
-        data = contact_jump_data(params, task, scale, smoothing)
+    best, best_data, last_sol = None, None, None  # the last accepted solve, the last solve
+    walk = AnnealingWalk(task.annealing)
+    while (level := walk.next()) is not None:
+        scale, smoothing, price = level
+        has_assist = math.isfinite(price)
+        problem = assisted if has_assist else plain
+        data = contact_jump_data(params, task, scale, smoothing, assist_price=price)
         start = time.perf_counter()
-        final = i == len(targets) - 1
+        final = walk.final
         # the first level starts from the naive guess: the full budget too
         # warm-started levels: gentler penalty growth (x3 where a row's
         # violation did not halve; the default x10 where it did not fall to a
@@ -576,15 +777,9 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         if progress:
             progress(_describe(rec))
         if rec.accepted:
-            best, best_data, last = sol, data, (scale, smoothing)
-            i += 1
-            bisections = 0
-            continue
-        if last is None or bisections >= task.annealing.max_bisections:
-            break
-        bisections += 1
-        targets.insert(i, tuple(float(np.sqrt(a * b)) for a, b in zip(last, (scale, smoothing))))
-    reached = last is not None and tuple(last) == tuple(task.annealing.levels[-1])
+            best, best_data = sol, data
+        walk.report(rec.accepted)
+    reached = walk.reached_final
     return ContactJumpResult(solution=best, data=best_data, reached_final=bool(reached),
                              levels=records, last_solution=last_sol)
 
@@ -596,4 +791,6 @@ def _describe(r: LevelRecord) -> str:
             f"{' (accepted)' if r.accepted else ' (NOT accepted)'}, cost {r.cost:.4f}, "
             f"violation {r.max_violation:.2e}, {r.outer_iterations}/{r.inner_iterations} "
             f"iterations, {r.seconds:.0f} s, final x {r.final_x:.4f} m theta "
-            f"{r.final_theta:.4f} rad; {fl or 'no flight'}")
+            f"{r.final_theta:.4f} rad; {fl or 'no flight'}"
+            + (f"; floor price {r.assist_price:.3g}, {r.assist_impulse:.3f} N s, peak "
+               f"{r.assist_peak:.1f} N" if math.isfinite(r.assist_price) else ""))
