@@ -112,28 +112,6 @@ def test_the_problem_knows_no_schedule():
     assert TASK.substeps == 23 and prob.horizon == 100
 
 
-def test_phases_and_flights_come_from_the_contact_force():
-    weight = float(P.m_t * P.g)
-    N, sub = 10, 4
-    F = np.zeros((N, sub, 2))
-    F[..., 1] = weight
-    F[2, :, 1] = 0.0  # a short hop
-    F[5:8, :, 1] = 0.0  # the jump
-    F[8, :2, 1] = 0.0  # lands half way through interval 8
-    phase = cj.contact_phases(F, P)
-    assert phase.tolist() == [0, 0, 1, 0, 0, 1, 1, 1, 2, 2]
-    assert cj.main_flight_phases(phase).tolist() == [0, 0, 0, 0, 0, 1, 1, 1, 2, 2]
-    t = np.arange(N * sub + 1) * 0.01
-    X = np.zeros((N * sub + 1, 10))
-    X[:, S.x] = t
-    X[:, S.z] = float(P.R_w) + np.where((t > 0.2) & (t < 0.34), 0.1, 0.0)
-    fl = cj.flights(t, X, F.reshape(-1, 2), P, min_duration=0.05)
-    assert len(fl) == 1  # the 0.04 s hop is shorter than min_duration
-    assert fl[0].takeoff_time == pytest.approx(0.20)
-    assert fl[0].touchdown_time == pytest.approx(0.34)
-    assert fl[0].takeoff_x == pytest.approx(0.20) and fl[0].apex_z == pytest.approx(0.27)
-
-
 @pytest.mark.parametrize("change, named", [
     (dict(horizon=2.3, intervals=99), "whole number"),
     (dict(gap_start=1.5, gap_end=1.0), "gap_end"),
@@ -157,38 +135,7 @@ def test_the_step_terrain_replaces_the_pit():
             == jax.tree_util.tree_structure(TASK.terrain()))
 
 
-# -- the annealing walk's order and cap; the planning-only assist -----------------------
-
-def _walk_pattern(annealing, outcomes):
-    """The levels an :class:`AnnealingWalk` hands out when its solves go as
-    ``outcomes`` (a list of bools, consumed in order; then True)."""
-    walk, seen, outcomes = cj.AnnealingWalk(annealing), [], list(outcomes)
-    while (level := walk.next()) is not None:
-        seen.append(level)
-        walk.report(outcomes.pop(0) if outcomes else True)
-    return walk, seen
-
-
-def test_the_walk_bisects_toward_a_failed_level_and_caps_its_solves():
-    smoothing = ContactParams().smoothing
-    base = cj.ContactAnnealing(levels=((0.04, smoothing), (1.0, smoothing)))
-    # a failed level is bisected in log scale toward the last accepted one
-    walk, seen = _walk_pattern(base, [True, False])
-    assert seen[2][0] == pytest.approx(0.2) and seen[3][0] == 1.0 and walk.reached_final
-    # accepted bisections reset the per-level count, but not the overall cap
-    capped = dataclasses.replace(base, max_bisections=3, max_solves=7)
-    walk, seen = _walk_pattern(capped, [True] + [False, True] * 20)
-    assert len(seen) == 7 and walk.solves == 7 and not walk.reached_final
-    # a first level that fails ends the walk; so do max_bisections failures in a row
-    assert len(_walk_pattern(base, [False])[1]) == 1
-    walk, seen = _walk_pattern(dataclasses.replace(base, max_bisections=2), [True] + [False] * 9)
-    assert len(seen) == 4 and not walk.reached_final
-    for bad, named in ((dict(max_solves=1), "max_solves"), (dict(max_solves=5.0), "max_solves"),
-                       (dict(max_bisections=-1), "max_bisections"),
-                       (dict(assist_stiffness=0.0), "assist_stiffness")):
-        with pytest.raises(ValueError, match=named):
-            dataclasses.replace(base, **bad).validate()
-
+# -- the planning-only assist (the virtual floor) ----------------------------------------
 
 def test_an_assisted_walk_ends_at_the_simulators_settings_without_the_assist():
     smoothing = ContactParams().smoothing
@@ -200,8 +147,13 @@ def test_an_assisted_walk_ends_at_the_simulators_settings_without_the_assist():
     assert annealing.steps()[-1] == (1.0, smoothing, np.inf)
     assert float(last.contact.smoothing) == smoothing
     # bisecting toward "no assist" raises the price tenfold
-    walk, seen = _walk_pattern(annealing, [True, True, False])
-    assert seen[3] == (1.0, smoothing, 1000.0) and seen[4] == annealing.steps()[-1]
+    walk = cj.AnnealingWalk(annealing)
+    for accepted in (True, True, False):
+        walk.next()
+        walk.report(accepted)
+    assert walk.next() == (1.0, smoothing, 1000.0)
+    walk.report(True)
+    assert walk.next() == annealing.steps()[-1] and walk.final
     for levels in (((1.0, smoothing, 1.0), (1.0, smoothing, 10.0)),  # ends assisted
                    ((1.0, smoothing, 0.0), (1.0, smoothing))):  # a free assist
         with pytest.raises(ValueError, match="simulator's own settings|assist_price"):

@@ -55,6 +55,9 @@ from vlwip_jax.ocp.ilqr import backward_pass, linearize
 from vlwip_jax.ocp.problem import control_limits
 from vlwip_jax.ocp.continuation import warm_start
 from vlwip_jax.ocp.problem import ILQROptions, Problem, Solution, SolverOptions, Status
+from vlwip_jax.tasks.contact_annealing import AnnealingWalk, ContactAnnealing
+from vlwip_jax.tasks.contact_phases import (AIRBORNE_FORCE_FRACTION, Flight, contact_phases,
+                                            flights, main_flight_phases)
 from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, control_box,
                                     hold_control)
 from vlwip_jax.tasks.drive import zero_terminal_cost
@@ -67,86 +70,6 @@ __all__ = ["ContactAnnealing", "AnnealingWalk", "ContactJumpTask", "ContactJumpD
            "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
            "assist_window", "assist_force", "main_flight_phases",
            "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
-
-# An interval is airborne when its mean wheel force is below this fraction of
-# the robot's weight (the softplus leaves ~1e-6 of it on an open contact).
-AIRBORNE_FORCE_FRACTION = 0.01
-
-
-@dataclasses.dataclass(frozen=True)
-class ContactAnnealing:
-    """The continuation of the contact-implicit jump: ``levels`` of
-    ``(terrain_scale, smoothing)`` or ``(terrain_scale, smoothing,
-    assist_price)``, walked in order.
-
-    ``terrain_scale`` [-] multiplies the terrain's features (the pit's depth,
-    the step's rise): a shallow pit is a dip the optimiser can roll into and
-    out of, so its gradients say "stay high"; at full depth there is no floor
-    to learn from. ``smoothing`` [m/s] is the softplus width of the normal
-    impulses (:class:`~vlwip_jax.model.contact.ContactParams`): wider makes
-    make/break smoother. ``assist_price`` [-] (default ``inf``: none) prices
-    the planning-only assist (:class:`AssistData`, a virtual floor under the
-    wheel over the feature, :func:`contact_jump_assist_problem`): cheap, the
-    robot can coast over the pit on it; dear, a jump is cheaper. The last
-    level must be ``(1, the simulator's smoothing, inf)``: the plan is then
-    physical at the simulator's own settings, with no assist
-    (:meth:`validate`). ``erp`` is the simulator's throughout.
-    """
-
-    levels: tuple = tuple((scale, ContactParams().smoothing) for scale in
-                          (0.03, 0.06, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0))
-    max_bisections: int = 4  # per level: midpoints tried toward a failed level
-    max_solves: int = 40  # all solves of the walk together (bisections included)
-    # The planning-only assist (AssistData, a virtual floor over the feature):
-    # its window's logistic edges [m], stiffness [N/m] (the robot's weight
-    # sinks it ~1 cm) and damping [N s/m] (about critical on the wheel)
-    assist_edge: float = 0.02
-    assist_stiffness: float = 6000.0
-    assist_damping: float = 150.0
-    # An intermediate level only has to be a good warm start: accepted at this
-    # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
-    accept_violation: float = 0.05
-    # ... and solved with this budget of inner iterations (the last one with
-    # the solver options' own)
-    intermediate_iterations: int = 200
-
-    def steps(self) -> tuple:
-        """``levels`` as ``(terrain_scale, smoothing, assist_price)`` triples."""
-        return tuple((float(v[0]), float(v[1]), float(v[2]) if len(v) > 2 else math.inf)
-                     for v in self.levels)
-
-    def validate(self) -> "ContactAnnealing":
-        if not self.levels:
-            raise ValueError("ContactAnnealing.levels is empty")
-        for level in self.levels:
-            if len(level) not in (2, 3):
-                raise ValueError(f"a level is (terrain_scale, smoothing[, assist_price]), got "
-                                 f"{level!r}")
-        for scale, smoothing, price in self.steps():
-            if not (0.0 < scale <= 1.0 and math.isfinite(scale)):
-                raise ValueError(f"terrain_scale must lie in (0, 1], got {scale!r}")
-            if not (smoothing > 0.0 and math.isfinite(smoothing)):
-                raise ValueError(f"smoothing must be positive, got {smoothing!r}")
-            if not price > 0.0:
-                raise ValueError(f"assist_price must be positive (inf: no assist), got "
-                                 f"{price!r}")
-        own = (1.0, ContactParams().smoothing, math.inf)
-        if self.steps()[-1] != own:
-            raise ValueError(f"the last level must be the simulator's own settings (1.0, "
-                             f"{ContactParams().smoothing}) with no assist, got "
-                             f"{self.levels[-1]!r}")
-        if not (isinstance(self.max_solves, int) and self.max_solves >= len(self.levels)):
-            raise ValueError(f"max_solves must be an int >= the {len(self.levels)} levels, "
-                             f"got {self.max_solves!r}")
-        if not (isinstance(self.max_bisections, int) and self.max_bisections >= 0):
-            raise ValueError(f"max_bisections must be an int >= 0, got "
-                             f"{self.max_bisections!r}")
-        for name in ("assist_edge", "assist_stiffness", "assist_damping"):
-            v = getattr(self, name)
-            if not (v > 0 and math.isfinite(v)):
-                raise ValueError(f"{name} must be positive, got {v!r}")
-        return self
-
 
 @dataclasses.dataclass(frozen=True)
 class ContactJumpTask:
@@ -407,84 +330,6 @@ def plan_forces(data: ContactJumpData, states: jax.Array, controls: jax.Array, s
     return wheel, support
 
 
-def contact_phases(wheel_force: np.ndarray, params: VLWIPParams) -> np.ndarray:
-    """Phase labels (N,) from the wheel force (N, ..., 2) [N] per interval
-    (averaged over any middle axes): 1 airborne (mean ``|F|`` below
-    :data:`AIRBORNE_FORCE_FRACTION` of ``m_t g``), 0 on the ground before the
-    longest flight, 2 on the ground after it (the labels of the scheduled T3,
-    so the plan tracker and the figures read it alike)."""
-    F = np.asarray(wheel_force, float)
-    F = F.reshape(F.shape[0], -1, 2).mean(axis=1)
-    weight = float(params.m_t) * float(params.g)
-    air = np.linalg.norm(F, axis=1) < AIRBORNE_FORCE_FRACTION * weight
-    phase = np.zeros(air.shape[0], np.int64)
-    stretches = _stretches(air)
-    if not stretches:
-        return phase
-    first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
-    phase[last:] = 2
-    phase[air] = 1
-    phase[:first][air[:first]] = 1
-    return phase
-
-
-def main_flight_phases(phase: np.ndarray) -> np.ndarray:
-    """:func:`contact_phases` labels (N,) with only the longest flight kept as
-    1 (a hop before it counts as ground, 0; one after it as 2): the one
-    take-off and touchdown a plan tracker switches on."""
-    phase = np.asarray(phase)
-    stretches = _stretches(phase == 1)
-    out = np.zeros(phase.shape[0], np.int64)
-    if stretches:
-        first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
-        out[first:last] = 1
-        out[last:] = 2
-    return out
-
-
-def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
-    """``[start, end)`` of every run of True in ``mask``."""
-    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
-
-
-class Flight(NamedTuple):
-    """One airborne stretch of a trajectory, from its contact forces.
-
-    Attributes:
-      takeoff_time, touchdown_time: [s] (the first airborne step, the first
-        step in contact again; ``inf`` if it never lands).
-      takeoff_x, touchdown_x: wheel-centre x there [m].
-      apex_z: highest wheel-centre height in the flight [m].
-    """
-
-    takeoff_time: float
-    touchdown_time: float
-    takeoff_x: float
-    touchdown_x: float
-    apex_z: float
-
-
-def flights(t: np.ndarray, states: np.ndarray, wheel_force: np.ndarray,
-            params: VLWIPParams, min_duration: float = 0.02) -> list[Flight]:
-    """Airborne stretches of at least ``min_duration`` [s] of a trajectory
-    sampled at ``t`` (M+1,) with ``states`` (M+1, 10) and the wheel force
-    over each step (M, 2) [N]."""
-    t, X, F = np.asarray(t, float), np.asarray(states, float), np.asarray(wheel_force, float)
-    air = np.linalg.norm(F, axis=1) < AIRBORNE_FORCE_FRACTION * float(params.m_t) * float(
-        params.g)
-    out = []
-    for a, b in _stretches(air):
-        if t[b] - t[a] < min_duration:
-            continue
-        landed = b < air.shape[0]
-        out.append(Flight(takeoff_time=float(t[a]), touchdown_time=float(t[b]) if landed
-                          else math.inf, takeoff_x=float(X[a, S.x]),
-                          touchdown_x=float(X[b, S.x]) if landed else math.nan,
-                          apex_z=float(X[a:b + 1, S.z].max())))
-    return out
-
-
 # The inner iLQR through the contact model rarely meets the tight stationarity
 # test within its budget (the gradients are those of a stiff model); a level
 # is accepted on feasibility (``max_violation <= constraint_tol``).
@@ -642,68 +487,6 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
         assist_price=price, assist_impulse=impulse, assist_peak=peak)
 
 
-def _midpoint(last: tuple, target: tuple) -> tuple:
-    """The bisection level between ``last`` (accepted) and ``target``: the
-    geometric mean of each entry; toward an assist price of ``inf`` (none)
-    from a finite one, ten times the finite one."""
-    out = []
-    for a, b in zip(last, target):
-        if math.isinf(a) and math.isinf(b):
-            out.append(math.inf)
-        elif math.isinf(a) or math.isinf(b):
-            out.append(10.0 * min(a, b))
-        else:
-            out.append(float(np.sqrt(a * b)))
-    return tuple(out)
-
-
-class AnnealingWalk:
-    """The order of the walk's solves over ``annealing``'s levels: after a
-    failed level, its midpoint toward the last accepted one (:func:`_midpoint`),
-    at most ``max_bisections`` in a row; at most ``max_solves`` in all.
-
-    ``next()`` gives the next level ``(scale, smoothing, price)`` or ``None``
-    (done: the last level accepted, a level failed before any was accepted,
-    the bisections or the solves spent); ``report(accepted)`` says how it went.
-    """
-
-    def __init__(self, annealing: ContactAnnealing):
-        self.annealing = annealing.validate()
-        self.targets = list(annealing.steps())
-        self.index = 0
-        self.bisections = 0
-        self.solves = 0
-        self.last = None  # the last accepted level
-        self.stopped = False
-
-    def next(self):
-        if (self.stopped or self.index >= len(self.targets)
-                or self.solves >= self.annealing.max_solves):
-            return None
-        return self.targets[self.index]
-
-    @property
-    def final(self) -> bool:
-        """The level ``next()`` gave is the last one."""
-        return self.index == len(self.targets) - 1
-
-    @property
-    def reached_final(self) -> bool:
-        return self.last is not None and tuple(self.last) == self.annealing.steps()[-1]
-
-    def report(self, accepted: bool) -> None:
-        level = self.targets[self.index]
-        self.solves += 1
-        if accepted:
-            self.last, self.index, self.bisections = level, self.index + 1, 0
-            return
-        if self.last is None or self.bisections >= self.annealing.max_bisections:
-            self.stopped = True
-            return
-        self.bisections += 1
-        self.targets.insert(self.index, _midpoint(self.last, level))
-
-
 def solve_contact_jump(params: VLWIPParams | None = None,
                        task: ContactJumpTask = ContactJumpTask(),
                        options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS,
@@ -717,11 +500,12 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     warm-started by the previous accepted solution's feedback policy; a level
     with a finite assist price is solved on :func:`contact_jump_assist_problem`
     (the virtual floor), one without on :func:`contact_jump_problem`. A level
-    that is not feasible (``max_violation`` above ``task.annealing.accept_violation``, the last level above
-    ``options.constraint_tol``) is retried at the midpoint (:func:`_midpoint`,
-    in ``log`` of scale, smoothing and price) between it and the last accepted
-    one, up to ``task.annealing.max_bisections`` times in a row; then the walk
-    stops. It also stops after ``task.annealing.max_solves`` solves.
+    that is not feasible (``max_violation`` above
+    ``task.annealing.accept_violation``, the last level above
+    ``options.constraint_tol``) is retried at the midpoint (in ``log`` of
+    scale, smoothing and price) between it and the last accepted one, up to
+    ``task.annealing.max_bisections`` times in a row; the walk stops there,
+    or after ``task.annealing.max_solves`` solves (:class:`AnnealingWalk`).
     ``progress`` gets one line per solve.
 
     ``warm``: how a level starts from the previous one: ``"policy"`` (its
@@ -758,7 +542,8 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         # violation did not halve; the default x10 where it did not fall to a
         # quarter declared INFEASIBLE within 50-100 iterations)
         opts = options if best is None else options._replace(
-            penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30)
+            penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30,
+            penalty_init=task.annealing.warm_penalty)
         if not final and best is not None:
             opts = opts._replace(max_total_iterations=min(
                 options.max_total_iterations, task.annealing.intermediate_iterations))

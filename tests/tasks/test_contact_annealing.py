@@ -1,0 +1,41 @@
+"""tasks.contact_annealing: the order of the annealing walk's solves
+(bisections toward a failed level, at most ``max_bisections`` in a row, at
+most ``max_solves`` in all) and the schedule's validation. No solves."""
+
+import dataclasses
+
+import pytest
+
+from vlwip_jax.model.contact import ContactParams
+from vlwip_jax.tasks.contact_annealing import AnnealingWalk, ContactAnnealing
+
+
+def walk_pattern(annealing, outcomes):
+    """The levels an :class:`AnnealingWalk` hands out when its solves go as
+    ``outcomes`` (a list of bools, consumed in order; then True)."""
+    walk, seen, outcomes = AnnealingWalk(annealing), [], list(outcomes)
+    while (level := walk.next()) is not None:
+        seen.append(level)
+        walk.report(outcomes.pop(0) if outcomes else True)
+    return walk, seen
+
+
+def test_the_walk_bisects_toward_a_failed_level_and_caps_its_solves():
+    smoothing = ContactParams().smoothing
+    base = ContactAnnealing(levels=((0.04, smoothing), (1.0, smoothing)))
+    # a failed level is bisected in log scale toward the last accepted one
+    walk, seen = walk_pattern(base, [True, False])
+    assert seen[2][0] == pytest.approx(0.2) and seen[3][0] == 1.0 and walk.reached_final
+    # accepted bisections reset the per-level count, but not the overall cap
+    capped = dataclasses.replace(base, max_bisections=3, max_solves=7)
+    walk, seen = walk_pattern(capped, [True] + [False, True] * 20)
+    assert len(seen) == 7 and walk.solves == 7 and not walk.reached_final
+    # a first level that fails ends the walk; so do max_bisections failures in a row
+    assert len(walk_pattern(base, [False])[1]) == 1
+    walk, seen = walk_pattern(dataclasses.replace(base, max_bisections=2), [True] + [False] * 9)
+    assert len(seen) == 4 and not walk.reached_final
+    for bad, named in ((dict(max_solves=1), "max_solves"), (dict(max_solves=5.0), "max_solves"),
+                       (dict(max_bisections=-1), "max_bisections"),
+                       (dict(assist_stiffness=0.0), "assist_stiffness")):
+        with pytest.raises(ValueError, match=named):
+            dataclasses.replace(base, **bad).validate()

@@ -1,0 +1,155 @@
+"""The continuation of the contact-implicit jump (:mod:`vlwip_jax.tasks.contact_jump`):
+its levels (:class:`ContactAnnealing`) and the order its solves take
+(:class:`AnnealingWalk`: bisection toward a failed level, an overall cap).
+Plain Python numbers; no solver here."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from vlwip_jax.model.contact import ContactParams
+
+__all__ = ["ContactAnnealing", "AnnealingWalk", "midpoint"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactAnnealing:
+    """The continuation of the contact-implicit jump: ``levels`` of
+    ``(terrain_scale, smoothing)`` or ``(terrain_scale, smoothing,
+    assist_price)``, walked in order.
+
+    ``terrain_scale`` [-] multiplies the terrain's features (the pit's depth,
+    the step's rise): a shallow pit is a dip the optimiser can roll into and
+    out of, so its gradients say "stay high"; at full depth there is no floor
+    to learn from. ``smoothing`` [m/s] is the softplus width of the normal
+    impulses (:class:`~vlwip_jax.model.contact.ContactParams`): wider makes
+    make/break smoother. ``assist_price`` [-] (default ``inf``: none) prices
+    the planning-only assist (:class:`AssistData`, a virtual floor under the
+    wheel over the feature, :func:`contact_jump_assist_problem`): cheap, the
+    robot can coast over the pit on it; dear, a jump is cheaper. The last
+    level must be ``(1, the simulator's smoothing, inf)``: the plan is then
+    physical at the simulator's own settings, with no assist
+    (:meth:`validate`). ``erp`` is the simulator's throughout.
+    """
+
+    levels: tuple = tuple((scale, ContactParams().smoothing) for scale in
+                          (0.03, 0.06, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0))
+    max_bisections: int = 4  # per level: midpoints tried toward a failed level
+    max_solves: int = 40  # all solves of the walk together (bisections included)
+    # The planning-only assist (AssistData, a virtual floor over the feature):
+    # its window's logistic edges [m], stiffness [N/m] (the robot's weight
+    # sinks it ~1 cm) and damping [N s/m] (about critical on the wheel)
+    assist_edge: float = 0.02
+    assist_stiffness: float = 6000.0
+    assist_damping: float = 150.0
+    # An intermediate level only has to be a good warm start: accepted at this
+    # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
+    accept_violation: float = 0.05
+    # ... and solved with this budget of inner iterations (the last one with
+    # the solver options' own)
+    intermediate_iterations: int = 200
+    # A warm-started level starts its penalties here (its multipliers at 0):
+    # above 1 it keeps close to the goal the last level met.
+    warm_penalty: float = 1.0
+
+    def steps(self) -> tuple:
+        """``levels`` as ``(terrain_scale, smoothing, assist_price)`` triples."""
+        return tuple((float(v[0]), float(v[1]), float(v[2]) if len(v) > 2 else math.inf)
+                     for v in self.levels)
+
+    def validate(self) -> "ContactAnnealing":
+        if not self.levels:
+            raise ValueError("ContactAnnealing.levels is empty")
+        for level in self.levels:
+            if len(level) not in (2, 3):
+                raise ValueError(f"a level is (terrain_scale, smoothing[, assist_price]), got "
+                                 f"{level!r}")
+        for scale, smoothing, price in self.steps():
+            if not (0.0 < scale <= 1.0 and math.isfinite(scale)):
+                raise ValueError(f"terrain_scale must lie in (0, 1], got {scale!r}")
+            if not (smoothing > 0.0 and math.isfinite(smoothing)):
+                raise ValueError(f"smoothing must be positive, got {smoothing!r}")
+            if not price > 0.0:
+                raise ValueError(f"assist_price must be positive (inf: no assist), got "
+                                 f"{price!r}")
+        own = (1.0, ContactParams().smoothing, math.inf)
+        if self.steps()[-1] != own:
+            raise ValueError(f"the last level must be the simulator's own settings (1.0, "
+                             f"{ContactParams().smoothing}) with no assist, got "
+                             f"{self.levels[-1]!r}")
+        if not (isinstance(self.max_solves, int) and self.max_solves >= len(self.levels)):
+            raise ValueError(f"max_solves must be an int >= the {len(self.levels)} levels, "
+                             f"got {self.max_solves!r}")
+        if not (isinstance(self.max_bisections, int) and self.max_bisections >= 0):
+            raise ValueError(f"max_bisections must be an int >= 0, got "
+                             f"{self.max_bisections!r}")
+        for name in ("assist_edge", "assist_stiffness", "assist_damping", "warm_penalty"):
+            v = getattr(self, name)
+            if not (v > 0 and math.isfinite(v)):
+                raise ValueError(f"{name} must be positive, got {v!r}")
+        return self
+
+
+def midpoint(last: tuple, target: tuple) -> tuple:
+    """The bisection level between ``last`` (accepted) and ``target``: the
+    geometric mean of each entry; toward an assist price of ``inf`` (none)
+    from a finite one, ten times the finite one."""
+    out = []
+    for a, b in zip(last, target):
+        if math.isinf(a) and math.isinf(b):
+            out.append(math.inf)
+        elif math.isinf(a) or math.isinf(b):
+            out.append(10.0 * min(a, b))
+        else:
+            out.append(float(np.sqrt(a * b)))
+    return tuple(out)
+
+
+class AnnealingWalk:
+    """The order of the walk's solves over ``annealing``'s levels: after a
+    failed level, its midpoint toward the last accepted one (:func:`midpoint`),
+    at most ``max_bisections`` in a row; at most ``max_solves`` in all.
+
+    ``next()`` gives the next level ``(scale, smoothing, price)`` or ``None``
+    (done: the last level accepted, a level failed before any was accepted,
+    the bisections or the solves spent); ``report(accepted)`` says how it went.
+    """
+
+    def __init__(self, annealing: ContactAnnealing):
+        self.annealing = annealing.validate()
+        self.targets = list(annealing.steps())
+        self.index = 0
+        self.bisections = 0
+        self.solves = 0
+        self.last = None  # the last accepted level
+        self.stopped = False
+
+    def next(self):
+        if (self.stopped or self.index >= len(self.targets)
+                or self.solves >= self.annealing.max_solves):
+            return None
+        return self.targets[self.index]
+
+    @property
+    def final(self) -> bool:
+        """The level ``next()`` gave is the last one."""
+        return self.index == len(self.targets) - 1
+
+    @property
+    def reached_final(self) -> bool:
+        return self.last is not None and tuple(self.last) == self.annealing.steps()[-1]
+
+    def report(self, accepted: bool) -> None:
+        level = self.targets[self.index]
+        self.solves += 1
+        if accepted:
+            self.last, self.index, self.bisections = level, self.index + 1, 0
+            return
+        if self.last is None or self.bisections >= self.annealing.max_bisections:
+            self.stopped = True
+            return
+        self.bisections += 1
+        self.targets.insert(self.index, midpoint(self.last, level))
