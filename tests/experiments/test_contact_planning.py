@@ -43,7 +43,7 @@ def test_first_annealing_level_plan_is_physical_when_re_simulated():
     replayed open loop in the JAX simulator on that terrain reproduce the
     plan's knots and end within 5 cm of the goal, upright."""
     task = contact_planning.contact_task()
-    scale, smoothing = task.annealing.levels[0]
+    scale, smoothing = cj.DEPTH_ANNEALING.levels[0]
     sol, data = cj.solve_level(P, task, scale, smoothing)
     assert float(sol.max_violation) <= task.annealing.accept_violation
     check = contact_planning.resimulate(P, task, np.asarray(sol.states),
@@ -78,3 +78,23 @@ def test_a_plan_file_without_gains_or_flight_is_refused(tmp_path):
     np.savez(tmp_path / "ok.npz", gains=np.zeros((N, 2, 10)), **arrays)
     plan = contact_planning.load_tracker_plan(tmp_path / "ok.npz", task)
     assert plan.K.shape == (N, 2, 10) and plan.phase[50] == 1
+
+
+@pytest.mark.slow
+def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
+    """The whole default walk (the virtual floor priced up, softened, removed;
+    about 10 min on one core): its last level is the simulator's own settings
+    with no assist, and the plan's controls replayed open loop in the JAX
+    simulator clear the real pit (1 m deep) and end within 5 cm of the goal,
+    upright, after one flight over the gap that no knot was told about."""
+    task = contact_planning.contact_task()
+    res = cj.solve_contact_jump(P, task)
+    assert res.reached_final and res.levels[-1].accepted
+    assert not np.isfinite(res.levels[-1].assist_price)  # no assist at the end
+    check = contact_planning.resimulate(P, task, np.asarray(res.solution.states),
+                                        np.asarray(res.solution.controls))
+    assert check.knot_error < 1e-6
+    assert check.cleared and check.success
+    over = [f for f in check.flights
+            if f.takeoff_x < task.gap_start + 0.1 and f.touchdown_x > task.gap_end - P.R_w]
+    assert over, check.flights

@@ -39,3 +39,17 @@ def test_the_walk_bisects_toward_a_failed_level_and_caps_its_solves():
                        (dict(assist_stiffness=0.0), "assist_stiffness")):
         with pytest.raises(ValueError, match=named):
             dataclasses.replace(base, **bad).validate()
+
+
+def test_the_default_walk_is_the_virtual_floor_and_ends_without_it():
+    steps = ContactAnnealing().validate().steps()
+    assert steps[-1] == (1.0, ContactParams().smoothing, float("inf"), 0.0)
+    assert all(scale == 1.0 for scale, *_ in steps)  # the real pit throughout
+    prices = [p for _, _, p, _ in steps[:-1]]
+    stiffness = [k for *_, k in steps[:-1]]
+    assert prices == sorted(prices) and stiffness == sorted(stiffness, reverse=True)
+    with pytest.raises(ValueError, match="assist_stiffness"):
+        ContactAnnealing(levels=((1.0, ContactParams().smoothing, 1.0, 0.0),
+                                 (1.0, ContactParams().smoothing))).validate()
+    with pytest.raises(ValueError, match="final_violation"):
+        ContactAnnealing(final_violation=0.0).validate()

@@ -40,10 +40,15 @@ def test_annealing_ends_at_the_simulators_own_settings():
     assert float(pit.depth) == TASK.pit_depth and float(step.rise) == 0.0
     x = jnp.linspace(-1.0, 4.0, 501)
     np.testing.assert_array_equal(last.terrain.height(x), TASK.terrain().height(x))
-    # the walk starts smoother and shallower than it ends
+    # the default walk starts on the real pit with the virtual floor over it
+    # (priced, stiff), and ends without it; the depth walk starts shallower
     first = levels[0]
-    assert float(first.terrain.parts[0].depth) < TASK.pit_depth
+    assert float(first.assist.gain) == 1.0 and float(first.assist.stiffness) > 0
+    assert float(last.assist.gain) == 0.0 and float(last.assist.price) == 0.0
     assert float(first.contact.smoothing) >= sim_contact.smoothing
+    depth = cj.annealing_levels(P, dataclasses.replace(TASK, annealing=cj.DEPTH_ANNEALING))
+    assert float(depth[0].terrain.parts[0].depth) < TASK.pit_depth
+    assert all(float(d.assist.gain) == 0.0 for d in depth)
     bad = dataclasses.replace(TASK.annealing, levels=((0.1, 0.1), (1.0, 0.1)))
     with pytest.raises(ValueError, match="simulator's own settings"):
         bad.validate()
@@ -144,14 +149,18 @@ def test_an_assisted_walk_ends_at_the_simulators_settings_without_the_assist():
     task = dataclasses.replace(TASK, annealing=annealing).validate()
     first, last = cj.annealing_levels(P, task)[0], cj.annealing_levels(P, task)[-1]
     assert float(first.assist.price) == 1.0 and float(last.assist.price) == 0.0
-    assert annealing.steps()[-1] == (1.0, smoothing, np.inf)
+    assert float(first.assist.stiffness) == annealing.assist_stiffness
+    # critically damped on the wheel
+    np.testing.assert_allclose(float(first.assist.damping),
+                               2 * np.sqrt(annealing.assist_stiffness * float(P.m_w)))
+    assert annealing.steps()[-1] == (1.0, smoothing, np.inf, 0.0)
     assert float(last.contact.smoothing) == smoothing
     # bisecting toward "no assist" raises the price tenfold
     walk = cj.AnnealingWalk(annealing)
     for accepted in (True, True, False):
         walk.next()
         walk.report(accepted)
-    assert walk.next() == (1.0, smoothing, 1000.0)
+    assert walk.next() == (1.0, smoothing, 1000.0, 0.1 * annealing.assist_stiffness)
     walk.report(True)
     assert walk.next() == annealing.steps()[-1] and walk.final
     for levels in (((1.0, smoothing, 1.0), (1.0, smoothing, 10.0)),  # ends assisted

@@ -55,7 +55,8 @@ from vlwip_jax.ocp.ilqr import backward_pass, linearize
 from vlwip_jax.ocp.problem import control_limits
 from vlwip_jax.ocp.continuation import warm_start
 from vlwip_jax.ocp.problem import ILQROptions, Problem, Solution, SolverOptions, Status
-from vlwip_jax.tasks.contact_annealing import AnnealingWalk, ContactAnnealing
+from vlwip_jax.tasks.contact_annealing import (DEPTH_ANNEALING, AnnealingWalk,
+                                               ContactAnnealing)
 from vlwip_jax.tasks.contact_phases import (AIRBORNE_FORCE_FRACTION, Flight, contact_phases,
                                             flights, main_flight_phases)
 from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, control_box,
@@ -63,7 +64,7 @@ from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, c
 from vlwip_jax.tasks.drive import zero_terminal_cost
 from vlwip_jax.tasks.jump import JumpTask
 
-__all__ = ["ContactAnnealing", "AnnealingWalk", "ContactJumpTask", "ContactJumpData",
+__all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpTask", "ContactJumpData",
            "AssistData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
@@ -219,10 +220,12 @@ def contact_jump_data(params: VLWIPParams | None = None,
                       task: ContactJumpTask = ContactJumpTask(), terrain_scale: float = 1.0,
                       smoothing: float | None = None,
                       weights: CostWeights = CostWeights(),
-                      assist_price: float = math.inf) -> ContactJumpData:
+                      assist_price: float = math.inf,
+                      assist_stiffness: float | None = None) -> ContactJumpData:
     """The data of one annealing level (default: the simulator's own contact
-    settings on the full terrain). ``assist_price``: the virtual floor's price
-    (:class:`AssistData`; ``inf``: no floor, gain and price 0)."""
+    settings on the full terrain). ``assist_price``, ``assist_stiffness``
+    [N/m]: the virtual floor's (:class:`AssistData`; price ``inf``: no
+    floor, gain and price 0; stiffness default ``task.annealing``'s)."""
     dtype = jnp.result_type(float)
     cp = ContactParams()
     smoothing = cp.smoothing if smoothing is None else smoothing
@@ -233,8 +236,10 @@ def contact_jump_data(params: VLWIPParams | None = None,
     else:  # the step's face: a ramp of floor before it, at its top's height
         lo, hi, top = task.step_position - 0.3, task.step_position, task.step_height
     on = math.isfinite(assist_price)
+    k = a.assist_stiffness if assist_stiffness is None else assist_stiffness
+    damping = a.assist_damping_ratio * 2.0 * math.sqrt(k * float(p.m_w))
     assist = AssistData(*(jnp.asarray(v, dtype) for v in (
-        lo, hi, a.assist_edge, float(p.R_w) + top, a.assist_stiffness, a.assist_damping,
+        lo, hi, a.assist_edge, float(p.R_w) + top, k, damping,
         1.0, 0.005, assist_price if on else 0.0, weights.f_scale, 1.0 if on else 0.0)))
     return ContactJumpData(
         params=as_data_params(params), terrain=task.terrain(terrain_scale),
@@ -247,8 +252,9 @@ def contact_jump_data(params: VLWIPParams | None = None,
 def annealing_levels(params: VLWIPParams | None, task: ContactJumpTask
                      ) -> list[ContactJumpData]:
     """The data of every level of ``task.annealing``, in order."""
-    return [contact_jump_data(params, task, scale, smoothing, assist_price=price)
-            for scale, smoothing, price in task.annealing.validate().steps()]
+    return [contact_jump_data(params, task, scale, smoothing, assist_price=price,
+                              assist_stiffness=stiffness or None)
+            for scale, smoothing, price, stiffness in task.annealing.validate().steps()]
 
 
 def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: int,
@@ -355,6 +361,7 @@ class LevelRecord(NamedTuple):
       assist_impulse: the virtual floor's force the plan used, ``sum dt F``
         at the knots [N s] (:func:`assist_force`).
       assist_peak: its largest force at a knot [N].
+      assist_stiffness: the floor's stiffness [N/m] (0: none).
     """
 
     terrain_scale: float
@@ -373,6 +380,7 @@ class LevelRecord(NamedTuple):
     assist_price: float = math.inf
     assist_impulse: float = 0.0
     assist_peak: float = 0.0
+    assist_stiffness: float = 0.0
 
 
 class ContactJumpResult(NamedTuple):
@@ -470,11 +478,11 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
     X_fine = np.concatenate([X_fine, X[-1:]])
     over = (X[:, S.x] > task.gap_start) & (X[:, S.x] < task.gap_end)
     viol = float(sol.max_violation)
-    price, impulse, peak = math.inf, 0.0, 0.0
+    price, impulse, peak, stiffness = math.inf, 0.0, 0.0, 0.0
     if float(data.assist.gain) > 0.0:
         force = np.asarray(jax.vmap(lambda s_: assist_force(data.assist, s_[:5], s_[5:]))(
             sol.states[:-1]))
-        price = float(data.assist.price)
+        price, stiffness = float(data.assist.price), float(data.assist.stiffness)
         impulse, peak = float(np.sum(force) * float(data.dt)), float(np.max(force))
     return LevelRecord(
         terrain_scale=float(scale), smoothing=float(smoothing),
@@ -484,7 +492,8 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
         final_x=float(X[-1, S.x]), final_theta=float(X[-1, S.theta]),
         min_z_over_gap=float(X[over, S.z].min()) if over.any() else math.nan,
         flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)],
-        assist_price=price, assist_impulse=impulse, assist_peak=peak)
+        assist_price=price, assist_impulse=impulse, assist_peak=peak,
+        assist_stiffness=stiffness)
 
 
 def solve_contact_jump(params: VLWIPParams | None = None,
@@ -501,8 +510,8 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     with a finite assist price is solved on :func:`contact_jump_assist_problem`
     (the virtual floor), one without on :func:`contact_jump_problem`. A level
     that is not feasible (``max_violation`` above
-    ``task.annealing.accept_violation``, the last level above
-    ``options.constraint_tol``) is retried at the midpoint (in ``log`` of
+    ``task.annealing.accept_violation``, the last level above its
+    ``final_violation`` or, if that is None, ``options.constraint_tol``) is retried at the midpoint (in ``log`` of
     scale, smoothing and price) between it and the last accepted one, up to
     ``task.annealing.max_bisections`` times in a row; the walk stops there,
     or after ``task.annealing.max_solves`` solves (:class:`AnnealingWalk`).
@@ -531,10 +540,11 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     best, best_data, last_sol = None, None, None  # the last accepted solve, the last solve
     walk = AnnealingWalk(task.annealing)
     while (level := walk.next()) is not None:
-        scale, smoothing, price = level
+        scale, smoothing, price, stiffness = level
         has_assist = math.isfinite(price)
         problem = assisted if has_assist else plain
-        data = contact_jump_data(params, task, scale, smoothing, assist_price=price)
+        data = contact_jump_data(params, task, scale, smoothing, assist_price=price,
+                                 assist_stiffness=stiffness or None)
         start = time.perf_counter()
         final = walk.final
         # the first level starts from the naive guess: the full budget too
@@ -555,8 +565,10 @@ def solve_contact_jump(params: VLWIPParams | None = None,
             sol = _solve_level_from_states(problem, x0, best.controls, best.states, data, opts)
         sol = jax.block_until_ready(sol)
         sol = sol._replace(gains=plan_gains(problem, sol, data))
+        final_tol = (tol if task.annealing.final_violation is None
+                     else task.annealing.final_violation)
         rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
-                      tol if final else max(tol, task.annealing.accept_violation))
+                      final_tol if final else max(tol, task.annealing.accept_violation))
         records.append(rec)
         last_sol = sol
         if progress:
@@ -577,5 +589,6 @@ def _describe(r: LevelRecord) -> str:
             f"violation {r.max_violation:.2e}, {r.outer_iterations}/{r.inner_iterations} "
             f"iterations, {r.seconds:.0f} s, final x {r.final_x:.4f} m theta "
             f"{r.final_theta:.4f} rad; {fl or 'no flight'}"
-            + (f"; floor price {r.assist_price:.3g}, {r.assist_impulse:.3f} N s, peak "
-               f"{r.assist_peak:.1f} N" if math.isfinite(r.assist_price) else ""))
+            + (f"; floor {r.assist_stiffness:.3g} N/m at price {r.assist_price:.3g}: "
+               f"{r.assist_impulse:.3f} N s, peak {r.assist_peak:.1f} N"
+               if math.isfinite(r.assist_price) else ""))
