@@ -21,6 +21,18 @@ def test_phases_and_flights_come_from_the_contact_force():
     phase = cp.contact_phases(F, P)
     assert phase.tolist() == [0, 0, 1, 0, 0, 1, 1, 1, 2, 2]
     assert cp.main_flight_phases(phase).tolist() == [0, 0, 0, 0, 0, 1, 1, 1, 2, 2]
+    # a long hop in place at the start and a short jump far ahead: given the
+    # knots' x, the main flight is the one that travels
+    F2 = np.zeros((N, sub, 2))
+    F2[..., 1] = weight
+    F2[0:4, :, 1] = 0.0  # 4 intervals, in place
+    F2[6:8, :, 1] = 0.0  # 2 intervals, 0.4 m
+    x = np.zeros(N + 1)
+    x[7:] = np.arange(N - 6) * 0.2
+    assert cp.contact_phases(F2, P).tolist()[:5] == [1, 1, 1, 1, 2]  # longest: the hop
+    by_x = cp.contact_phases(F2, P, x)
+    assert by_x.tolist() == [1, 1, 1, 1, 0, 0, 1, 1, 2, 2]
+    assert cp.main_flight_phases(by_x, x).tolist() == [0, 0, 0, 0, 0, 0, 1, 1, 2, 2]
     t = np.arange(N * sub + 1) * 0.01
     X = np.zeros((N * sub + 1, 10))
     X[:, S.x] = t

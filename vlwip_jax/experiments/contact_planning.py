@@ -153,7 +153,8 @@ def tracker_plan(task: cj.ContactJumpTask, result: cj.ContactJumpResult, params:
     sol, data = result.solution, result.data
     wheel, _ = cj.plan_forces(data, sol.states, sol.controls, task.substeps,
                               float(task.physics_step))
-    phase = cj.main_flight_phases(cj.contact_phases(np.asarray(wheel), params))
+    x = np.asarray(sol.states)[:, S.x]
+    phase = cj.main_flight_phases(cj.contact_phases(np.asarray(wheel), params, x), x)
     t = np.arange(task.intervals + 1) * (task.horizon / task.intervals)
     return JumpPlan(t=t, X=np.asarray(sol.states), U=np.asarray(sol.controls),
                     K=np.asarray(sol.gains), phase=phase)
@@ -179,7 +180,7 @@ def load_tracker_plan(path, task: cj.ContactJumpTask):
         raise ValueError("the plan has no flight to track")
     if not np.all(np.isfinite(X)) or not np.all(np.isfinite(K)):
         raise ValueError("the plan holds non-finite numbers")
-    return JumpPlan(t=t, X=X, U=U, K=K, phase=cj.main_flight_phases(phase))
+    return JumpPlan(t=t, X=X, U=U, K=K, phase=cj.main_flight_phases(phase, X[:, S.x]))
 
 
 # -- the planner of `vlwip plan jump --contact-implicit` ----------------------------
@@ -219,7 +220,7 @@ def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
     task = spec.task
     check = resimulate(params, task, states, controls)
     wheel = check.wheel_force.reshape(task.intervals, task.substeps, 2)
-    phase = cj.contact_phases(wheel, params)
+    phase = cj.contact_phases(wheel, params, check.states[::task.substeps, S.x])
     entries = resim_entries(check)
     entries.update(terrain={"pit": list(spec.gap) if spec.gap else None,
                             "pit_depth_m": task.pit_depth if task.has_pit else 0.0,

@@ -21,12 +21,16 @@ __all__ = ["AIRBORNE_FORCE_FRACTION", "Flight", "contact_phases", "main_flight_p
 AIRBORNE_FORCE_FRACTION = 0.01
 
 
-def contact_phases(wheel_force: np.ndarray, params: VLWIPParams) -> np.ndarray:
+def contact_phases(wheel_force: np.ndarray, params: VLWIPParams,
+                   x: np.ndarray | None = None) -> np.ndarray:
     """Phase labels (N,) from the wheel force (N, ..., 2) [N] per interval
     (averaged over any middle axes): 1 airborne (mean ``|F|`` below
     :data:`AIRBORNE_FORCE_FRACTION` of ``m_t g``), 0 on the ground before the
-    longest flight, 2 on the ground after it (the labels of the scheduled T3,
-    so the plan tracker and the figures read it alike)."""
+    main flight, 2 on the ground after it (the labels of the scheduled T3,
+    so the plan tracker and the figures read it alike). The main flight is
+    the longest in time or, given the knots' wheel position ``x`` (N+1,) [m],
+    the one that travels farthest (a hop in place at the start can last
+    longer than the jump over a pit)."""
     F = np.asarray(wheel_force, float)
     F = F.reshape(F.shape[0], -1, 2).mean(axis=1)
     weight = float(params.m_t) * float(params.g)
@@ -35,25 +39,33 @@ def contact_phases(wheel_force: np.ndarray, params: VLWIPParams) -> np.ndarray:
     stretches = _stretches(air)
     if not stretches:
         return phase
-    first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
+    first, last = _main(stretches, x)
     phase[last:] = 2
     phase[air] = 1
     phase[:first][air[:first]] = 1
     return phase
 
 
-def main_flight_phases(phase: np.ndarray) -> np.ndarray:
-    """:func:`contact_phases` labels (N,) with only the longest flight kept as
+def main_flight_phases(phase: np.ndarray, x: np.ndarray | None = None) -> np.ndarray:
+    """:func:`contact_phases` labels (N,) with only the main flight kept as
     1 (a hop before it counts as ground, 0; one after it as 2): the one
-    take-off and touchdown a plan tracker switches on."""
+    take-off and touchdown a plan tracker switches on. ``x`` as there."""
     phase = np.asarray(phase)
     stretches = _stretches(phase == 1)
     out = np.zeros(phase.shape[0], np.int64)
     if stretches:
-        first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
+        first, last = _main(stretches, x)
         out[first:last] = 1
         out[last:] = 2
     return out
+
+
+def _main(stretches: list, x: np.ndarray | None) -> tuple[int, int]:
+    """The main flight of ``stretches``: longest, or farthest in ``x``."""
+    if x is None:
+        return max(stretches, key=lambda ab: ab[1] - ab[0])
+    x = np.asarray(x, float)
+    return max(stretches, key=lambda ab: abs(x[ab[1]] - x[ab[0]]))
 
 
 def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
