@@ -15,15 +15,19 @@ touchdown are whatever the contact forces of the plan do.
   ``T / N`` (23 ms by default: 23 physics steps of 1 ms).
 * Cost: the paper's effort ``sum dt u^T W u``; goal at ``T`` (equalities):
   ``x = x_goal``, ``theta = 0``, ``xd = ld = thetad = 0``.
-* Annealing (:class:`ContactAnnealing`): the solve walks a list of levels
-  from a smooth contact model on a shallow version of the terrain to the
-  simulator's own contact settings (:class:`~vlwip_jax.model.contact.ContactParams`
-  defaults) on the real terrain; each level is one augmented-Lagrangian solve
+* Annealing (:class:`ContactAnnealing`, :mod:`vlwip_jax.tasks.contact_annealing`):
+  the solve walks a list of levels to the simulator's own contact settings
+  (:class:`~vlwip_jax.model.contact.ContactParams` defaults) on the real
+  terrain with no assist; by default on the real pit throughout, with a
+  planning-only virtual floor over it (:class:`AssistData`,
+  :func:`contact_jump_assist_problem`) whose force is priced up and which is
+  softened and then removed (the depth walk, a shallow pit deepened, is
+  ``DEPTH_ANNEALING``). Each level is one augmented-Lagrangian solve
   (:func:`vlwip_jax.ocp.augmented_lagrangian.solve`), warm-started by the
   previous level's feedback policy (:func:`vlwip_jax.ocp.continuation.warm_start`).
   A level that fails is bisected toward the last one that succeeded.
 * Take-off and touchdown are read off the plan's wheel force
-  (:func:`contact_phases`, :func:`flights`).
+  (:func:`contact_phases`, :func:`flights`, :mod:`vlwip_jax.tasks.contact_phases`).
 * A level can also be solved by multiple shooting
   (:mod:`vlwip_jax.tasks.contact_jump_shooting`); on the pit it does not
   close its defects, so the walk stays single shooting.
@@ -64,8 +68,8 @@ from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, c
 from vlwip_jax.tasks.drive import zero_terminal_cost
 from vlwip_jax.tasks.jump import JumpTask
 
-__all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpTask", "ContactJumpData",
-           "AssistData", "LevelRecord",
+__all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpTask",
+           "ContactJumpData", "AssistData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
            "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
@@ -511,8 +515,9 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     (the virtual floor), one without on :func:`contact_jump_problem`. A level
     that is not feasible (``max_violation`` above
     ``task.annealing.accept_violation``, the last level above its
-    ``final_violation`` or, if that is None, ``options.constraint_tol``) is retried at the midpoint (in ``log`` of
-    scale, smoothing and price) between it and the last accepted one, up to
+    ``final_violation`` or, if that is None, ``options.constraint_tol``) is
+    retried at the midpoint (in ``log`` of scale, smoothing, price and
+    stiffness) between it and the last accepted one, up to
     ``task.annealing.max_bisections`` times in a row; the walk stops there,
     or after ``task.annealing.max_solves`` solves (:class:`AnnealingWalk`).
     ``progress`` gets one line per solve.
