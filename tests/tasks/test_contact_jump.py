@@ -202,7 +202,8 @@ def test_the_virtual_floor_pushes_the_wheel_up_and_its_derivatives_match_fd():
     from vlwip_jax.model import dynamics as dyn
 
     d = cj.contact_jump_data(P, TASK, assist_price=10.0)
-    R, k, c = float(P.R_w), TASK.annealing.assist_stiffness, TASK.annealing.assist_damping
+    R, k = float(P.R_w), TASK.annealing.assist_stiffness
+    c = 2 * np.sqrt(k * float(P.m_w))  # critical on the wheel
     s = np.asarray(TASK.start_state(P), float)
     s[[S.x, S.z, S.xd, S.zd]] = [1.25, R - 0.01, 1.5, -0.2]
     q, qd = jnp.asarray(s[:5]), jnp.asarray(s[5:])
