@@ -40,10 +40,15 @@ def test_annealing_ends_at_the_simulators_own_settings():
     assert float(pit.depth) == TASK.pit_depth and float(step.rise) == 0.0
     x = jnp.linspace(-1.0, 4.0, 501)
     np.testing.assert_array_equal(last.terrain.height(x), TASK.terrain().height(x))
-    # the walk starts smoother and shallower than it ends
+    # the default walk starts on the real pit with the virtual floor over it
+    # (priced, stiff), and ends without it; the depth walk starts shallower
     first = levels[0]
-    assert float(first.terrain.parts[0].depth) < TASK.pit_depth
+    assert float(first.assist.gain) == 1.0 and float(first.assist.stiffness) > 0
+    assert float(last.assist.gain) == 0.0 and float(last.assist.price) == 0.0
     assert float(first.contact.smoothing) >= sim_contact.smoothing
+    depth = cj.annealing_levels(P, dataclasses.replace(TASK, annealing=cj.DEPTH_ANNEALING))
+    assert float(depth[0].terrain.parts[0].depth) < TASK.pit_depth
+    assert all(float(d.assist.gain) == 0.0 for d in depth)
     bad = dataclasses.replace(TASK.annealing, levels=((0.1, 0.1), (1.0, 0.1)))
     with pytest.raises(ValueError, match="simulator's own settings"):
         bad.validate()
@@ -112,28 +117,6 @@ def test_the_problem_knows_no_schedule():
     assert TASK.substeps == 23 and prob.horizon == 100
 
 
-def test_phases_and_flights_come_from_the_contact_force():
-    weight = float(P.m_t * P.g)
-    N, sub = 10, 4
-    F = np.zeros((N, sub, 2))
-    F[..., 1] = weight
-    F[2, :, 1] = 0.0  # a short hop
-    F[5:8, :, 1] = 0.0  # the jump
-    F[8, :2, 1] = 0.0  # lands half way through interval 8
-    phase = cj.contact_phases(F, P)
-    assert phase.tolist() == [0, 0, 1, 0, 0, 1, 1, 1, 2, 2]
-    assert cj.main_flight_phases(phase).tolist() == [0, 0, 0, 0, 0, 1, 1, 1, 2, 2]
-    t = np.arange(N * sub + 1) * 0.01
-    X = np.zeros((N * sub + 1, 10))
-    X[:, S.x] = t
-    X[:, S.z] = float(P.R_w) + np.where((t > 0.2) & (t < 0.34), 0.1, 0.0)
-    fl = cj.flights(t, X, F.reshape(-1, 2), P, min_duration=0.05)
-    assert len(fl) == 1  # the 0.04 s hop is shorter than min_duration
-    assert fl[0].takeoff_time == pytest.approx(0.20)
-    assert fl[0].touchdown_time == pytest.approx(0.34)
-    assert fl[0].takeoff_x == pytest.approx(0.20) and fl[0].apex_z == pytest.approx(0.27)
-
-
 @pytest.mark.parametrize("change, named", [
     (dict(horizon=2.3, intervals=99), "whole number"),
     (dict(gap_start=1.5, gap_end=1.0), "gap_end"),
@@ -155,3 +138,100 @@ def test_the_step_terrain_replaces_the_pit():
     # same pytree structure as the pit: one compilation
     assert (jax.tree_util.tree_structure(t)
             == jax.tree_util.tree_structure(TASK.terrain()))
+
+
+# -- the planning-only assist (the virtual floor) ----------------------------------------
+
+def test_an_assisted_walk_ends_at_the_simulators_settings_without_the_assist():
+    smoothing = ContactParams().smoothing
+    annealing = cj.ContactAnnealing(levels=((1.0, smoothing, 1.0), (1.0, smoothing, 100.0),
+                                            (1.0, smoothing)))
+    task = dataclasses.replace(TASK, annealing=annealing).validate()
+    first, last = cj.annealing_levels(P, task)[0], cj.annealing_levels(P, task)[-1]
+    assert float(first.assist.price) == 1.0 and float(last.assist.price) == 0.0
+    assert float(first.assist.stiffness) == annealing.assist_stiffness
+    # critically damped on the wheel
+    np.testing.assert_allclose(float(first.assist.damping),
+                               2 * np.sqrt(annealing.assist_stiffness * float(P.m_w)))
+    assert annealing.steps()[-1] == (1.0, smoothing, np.inf, 0.0)
+    assert float(last.contact.smoothing) == smoothing
+    # bisecting toward "no assist" raises the price tenfold
+    walk = cj.AnnealingWalk(annealing)
+    for accepted in (True, True, False):
+        walk.next()
+        walk.report(accepted)
+    assert walk.next() == (1.0, smoothing, 1000.0, 0.1 * annealing.assist_stiffness)
+    walk.report(True)
+    assert walk.next() == annealing.steps()[-1] and walk.final
+    for levels in (((1.0, smoothing, 1.0), (1.0, smoothing, 10.0)),  # ends assisted
+                   ((1.0, smoothing, 0.0), (1.0, smoothing))):  # a free assist
+        with pytest.raises(ValueError, match="simulator's own settings|assist_price"):
+            dataclasses.replace(annealing, levels=levels).validate()
+
+
+def _assisted():
+    return cj.contact_jump_assist_problem(TASK.intervals, TASK.substeps, TASK.physics_step)
+
+
+def test_with_the_assist_off_the_problem_is_the_contact_problem():
+    """At an assist price of ``inf`` (the walk's last level: gain 0) the
+    assisted problem's dynamics and cost are the plain one's, bit for bit,
+    over the pit too; with the floor on, nothing changes before the pit."""
+    plain, assisted = _problem(), _assisted()
+    off, on = cj.contact_jump_data(P, TASK), cj.contact_jump_data(P, TASK, assist_price=10.0)
+    assert float(off.assist.gain) == 0.0 and float(off.assist.price) == 0.0
+    u = jnp.asarray([0.7, 60.0])
+    dyn = jax.jit(lambda prob_dyn, s, d: prob_dyn(s, u, jnp.int32(0), d), static_argnums=0)
+    for x, z in ((0.3, float(P.R_w)), (1.25, float(P.R_w) - 0.01), (1.55, 0.0)):
+        s = np.asarray(TASK.start_state(P), float)
+        s[[S.x, S.z, S.xd]] = [x, z, 1.2]
+        s = jnp.asarray(s)
+        np.testing.assert_array_equal(dyn(assisted.dynamics, s, off), dyn(plain.dynamics, s, off))
+        assert float(assisted.stage_cost(s, u, 0, off)) == float(plain.stage_cost(s, u, 0, off))
+    s = jnp.asarray(TASK.start_state(P)).at[S.xd].set(1.2)
+    np.testing.assert_allclose(dyn(assisted.dynamics, s, on), dyn(plain.dynamics, s, on),
+                               rtol=0, atol=1e-12)
+
+
+def test_the_virtual_floor_pushes_the_wheel_up_and_its_derivatives_match_fd():
+    """Over the pit, 1 cm below the floor (the rim's height), the floor's
+    force is the stated formula; one contact step with it changes the
+    vertical momentum (the ``z`` row of ``M qd``) by ``dt F`` more than
+    without it; it is priced as stated; and ``jacfwd`` of the assisted
+    interval matches central differences there."""
+    from vlwip_jax.model import dynamics as dyn
+
+    d = cj.contact_jump_data(P, TASK, assist_price=10.0)
+    R, k = float(P.R_w), TASK.annealing.assist_stiffness
+    c = 2 * np.sqrt(k * float(P.m_w))  # critical on the wheel
+    s = np.asarray(TASK.start_state(P), float)
+    s[[S.x, S.z, S.xd, S.zd]] = [1.25, R - 0.01, 1.5, -0.2]
+    q, qd = jnp.asarray(s[:5]), jnp.asarray(s[5:])
+    push = k * 0.01 + c * 0.2  # N, far above the softplus's 1 N
+    window = (1.0 / (1.0 + np.exp(-0.25 / TASK.annealing.assist_edge))) ** 2  # 0.25 m in
+    expected = window * push / (1.0 + np.exp(-0.01 / 0.005))
+    F = float(cj.assist_force(d.assist, q, qd))
+    np.testing.assert_allclose(F, expected, rtol=1e-9)
+    u, h = jnp.asarray([0.5, 52.0]), TASK.physics_step
+    with_f = dyn.contact_step(P, d.terrain, q, qd, u, h, d.contact,
+                              generalized_force=jnp.zeros(5).at[S.z].set(F))
+    without = dyn.contact_step(P, d.terrain, q, qd, u, h, d.contact)
+    M_z = dyn.mass_matrix(P, q)[S.z]
+    np.testing.assert_allclose(float(M_z @ (with_f.qd - without.qd)), h * F, rtol=1e-9)
+    extra = _assisted().stage_cost(jnp.asarray(s), u, 0, d) - _problem().stage_cost(
+        jnp.asarray(s), u, 0, d)
+    np.testing.assert_allclose(float(extra), float(d.dt) * 10.0 * (F / 200.0) ** 2, rtol=1e-9)
+    # far above the floor it does nothing
+    assert float(cj.assist_force(d.assist, q.at[S.z].set(R + 0.3), qd)) < 1e-12
+    # the derivatives the iLQR takes through the floor (no real contact over the pit)
+    f = jax.jit(lambda s_, u_: _assisted().dynamics(s_, u_, jnp.int32(0), d))
+    s, u = jnp.asarray(s), jnp.asarray(u)
+    A, B = jax.jit(jax.jacfwd(f, argnums=(0, 1)))(s, u)
+    e = 1e-6
+    central = jax.jit(jax.vmap(lambda ds, du: (f(s + ds, u + du) - f(s - ds, u - du)) / (2 * e)))
+    fd_A = np.asarray(central(e * jnp.eye(10), jnp.zeros((10, 2)))).T
+    fd_B = np.asarray(central(jnp.zeros((2, 10)), e * jnp.eye(2))).T
+    np.testing.assert_allclose(A, fd_A, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(B, fd_B, rtol=1e-4, atol=1e-7)
+    # the floor acts: the end height depends on the start height less than in free fall
+    assert float(A[S.z, S.z]) < 0.99

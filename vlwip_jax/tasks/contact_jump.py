@@ -15,15 +15,19 @@ touchdown are whatever the contact forces of the plan do.
   ``T / N`` (23 ms by default: 23 physics steps of 1 ms).
 * Cost: the paper's effort ``sum dt u^T W u``; goal at ``T`` (equalities):
   ``x = x_goal``, ``theta = 0``, ``xd = ld = thetad = 0``.
-* Annealing (:class:`ContactAnnealing`): the solve walks a list of levels
-  from a smooth contact model on a shallow version of the terrain to the
-  simulator's own contact settings (:class:`~vlwip_jax.model.contact.ContactParams`
-  defaults) on the real terrain; each level is one augmented-Lagrangian solve
+* Annealing (:class:`ContactAnnealing`, :mod:`vlwip_jax.tasks.contact_annealing`):
+  the solve walks a list of levels to the simulator's own contact settings
+  (:class:`~vlwip_jax.model.contact.ContactParams` defaults) on the real
+  terrain with no assist; by default on the real pit throughout, with a
+  planning-only virtual floor over it (:class:`AssistData`,
+  :func:`contact_jump_assist_problem`) whose force is priced up and which is
+  softened and then removed (the depth walk, a shallow pit deepened, is
+  ``DEPTH_ANNEALING``). Each level is one augmented-Lagrangian solve
   (:func:`vlwip_jax.ocp.augmented_lagrangian.solve`), warm-started by the
   previous level's feedback policy (:func:`vlwip_jax.ocp.continuation.warm_start`).
   A level that fails is bisected toward the last one that succeeded.
 * Take-off and touchdown are read off the plan's wheel force
-  (:func:`contact_phases`, :func:`flights`).
+  (:func:`contact_phases`, :func:`flights`, :mod:`vlwip_jax.tasks.contact_phases`).
 * A level can also be solved by multiple shooting
   (:mod:`vlwip_jax.tasks.contact_jump_shooting`); on the pit it does not
   close its defects, so the walk stays single shooting.
@@ -55,60 +59,22 @@ from vlwip_jax.ocp.ilqr import backward_pass, linearize
 from vlwip_jax.ocp.problem import control_limits
 from vlwip_jax.ocp.continuation import warm_start
 from vlwip_jax.ocp.problem import ILQROptions, Problem, Solution, SolverOptions, Status
+from vlwip_jax.tasks.contact_annealing import (DEPTH_ANNEALING, AnnealingWalk,
+                                               ContactAnnealing)
+from vlwip_jax.tasks.contact_phases import (AIRBORNE_FORCE_FRACTION, Flight, contact_phases,
+                                            flights, main_flight_phases)
 from vlwip_jax.tasks.common import (PHYSICS_STEP, CostWeights, as_data_params, control_box,
                                     hold_control)
 from vlwip_jax.tasks.drive import zero_terminal_cost
 from vlwip_jax.tasks.jump import JumpTask
 
-__all__ = ["ContactAnnealing", "ContactJumpTask", "ContactJumpData", "LevelRecord",
+__all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpTask",
+           "ContactJumpData", "AssistData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
-           "solve_contact_jump", "solve_level", "plan_gains", "main_flight_phases",
+           "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
+           "assist_window", "assist_force", "main_flight_phases",
            "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
-
-# An interval is airborne when its mean wheel force is below this fraction of
-# the robot's weight (the softplus leaves ~1e-6 of it on an open contact).
-AIRBORNE_FORCE_FRACTION = 0.01
-
-
-@dataclasses.dataclass(frozen=True)
-class ContactAnnealing:
-    """The continuation of the contact-implicit jump: ``levels`` of
-    ``(terrain_scale, smoothing)``, walked in order.
-
-    ``terrain_scale`` [-] multiplies the terrain's features (the pit's depth,
-    the step's rise): a shallow pit is a dip the optimiser can roll into and
-    out of, so its gradients say "stay high"; at full depth there is no floor
-    to learn from. ``smoothing`` [m/s] is the softplus width of the normal
-    impulses (:class:`~vlwip_jax.model.contact.ContactParams`): wider makes
-    make/break smoother. The last level must be ``(1, the simulator's
-    smoothing)``: the plan is then physical at the simulator's own settings
-    (:meth:`validate`). ``erp`` is the simulator's throughout.
-    """
-
-    levels: tuple = tuple((scale, ContactParams().smoothing) for scale in
-                          (0.03, 0.06, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0))
-    max_bisections: int = 4  # per level: midpoints tried toward a failed level
-    # An intermediate level only has to be a good warm start: accepted at this
-    # goal violation [m, rad, m/s]; the last one at the solver's constraint_tol.
-    accept_violation: float = 0.05
-    # ... and solved with this budget of inner iterations (the last one with
-    # the solver options' own)
-    intermediate_iterations: int = 200
-
-    def validate(self) -> "ContactAnnealing":
-        if not self.levels:
-            raise ValueError("ContactAnnealing.levels is empty")
-        for scale, smoothing in self.levels:
-            if not (0.0 < scale <= 1.0 and math.isfinite(scale)):
-                raise ValueError(f"terrain_scale must lie in (0, 1], got {scale!r}")
-            if not (smoothing > 0.0 and math.isfinite(smoothing)):
-                raise ValueError(f"smoothing must be positive, got {smoothing!r}")
-        if tuple(self.levels[-1]) != (1.0, ContactParams().smoothing):
-            raise ValueError(f"the last level must be the simulator's own settings (1.0, "
-                             f"{ContactParams().smoothing}), got {self.levels[-1]!r}")
-        return self
-
 
 @dataclasses.dataclass(frozen=True)
 class ContactJumpTask:
@@ -207,42 +173,108 @@ class ContactJumpData(NamedTuple):
     x_goal: jax.Array
     W: jax.Array
     dt: jax.Array
+    assist: "AssistData"
+
+
+class AssistData(NamedTuple):
+    """The planning-only assist of :func:`contact_jump_assist_problem` (a
+    pytree): a virtual floor under the wheel over the terrain's feature, an
+    upward force on the wheel centre (:func:`assist_force`)
+
+        ``F = gain w(x) s softplus((k p - c zd) / s) sigmoid(p / delta)``,
+        ``p = height - z`` (how far the wheel centre is below the floor),
+
+    ``w`` a smooth window that is 1 over ``[start, end]`` [m] (logistic edges
+    of ``width`` [m]), stiffness ``k`` [N/m], damping ``c`` [N s/m], ``s`` =
+    ``softness`` [N], ``delta`` [m]; priced in the stage cost at ``dt price
+    (F / scale)^2`` (``F`` at the knot). Not physics: the walk raises
+    ``price`` until the plan stays off it, then drops it (``gain = 0``: no
+    force, no price)."""
+
+    start: jax.Array
+    end: jax.Array
+    width: jax.Array
+    height: jax.Array
+    stiffness: jax.Array
+    damping: jax.Array
+    softness: jax.Array
+    delta: jax.Array
+    price: jax.Array
+    scale: jax.Array
+    gain: jax.Array
+
+
+def assist_window(assist: AssistData, x: jax.Array) -> jax.Array:
+    """``w(x)`` in [0, 1] of the wheel-centre position ``x`` [m]."""
+    return (jax.nn.sigmoid((x - assist.start) / assist.width)
+            * jax.nn.sigmoid((assist.end - x) / assist.width))
+
+
+def assist_force(assist: AssistData, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """The virtual floor's upward force ``F`` () [N] on the wheel centre at
+    ``q, qd`` (5,) each (:class:`AssistData`)."""
+    pen = assist.height - q[S.z]
+    push = assist.softness * jax.nn.softplus(
+        (assist.stiffness * pen - assist.damping * qd[S.z]) / assist.softness)
+    return (assist.gain * assist_window(assist, q[S.x]) * push
+            * jax.nn.sigmoid(pen / assist.delta))
 
 
 def contact_jump_data(params: VLWIPParams | None = None,
                       task: ContactJumpTask = ContactJumpTask(), terrain_scale: float = 1.0,
                       smoothing: float | None = None,
-                      weights: CostWeights = CostWeights()) -> ContactJumpData:
+                      weights: CostWeights = CostWeights(),
+                      assist_price: float = math.inf,
+                      assist_stiffness: float | None = None) -> ContactJumpData:
     """The data of one annealing level (default: the simulator's own contact
-    settings on the full terrain)."""
+    settings on the full terrain). ``assist_price``, ``assist_stiffness``
+    [N/m]: the virtual floor's (:class:`AssistData`; price ``inf``: no
+    floor, gain and price 0; stiffness default ``task.annealing``'s)."""
     dtype = jnp.result_type(float)
     cp = ContactParams()
     smoothing = cp.smoothing if smoothing is None else smoothing
+    p = default_params() if params is None else params
+    a = task.annealing
+    if task.has_pit:
+        lo, hi, top = task.gap_start, task.gap_end, 0.0
+    else:  # the step's face: a ramp of floor before it, at its top's height
+        lo, hi, top = task.step_position - 0.3, task.step_position, task.step_height
+    on = math.isfinite(assist_price)
+    k = a.assist_stiffness if assist_stiffness is None else assist_stiffness
+    damping = a.assist_damping_ratio * 2.0 * math.sqrt(k * float(p.m_w))
+    assist = AssistData(*(jnp.asarray(v, dtype) for v in (
+        lo, hi, a.assist_edge, float(p.R_w) + top, k, damping,
+        1.0, 0.005, assist_price if on else 0.0, weights.f_scale, 1.0 if on else 0.0)))
     return ContactJumpData(
         params=as_data_params(params), terrain=task.terrain(terrain_scale),
         contact=ContactParams(smoothing=jnp.asarray(smoothing, dtype),
                               erp=jnp.asarray(cp.erp, dtype)),
         x_goal=jnp.asarray(task.x_goal, dtype), W=jnp.asarray(weights.matrix(), dtype),
-        dt=jnp.asarray(task.horizon / task.intervals, dtype))
+        dt=jnp.asarray(task.horizon / task.intervals, dtype), assist=assist)
 
 
 def annealing_levels(params: VLWIPParams | None, task: ContactJumpTask
                      ) -> list[ContactJumpData]:
     """The data of every level of ``task.annealing``, in order."""
-    return [contact_jump_data(params, task, scale, smoothing)
-            for scale, smoothing in task.annealing.validate().levels]
+    return [contact_jump_data(params, task, scale, smoothing, assist_price=price,
+                              assist_stiffness=stiffness or None)
+            for scale, smoothing, price, stiffness in task.annealing.validate().steps()]
 
 
 def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: int,
-              physics_step: float):
+              physics_step: float, assist: bool = False):
     """One interval: ``substeps`` contact steps of ``physics_step`` [s] under
-    the held control ``u`` (2,). Returns ``(state (10,), wheel force (substeps,
-    2), support force (substeps, 2))`` [N], world frame, per physics step."""
+    the held control ``u`` (2,) (with ``assist``, also ``data.assist``'s
+    virtual floor, :func:`assist_force`). Returns ``(state (10,), wheel force
+    (substeps, 2), support force (substeps, 2))`` [N], world frame, per
+    physics step."""
 
     def body(s, _):
         q, qd = _dyn.split_state(s)
+        extra = (jnp.zeros_like(q).at[S.z].set(assist_force(data.assist, q, qd)) if assist
+                 else None)
         out = _dyn.contact_step(data.params, data.terrain, q, qd, u, physics_step,
-                                data.contact)
+                                data.contact, generalized_force=extra)
         return jnp.concatenate([out.q, out.qd]), (out.wheel_force, out.support_force)
 
     state, (wheel, support) = jax.lax.scan(body, state, None, length=substeps)
@@ -272,96 +304,40 @@ def contact_jump_problem(intervals: int, substeps: int, physics_step: float) -> 
                    terminal_eq=terminal_eq, control_bounds=control_bounds)
 
 
+@functools.cache
+def contact_jump_assist_problem(intervals: int, substeps: int, physics_step: float) -> Problem:
+    """:func:`contact_jump_problem` with the planning-only assist
+    (:class:`AssistData`, a virtual floor over the terrain's feature, its force
+    priced in the stage cost). With ``data.assist.gain = 0`` its dynamics and
+    cost are :func:`contact_jump_problem`'s."""
+    plain = contact_jump_problem(intervals, substeps, physics_step)
+
+    def dynamics(s, u, k, d):
+        return knot_step(d, s, u, substeps, physics_step, assist=True)[0]
+
+    def stage_cost(s, u, k, d):
+        q, qd = _dyn.split_state(s)
+        return d.dt * (u @ d.W @ u + d.assist.price * (assist_force(d.assist, q, qd)
+                                                        / d.assist.scale) ** 2)
+
+    return dataclasses.replace(plain, dynamics=dynamics, stage_cost=stage_cost)
+
+
 def _problem_of(task: ContactJumpTask) -> Problem:
     return contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
 
 
-@functools.partial(jax.jit, static_argnames=("substeps", "physics_step"))
+@functools.partial(jax.jit, static_argnames=("substeps", "physics_step", "assist"))
 def plan_forces(data: ContactJumpData, states: jax.Array, controls: jax.Array, substeps: int,
-                physics_step: float):
+                physics_step: float, assist: bool = False):
     """The wheel and support forces of a plan, re-simulated from every knot:
-    ``(wheel (N, substeps, 2), support (N, substeps, 2))`` [N]."""
-    _, wheel, support = jax.vmap(lambda s, u: knot_step(data, s, u, substeps, physics_step))(
-        states[:-1], controls)
+    ``(wheel (N, substeps, 2), support (N, substeps, 2))`` [N] (``assist``:
+    with the virtual floor, :func:`contact_jump_assist_problem`)."""
+    def interval(s, u):
+        return knot_step(data, s, u, substeps, physics_step, assist=assist)
+
+    _, wheel, support = jax.vmap(interval)(states[:-1], controls)
     return wheel, support
-
-
-def contact_phases(wheel_force: np.ndarray, params: VLWIPParams) -> np.ndarray:
-    """Phase labels (N,) from the wheel force (N, ..., 2) [N] per interval
-    (averaged over any middle axes): 1 airborne (mean ``|F|`` below
-    :data:`AIRBORNE_FORCE_FRACTION` of ``m_t g``), 0 on the ground before the
-    longest flight, 2 on the ground after it (the labels of the scheduled T3,
-    so the plan tracker and the figures read it alike)."""
-    F = np.asarray(wheel_force, float)
-    F = F.reshape(F.shape[0], -1, 2).mean(axis=1)
-    weight = float(params.m_t) * float(params.g)
-    air = np.linalg.norm(F, axis=1) < AIRBORNE_FORCE_FRACTION * weight
-    phase = np.zeros(air.shape[0], np.int64)
-    stretches = _stretches(air)
-    if not stretches:
-        return phase
-    first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
-    phase[last:] = 2
-    phase[air] = 1
-    phase[:first][air[:first]] = 1
-    return phase
-
-
-def main_flight_phases(phase: np.ndarray) -> np.ndarray:
-    """:func:`contact_phases` labels (N,) with only the longest flight kept as
-    1 (a hop before it counts as ground, 0; one after it as 2): the one
-    take-off and touchdown a plan tracker switches on."""
-    phase = np.asarray(phase)
-    stretches = _stretches(phase == 1)
-    out = np.zeros(phase.shape[0], np.int64)
-    if stretches:
-        first, last = max(stretches, key=lambda ab: ab[1] - ab[0])
-        out[first:last] = 1
-        out[last:] = 2
-    return out
-
-
-def _stretches(mask: np.ndarray) -> list[tuple[int, int]]:
-    """``[start, end)`` of every run of True in ``mask``."""
-    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
-
-
-class Flight(NamedTuple):
-    """One airborne stretch of a trajectory, from its contact forces.
-
-    Attributes:
-      takeoff_time, touchdown_time: [s] (the first airborne step, the first
-        step in contact again; ``inf`` if it never lands).
-      takeoff_x, touchdown_x: wheel-centre x there [m].
-      apex_z: highest wheel-centre height in the flight [m].
-    """
-
-    takeoff_time: float
-    touchdown_time: float
-    takeoff_x: float
-    touchdown_x: float
-    apex_z: float
-
-
-def flights(t: np.ndarray, states: np.ndarray, wheel_force: np.ndarray,
-            params: VLWIPParams, min_duration: float = 0.02) -> list[Flight]:
-    """Airborne stretches of at least ``min_duration`` [s] of a trajectory
-    sampled at ``t`` (M+1,) with ``states`` (M+1, 10) and the wheel force
-    over each step (M, 2) [N]."""
-    t, X, F = np.asarray(t, float), np.asarray(states, float), np.asarray(wheel_force, float)
-    air = np.linalg.norm(F, axis=1) < AIRBORNE_FORCE_FRACTION * float(params.m_t) * float(
-        params.g)
-    out = []
-    for a, b in _stretches(air):
-        if t[b] - t[a] < min_duration:
-            continue
-        landed = b < air.shape[0]
-        out.append(Flight(takeoff_time=float(t[a]), touchdown_time=float(t[b]) if landed
-                          else math.inf, takeoff_x=float(X[a, S.x]),
-                          touchdown_x=float(X[b, S.x]) if landed else math.nan,
-                          apex_z=float(X[a:b + 1, S.z].max())))
-    return out
 
 
 # The inner iLQR through the contact model rarely meets the tight stationarity
@@ -385,6 +361,11 @@ class LevelRecord(NamedTuple):
       min_z_over_gap: lowest wheel-centre height over the pit [m] (``nan``
         if no knot lies over it).
       flights: the plan's airborne stretches (:class:`Flight` as dicts).
+      assist_price: the level's assist price (``inf``: no assist).
+      assist_impulse: the virtual floor's force the plan used, ``sum dt F``
+        at the knots [N s] (:func:`assist_force`).
+      assist_peak: its largest force at a knot [N].
+      assist_stiffness: the floor's stiffness [N/m] (0: none).
     """
 
     terrain_scale: float
@@ -400,6 +381,10 @@ class LevelRecord(NamedTuple):
     final_theta: float
     min_z_over_gap: float
     flights: list
+    assist_price: float = math.inf
+    assist_impulse: float = 0.0
+    assist_peak: float = 0.0
+    assist_stiffness: float = 0.0
 
 
 class ContactJumpResult(NamedTuple):
@@ -489,7 +474,7 @@ def _warm(problem, x0, previous, data):
 def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRecord:
     X = np.asarray(sol.states)
     wheel, _ = plan_forces(data, sol.states, sol.controls, task.substeps,
-                           float(task.physics_step))
+                           float(task.physics_step), assist=bool(float(data.assist.gain) > 0))
     wheel = np.asarray(wheel).reshape(-1, 2)
     t_fine = np.arange(wheel.shape[0] + 1) * task.physics_step
     # knot states at the fine grid's knots (x at take-off to the interval)
@@ -497,6 +482,12 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
     X_fine = np.concatenate([X_fine, X[-1:]])
     over = (X[:, S.x] > task.gap_start) & (X[:, S.x] < task.gap_end)
     viol = float(sol.max_violation)
+    price, impulse, peak, stiffness = math.inf, 0.0, 0.0, 0.0
+    if float(data.assist.gain) > 0.0:
+        force = np.asarray(jax.vmap(lambda s_: assist_force(data.assist, s_[:5], s_[5:]))(
+            sol.states[:-1]))
+        price, stiffness = float(data.assist.price), float(data.assist.stiffness)
+        impulse, peak = float(np.sum(force) * float(data.dt)), float(np.max(force))
     return LevelRecord(
         terrain_scale=float(scale), smoothing=float(smoothing),
         status=Status(int(sol.status)).name, accepted=bool(np.isfinite(viol) and viol <= tol),
@@ -504,7 +495,9 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
         inner_iterations=int(sol.inner_iterations), seconds=float(seconds),
         final_x=float(X[-1, S.x]), final_theta=float(X[-1, S.theta]),
         min_z_over_gap=float(X[over, S.z].min()) if over.any() else math.nan,
-        flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)])
+        flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)],
+        assist_price=price, assist_impulse=impulse, assist_peak=peak,
+        assist_stiffness=stiffness)
 
 
 def solve_contact_jump(params: VLWIPParams | None = None,
@@ -514,15 +507,20 @@ def solve_contact_jump(params: VLWIPParams | None = None,
                        progress: Callable[[str], None] | None = None,
                        warm: str = "policy") -> ContactJumpResult:
     """Walk ``task.annealing`` from the naive guess (``u = [0, m_b g]`` held,
-    standing still; or ``U_init`` (N, 2)).
+    standing still, no assist; or ``U_init`` (N, 2)).
 
     Each level is one augmented-Lagrangian solve on that level's data,
-    warm-started by the previous accepted solution's feedback policy. A level
-    that is not feasible (``max_violation`` above ``task.annealing.accept_violation``,
-    the last level above ``options.constraint_tol``) is
-    retried at the midpoint (in ``log`` of scale and smoothing) between it
-    and the last accepted one, up to ``task.annealing.max_bisections`` times;
-    then the walk stops. ``progress`` gets one line per solve.
+    warm-started by the previous accepted solution's feedback policy; a level
+    with a finite assist price is solved on :func:`contact_jump_assist_problem`
+    (the virtual floor), one without on :func:`contact_jump_problem`. A level
+    that is not feasible (``max_violation`` above
+    ``task.annealing.accept_violation``, the last level above its
+    ``final_violation`` or, if that is None, ``options.constraint_tol``) is
+    retried at the midpoint (in ``log`` of scale, smoothing, price and
+    stiffness) between it and the last accepted one, up to
+    ``task.annealing.max_bisections`` times in a row; the walk stops there,
+    or after ``task.annealing.max_solves`` solves (:class:`AnnealingWalk`).
+    ``progress`` gets one line per solve.
 
     ``warm``: how a level starts from the previous one: ``"policy"`` (its
     feedback policy rolled out on the new level) or ``"states"`` (its knots as
@@ -534,7 +532,9 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         raise ValueError(f"warm must be 'policy' or 'states', got {warm!r}")
     task = task.validate()
     params = default_params() if params is None else params
-    problem = _problem_of(task)
+    plain = _problem_of(task)
+    assisted = contact_jump_assist_problem(task.intervals, task.substeps,
+                                           float(task.physics_step))
     dtype = jnp.result_type(float)
     x0 = jnp.asarray(task.start_state(params), dtype)
     p = as_data_params(params)
@@ -542,22 +542,23 @@ def solve_contact_jump(params: VLWIPParams | None = None,
          else jnp.asarray(U_init, dtype))
     tol = options.constraint_tol
     records: list[LevelRecord] = []
-    best, best_data, last = None, None, None  # last accepted level (scale, smoothing)
-    last_sol = None
-    targets = list(task.annealing.levels)
-    i = 0
-    bisections = 0
-    while i < len(targets):
-        scale, smoothing = targets[i]
-        data = contact_jump_data(params, task, scale, smoothing)
+    best, best_data, last_sol = None, None, None  # the last accepted solve, the last solve
+    walk = AnnealingWalk(task.annealing)
+    while (level := walk.next()) is not None:
+        scale, smoothing, price, stiffness = level
+        has_assist = math.isfinite(price)
+        problem = assisted if has_assist else plain
+        data = contact_jump_data(params, task, scale, smoothing, assist_price=price,
+                                 assist_stiffness=stiffness or None)
         start = time.perf_counter()
-        final = i == len(targets) - 1
+        final = walk.final
         # the first level starts from the naive guess: the full budget too
         # warm-started levels: gentler penalty growth (x3 where a row's
         # violation did not halve; the default x10 where it did not fall to a
         # quarter declared INFEASIBLE within 50-100 iterations)
         opts = options if best is None else options._replace(
-            penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30)
+            penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30,
+            penalty_init=task.annealing.warm_penalty)
         if not final and best is not None:
             opts = opts._replace(max_total_iterations=min(
                 options.max_total_iterations, task.annealing.intermediate_iterations))
@@ -569,22 +570,18 @@ def solve_contact_jump(params: VLWIPParams | None = None,
             sol = _solve_level_from_states(problem, x0, best.controls, best.states, data, opts)
         sol = jax.block_until_ready(sol)
         sol = sol._replace(gains=plan_gains(problem, sol, data))
+        final_tol = (tol if task.annealing.final_violation is None
+                     else task.annealing.final_violation)
         rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
-                      tol if final else max(tol, task.annealing.accept_violation))
+                      final_tol if final else max(tol, task.annealing.accept_violation))
         records.append(rec)
         last_sol = sol
         if progress:
             progress(_describe(rec))
         if rec.accepted:
-            best, best_data, last = sol, data, (scale, smoothing)
-            i += 1
-            bisections = 0
-            continue
-        if last is None or bisections >= task.annealing.max_bisections:
-            break
-        bisections += 1
-        targets.insert(i, tuple(float(np.sqrt(a * b)) for a, b in zip(last, (scale, smoothing))))
-    reached = last is not None and tuple(last) == tuple(task.annealing.levels[-1])
+            best, best_data = sol, data
+        walk.report(rec.accepted)
+    reached = walk.reached_final
     return ContactJumpResult(solution=best, data=best_data, reached_final=bool(reached),
                              levels=records, last_solution=last_sol)
 
@@ -596,4 +593,7 @@ def _describe(r: LevelRecord) -> str:
             f"{' (accepted)' if r.accepted else ' (NOT accepted)'}, cost {r.cost:.4f}, "
             f"violation {r.max_violation:.2e}, {r.outer_iterations}/{r.inner_iterations} "
             f"iterations, {r.seconds:.0f} s, final x {r.final_x:.4f} m theta "
-            f"{r.final_theta:.4f} rad; {fl or 'no flight'}")
+            f"{r.final_theta:.4f} rad; {fl or 'no flight'}"
+            + (f"; floor {r.assist_stiffness:.3g} N/m at price {r.assist_price:.3g}: "
+               f"{r.assist_impulse:.3f} N s, peak {r.assist_peak:.1f} N"
+               if math.isfinite(r.assist_price) else ""))
