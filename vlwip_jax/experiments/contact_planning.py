@@ -210,7 +210,10 @@ def solve_contact_plan(spec: PlanSpec, progress: Progress = quiet):
     sol = res.solution if res.solution is not None else res.last_solution
     walk = {"annealing": [r._asdict() for r in res.levels],
             "reached_final_level": res.reached_final,
-            "final_level_feasible": bool(res.reached_final and res.levels[-1].accepted)}
+            "final_level_feasible": bool(res.reached_final and res.levels[-1].accepted),
+            # the goal violation the last level was accepted at (None: the
+            # solver's own tolerance); the re-simulation judges the plan
+            "final_level_tolerance": spec.task.annealing.final_violation}
     return sol, walk
 
 
