@@ -108,3 +108,54 @@ def test_an_unknown_start_is_refused(double_integrator):
     with pytest.raises(ValueError, match="start"):
         ocp.rti_solve(problem, jnp.zeros(2), sol.controls, sol.multipliers, sol.penalties, data,
                       X_warm=sol.states, K_warm=sol.gains, start="warm")
+
+
+# x' = c x^2 + u blows up in finite time: from rest at 0 the Gauss-Newton
+# model (A = 1) does not see it, and the full step towards x = goal overshoots
+# into the blow-up (inf, then nan, over the horizon) while the shorter ones stay
+_DT_BLOW, _N_BLOW = 0.1, 30
+
+
+def _blowup_problem():
+    def dynamics(x, u, k, d):
+        return x + _DT_BLOW * (d["c"] * x**2 + u)
+
+    def stage(x, u, k, d):
+        return 0.5 * _DT_BLOW * (d["q"] * (x[0] - d["goal"]) ** 2 + u @ u)
+
+    box = lambda k, d: (-50.0 * jnp.ones(1), 50.0 * jnp.ones(1))  # noqa: E731
+    problem = ocp.Problem(dynamics, stage, lambda x, d: 0.0 * x[0], horizon=_N_BLOW,
+                          state_dim=1, control_dim=1, control_bounds=box)
+    none = ocp.Multipliers(jnp.zeros((_N_BLOW, 0)), jnp.zeros((_N_BLOW, 0)), jnp.zeros(0),
+                           jnp.zeros(0))
+    return problem, none
+
+
+def _blowup_cost(x0, goal, q):
+    problem, none = _blowup_problem()
+    data = dict(c=jnp.asarray(1.0), q=q, goal=goal)
+    res = ocp.rti_solve(problem, jnp.full(1, x0), jnp.zeros((_N_BLOW, 1)), none, none, data)
+    return jnp.where(res.finite, res.cost, 0.0), res
+
+
+def test_a_diverged_line_search_trial_leaves_the_gradient_exact():
+    """The full step's rollout diverges and is rejected; the step taken is
+    finite. Its gradient in the problem data matches central differences (it
+    was NaN: the rejected trial's zero cotangent met its infinite Jacobians)."""
+    f = jax.jit(jax.value_and_grad(lambda g, q: _blowup_cost(0.0, g, q), argnums=(0, 1),
+                                   has_aux=True))
+    (cost, res), grads = f(2.0, 10.0)
+    assert bool(res.finite) and bool(res.accepted) and float(cost) > 0
+    h = 1e-6
+    fd = [(f(2.0 + h, 10.0)[0][0] - f(2.0 - h, 10.0)[0][0]) / (2 * h),
+          (f(2.0, 10.0 + h)[0][0] - f(2.0, 10.0 - h)[0][0]) / (2 * h)]
+    np.testing.assert_allclose(np.asarray(grads), np.asarray(fd), rtol=1e-6)
+
+
+def test_a_discarded_solve_has_a_zero_gradient():
+    """From x0 = 5 every rollout blows up: the result is not finite, the
+    caller discards it (as the MPC falls back) and its gradient is 0, not NaN."""
+    (cost, res), grads = jax.jit(jax.value_and_grad(
+        lambda g, q: _blowup_cost(5.0, g, q), argnums=(0, 1), has_aux=True))(2.0, 10.0)
+    assert not bool(res.finite) and float(cost) == 0.0
+    assert [float(g) for g in grads] == [0.0, 0.0]

@@ -38,7 +38,8 @@ def test_a_rerun_resumes_where_it_stopped(tmp_path, robot, plan):
     assert [h["loss"] for h in resumed.history] == pytest.approx([h["loss"] for h in whole.history])
     # what is read back is what was written
     opt = optimizer(SETTINGS)
-    template = (gains_lib.zero_theta(), opt.init(gains_lib.zero_theta()), gains_lib.zero_theta())
+    template = (gains_lib.zero_theta(), opt.init(gains_lib.zero_theta()), gains_lib.zero_theta(),
+                gains_lib.zero_theta())
     step, theta, _, best, best_loss, best_step = load_checkpoint(tmp_path / "split", template)
     assert step == 2 and best_step in (0, 1)
     for k in theta:
@@ -133,3 +134,78 @@ def test_one_mpc_step_lowers_the_loss_on_a_fixed_batch(tmp_path, robot):
     assert params["default"] == SPEED_TRACKING.weights()
     assert read_tuned_weights(tmp_path, "terrain") == pytest.approx(params["tuned"])
     assert params["tuned"] != params["default"]
+
+
+def _cliff(monkeypatch):
+    """A stand-in objective with a cliff: the loss falls towards kp_theta's
+    log-ratio 1, but past 0.3 every training episode falls (and the loss,
+    like a task loss whose fall cost is still small, does not show it)."""
+    import jax.numpy as jnp
+
+    from vlwip_jax.tuning import loop
+    from vlwip_jax.tuning.episode import Record
+
+    def grad_fn(theta, batch):
+        t = theta["kp_theta"]
+        b = 2
+        fell = jnp.full((b,), t > 0.3)
+        z = jnp.zeros(b)
+        recs = Record(jnp.zeros((b, 10)), z, z, z, z, z, jnp.zeros(b, int), fell,
+                      jnp.zeros((b, 10)), jnp.zeros(b, int))
+        grads = {k: (2.0 * (v - 1.0) if k == "kp_theta" else jnp.zeros(())) for k, v in theta.items()}
+        return ((t - 1.0) ** 2, recs), grads, jnp.zeros((), jnp.int32)
+
+    monkeypatch.setattr(loop, "_grad_fn", lambda settings, robot, plan: grad_fn)
+    import dataclasses
+    return dataclasses.replace(SETTINGS, controller="pd", steps=8, learning_rate=0.2)
+
+
+def test_a_step_that_adds_falls_is_refused_and_shrunk(tmp_path, robot, plan, monkeypatch):
+    import io
+
+    settings = _cliff(monkeypatch)
+    lines = io.StringIO()
+    r = tune(settings, tmp_path, robot, plan, progress=lines)
+    refused = [h for h in r.history if h["refused"]]
+    assert refused, "the cliff at 0.3 is reached with steps of 0.2"
+    assert all(h["falls"] > 0 for h in refused)
+    assert all(h["falls"] == 0 for h in r.history if not h["refused"])  # no accepted step falls
+    kp = [np.log(h["kp_theta"] / r.history[0]["kp_theta"]) for h in r.history]
+    for i, h in enumerate(r.history[:-1]):
+        if h["refused"]:  # the next evaluation is halfway back to the last accepted one
+            last = max(j for j in range(i) if not r.history[j]["refused"])
+            assert kp[i + 1] == pytest.approx(0.5 * (kp[i] + kp[last]), abs=1e-9)
+    assert 0.2 < float(r.best_theta["kp_theta"]) <= 0.3  # the best never falls
+    assert "refused: falls 0 -> 2" in lines.getvalue()
+    import csv  # history.csv says so too
+
+    with open(tmp_path / "history.csv") as f:
+        assert [int(float(row["refused"])) for row in csv.DictReader(f)] == [
+            h["refused"] for h in r.history]
+
+
+def test_a_resume_keeps_the_refusal_state(tmp_path, robot, plan, monkeypatch):
+    import dataclasses
+
+    settings = _cliff(monkeypatch)
+    whole = tune(settings, tmp_path / "whole", robot, plan, progress=None)
+    first = next(i for i, h in enumerate(whole.history) if h["refused"])
+    tune(dataclasses.replace(settings, steps=first + 1), tmp_path / "split", robot, plan,
+         progress=None)
+    resumed = tune(settings, tmp_path / "split", robot, plan, progress=None)
+    assert [h["kp_theta"] for h in resumed.history] == pytest.approx(
+        [h["kp_theta"] for h in whole.history], rel=1e-12)
+    assert [h["refused"] for h in resumed.history] == [h["refused"] for h in whole.history]
+
+
+def test_refusal_rule():
+    from vlwip_jax.tuning.loop import Accepted, refusal
+
+    base = Accepted(falls=1, dropped=0)
+    assert refusal(0.5, 0.1, 1, 0, base) is None
+    assert refusal(0.5, 0.1, 0, 0, base) is None  # fewer falls: fine
+    assert "falls 1 -> 2" in refusal(0.4, 0.1, 2, 0, base)  # a lower loss does not excuse it
+    assert "non-finite" in refusal(0.5, 0.1, 1, 3, base)
+    assert "not finite" in refusal(float("nan"), 0.1, 0, 0, base)
+    assert "not finite" in refusal(0.5, float("inf"), 0, 0, base)
+    assert refusal(0.5, 0.1, 5, 2, None) is None  # the start is the reference

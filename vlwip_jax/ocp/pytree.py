@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
-__all__ = ["all_finite", "tree_max", "tie"]
+__all__ = ["all_finite", "tree_max", "tie", "discardable"]
 
 
 def all_finite(tree) -> jax.Array:
@@ -39,3 +41,53 @@ def tie(tree, ref):
         return x + false.astype(x.dtype)
 
     return jax.tree_util.tree_map(f, tree)
+
+
+def discardable(f):
+    """``f`` (a function of arrays/pytrees to a pytree) as a *candidate* that
+    a caller may select or discard: the same values, and the same reverse-mode
+    derivative, except that a zero output cotangent -- a candidate the
+    caller did not select -- gives exactly zero input cotangents, whatever
+    non-finite values ``f`` met on the way.
+
+    A line search that rolls out several step sizes and keeps the best needs
+    it: a rejected trial whose rollout diverged (finite states, then ``inf``,
+    then ``nan``) is discarded by ``where``/indexing, so its output cotangent
+    is zero, but the reverse pass still multiplies that zero by the trial's
+    infinite Jacobians, ``0 * inf = nan``, and the NaN reaches everything the
+    trial was computed from (the weights under ``jax.grad``). Values closed
+    over by ``f`` are hoisted (``jax.closure_convert``) and differentiated
+    too. Reverse mode only (a ``custom_vjp``)."""
+
+    def call(*args):
+        g, consts = jax.closure_convert(f, *args)
+        return _guarded(g, *args, *consts)
+
+    return call
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _guarded(g, *args):
+    return g(*args)
+
+
+def _guarded_fwd(g, *args):
+    return jax.vjp(g, *args)
+
+
+def _guarded_bwd(g, vjp, ct):
+    used = jnp.asarray(False)
+    for leaf in jax.tree_util.tree_leaves(ct):
+        if jnp.issubdtype(leaf.dtype, jnp.inexact):
+            used = used | jnp.any(leaf != 0)
+    grads = vjp(ct)
+
+    def zero_unless_used(x):
+        if not jnp.issubdtype(x.dtype, jnp.inexact):
+            return x  # float0: an integer or boolean input
+        return jnp.where(used, x, jnp.zeros_like(x))
+
+    return jax.tree_util.tree_map(zero_unless_used, grads)
+
+
+_guarded.defvjp(_guarded_fwd, _guarded_bwd)

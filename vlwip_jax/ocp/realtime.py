@@ -36,7 +36,7 @@ from vlwip_jax.ocp.box_qp import box_qp_enumerate
 from vlwip_jax.ocp.ilqr import forward_pass, linearize, rollout, trajectory_cost
 from vlwip_jax.ocp.lqr import riccati_recursion
 from vlwip_jax.ocp.problem import Multipliers, Problem, control_limits
-from vlwip_jax.ocp.pytree import all_finite, tree_max
+from vlwip_jax.ocp.pytree import all_finite, discardable, tree_max
 
 __all__ = ["RTIResult", "rti_solve", "RTISettings", "with_rti", "DEFAULT_ALPHAS", "STARTS",
            "MULTIPLIER_UPDATES"]
@@ -188,6 +188,25 @@ class RTIResult(NamedTuple):
 
 
 def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multipliers,
+              penalties: Multipliers, data, *, X_warm=None, K_warm=None, **options) -> RTIResult:
+    """AL-iLQR iterations from a warm start (pure, not jitted: call it inside a
+    jitted MPC step; ``problem`` and the options are static): see
+    :func:`rti_iterations` for the arguments and the two schemes.
+
+    The result is a candidate its caller may discard (an MPC falls back when
+    it is not ``finite`` or too far from feasibility): it is
+    :func:`~vlwip_jax.ocp.pytree.discardable`, so a discarded solve whose
+    rollouts diverged gives zero cotangents, not NaN, under ``jax.grad``
+    (so do the rejected candidates inside it)."""
+
+    def solve_from(x0, U, multipliers, penalties, data, X_warm, K_warm):
+        return rti_iterations(problem, x0, U, multipliers, penalties, data, X_warm=X_warm,
+                              K_warm=K_warm, **options)
+
+    return discardable(solve_from)(x0, U, multipliers, penalties, data, X_warm, K_warm)
+
+
+def rti_iterations(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multipliers,
               penalties: Multipliers, data, *, iterations: int = 1,
               tolerance: float | None = None, stationarity: float = 1e-6,
               alphas: tuple[float, ...] = DEFAULT_ALPHAS, reg: float = 0.0,
@@ -297,10 +316,17 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         raise ValueError("give both X_warm and K_warm, or neither")
     adata = (data, multipliers, penalties)
 
-    def open_loop(_):
+    # every candidate trajectory below (the two starts, the line search's
+    # trials) is `discardable`: one that diverged and was not selected must
+    # not turn the reverse pass NaN (0 cotangent x inf Jacobian)
+    @discardable
+    def open_loop_from(U):
         X = rollout(aug_dynamics, x0, U, adata)
         cost, vals = evaluate(X, U)
         return X, U, cost, vals, merit_of(cost, vals, multipliers, X)
+
+    def open_loop(_):
+        return open_loop_from(U)
 
     if X_warm is None:
         X, U, cost, vals, J = open_loop(None)
@@ -309,10 +335,14 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         # not (non-finite, or -- "best" -- a higher merit than the open-loop
         # rollout: e.g. saturated feedback on a noisy start), the open-loop
         # rollout is the start instead
-        Xf, Uf = forward_pass(aug_dynamics, x0, X_warm, U, K_warm, jnp.zeros_like(U), 0.0,
-                              lo, hi, adata)
-        cf, vf = evaluate(Xf, Uf)
-        feedback = (Xf, Uf, cf, vf, merit_of(cf, vf, multipliers, Xf))
+        @discardable
+        def feedback_rollout(X_warm, U, K_warm):
+            Xf, Uf = forward_pass(aug_dynamics, x0, X_warm, U, K_warm, jnp.zeros_like(U), 0.0,
+                                  lo, hi, adata)
+            cf, vf = evaluate(Xf, Uf)
+            return Xf, Uf, cf, vf, merit_of(cf, vf, multipliers, Xf)
+
+        feedback = feedback_rollout(X_warm, U, K_warm)
         if start == "best":
             opened = open_loop(None)
             use_f = jnp.isfinite(feedback[-1]) & ~(feedback[-1] > opened[-1])
@@ -331,6 +361,7 @@ def rti_solve(problem: Problem, x0: jax.Array, U: jax.Array, multipliers: Multip
         K, kff, dv1, dv2, bp_ok, scale = riccati_recursion(lin, quad, lo - U, hi - U, reg_k,
                                                            box_qp_enumerate)
 
+        @discardable
         def trial(alpha):
             Xn, Un = forward_pass(aug_dynamics, x0, X, U, K, kff, alpha, lo, hi, ad)
             cn, vn = evaluate(Xn, Un)

@@ -10,10 +10,20 @@ Files in ``out``:
 * ``checkpoint.npz`` -- step, theta, optimiser state, best theta so far, and
   a checksum of them (checked when read back);
 * ``history.csv`` -- one row per step (at the parameters *before* its update):
-  ``step, loss, grad_norm, falls, dropped, metric, wall_s`` and the parameters (the
-  PD's six gains, or the MPC's tracking weights); ``dropped``: episodes whose
-  gradient was not finite and was left out of the batch mean (a descent blind
-  to them, e.g. to the falls whose gradients are NaN, shows here).
+  ``step, loss, grad_norm, falls, dropped, refused, metric, wall_s`` and the
+  parameters (the PD's six gains, or the MPC's tracking weights); ``dropped``:
+  episodes whose gradient was not finite and was left out of the batch mean
+  (a descent blind to them, e.g. to the falls whose gradients are NaN, shows
+  here); ``refused``: 1 where the step was refused (below).
+
+A step is *refused* when the parameters it reached are worse in a way the
+loss may not show: more training episodes fall than at the last accepted
+parameters, more episode gradients are not finite, or the loss or gradient is
+not finite (:func:`refusal`). The next evaluation is then back on the way
+from the last accepted parameters with the update halved, and the next
+accepted update is scaled likewise (the scale doubles again, up to 1, after
+each accepted step); the best parameters are the lowest loss among accepted
+steps.
 """
 
 from __future__ import annotations
@@ -43,10 +53,11 @@ from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.settings import TuneSettings, TuningError
 
 __all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMNS",
-           "history_columns"]
+           "history_columns", "refusal"]
 
 _norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
-_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "dropped", "metric", "wall_s")
+_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "dropped", "refused", "metric", "wall_s")
+STEP_SHRINK = 0.5  # a refused step's update is scaled by this; an accepted one grows it back
 HISTORY_COLUMNS = _STEP_COLUMNS + gains_lib.GAIN_NAMES  # the PD's
 
 
@@ -69,6 +80,29 @@ class TuneResult(NamedTuple):
     step_times: list
 
 
+class Accepted(NamedTuple):
+    """What a step is compared with: the last accepted evaluation's training
+    ``falls`` and ``dropped`` (non-finite) episode gradients."""
+
+    falls: int
+    dropped: int
+
+
+def refusal(loss: float, grad_norm: float, falls: int, dropped: int,
+            accepted: Accepted | None) -> str | None:
+    """Why the step that reached these numbers is refused, or ``None`` (the
+    first evaluation, ``accepted=None``, is only refused when not finite)."""
+    if not (math.isfinite(loss) and math.isfinite(grad_norm)):
+        return f"loss or gradient not finite (loss {loss}, grad norm {grad_norm})"
+    if accepted is None:
+        return None
+    if falls > accepted.falls:
+        return f"falls {accepted.falls} -> {falls}"
+    if dropped > accepted.dropped:
+        return f"non-finite episode gradients {accepted.dropped} -> {dropped}"
+    return None
+
+
 def optimizer(settings: TuneSettings) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(settings.clip_norm),
                        optax.adam(settings.learning_rate))
@@ -87,20 +121,25 @@ def _checksum(leaves) -> str:
     return h.hexdigest()
 
 
-def _save_checkpoint(out: Path, step: int, theta, opt_state, best_theta, best_loss, best_step):
-    leaves = jax.tree.leaves((theta, opt_state, best_theta))
+def _save_checkpoint(out: Path, step: int, theta, opt_state, best_theta, best_loss, best_step,
+                     base_theta=None, accepted: Accepted | None = None, scale: float = 1.0):
+    trees = (theta, opt_state, best_theta) + (() if base_theta is None else (base_theta,))
+    leaves = jax.tree.leaves(trees)
     arrays = {f"leaf{i:03d}": np.asarray(a) for i, a in enumerate(leaves)}
     meta = dict(step=step, best_loss=best_loss, best_step=best_step, n_leaves=len(leaves),
-                checksum=_checksum(leaves))
+                checksum=_checksum(leaves), scale=scale,
+                accepted=None if accepted is None else list(accepted))
     buf = io.BytesIO()
     np.savez(buf, meta=json.dumps(meta), **arrays)
     _write_atomic(out / "checkpoint.npz", buf.getvalue())
 
 
-def load_checkpoint(out: Path, template):
+def load_checkpoint(out: Path, template, loop_state: bool = False):
     """``(step, theta, opt_state, best_theta, best_loss, best_step)`` from
     ``out/checkpoint.npz``, shaped like ``template = (theta, opt_state,
-    best_theta)``; :class:`TuningError` if its structure or checksum does not match."""
+    best_theta)``; :class:`TuningError` if its structure or checksum does not
+    match. ``loop_state``: the template has a fourth tree, the last accepted
+    theta, and ``(base_theta, Accepted or None, scale)`` is appended."""
     z = np.load(Path(out) / "checkpoint.npz")
     meta = json.loads(str(z["meta"]))
     treedef = jax.tree.structure(template)
@@ -115,8 +154,13 @@ def load_checkpoint(out: Path, template):
         if np.shape(a) != np.shape(t):
             raise TuningError(f"{out}/checkpoint.npz array shape {np.shape(a)} != {np.shape(t)}")
     leaves = [jnp.asarray(a, jnp.asarray(t).dtype) for a, t in zip(leaves, tleaves)]
-    theta, opt_state, best_theta = jax.tree.unflatten(treedef, leaves)
-    return meta["step"], theta, opt_state, best_theta, meta["best_loss"], meta["best_step"]
+    trees = jax.tree.unflatten(treedef, leaves)
+    head = (meta["step"], *trees[:3], meta["best_loss"], meta["best_step"])
+    if not loop_state:
+        return head
+    accepted = meta.get("accepted")
+    return head + (trees[3], None if accepted is None else Accepted(*accepted),
+                   float(meta.get("scale", 1.0)))
 
 
 def _read_history(out: Path) -> list[dict]:
@@ -206,10 +250,14 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
     theta = {k: jnp.asarray(v, jnp.result_type(float)) for k, v in theta.items()}
     opt_state = opt.init(theta)
     best_theta, best_loss, best_step, start = theta, math.inf, -1, 0
+    # the last accepted evaluation: its theta (a refused step goes back towards
+    # it), its falls and dropped gradients (what a step is compared with)
+    base_theta, accepted, scale = theta, None, 1.0
     history = []
     if resume:
-        start, theta, opt_state, best_theta, best_loss, best_step = load_checkpoint(
-            out, (theta, opt_state, best_theta))
+        (start, theta, opt_state, best_theta, best_loss, best_step, base_theta, accepted,
+         scale) = load_checkpoint(out, (theta, opt_state, best_theta, base_theta),
+                                  loop_state=True)
         history = _read_history(out)[:start]
         if len(history) != start:
             raise TuningError(f"{out}/history.csv has {len(history)} rows, the checkpoint "
@@ -232,24 +280,33 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         m = batch_metrics(settings.task, recs)
         falls = int(np.sum(m["fell"]))
         gains = param.floats(theta, settings.log_bound)
-        finite = math.isfinite(loss) and math.isfinite(gnorm)
-        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls, dropped=dropped,
-                   metric=float(np.mean(m[metric])), wall_s=wall, **gains)
-        history.append(row)
-        if finite and loss < best_loss:
-            best_theta, best_loss, best_step = theta, loss, step
-        if finite:
-            updates, opt_state = opt.update(grads, opt_state, theta)
-            theta = gains_lib.project(optax.apply_updates(theta, updates), settings.log_bound)
-        elif step == 0:
+        why = refusal(loss, gnorm, falls, dropped, accepted)
+        if why is not None and accepted is None:
             raise TuningError(f"the loss or its gradient is not finite at the start "
                               f"(loss {loss}, grad norm {gnorm})")
+        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls, dropped=dropped,
+                   refused=int(why is not None), metric=float(np.mean(m[metric])), wall_s=wall,
+                   **gains)
+        history.append(row)
+        if why is None:
+            if loss < best_loss:
+                best_theta, best_loss, best_step = theta, loss, step
+            base_theta, accepted = theta, Accepted(falls, dropped)
+            updates, opt_state = opt.update(grads, opt_state, theta)
+            updates = jax.tree.map(lambda u: scale * u, updates)
+            theta = gains_lib.project(optax.apply_updates(theta, updates), settings.log_bound)
+            scale = min(1.0, scale / STEP_SHRINK)
+        else:  # back towards the last accepted theta, the update shrunk (inside the box)
+            scale *= STEP_SHRINK
+            theta = jax.tree.map(lambda a, b: b + STEP_SHRINK * (a - b), theta, base_theta)
         if progress is not None:
             print(f"tune {settings.task} step {step + 1}/{settings.steps}: loss {loss:.4f}, "
                   f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, {metric} "
                   f"{row['metric']:.4f}, {wall:.1f} s"
                   + (f", {dropped} episode gradient(s) not finite, left out" if dropped else "")
-                  + ("" if finite else " (not finite: update skipped)"), file=progress, flush=True)
+                  + ("" if why is None else f" (refused: {why}; step scale now {scale:g})"),
+                  file=progress, flush=True)
         _write_history(out, history, columns)
-        _save_checkpoint(out, step + 1, theta, opt_state, best_theta, best_loss, best_step)
+        _save_checkpoint(out, step + 1, theta, opt_state, best_theta, best_loss, best_step,
+                         base_theta, accepted, scale)
     return TuneResult(theta, best_theta, best_loss, best_step, history, step_times)
