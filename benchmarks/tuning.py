@@ -129,7 +129,43 @@ def gradients(args, out):
             (out / name).write_text(json.dumps(res, indent=2) + "\n")
 
 
+def memory_mpc(args, out):
+    """``memory`` for ``--controller mpc``: the tuning's own batch gradient
+    (``loss_and_grad``: per-episode clip, 0.1 s checkpointed segments) of
+    ``--batch`` MPC episodes of ``--episode`` s on ``--task``; compiled memory,
+    one step's wall time, peak RSS (no one-segment variant: its compile alone
+    would take hours)."""
+    from vlwip_jax.tuning.objective import loss_and_grad, training_batch
+    from vlwip_jax.tuning.parameters import tunable
+
+    settings = TuneSettings.for_task(args.task, controller="mpc", train_seeds=args.batch,
+                                     episode=args.episode).validate()
+    batch = training_batch(settings, ROBOT)
+    theta = tunable("mpc", args.task).zero(jnp.float64)
+    t0 = time.perf_counter()
+    compiled = jax.jit(loss_and_grad(settings, ROBOT, None)).lower(theta, batch).compile()
+    ma = compiled.memory_analysis()
+    row = {"controller": "mpc", "task": args.task, "batch": args.batch,
+           "episode_s": args.episode, "segment_steps": settings.segment_steps,
+           "compile_s": time.perf_counter() - t0}
+    for k in ("temp_size_in_bytes", "argument_size_in_bytes", "output_size_in_bytes",
+              "generated_code_size_in_bytes"):
+        row[k] = int(getattr(ma, k, -1))
+    _log(f"mpc checkpointed: {row}")
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(theta, batch))
+        times.append(time.perf_counter() - t0)
+    row["step_s"] = times
+    row["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    _log(f"mpc checkpointed: {row}")
+    (out / "memory-mpc.json").write_text(json.dumps(row, indent=2) + "\n")
+
+
 def memory(args, out):
+    if args.controller == "mpc":
+        return memory_mpc(args, out)
     batch = make_batch("terrain", ROBOT, range(1000, 1000 + args.batch), S.resolved_levels())
     theta = gains_lib.zero_theta(jnp.float64)
     res = {"batch": args.batch, "episode_s": args.episode, "dt": S.dt}

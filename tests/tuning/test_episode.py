@@ -130,3 +130,39 @@ def test_mpc_episode_gradient_matches_central_differences(robot):
     assert np.max(np.abs(a)) > 1e-3  # informative
     np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6 * np.max(np.abs(b)))
     assert a @ c / (np.linalg.norm(a) * np.linalg.norm(c)) > 0.99
+
+
+@pytest.mark.slow
+def test_t4_mpc_gradient_is_finite_where_a_line_search_trial_diverges(robot):
+    """The T4 MPC at softened tracking weights (those a T4 tuning reached at
+    its step 9: q_l 42.9, q_theta 13.4), training episode seed 1013 at sigma
+    0.3, 0.1 s: at its second step the full-step trial of the line search
+    diverges (rejected). The episode gradient was NaN there (the rejected
+    trial's zero cotangent met its infinite Jacobians); now it is finite and
+    matches central differences of the same function (first plan held)."""
+    from vlwip_jax.control.mpc import NOISE_TRACKING, sweep_controller
+    from vlwip_jax.controller import Controller
+    from vlwip_jax.tuning.losses import episode_loss
+
+    ref = NOISE_TRACKING.weights()
+    soft = dict(q_x=5.01332986413269, q_l=42.93829814763058, q_theta=13.435850826135894,
+                q_xd=6.402678316843109, q_ld=1.378035695501344, q_thetad=1.7699594518291546)
+    data = make_batch("noise", robot, [1013], [0.3])
+    config = EpisodeConfig(duration=0.1, segment_steps=10)
+    first = sweep_controller("noise", robot, tracking_weights=soft)
+
+    def loss(theta):
+        mpc = sweep_controller("noise", robot,
+                               tracking_weights={k: soft[k] * jnp.exp(theta[k]) for k in ref})
+        ctrl = Controller(init=first.init, step=mpc.step, period=mpc.period, name="mpc",
+                          sense=mpc.sense)
+        rec = jax.vmap(lambda d: run_episode(ctrl, robot, d, config))(data)
+        return jnp.mean(jax.vmap(lambda r: episode_loss("noise", r, 20.0))(rec))
+
+    theta = {k: jnp.zeros(()) for k in ref}
+    g = jax.jit(jax.grad(loss))(theta)
+    assert all(np.isfinite(float(v)) for v in g.values())
+    f, h = jax.jit(loss), 1e-5
+    for k in ("q_l", "q_theta", "q_ld"):
+        fd = (float(f(dict(theta, **{k: h}))) - float(f(dict(theta, **{k: -h})))) / (2 * h)
+        assert abs(float(g[k]) - fd) <= 1e-5 * max(abs(fd), 1e-2), (k, float(g[k]), fd)
