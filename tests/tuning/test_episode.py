@@ -10,7 +10,7 @@ from vlwip_jax.model import terrain as terrain_lib
 from vlwip_jax.control.pd import pd_speed_controller
 from vlwip_jax.sim import rollout_policy, SimConfig
 from vlwip_jax.tuning import gains as gains_lib
-from vlwip_jax.tuning.episode import EpisodeConfig, EpisodeData, run_episode
+from vlwip_jax.tuning.episode import EpisodeConfig, run_episode
 from vlwip_jax.tuning.tasks import make_batch
 
 CFG = EpisodeConfig(duration=0.2, segment_steps=20)
