@@ -13,6 +13,8 @@ it finishes:
 * ``simgap`` -- the sweeps' metrics of the untuned and the ``--tuned``
   controller (``--controller pd``: the paper's PD; ``mpc``: the current MPC)
   in the JAX simulator on the sweeps' seeds and levels (beside C MuJoCo's).
+* ``mpc-gradients`` -- the MPC's per-episode gradients against central
+  differences by horizon (:func:`mpc_gradients`).
 * ``memory`` -- the compiled memory (``memory_analysis``) of the gradient of
   a ``--batch`` batch of ``--episode`` s episodes, checkpointed segments vs
   one segment (no inner remat), and peak RSS; the wall time of one such
@@ -163,6 +165,52 @@ def memory_mpc(args, out):
     (out / "memory-mpc.json").write_text(json.dumps(row, indent=2) + "\n")
 
 
+def mpc_gradients(args, out):
+    """The ``--task`` MPC's per-episode gradient (current weights, first plan
+    held) against central differences (``--fd-steps[0]``) at each of
+    ``--horizons``: ``--seeds`` training episodes (seeds 1000.., the task's
+    levels cycled), one compiled episode of the longest horizon read at the
+    shorter ones (``record_steps``)."""
+    from vlwip_jax.tuning.losses import episode_loss
+    from vlwip_jax.tuning.objective import training_batch
+    from vlwip_jax.tuning.parameters import tunable
+    from vlwip_jax.tuning.tasks import mpc_factory
+
+    horizon = max(args.horizons)
+    settings = TuneSettings.for_task(args.task, controller="mpc", train_seeds=args.seeds,
+                                     episode=horizon).validate()
+    batch = training_batch(settings, ROBOT)
+    param = tunable("mpc", args.task)
+    factory = mpc_factory(args.task, ROBOT, period=settings.mpc_period)
+    first = factory(param.reference)
+    cfg = EpisodeConfig(duration=horizon, segment_steps=settings.segment_steps)
+
+    def losses(theta, n):
+        mpc = factory(param.values(theta, settings.log_bound))
+        ctrl = mpc._replace(init=first.init)  # the first plan held (the gradient leaves it out)
+        rec = jax.vmap(lambda d: run_episode(ctrl, ROBOT, d, cfg, record_steps=n))(batch)
+        return jax.vmap(lambda r: episode_loss(args.task, r, settings.fall_weight,
+                                               speed_weight=settings.speed_weight))(rec)
+
+    jac, f = jax.jit(jax.jacrev(losses)), jax.jit(losses)
+    theta, h = param.zero(jnp.float64), args.fd_steps[0]
+    res = {"task": args.task, "seeds": args.seeds, "fd_step": h, "horizons": {}}
+    for T in sorted(args.horizons):
+        n = jnp.asarray(int(round(T / settings.mpc_period)), jnp.int32)
+        J = jac(theta, n)
+        ad = np.stack([np.asarray(J[k]) for k in param.names], 1)
+        fd = np.stack([(np.asarray(f(dict(theta, **{k: theta[k] + h}), n))
+                        - np.asarray(f(dict(theta, **{k: theta[k] - h}), n))) / (2 * h)
+                       for k in param.names], 1)
+        nf = np.linalg.norm(fd, axis=1)
+        res["horizons"][repr(T)] = {
+            "grad_norm": np.linalg.norm(ad, axis=1).tolist(),
+            "rel_error": (np.linalg.norm(ad - fd, axis=1) / nf).tolist(),
+            "cosine": (np.sum(ad * fd, 1) / (np.linalg.norm(ad, axis=1) * nf)).tolist()}
+        _log(f"mpc gradients {T} s: {res['horizons'][repr(T)]}")
+        (out / f"mpc-gradients-{args.task}.json").write_text(json.dumps(res, indent=2) + "\n")
+
+
 def memory(args, out):
     if args.controller == "mpc":
         return memory_mpc(args, out)
@@ -259,7 +307,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     for part in args.parts.split(","):
-        {"gradients": gradients, "memory": memory, "simgap": simgap}[part](args, args.out)
+        {"gradients": gradients, "memory": memory, "simgap": simgap,
+         "mpc-gradients": mpc_gradients}[part](args, args.out)
 
 
 if __name__ == "__main__":
