@@ -324,7 +324,7 @@ def main() -> None:
 
         task = JumpTask()
         paper = PAPER_MPC_RATE_HZ["jump"]
-        print("T3: solving the plan (continuation; minutes on one core) ...", flush=True)
+        print("T3: solving the plan (one multiple-shooting solve, the walk if it fails) ...", flush=True)
         plan = jump_plan(P, task)
         jset = with_rti(JumpMPCSettings(), converged_violation=APPLIED_TOL)
         jump_desc = f"{jset.intervals} knots spread over the time left in each phase, " + (
