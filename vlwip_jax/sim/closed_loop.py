@@ -342,7 +342,10 @@ def run_mujoco(controller: Controller, model: mujoco.MjModel, state0, duration: 
         obs = _corrupt(obs_fn(seed, k * sub, sigma, jnp.asarray(s, dtype)), bad.get(k * sub))
         corrupted[k] = int(k * sub in bad)
         t_k = jnp.asarray(k * period, dtype)
-        jax.block_until_ready(obs)
+        # the estimator's updates since the last step were dispatched
+        # asynchronously: finish them before the clock starts, or their work
+        # is timed as the step's
+        jax.block_until_ready((obs, cstate))
         tic = time.perf_counter()
         cstate, u, info = step(cstate, obs, t_k)
         u = np.asarray(u, float)
