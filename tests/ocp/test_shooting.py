@@ -176,3 +176,58 @@ def test_multiplier_warm_start_keeps_a_converged_neighbour(double_integrator):
     assert bool(cold.converged) and bool(warm.converged)
     assert abs(float(warm.cost) - float(cold.cost)) <= 1e-6 * abs(float(cold.cost))
     assert int(warm.inner_iterations) < int(cold.inner_iterations)
+
+
+def _pendulum_problem(horizon, dt):
+    """A torque-limited inverted pendulum, ``x = [phi, phid]`` (``phi = 0``
+    upright, unstable), ``phidd = w2 sin(phi) + u``, ``|u| <= umax`` (data),
+    RK4 steps of ``dt``; cost ``sum dt u^2 / 2``, goal upright at rest."""
+    def ode(x, u, d):
+        return jnp.stack([x[1], d["w2"] * jnp.sin(x[0]) + u[0]])
+
+    def dynamics(x, u, k, d):
+        k1 = ode(x, u, d)
+        k2 = ode(x + 0.5 * dt * k1, u, d)
+        k3 = ode(x + 0.5 * dt * k2, u, d)
+        k4 = ode(x + dt * k3, u, d)
+        return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+    return ocp.Problem(dynamics, lambda x, u, k, d: 0.5 * dt * u @ u,
+                       lambda x, d: 0.0 * x[0], horizon=horizon, state_dim=2, control_dim=1,
+                       terminal_eq=lambda x, d: x,
+                       control_bounds=lambda k, d: (-d["umax"] * jnp.ones(1),
+                                                    d["umax"] * jnp.ones(1)))
+
+
+def test_unclipped_direction_on_an_unstable_system_from_naive_knots():
+    """The start state (115 deg from upright) at every knot: each knot falls
+    away from its successor. With the box clipping the linear direction the
+    clipped rows run open loop there and the solve does not converge;
+    unclipped (``clip_direction=False``), it reaches the plan that the same
+    solver finds where the box is loose (``umax`` 12 instead of 6), whose
+    torques stay inside the tight box (so it is that problem's solution too)."""
+    N, dt = 80, 0.05
+    problem = _pendulum_problem(N, dt)
+    x0 = jnp.array([2.0, 0.0])
+    X, U = jnp.broadcast_to(x0, (N + 1, 2)), jnp.zeros((N, 1))
+    solver = ocp.SolverOptions(constraint_tol=1e-6, max_outer_iterations=30,
+                               max_total_iterations=1000)
+
+    def solve(umax, clip):
+        data = {"w2": jnp.asarray(10.0), "umax": jnp.asarray(umax)}
+        opts = shooting.ShootingOptions(solver=solver, clip_direction=clip)
+        return shooting.solve_shooting(problem, x0, U, data, X, options=opts)
+
+    loose = solve(12.0, True)
+    assert bool(loose.converged)
+    assert float(jnp.max(jnp.abs(loose.controls))) < 6.0  # the tight box does not bind
+    assert not bool(solve(6.0, True).converged)
+    sol = solve(6.0, False)
+    assert bool(sol.converged), sol.status
+    assert float(sol.max_violation) <= 1e-6
+    assert float(jnp.max(jnp.abs(sol.controls))) <= 6.0
+    assert abs(float(sol.cost) - float(loose.cost)) <= 1e-6 * float(loose.cost)
+    np.testing.assert_allclose(sol.controls, loose.controls, atol=1e-4)
+    # the loose box: clipping or not gives the same iterates
+    same = solve(12.0, False)
+    np.testing.assert_allclose(same.controls, loose.controls, atol=1e-10)

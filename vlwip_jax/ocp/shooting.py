@@ -18,8 +18,9 @@ path constraints, dynamics exact in the QP):
    value function shifted by the defect, ``V_x + V_xx d_k`` (the LQ problem
    of ``dx_{k+1} = A dx + B du + d_k``), box QP on the control step;
 3. direction: the linear rollout ``du_k = kff_k + K_k dx_k`` (clipped to the
-   box), ``dx_{k+1} = A_k dx_k + B_k du_k + d_k``: at the full step the
-   linearised gaps are closed;
+   box, or, ``ShootingOptions.clip_direction=False``, unclipped with the trial
+   controls clipped instead), ``dx_{k+1} = A_k dx_k + B_k du_k + d_k``: at the
+   full step the linearised gaps are closed;
 4. filter line search (Waechter & Biegler 2006, simplified) on the pair
    (``L_A``, ``theta = sum_k |d_k|_1``), trial points ``(X + alpha dX,
    U + alpha dU)``: every trial is one ``vmap`` over the knots, no
@@ -76,6 +77,14 @@ class ShootingOptions(NamedTuple):
       filter_size: entries kept (a ring buffer per inner solve).
       theta_max_factor: trial points with ``theta > theta_max_factor *
         max(1, theta_0)`` (``theta_0`` at the initial knots) are rejected.
+      clip_direction: ``True`` (the default) -- the linear direction clips
+        ``du_k`` into the box as it goes (:func:`linear_direction`);
+        ``False`` -- it is the unclipped LQ rollout (``du_k = kff_k + K_k
+        dx_k``) and only the trial controls ``U + alpha dU`` are clipped. On an
+        unstable system with gaps the clipped rows run open loop in the
+        linear rollout and its states diverge (T2 from the naive knots:
+        ``|dX|`` 1e8-1e26, every trial rejected); unclipped, the Riccati
+        gains keep ``dX`` where the LQ model put it (docs/planning.md).
     """
 
     solver: SolverOptions = SolverOptions()
@@ -84,6 +93,7 @@ class ShootingOptions(NamedTuple):
     switching: float = 10.0
     filter_size: int = 16
     theta_max_factor: float = 10.0
+    clip_direction: bool = True
 
 
 def defects(dynamics, X: jax.Array, U: jax.Array, data) -> jax.Array:
@@ -290,7 +300,9 @@ def _inner_solve(problem, aug, X, U, point, K, lam, mu, data, lower, upper, reg,
         dummy = BackwardPassResult(s.K, s.kff, jnp.zeros((), dtype), jnp.zeros((), dtype),
                                    jnp.asarray(False), jnp.zeros((), dtype))
         reg, delta, bp = lax.while_loop(bp_cond, bp_body, tie((s.reg, s.delta, dummy), s.L))
-        dX, dU = linear_direction(lin, bp.K, bp.kff, D, s.U, lower, upper)
+        clip = options.clip_direction and lower is not None
+        dX, dU = linear_direction(lin, bp.K, bp.kff, D, s.U, *((lower, upper) if clip
+                                                               else (None, None)))
         g = _directional_derivative(quad, dX, dU)
         theta = jnp.sum(jnp.abs(D))
         gap_max = jnp.max(jnp.abs(D), initial=0.0)
@@ -314,6 +326,8 @@ def _inner_solve(problem, aug, X, U, point, K, lam, mu, data, lower, upper, reg,
                                              alpha, lower, upper, data)
             else:
                 Xn, Un = s.X + alpha * dX, s.U + alpha * dU
+                if lower is not None and not clip:
+                    Un = jnp.clip(Un, lower, upper)  # the box on the trial, not the LQ path
             pt = _evaluate(problem, Xn, Un, data)
             Ln = _augmented_value(pt, lam, mu)
             theta_n = jnp.sum(jnp.abs(pt.D))
