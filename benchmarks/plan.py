@@ -25,7 +25,11 @@ T3 twice: by continuation (``jump``) and by one multiple-shooting solve
 T3 also on the closed-form model (``jump_ms_cf``: ``jump_problem(closed_form=True)``, the
 same physics to rounding; its violation is measured on the KKT model's rollout).
 
-    python benchmarks/plan.py [--repeats 5] [--tasks drive,swingup,jump,jump_ms,jump_ms_cf]
+T2 twice too: ``swingup`` (``solve_swingup``'s default, one multiple-shooting solve
+from the naive knots, the walk only if it fails) and ``swingup_cont`` (the walk).
+
+    python benchmarks/plan.py [--repeats 5]
+                              [--tasks drive,swingup,swingup_cont,jump,jump_ms,jump_ms_cf]
                               [--no-write]
 """
 
@@ -126,11 +130,13 @@ def _compile_times(task: str, d):
 
         def f(d):
             return al.solve(prob, x0, U0, d)
-    elif task == "swingup":
+    elif task in ("swingup", "swingup_cont"):
         swing = ot.SwingUpTask()
+        # the default's one solve (its fallback to the walk is Python control flow)
+        method = "continuation" if task == "swingup_cont" else "shooting"
 
         def f(d):
-            return ot.solve_swingup(d, swing)
+            return ot.solve_swingup(d, swing, method=method)
     elif task in ("jump_ms", "jump_ms_cf"):
         closed_form = task == "jump_ms_cf"
 
@@ -140,7 +146,7 @@ def _compile_times(task: str, d):
         def f(d):
             return ot.solve_jump(d)
     t0 = time.perf_counter()
-    if task == "swingup":  # solve_swingup reads its data in Python: closed over, constants
+    if task in ("swingup", "swingup_cont"):  # solve_swingup reads its data in Python
         lowered = jax.jit(lambda: f(d)).lower()
     else:
         lowered = jax.jit(f).lower(d)
@@ -157,14 +163,15 @@ def bench_ours(task: str, repeats: int):
 
         def run():
             return al.solve(prob, x0, U0, d)
-    elif task == "swingup":
+    elif task in ("swingup", "swingup_cont"):
         swing = ot.SwingUpTask()
         d = ot.swingup_data(p, swing, swing.liftoff_window[1])
         prob = ot.swingup_problem(swing)
         x0, U0 = ot.swingup_initial_guess(p, swing, d)
+        method = "continuation" if task == "swingup_cont" else "auto"
 
         def run():
-            return ot.solve_swingup(d, swing)
+            return ot.solve_swingup(d, swing, method=method)
     elif task in ("jump_ms", "jump_ms_cf"):
         closed_form = task == "jump_ms_cf"
         d = ot.jump_data(p)
@@ -194,6 +201,9 @@ def bench_ours(task: str, repeats: int):
         sol = out.solution
         iters = (f"{int(out.inner_iterations)} iLQR over {int(out.solves)} solves "
                  f"({int(out.failures)} failed)")
+        if task == "swingup":  # the default: one multiple-shooting solve, the walk if it fails
+            iters += (", one multiple-shooting solve" if int(out.solves) == 1
+                      and int(out.failures) == 0 else ", the one solve failed: continuation")
     extra = {}
     if task == "jump_ms":  # the same solver from the ballistic knots
         ball, t_ball = _timed(lambda: ot.solve_jump_shooting(d, guess="ballistic"))
@@ -215,7 +225,8 @@ def bench_ipopt(task: str, ours: dict, repeats: int):
     nlp = {"drive": lambda: co.drive_nlp(p), "jump": lambda: co.jump_nlp(p),
            "jump_ms": lambda: co.jump_nlp(p), "jump_ms_cf": lambda: co.jump_nlp(p),
            "swingup": lambda: co.swingup_nlp(p, ot.SwingUpTask(),
-                                             ot.SwingUpTask().liftoff_window[1])}[task]()
+                                             ot.SwingUpTask().liftoff_window[1])}
+    nlp = nlp[task if task != "swingup_cont" else "swingup"]()
     build = time.perf_counter() - t0
     x0 = np.asarray(ours["x0"])
     X0 = np.tile(x0, (nlp.N + 1, 1))
@@ -266,7 +277,7 @@ def _fmt(v, spec):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--tasks", default="drive,swingup,jump,jump_ms,jump_ms_cf")
+    ap.add_argument("--tasks", default="drive,swingup,swingup_cont,jump,jump_ms,jump_ms_cf")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     tasks = [t for t in args.tasks.split(",") if t]
@@ -288,8 +299,10 @@ def main() -> None:
             lines_l.append(f"- T1 ours: {_l_drive(o['X'], dt)}.")
             if r is not None:
                 lines_l.append(f"- T1 IPOPT: {_l_drive(r['X'], dt)}.")
-        elif task == "swingup":
-            lines_l.append(f"- T2 ours: l {o['X'][:, 1].min():.3f} .. {o['X'][:, 1].max():.3f} m.")
+        elif task in ("swingup", "swingup_cont"):
+            how = "continuation" if task == "swingup_cont" else "default"
+            lines_l.append(f"- T2 ours ({how}): l {o['X'][:, 1].min():.3f} .. "
+                           f"{o['X'][:, 1].max():.3f} m.")
         elif task == "jump_ms_cf":
             lines_l.append(f"- T3 ours, multiple shooting, closed-form model: {_l_jump(o['X'])}.")
         elif task == "jump_ms":
@@ -316,7 +329,9 @@ def main() -> None:
     load_after = _load()
 
     name = {"drive": "T1 drive (N = 50, T = 3 s)",
-            "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, continuation)",
+            "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, `solve_swingup` "
+                       "default: one multiple-shooting solve from the naive knots)",
+            "swingup_cont": "T2 swing-up (the same, continuation in the free phase's duration)",
             "jump": "T3 jump (40/20/40 intervals, T = 2.3 s, continuation)",
             "jump_ms": "T3 jump (the same, multiple shooting, one solve from the naive guess)",
             "jump_ms_cf": "T3 jump (the same, multiple shooting, closed-form model: "

@@ -1,6 +1,7 @@
 """T2, the swing-up from the support wheels (vlwip_jax.tasks.swingup): the
 lying phase's physics against the generic KKT model, the feasibility analysis
-of the paper's start, and the plan (slow: a continuation of solves)."""
+of the paper's start, and the plan (slow: a multiple-shooting solve and the
+continuation of solves it replaces)."""
 
 import dataclasses
 import math
@@ -18,6 +19,7 @@ from vlwip_jax.tasks.checks import check_swingup_plan
 
 P = default_params()
 TASK = tasks.SwingUpTask()
+KNOT_ATOL = 1e-3  # m, rad: two solves' plans at tolerance 1e-5 (measured 4e-5, docs/planning.md)
 
 
 def test_lying_dynamics_hold_the_pitch_with_the_kkt_support_force():
@@ -84,8 +86,8 @@ def plan():
 
 @pytest.mark.slow
 def test_plan_converges_and_passes_the_independent_check(plan):
-    """From the guess policy's rollout, by continuation in the horizon: the
-    plan converges, and re-integrated exactly with the generic KKT model it
+    """The default solve (one multiple-shooting solve from the naive knots,
+    the continuation only if it fails): the plan converges, and re-integrated exactly with the generic KKT model it
     lands on its knots, the support pushes (>= 0) inside every lying interval
     and the body never falls back on it."""
     data, sol = plan
@@ -109,6 +111,25 @@ def test_plan_converges_and_passes_the_independent_check(plan):
     np.testing.assert_allclose(support, check.support, rtol=1e-8, atol=1e-8)
     # upright at the end
     assert abs(states[-1, 4]) < 1e-4 and abs(states[-1, 5]) < 1e-4
+
+
+@pytest.mark.slow
+def test_one_shooting_solve_reaches_the_continuations_optimum(plan):
+    """From the naive knots (the start state at every knot, the guess
+    policy's controls) one multiple-shooting solve, no continuation, lands on
+    the optimum of the walk in the free phase's duration: the same cost and
+    the same swing (pitch and leg at every knot)."""
+    data, _ = plan
+    with jax.enable_x64(True):
+        one = tasks.solve_swingup(data, TASK, method="shooting")
+        walk = tasks.solve_swingup(data, TASK, method="continuation")
+    assert int(one.solves) == 1 and bool(one.solution.converged)
+    assert bool(walk.solution.converged) and int(walk.solves) > 1
+    assert float(one.solution.max_violation) <= 1e-5
+    a, b = float(one.solution.cost), float(walk.solution.cost)
+    assert abs(a - b) <= 1e-4 * b, (a, b)
+    Xa, Xb = np.asarray(one.solution.states), np.asarray(walk.solution.states)
+    np.testing.assert_allclose(Xa[:, [Y.l, Y.theta]], Xb[:, [Y.l, Y.theta]], atol=KNOT_ATOL)
 
 
 @pytest.mark.slow

@@ -178,14 +178,22 @@ def _solve_jump(spec: PlanSpec):
 
 
 def _solve_swingup(spec: PlanSpec):
-    """By continuation in the free phase's duration from the guess policy's
-    rollout (:func:`vlwip_jax.tasks.solve_swingup`)."""
-    res = None
-    if spec.warm is not None:  # the lift-off optimisation's best plan
+    """One multiple-shooting solve from the naive knots, the continuation in
+    the free phase's duration from the guess policy's rollout only if it did
+    not converge (:func:`vlwip_jax.tasks.solve_swingup`); with ``spec.warm``
+    (the lift-off optimisation's best plan) first one solve warm from it."""
+    if spec.warm is not None:
         res = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task, spec.warm))
-    if res is None or not bool(res.solution.converged):
-        res = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task))
-    return res.solution, {"solves": int(res.solves), "failures": int(res.failures)}
+        if bool(res.solution.converged):
+            return res.solution, {"solver": "warm from the lift-off timing's best plan",
+                                  "solves": 1, "failures": 0}
+    res = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task, method="shooting"))
+    if bool(res.solution.converged):
+        return res.solution, {"solver": "shooting", "solves": 1, "failures": 0}
+    walk = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task,
+                                                        method="continuation"))
+    return walk.solution, {"solver": "shooting did not converge; continuation",
+                           "solves": 1 + int(walk.solves), "failures": 1 + int(walk.failures)}
 
 
 def _check_jump_or_drive(spec: PlanSpec, params: VLWIPParams, states, controls):

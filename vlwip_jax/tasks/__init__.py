@@ -39,7 +39,8 @@ from vlwip_jax.tasks.rough_terrain import (SPEED_WEIGHTS, SpeedTracking, Terrain
                                            speed_problem)
 from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpData, SwingUpTask,
                                      liftoff_capability, liftoff_gradient, optimize_liftoff,
-                                     solve_swingup, support_forces, swingup_data,
+                                     solve_swingup, solve_swingup_shooting,
+                                     SWINGUP_SHOOTING_OPTIONS, support_forces, swingup_data,
                                      swingup_initial_guess, swingup_interval_dts,
                                      swingup_phase_labels, swingup_problem,
                                      SwingUpMPCSettings, SwingUpScheduleData,
@@ -58,7 +59,7 @@ __all__ = [
     "DriveTask", "DriveData", "drive_problem", "fast_drive_problem", "drive_data",
     "drive_initial_guess", "state_limits", "zero_terminal_cost",
     "SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data", "swingup_initial_guess",
-    "solve_swingup", "liftoff_gradient", "optimize_liftoff", "liftoff_capability",
+    "solve_swingup", "solve_swingup_shooting", "SWINGUP_SHOOTING_OPTIONS", "liftoff_gradient", "optimize_liftoff", "liftoff_capability",
     "support_forces", "swingup_phase_labels", "swingup_interval_dts", "SUPPORT_PHASE",
     "SwingUpMPCSettings", "SwingUpScheduleData", "swingup_schedule", "swingup_schedule_data",
     "swingup_schedule_problem",

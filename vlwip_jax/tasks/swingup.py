@@ -46,12 +46,15 @@ from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
 from vlwip_jax.ocp.realtime import RTISettings
 from vlwip_jax.ocp.sensitivity import value_gradient
+from vlwip_jax.ocp.shooting import ShootingOptions, solve_shooting
 from vlwip_jax.tasks.common import (CostWeights, PDGains, as_data_params, control_box,
                                     friction_cone_rows, state_limit_rows)
 from vlwip_jax.tasks.drive import zero_terminal_cost
+from vlwip_jax.tasks.jump import JUMP_SHOOTING_OPTIONS
 
 __all__ = ["SwingUpTask", "SwingUpData", "swingup_problem", "swingup_data",
-           "swingup_initial_guess", "guess_policy", "solve_swingup", "SWINGUP_CONTINUATION", "liftoff_gradient", "optimize_liftoff",
+           "swingup_initial_guess", "guess_policy", "solve_swingup", "SWINGUP_CONTINUATION",
+           "solve_swingup_shooting", "SWINGUP_SHOOTING_OPTIONS", "SWINGUP_METHODS", "liftoff_gradient", "optimize_liftoff",
            "LiftoffRecord", "swingup_phase_labels", "swingup_interval_dts", "support_forces",
            "LIFTOFF_PHASE", "SUPPORT_PHASE", "liftoff_capability", "SWINGUP_SOLVER_OPTIONS",
            "SwingUpScheduleData", "swingup_schedule_problem", "swingup_schedule_data",
@@ -393,27 +396,79 @@ SWINGUP_CONTINUATION = ContinuationOptions(initial_step=0.05, max_step=0.15, gro
 GUESS_FREE_TIME = 0.75  # s: the free phase of the first, short solve (converges from the guess)
 
 
+# One multiple-shooting solve from the naive knots: T3's settings with the LQ
+# direction unclipped (clipped, the linear rollout of the falling body
+# diverges and every trial is rejected) and a larger budget (lift-off 0.5 s:
+# 521 iterations; 0.25 s and other variants: 1100-2100, the tail of the
+# multiplier updates at violations 1e-4: docs/planning.md).
+SWINGUP_SHOOTING_OPTIONS = JUMP_SHOOTING_OPTIONS._replace(
+    clip_direction=False, solver=JUMP_SHOOTING_OPTIONS.solver._replace(
+        max_outer_iterations=40, max_total_iterations=4000))
+SWINGUP_METHODS = ("auto", "shooting", "continuation")
+
+
+def solve_swingup_shooting(data: SwingUpData, task: SwingUpTask = SwingUpTask(),
+                           options: ShootingOptions = SWINGUP_SHOOTING_OPTIONS) -> Solution:
+    """Solve T2 on ``data`` in one multiple-shooting AL-iLQR solve
+    (:func:`vlwip_jax.ocp.shooting.solve_shooting`), no continuation, from the
+    naive knots: the start state at every knot, the controls of
+    :func:`guess_policy` rolled out over ``data``'s schedule (IPOPT's guess in
+    ``benchmarks/plan.py``)."""
+    problem = swingup_problem(task)
+    y0 = jnp.asarray(reduce_ground_state(task.start_state(data.params)), data.W.dtype)
+    return _solve_shooting(problem, y0, data, options)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _solve_shooting(problem, y0, data, options):
+    U = _guess_rollout(problem, y0, data)
+    X = jnp.broadcast_to(y0, (problem.horizon + 1, y0.shape[0]))
+    return solve_shooting(problem, y0, U, data, X, options=options)
+
+
 def solve_swingup(data: SwingUpData, task: SwingUpTask = SwingUpTask(),
                   warm: Solution | None = None,
                   options: SolverOptions = SWINGUP_SOLVER_OPTIONS,
-                  continuation: ContinuationOptions = SWINGUP_CONTINUATION):
+                  continuation: ContinuationOptions = SWINGUP_CONTINUATION,
+                  method: str = "auto"):
     """Solve T2 on ``data``; returns a
     :class:`~vlwip_jax.ocp.continuation.ContinuationSolution`.
 
     ``warm`` (a converged neighbour, e.g. at a nearby lift-off time): one
-    solve from its feedback policy rolled out on ``data``. Default: by continuation in the free phase's duration,
-    from :data:`GUESS_FREE_TIME` (a swing-up that the solver finds from
+    solve from its feedback policy rolled out on ``data`` (``method`` is then
+    ignored). Otherwise ``method``: ``"shooting"`` -- one multiple-shooting
+    solve from the naive knots (:func:`solve_swingup_shooting`);
+    ``"continuation"`` -- the walk in the free phase's duration, from
+    :data:`GUESS_FREE_TIME` (a swing-up that the solver finds from
     :func:`guess_policy`'s rollout) to ``data``'s: over a long horizon the
-    rollout of the unstable pendulum is too far from any plan to start from.
+    rollout of the unstable pendulum is too far from any plan to start a
+    single-shooting solve from; ``"auto"`` (the default) -- the one solve,
+    the walk only if it did not converge (``solves``, ``failures`` and
+    ``inner_iterations`` then count both).
     """
+    if method not in SWINGUP_METHODS:
+        raise ValueError(f"method must be one of {SWINGUP_METHODS}, got {method!r}")
     problem = swingup_problem(task)
     y0 = jnp.asarray(reduce_ground_state(task.start_state(data.params)), data.W.dtype)
     if warm is not None:
         return _solve_warm(problem, y0, warm_start(problem, y0, warm, data), data, options)
+    shot = None
+    if method != "continuation":
+        sol = solve_swingup_shooting(data, task)
+        one = jnp.asarray(1, jnp.int32)
+        shot = ContinuationSolution(sol, jnp.where(sol.converged, 1.0, -1.0).astype(y0.dtype),
+                                    one, (~sol.converged).astype(jnp.int32),
+                                    sol.inner_iterations)
+        if method == "shooting" or bool(sol.converged):
+            return shot
     free = jnp.minimum(data.durations[1], GUESS_FREE_TIME)
     start = data._replace(durations=data.durations.at[1].set(free))
     U = _guess_rollout(problem, y0, start)
-    return _solve_walk(problem, y0, U, start, data, options, continuation)
+    res = _solve_walk(problem, y0, U, start, data, options, continuation)
+    if shot is None:
+        return res
+    return res._replace(solves=res.solves + shot.solves, failures=res.failures + shot.failures,
+                        inner_iterations=res.inner_iterations + shot.inner_iterations)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 4))
