@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import os
 
-from _common import load_average, pin_one_core, write_section
+from _common import cpu_model, load_average, pin_one_core, write_section
 
 pin_one_core()
 
@@ -361,7 +361,7 @@ def main() -> None:
     t2_rows = _swingup(P, args, have_ipopt) if "swingup" in tasks else None
     if args.no_doc:
         return
-    machine = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with "
+    machine = (f"Machine: {platform.machine()}, {os.cpu_count()} cores, {cpu_model()}, pinned to core 0 with "
                f"one XLA thread, jax {jax.__version__} on {jax.default_backend()}; load "
                f"average {load_before} before / {load_average()} after (other processes share the "
                "cores).")

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import os
 
-from _common import load_average, pin_one_core, write_section
+from _common import cpu_model, load_average, pin_one_core, write_section
 
 pin_one_core()
 
@@ -165,7 +165,7 @@ def main() -> None:
     load = load_average()
     lines = [BEGIN, f"## Where a T1 MPC step's time goes ({datetime.date.today()}, float64)", "",
              f"Command: `{cmd}`  ",
-             f"Machine: {platform.machine()}, {os.cpu_count()} cores, pinned to core 0 with one "
+             f"Machine: {platform.machine()}, {os.cpu_count()} cores, {cpu_model()}, pinned to core 0 with one "
              f"XLA thread, jax {jax.__version__} on {jax.default_backend()}; load average "
              f"{load}.", "",
              f"T1 MPC at its default grid ({N} knots graded {settings.grading:g} over 3 s), "

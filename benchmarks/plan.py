@@ -43,6 +43,7 @@ import platform
 import statistics
 import sys
 import time
+from _common import cpu_model
 
 import jax
 
@@ -68,16 +69,6 @@ except ImportError as exc:  # casadi missing
 
 def _load() -> str:
     return " / ".join(f"{v:.1f}" for v in os.getloadavg())
-
-
-def _cpu_model() -> str:
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def _timed(fn):
@@ -377,7 +368,7 @@ def main() -> None:
         f"## Planner: AL-iLQR vs CasADi + IPOPT ({today}, float64)",
         "",
         f"Command: `{cmd.strip()}`  ",
-        f"Machine: {platform.machine()}, nproc {os.cpu_count()}, {_cpu_model()}, "
+        f"Machine: {platform.machine()}, nproc {os.cpu_count()}, {cpu_model()}, "
         f"jax {jax.__version__} on {jax.default_backend()}; load average (1/5/15 min) "
         f"{load_before} before / {load_after} after (other processes share the cores).",
         "",

@@ -523,8 +523,10 @@ def optimize_liftoff(params: VLWIPParams | None = None, task: SwingUpTask = Swin
                      progress: Callable[[str], None] | None = None):
     """Optimise the lift-off time inside ``task.liftoff_window`` by projected
     gradient descent (optax Adam on ``t_liftoff``, the gradient from
-    :func:`liftoff_gradient`, each re-solve warm-started from the last
-    converged one; ``progress`` gets a line per step). ``learning_rate``
+    :func:`liftoff_gradient`; each re-solve warm-started from the last
+    converged one and, beside it, one cold multiple-shooting solve from the
+    naive knots, the cheaper converged one kept; ``progress`` gets a line
+    per step). ``learning_rate``
     [s] defaults to a tenth of the window (Adam's steps are about that long).
 
     Returns ``(history [LiftoffRecord], (data, solution))`` of the cheapest
@@ -544,7 +546,14 @@ def optimize_liftoff(params: VLWIPParams | None = None, task: SwingUpTask = Swin
         data = swingup_data(params, task, float(t))
         res = solve_swingup(data, task, warm)
         if warm is not None and not bool(res.solution.converged):
-            res = solve_swingup(data, task)  # the warm start failed: the full walk
+            res = solve_swingup(data, task)  # the warm start failed: the default solve
+        elif warm is not None:
+            # a warm start can carry the plan into a worse local optimum
+            # (lift-off 0.3988 s, warm from 0.35 s: 0.497 against the cold
+            # solve's 0.376): the cold one solve beside it, the cheaper kept
+            cold = solve_swingup(data, task, method="shooting")
+            if bool(cold.solution.converged) and cold.solution.cost < res.solution.cost:
+                res = cold
         sol = res.solution
         ok = bool(sol.converged)
         g = float(liftoff_gradient(data, sol, task)) if ok else float("nan")
