@@ -42,7 +42,7 @@ from vlwip_jax.model.state import S, Y, reduce_ground_state, upright_at_rest
 from vlwip_jax.ocp.augmented_lagrangian import solve
 from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
                                         solve_continuation, warm_start)
-from vlwip_jax.ocp.integrators import rk4, rk4_scan
+from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
 from vlwip_jax.ocp.realtime import RTISettings
 from vlwip_jax.ocp.sensitivity import value_gradient
@@ -160,12 +160,8 @@ def swingup_data(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpT
                        W=jnp.asarray(weights.matrix(), dtype))
 
 
-# The RK4 steps of the lying and the free model: unrolled for the MPC (its
-# step's time), the four stages in a scan for the planner (the same
-# arithmetic; each model appears once in the compiled solve: T2's one
-# solve compiled in 8.4 s instead of 11.9 s, solving 20 % slower).
-_UNROLLED_STEPS = (rk4(reduced.lying_ode), rk4(reduced.reduced_ode))
-_SCAN_STEPS = (rk4_scan(reduced.lying_ode), rk4_scan(reduced.reduced_ode))
+_lying_step = rk4(reduced.lying_ode)
+_free_step = rk4(reduced.reduced_ode)
 
 
 def _scaled_support(p, y, u):
@@ -173,13 +169,10 @@ def _scaled_support(p, y, u):
     return reduced.lying_dynamics(p, y, u)[2] / (p.m_t * p.g)
 
 
-def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
-                   steps=_UNROLLED_STEPS) -> Problem:
+def _build_problem(horizon: int, lying: Callable, dt_of: Callable) -> Problem:
     """T2's rows and dynamics on ``horizon`` intervals; ``lying(k, d)`` (bool)
     says whether interval ``k`` lies on the support, ``dt_of(k, d)`` its step
-    [s]; ``steps``: the lying and the free model's RK4 step ``(p, y, u, dt)
-    -> y``. The lift-off knot is the first free one after a lying interval."""
-    lying_step, free_step = steps
+    [s]. The lift-off knot is the first free one after a lying interval."""
 
     def liftoff(k, d):
         return (k > 0) & lying(jnp.maximum(k - 1, 0), d) & ~lying(k, d)
@@ -192,8 +185,8 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
     def dynamics(y, u, k, d):
         dt = dt_of(k, d)
         return jax.lax.cond(lying(k, d),
-                            lambda y: lying_step(d.params, on_support(y, k, d), u, dt),
-                            lambda y: free_step(d.params, y, u, dt), y)
+                            lambda y: _lying_step(d.params, on_support(y, k, d), u, dt),
+                            lambda y: _free_step(d.params, y, u, dt), y)
 
     def stage_cost(y, u, k, d):
         return dt_of(k, d) * u @ d.W @ u
@@ -203,7 +196,7 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
         is_lying = lying(k, d)
         y_s = on_support(y, k, d)
         lam_start = _scaled_support(p, y_s, u)
-        lam_end = _scaled_support(p, lying_step(p, y_s, u, dt_of(k, d)), u)
+        lam_end = _scaled_support(p, _lying_step(p, y_s, u, dt_of(k, d)), u)
         support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
         _, lam_lying, _ = reduced.lying_dynamics(p, y_s, u)
         _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
@@ -245,7 +238,7 @@ def _problem(n_lying: int, n_free: int) -> Problem:
         dts = d.durations / jnp.asarray(counts, d.durations.dtype)
         return jnp.where(lying(k, d), dts[0], dts[1])
 
-    return _build_problem(n_lying + n_free, lying, dt_of, _SCAN_STEPS)
+    return _build_problem(n_lying + n_free, lying, dt_of)
 
 
 def swingup_problem(task: SwingUpTask = SwingUpTask()) -> Problem:
