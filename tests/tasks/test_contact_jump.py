@@ -39,7 +39,8 @@ def test_annealing_ends_at_the_simulators_own_settings():
     pit, step = last.terrain.parts
     assert float(pit.depth) == TASK.pit_depth and float(step.rise) == 0.0
     x = jnp.linspace(-1.0, 4.0, 501)
-    np.testing.assert_array_equal(last.terrain.height(x), TASK.terrain().height(x))
+    np.testing.assert_array_equal(last.terrain.height(x),
+                                  TASK.terrain(planning=True).height(x))
     # the default walk starts on the real pit with the virtual floor over it
     # (priced, stiff), and ends without it; the depth walk starts shallower
     first = levels[0]
@@ -122,10 +123,37 @@ def test_the_problem_knows_no_schedule():
     (dict(gap_start=1.5, gap_end=1.0), "gap_end"),
     (dict(x_goal=1.2), "x_goal"),
     (dict(step_height=-0.1), "step_height"),
+    (dict(landing_margin=-0.01), "landing_margin"),
+    (dict(x_goal=1.55, landing_margin=0.1), "landing_margin"),
 ])
 def test_bad_tasks_are_refused(change, named):
     with pytest.raises(ValueError, match=named):
         dataclasses.replace(TASK, **change).validate()
+
+
+def test_the_planner_plans_on_the_pit_widened_by_the_landing_margin():
+    """The planner's pit reaches ``landing_margin`` past the real far edge
+    (its floor and the virtual floor's window with it); the real pit is the
+    judge's and the trackers'."""
+    m = TASK.landing_margin
+    assert m > 0
+    real, planned = TASK.terrain(), TASK.terrain(planning=True)
+    x = jnp.linspace(-1.0, 4.0, 5001)
+    differ = np.asarray(real.height(x)) != np.asarray(planned.height(x))
+    assert differ.any()
+    assert np.all((np.asarray(x)[differ] > TASK.gap_end - TASK.edge_width)
+                  & (np.asarray(x)[differ] < TASK.gap_end + m))
+    # real ground at the far edge, the planner's pit 1 m deep there
+    assert float(real.height(TASK.gap_end + 0.5 * m)) == 0.0
+    assert float(planned.height(TASK.gap_end + 0.5 * m)) == pytest.approx(-TASK.pit_depth)
+    assert float(planned.height(TASK.gap_end + m)) == 0.0
+    d = cj.contact_jump_data(P, TASK)
+    np.testing.assert_array_equal(d.terrain.height(x), planned.height(x))
+    floor = cj.contact_jump_data(P, TASK, assist_price=1.0).assist
+    assert float(floor.end) == pytest.approx(TASK.gap_end + m)
+    # no margin: the planner's terrain is the real one
+    flat = dataclasses.replace(TASK, landing_margin=0.0)
+    np.testing.assert_array_equal(flat.terrain(planning=True).height(x), real.height(x))
 
 
 def test_the_step_terrain_replaces_the_pit():
@@ -208,7 +236,9 @@ def test_the_virtual_floor_pushes_the_wheel_up_and_its_derivatives_match_fd():
     s[[S.x, S.z, S.xd, S.zd]] = [1.25, R - 0.01, 1.5, -0.2]
     q, qd = jnp.asarray(s[:5]), jnp.asarray(s[5:])
     push = k * 0.01 + c * 0.2  # N, far above the softplus's 1 N
-    window = (1.0 / (1.0 + np.exp(-0.25 / TASK.annealing.assist_edge))) ** 2  # 0.25 m in
+    w = TASK.annealing.assist_edge  # 0.25 m in from the near edge, more from the far one
+    window = (1.0 / (1.0 + np.exp(-0.25 / w))
+              / (1.0 + np.exp(-(TASK.planning_gap_end - 1.25) / w)))
     expected = window * push / (1.0 + np.exp(-0.01 / 0.005))
     F = float(cj.assist_force(d.assist, q, qd))
     np.testing.assert_allclose(F, expected, rtol=1e-9)

@@ -12,6 +12,7 @@ from pathlib import Path
 from vlwip_jax.cli import common
 from vlwip_jax.experiments import planning
 from vlwip_jax.tasks import DriveTask, JumpTask, SwingUpTask
+from vlwip_jax.tasks.contact_jump import LANDING_MARGIN
 
 DEFAULT_OUT = Path("out/plan")
 
@@ -78,6 +79,10 @@ def add(subparsers) -> None:
     p.add_argument("--step-height", type=common.positive, default=None,
                    help="jump --contact-implicit: a step up of this rise [m] at x = 1 m "
                    "instead of the pit")
+    p.add_argument("--landing-margin", type=common.non_negative, default=None,
+                   help="jump --contact-implicit: plan on the pit widened by this [m] past "
+                   "its far edge, so the plan lands on flat ground with room (judged on the "
+                   f"real pit; default {LANDING_MARGIN:g})")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -91,7 +96,8 @@ def run(args: argparse.Namespace) -> int:
         gap_start=args.gap_start, gap_end=args.gap_end, optimize_time=args.optimize_time,
         timing_steps=args.timing_steps, theta0=args.theta0, liftoff_window=args.liftoff_window,
         liftoff_time=args.liftoff_time, contact_implicit=args.contact_implicit,
-        step_height=args.step_height, solver=args.solver)
+        step_height=args.step_height, landing_margin=args.landing_margin,
+        solver=args.solver)
     result = planning.plan_task(args.task, params, options, args.out, gif=not args.no_gif,
                                 fps=args.fps, progress=common.progress)
     if not result.converged:

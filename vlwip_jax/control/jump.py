@@ -39,6 +39,7 @@ from vlwip_jax.model.state import S, Y, reduce_ground_state
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Status
 from vlwip_jax import tasks
+from vlwip_jax.tasks.clearance import pit_clearance
 from vlwip_jax.tasks.common import CONTROL_PERIOD, hold_control_value
 from vlwip_jax.tasks.jump import JumpTask, jump_data, jump_interval_dts, jump_phase_labels
 from vlwip_jax.tasks.jump_closed_loop import JumpContact
@@ -211,24 +212,30 @@ def jump_metrics(states, params: VLWIPParams, task: JumpTask = JumpTask()) -> di
     """Outcome of a jump episode from its true states ``(steps+1, 10)``.
 
     * ``min_z_over_gap``: the lowest wheel-centre height while ``g- < x < g+``
-      (``R_w`` or more: the wheel never dropped below the rim into the pit);
-    * ``cleared``: ``min_z_over_gap >= R_w - 0.02`` and the final ``x > g+``;
+      (the older judge's number: a wheel on the far rim's corner is below
+      ``R_w`` with ``x`` still inside the gap);
+    * ``pit_contact_depth``: the deepest point of the task's pit profile the
+      wheel's disc touched, m below the rim;
+    * ``cleared``: no touch deeper than ``RIM_MARGIN`` and the final ``x > g+``
+      (:func:`vlwip_jax.tasks.clearance.pit_clearance`, on ``task.terrain()``:
+      the pit's walls smoothed over 2 cm inside the gap, the MuJoCo scene's
+      box walls at its edges);
     * ``x_error``: ``|x_end - x_goal|``; ``final_theta``; ``max_abs_theta``;
     * ``success``: the task met: cleared, at rest within ``x_error <= 0.1`` m
       and upright, ``|theta_end| <= 0.3`` rad.
     """
     s = np.asarray(states, float)
     R = float(params.R_w)
-    x, z, theta = s[:, S.x], s[:, S.z], s[:, S.theta]
-    over = (x > task.gap_start) & (x < task.gap_end)
-    min_z = float(z[over].min()) if over.any() else float("nan")
+    z, theta = s[:, S.z], s[:, S.theta]
+    judge = pit_clearance(s, R, task.terrain(), task.gap_start, task.gap_end)
+    min_z, cleared = judge.min_z_over_gap, judge.cleared
     final = s[-1]
-    cleared = bool(over.any() and min_z >= R - 0.02 and final[S.x] > task.gap_end)
     x_err = float(abs(final[S.x] - task.x_goal))
     ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= 0.1
               and abs(final[S.theta]) <= 0.3)
     air = z > R + 0.01
-    return {"success": ok, "cleared": cleared, "min_z_over_gap": min_z, "x_error": x_err,
+    return {"success": ok, "cleared": cleared, "min_z_over_gap": min_z,
+            "pit_contact_depth": judge.contact_depth, "x_error": x_err,
             "final_theta": float(final[S.theta]), "max_abs_theta": float(np.max(np.abs(theta))),
             "final_speed": float(abs(final[S.xd])), "airborne_steps": int(air.sum()),
             "x_goal": float(task.x_goal), "gap": [float(task.gap_start), float(task.gap_end)]}

@@ -24,6 +24,7 @@ from vlwip_jax.experiments.plan_spec import PlanOptions, Planner, PlanSpec, chec
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.tasks import contact_jump as cj
+from vlwip_jax.tasks.clearance import RIM_MARGIN, pit_clearance
 
 __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
            "load_tracker_plan", "CONTACT_JUMP",
@@ -31,7 +32,6 @@ __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker
 
 GOAL_TOLERANCE = 0.05  # m: the open-loop re-simulation must end this close to x_goal
 UPRIGHT_TOLERANCE = 0.1  # rad: ... and this close to upright
-RIM_MARGIN = 0.02  # m: over the pit the wheel centre stays above R_w minus this
 
 
 class ResimCheck(NamedTuple):
@@ -44,10 +44,17 @@ class ResimCheck(NamedTuple):
       final_x_error: |x(T) - x_goal| [m]; final_theta [rad]; final_speed
         |xd(T)| [m/s].
       min_z_over_gap: lowest wheel-centre height while the wheel is over the
-        pit [m] (``nan``: never over it; the step terrain has no pit).
-      cleared: over the pit the wheel never sank below ``R_w - RIM_MARGIN``
-        and it ended beyond the far edge (pit terrain), or it ended on the
-        step's top (step terrain).
+        pit [m] (``nan``: never over it; the step terrain has no pit); the
+        older judge's number (a wheel on the far rim's corner dips below
+        ``R_w`` with its x still inside the gap).
+      contact_depth: the deepest terrain point the wheel's disc touched over
+        the pit and its edges, in m below the rim
+        (:func:`~vlwip_jax.tasks.clearance.pit_clearance`; ``nan``: step
+        terrain, or never near the pit).
+      cleared: the wheel never touched the pit's walls or floor deeper than
+        :data:`~vlwip_jax.tasks.clearance.RIM_MARGIN` below the rim and it
+        ended beyond the far edge (pit terrain), or it ended on the step's
+        top (step terrain).
       success: cleared, within :data:`GOAL_TOLERANCE` of the goal and within
         :data:`UPRIGHT_TOLERANCE` of upright.
       flights: :class:`~vlwip_jax.tasks.contact_jump.Flight` list.
@@ -65,16 +72,18 @@ class ResimCheck(NamedTuple):
     cleared: bool
     success: bool
     flights: list
+    contact_depth: float = math.nan
 
 
 def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, intervals=None,
-                 step_height=None) -> cj.ContactJumpTask:
+                 step_height=None, landing_margin=None) -> cj.ContactJumpTask:
     """The :class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask` with the
     command's overrides; :class:`RequestError` names a bad one."""
     task = cj.ContactJumpTask()
     changes = {k: v for k, v in dict(gap_start=gap_start, gap_end=gap_end, x_goal=x_goal,
                                      horizon=horizon, intervals=intervals,
-                                     step_height=step_height).items() if v is not None}
+                                     step_height=step_height,
+                                     landing_margin=landing_margin).items() if v is not None}
     if step_height is not None and (gap_start is not None or gap_end is not None):
         raise RequestError(f"--step-height {step_height:g} replaces the pit: give it without "
                            "--gap-start/--gap-end")
@@ -86,7 +95,8 @@ def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, interv
     except ValueError as err:
         flags = {"gap_end": "--gap-end", "gap_start": "--gap-start", "x_goal": "--x-goal",
                  "horizon": "--horizon", "intervals": "--intervals",
-                 "step_position": "--step-height", "step_height": "--step-height"}
+                 "step_position": "--step-height", "step_height": "--step-height",
+                 "landing_margin": "--landing-margin"}
         text = str(err)
         for field, flag in flags.items():
             text = text.replace(field, flag)
@@ -113,11 +123,10 @@ def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray
     final = X[-1]
     R = float(params.R_w)
     if task.has_pit:
-        over = (X[:, S.x] > task.gap_start) & (X[:, S.x] < task.gap_end)
-        min_z = float(X[over, S.z].min()) if over.any() else math.nan
-        cleared = bool(over.any() and min_z >= R - RIM_MARGIN and final[S.x] > task.gap_end)
+        judge = pit_clearance(X, R, task.terrain(terrain_scale), task.gap_start, task.gap_end)
+        min_z, cleared, depth = judge.min_z_over_gap, judge.cleared, judge.contact_depth
     else:
-        min_z = math.nan
+        min_z, depth = math.nan, math.nan
         top = R + task.step_height - RIM_MARGIN
         cleared = bool(final[S.x] > task.step_position and final[S.z] >= top)
     x_err = float(abs(final[S.x] - task.x_goal))
@@ -130,7 +139,8 @@ def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray
         knot_error=float(np.max(np.abs(knots - np.asarray(states)))),
         final_x_error=x_err, final_theta=float(final[S.theta]),
         final_speed=float(abs(final[S.xd])), min_z_over_gap=min_z, cleared=cleared,
-        success=ok, flights=cj.flights(np.asarray(traj.t), X, wheel, params))
+        success=ok, flights=cj.flights(np.asarray(traj.t), X, wheel, params),
+        contact_depth=depth)
 
 
 def resim_entries(check: ResimCheck) -> dict:
@@ -141,6 +151,7 @@ def resim_entries(check: ResimCheck) -> dict:
             "resim_final_theta_rad": check.final_theta,
             "resim_final_speed_mps": check.final_speed,
             "resim_min_z_over_gap_m": check.min_z_over_gap,
+            "resim_pit_contact_depth_m": check.contact_depth,
             "flights": [f._asdict() for f in check.flights]}
 
 
@@ -189,7 +200,7 @@ def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     """The jump through the contact simulator from the naive guess
     (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
     task = contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon, o.intervals,
-                        o.step_height)
+                        o.step_height, o.landing_margin)
     check_reach(task.x_goal, task.horizon, params)
     dtype = jnp.result_type(float)
     s0 = jnp.asarray(task.start_state(params), dtype)
@@ -228,7 +239,8 @@ def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
     entries.update(terrain={"pit": list(spec.gap) if spec.gap else None,
                             "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
                             "step_height_m": task.step_height,
-                            "step_position_m": task.step_position},
+                            "step_position_m": task.step_position,
+                            "landing_margin_m": task.landing_margin},
                    contact_implicit=True)
     return check, entries, {"phase": phase}
 

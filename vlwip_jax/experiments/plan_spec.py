@@ -39,6 +39,8 @@ class PlanOptions(NamedTuple):
         schedule (:mod:`vlwip_jax.tasks.contact_jump`).
       step_height: jump --contact-implicit: a step up of this rise [m] at
         x = 1 m instead of the pit.
+      landing_margin: jump --contact-implicit: plan on the pit widened by this
+        [m] on the far side (``None``: the task's default).
       solver: jump: ``"shooting"`` (``None`` means it: one multiple-shooting
         solve from the naive knots, the walk if that one does not converge,
         :func:`vlwip_jax.tasks.solve_jump_default`) or ``"continuation"``
@@ -57,6 +59,7 @@ class PlanOptions(NamedTuple):
     liftoff_time: float | None = None
     contact_implicit: bool = False
     step_height: float | None = None
+    landing_margin: float | None = None
     solver: str | None = None
 
 

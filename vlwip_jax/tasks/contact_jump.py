@@ -74,7 +74,14 @@ __all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpT
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
            "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
            "assist_window", "assist_force", "main_flight_phases",
-           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION"]
+           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION", "LANDING_MARGIN"]
+
+# m: the planner's pit reaches this far past the real far edge (robust planning
+# against a conservative terrain: the plan lands on flat ground at least this
+# far beyond the real edge, room for a tracker's error; re-simulated on the
+# real pit; docs/planning.md)
+LANDING_MARGIN = 0.1
+
 
 @dataclasses.dataclass(frozen=True)
 class ContactJumpTask:
@@ -85,6 +92,9 @@ class ContactJumpTask:
     ``gap_end`` for ``pit_depth``), or, with ``step_height > 0``, a step up
     of that rise at ``step_position`` (and no pit). ``horizon / intervals``
     must be a whole number of ``physics_step`` (the simulator's 1 ms).
+    ``landing_margin`` [m]: the planner plans on the pit widened by it on the
+    far side (:meth:`terrain` with ``planning=True``; the judge and the
+    trackers see the real pit).
     """
 
     gap_start: float = JumpTask.gap_start  # m
@@ -97,6 +107,7 @@ class ContactJumpTask:
     horizon: float = JumpTask.horizon  # s
     intervals: int = 100
     physics_step: float = PHYSICS_STEP  # s
+    landing_margin: float = LANDING_MARGIN  # m
     annealing: ContactAnnealing = ContactAnnealing()
 
     def validate(self) -> "ContactJumpTask":
@@ -116,9 +127,12 @@ class ContactJumpTask:
                                  f"{self.gap_start:g}")
             if self.gap_start <= 0:
                 raise ValueError(f"gap_start {self.gap_start:g} must lie ahead of x = 0")
-            if self.x_goal < self.gap_end:
+            if not (self.landing_margin >= 0 and math.isfinite(self.landing_margin)):
+                raise ValueError(f"landing_margin must be >= 0, got {self.landing_margin!r}")
+            if self.x_goal < self.gap_end + self.landing_margin:
                 raise ValueError(f"x_goal {self.x_goal:g} lies before the gap's far edge "
-                                 f"{self.gap_end:g}")
+                                 f"{self.gap_end:g} plus landing_margin "
+                                 f"{self.landing_margin:g}")
         elif not 0 < self.step_position < self.x_goal:
             raise ValueError(f"step_position {self.step_position:g} must lie between the "
                              f"start 0 and x_goal {self.x_goal:g}")
@@ -137,14 +151,22 @@ class ContactJumpTask:
     def start_state(self, params: VLWIPParams) -> np.ndarray:
         return upright_at_rest(params)
 
-    def terrain(self, scale: float = 1.0) -> _terrain.Sum:
+    @property
+    def planning_gap_end(self) -> float:
+        """The far edge of the planner's pit [m]: ``gap_end + landing_margin``."""
+        return self.gap_end + (self.landing_margin if self.has_pit else 0.0)
+
+    def terrain(self, scale: float = 1.0, planning: bool = False) -> _terrain.Sum:
         """The terrain, its features scaled by ``scale`` (a pit of zero depth
         or a step of zero rise is level ground): ``Sum(Pit, Step)`` always,
-        so that every variant has one pytree structure (one compilation)."""
+        so that every variant has one pytree structure (one compilation).
+        ``planning``: the planner's pit, its far edge at
+        :attr:`planning_gap_end`."""
         dtype = jnp.result_type(float)
         depth = self.pit_depth if self.has_pit else 0.0
+        end = self.planning_gap_end if planning else self.gap_end
         pit = _terrain.Pit(*(jnp.asarray(v, dtype) for v in
-                             (self.gap_start, self.gap_end, scale * depth, self.edge_width)))
+                             (self.gap_start, end, scale * depth, self.edge_width)))
         step = _terrain.Step(*(jnp.asarray(v, dtype) for v in
                                (self.step_position, scale * self.step_height, self.edge_width)))
         return _terrain.combine(pit, step)
@@ -227,7 +249,8 @@ def contact_jump_data(params: VLWIPParams | None = None,
                       assist_price: float = math.inf,
                       assist_stiffness: float | None = None) -> ContactJumpData:
     """The data of one annealing level (default: the simulator's own contact
-    settings on the full terrain). ``assist_price``, ``assist_stiffness``
+    settings on the full terrain, the planner's pit: ``task.terrain(scale,
+    planning=True)``). ``assist_price``, ``assist_stiffness``
     [N/m]: the virtual floor's (:class:`AssistData`; price ``inf``: no
     floor, gain and price 0; stiffness default ``task.annealing``'s)."""
     dtype = jnp.result_type(float)
@@ -236,7 +259,7 @@ def contact_jump_data(params: VLWIPParams | None = None,
     p = default_params() if params is None else params
     a = task.annealing
     if task.has_pit:
-        lo, hi, top = task.gap_start, task.gap_end, 0.0
+        lo, hi, top = task.gap_start, task.planning_gap_end, 0.0
     else:  # the step's face: a ramp of floor before it, at its top's height
         lo, hi, top = task.step_position - 0.3, task.step_position, task.step_height
     on = math.isfinite(assist_price)
@@ -246,7 +269,7 @@ def contact_jump_data(params: VLWIPParams | None = None,
         lo, hi, a.assist_edge, float(p.R_w) + top, k, damping,
         1.0, 0.005, assist_price if on else 0.0, weights.f_scale, 1.0 if on else 0.0)))
     return ContactJumpData(
-        params=as_data_params(params), terrain=task.terrain(terrain_scale),
+        params=as_data_params(params), terrain=task.terrain(terrain_scale, planning=True),
         contact=ContactParams(smoothing=jnp.asarray(smoothing, dtype),
                               erp=jnp.asarray(cp.erp, dtype)),
         x_goal=jnp.asarray(task.x_goal, dtype), W=jnp.asarray(weights.matrix(), dtype),
