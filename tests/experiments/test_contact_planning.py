@@ -14,6 +14,7 @@ from vlwip_jax.model.state import S  # noqa: E402
 from vlwip_jax.ocp.continuation import warm_start  # noqa: E402
 from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
+from vlwip_jax.tasks.clearance import RIM_MARGIN  # noqa: E402
 
 P = default_params()
 
@@ -86,10 +87,10 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     7-10 min on one core): its last level is the simulator's own settings
     with no assist, and the plan's controls replayed open loop in the JAX
     simulator cross the real pit (1 m deep) in one flight that no knot was
-    told about, and end within 5 cm of the goal, upright. Measured: the
-    wheel centre dips 2.4-2.8 cm below the rim over the far edge, so the
-    check's ``cleared`` (2 cm margin) is False; the wheel never drops into
-    the pit (asserted here with 4 cm; docs/planning.md)."""
+    told about, end within 5 cm of the goal, upright, and clear the pit: the
+    wheel's disc touches nothing deeper than the rim's first millimetres
+    (``cleared``, :func:`vlwip_jax.tasks.clearance.pit_clearance`; measured
+    1.2 mm, docs/planning.md)."""
     task = contact_planning.contact_task()
     res = cj.solve_contact_jump(P, task)
     assert res.reached_final and res.levels[-1].accepted
@@ -99,7 +100,7 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     assert check.knot_error < 1e-6
     assert check.final_x_error <= contact_planning.GOAL_TOLERANCE
     assert abs(check.final_theta) <= contact_planning.UPRIGHT_TOLERANCE
-    assert check.min_z_over_gap >= float(P.R_w) - 0.04
+    assert check.cleared and check.contact_depth <= RIM_MARGIN
     over = [f for f in check.flights
             if f.takeoff_x < task.gap_start + 0.1 and f.touchdown_x > task.gap_end - 0.2]
     assert over, check.flights

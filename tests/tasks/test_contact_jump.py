@@ -124,6 +124,7 @@ def test_the_problem_knows_no_schedule():
     (dict(x_goal=1.2), "x_goal"),
     (dict(step_height=-0.1), "step_height"),
     (dict(landing_margin=-0.01), "landing_margin"),
+    (dict(landing_rise=-0.01), "landing_rise"),
     (dict(x_goal=1.55, landing_margin=0.1), "landing_margin"),
 ])
 def test_bad_tasks_are_refused(change, named):
@@ -135,9 +136,9 @@ def test_the_planner_plans_on_the_pit_widened_by_the_landing_margin():
     """The planner's pit reaches ``landing_margin`` past the real far edge
     (its floor and the virtual floor's window with it); the real pit is the
     judge's and the trackers'."""
-    m = TASK.landing_margin
-    assert m > 0
-    real, planned = TASK.terrain(), TASK.terrain(planning=True)
+    task = dataclasses.replace(TASK, landing_margin=0.1).validate()
+    m = task.landing_margin
+    real, planned = task.terrain(), task.terrain(planning=True)
     x = jnp.linspace(-1.0, 4.0, 5001)
     differ = np.asarray(real.height(x)) != np.asarray(planned.height(x))
     assert differ.any()
@@ -147,13 +148,20 @@ def test_the_planner_plans_on_the_pit_widened_by_the_landing_margin():
     assert float(real.height(TASK.gap_end + 0.5 * m)) == 0.0
     assert float(planned.height(TASK.gap_end + 0.5 * m)) == pytest.approx(-TASK.pit_depth)
     assert float(planned.height(TASK.gap_end + m)) == 0.0
-    d = cj.contact_jump_data(P, TASK)
+    d = cj.contact_jump_data(P, task)
     np.testing.assert_array_equal(d.terrain.height(x), planned.height(x))
-    floor = cj.contact_jump_data(P, TASK, assist_price=1.0).assist
+    floor = cj.contact_jump_data(P, task, assist_price=1.0).assist
     assert float(floor.end) == pytest.approx(TASK.gap_end + m)
-    # no margin: the planner's terrain is the real one
-    flat = dataclasses.replace(TASK, landing_margin=0.0)
+    # no margin, no rise: the planner's terrain is the real one
+    flat = dataclasses.replace(task, landing_margin=0.0, landing_rise=0.0)
     np.testing.assert_array_equal(flat.terrain(planning=True).height(x), real.height(x))
+    # a rise: the far ground raised from the top of the pit's far wall on,
+    # the near ground and the pit as they were
+    up = dataclasses.replace(flat, landing_rise=0.03).validate().terrain(planning=True)
+    h, h0, xs = np.asarray(up.height(x)), np.asarray(real.height(x)), np.asarray(x)
+    np.testing.assert_allclose(h[xs >= TASK.gap_end], 0.03, atol=1e-12)
+    np.testing.assert_array_equal(h[xs <= TASK.gap_end - TASK.edge_width],
+                                  h0[xs <= TASK.gap_end - TASK.edge_width])
 
 
 def test_the_step_terrain_replaces_the_pit():

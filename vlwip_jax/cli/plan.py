@@ -12,7 +12,7 @@ from pathlib import Path
 from vlwip_jax.cli import common
 from vlwip_jax.experiments import planning
 from vlwip_jax.tasks import DriveTask, JumpTask, SwingUpTask
-from vlwip_jax.tasks.contact_jump import LANDING_MARGIN
+from vlwip_jax.tasks.contact_jump import LANDING_MARGIN, LANDING_RISE
 
 DEFAULT_OUT = Path("out/plan")
 
@@ -83,6 +83,9 @@ def add(subparsers) -> None:
                    help="jump --contact-implicit: plan on the pit widened by this [m] past "
                    "its far edge, so the plan lands on flat ground with room (judged on the "
                    f"real pit; default {LANDING_MARGIN:g})")
+    p.add_argument("--landing-rise", type=common.non_negative, default=None,
+                   help="jump --contact-implicit: plan with the ground past the pit's far edge "
+                   f"raised by this [m] (judged on the real pit; default {LANDING_RISE:g})")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -97,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         timing_steps=args.timing_steps, theta0=args.theta0, liftoff_window=args.liftoff_window,
         liftoff_time=args.liftoff_time, contact_implicit=args.contact_implicit,
         step_height=args.step_height, landing_margin=args.landing_margin,
+        landing_rise=args.landing_rise,
         solver=args.solver)
     result = planning.plan_task(args.task, params, options, args.out, gif=not args.no_gif,
                                 fps=args.fps, progress=common.progress)

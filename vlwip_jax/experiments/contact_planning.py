@@ -76,14 +76,16 @@ class ResimCheck(NamedTuple):
 
 
 def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, intervals=None,
-                 step_height=None, landing_margin=None) -> cj.ContactJumpTask:
+                 step_height=None, landing_margin=None,
+                 landing_rise=None) -> cj.ContactJumpTask:
     """The :class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask` with the
     command's overrides; :class:`RequestError` names a bad one."""
     task = cj.ContactJumpTask()
     changes = {k: v for k, v in dict(gap_start=gap_start, gap_end=gap_end, x_goal=x_goal,
                                      horizon=horizon, intervals=intervals,
                                      step_height=step_height,
-                                     landing_margin=landing_margin).items() if v is not None}
+                                     landing_margin=landing_margin,
+                                     landing_rise=landing_rise).items() if v is not None}
     if step_height is not None and (gap_start is not None or gap_end is not None):
         raise RequestError(f"--step-height {step_height:g} replaces the pit: give it without "
                            "--gap-start/--gap-end")
@@ -96,7 +98,7 @@ def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, interv
         flags = {"gap_end": "--gap-end", "gap_start": "--gap-start", "x_goal": "--x-goal",
                  "horizon": "--horizon", "intervals": "--intervals",
                  "step_position": "--step-height", "step_height": "--step-height",
-                 "landing_margin": "--landing-margin"}
+                 "landing_margin": "--landing-margin", "landing_rise": "--landing-rise"}
         text = str(err)
         for field, flag in flags.items():
             text = text.replace(field, flag)
@@ -200,7 +202,7 @@ def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     """The jump through the contact simulator from the naive guess
     (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
     task = contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon, o.intervals,
-                        o.step_height, o.landing_margin)
+                        o.step_height, o.landing_margin, o.landing_rise)
     check_reach(task.x_goal, task.horizon, params)
     dtype = jnp.result_type(float)
     s0 = jnp.asarray(task.start_state(params), dtype)
@@ -240,7 +242,8 @@ def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
                             "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
                             "step_height_m": task.step_height,
                             "step_position_m": task.step_position,
-                            "landing_margin_m": task.landing_margin},
+                            "landing_margin_m": task.landing_margin,
+                            "landing_rise_m": task.landing_rise},
                    contact_implicit=True)
     return check, entries, {"phase": phase}
 

@@ -41,6 +41,8 @@ class PlanOptions(NamedTuple):
         x = 1 m instead of the pit.
       landing_margin: jump --contact-implicit: plan on the pit widened by this
         [m] on the far side (``None``: the task's default).
+      landing_rise: jump --contact-implicit: ... and its far ground raised by
+        this [m] (``None``: the task's default).
       solver: jump: ``"shooting"`` (``None`` means it: one multiple-shooting
         solve from the naive knots, the walk if that one does not converge,
         :func:`vlwip_jax.tasks.solve_jump_default`) or ``"continuation"``
@@ -60,6 +62,7 @@ class PlanOptions(NamedTuple):
     contact_implicit: bool = False
     step_height: float | None = None
     landing_margin: float | None = None
+    landing_rise: float | None = None
     solver: str | None = None
 
 

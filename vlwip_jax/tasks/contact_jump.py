@@ -74,13 +74,18 @@ __all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpT
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
            "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
            "assist_window", "assist_force", "main_flight_phases",
-           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION", "LANDING_MARGIN"]
+           "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION", "LANDING_MARGIN",
+           "LANDING_RISE"]
 
-# m: the planner's pit reaches this far past the real far edge (robust planning
-# against a conservative terrain: the plan lands on flat ground at least this
-# far beyond the real edge, room for a tracker's error; re-simulated on the
-# real pit; docs/planning.md)
-LANDING_MARGIN = 0.1
+# m: the planner's pit may reach this far past the real far edge (planning
+# against a conservative terrain, the landing on flat ground past the real
+# edge), 0 by default: measured (docs/planning.md), 0.1 m stops the walk at its
+# first solve and 0.05 m gives a plan that rebounds off the phantom wall and
+# falls over on the real pit, while the plain walk clears it (JAX and MuJoCo)
+LANDING_MARGIN = 0.0
+# m: ... and its ground beyond the far edge this much higher than the real
+# one (the plan reaches the far corner with height in hand); 0 as above
+LANDING_RISE = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,8 +98,9 @@ class ContactJumpTask:
     of that rise at ``step_position`` (and no pit). ``horizon / intervals``
     must be a whole number of ``physics_step`` (the simulator's 1 ms).
     ``landing_margin`` [m]: the planner plans on the pit widened by it on the
-    far side (:meth:`terrain` with ``planning=True``; the judge and the
-    trackers see the real pit).
+    far side, and with ``landing_rise`` [m] its ground beyond the far edge
+    raised by that (:meth:`terrain` with ``planning=True``; the judge and
+    the trackers see the real pit).
     """
 
     gap_start: float = JumpTask.gap_start  # m
@@ -108,6 +114,7 @@ class ContactJumpTask:
     intervals: int = 100
     physics_step: float = PHYSICS_STEP  # s
     landing_margin: float = LANDING_MARGIN  # m
+    landing_rise: float = LANDING_RISE  # m
     annealing: ContactAnnealing = ContactAnnealing()
 
     def validate(self) -> "ContactJumpTask":
@@ -129,6 +136,8 @@ class ContactJumpTask:
                 raise ValueError(f"gap_start {self.gap_start:g} must lie ahead of x = 0")
             if not (self.landing_margin >= 0 and math.isfinite(self.landing_margin)):
                 raise ValueError(f"landing_margin must be >= 0, got {self.landing_margin!r}")
+            if not (self.landing_rise >= 0 and math.isfinite(self.landing_rise)):
+                raise ValueError(f"landing_rise must be >= 0, got {self.landing_rise!r}")
             if self.x_goal < self.gap_end + self.landing_margin:
                 raise ValueError(f"x_goal {self.x_goal:g} lies before the gap's far edge "
                                  f"{self.gap_end:g} plus landing_margin "
@@ -161,14 +170,20 @@ class ContactJumpTask:
         or a step of zero rise is level ground): ``Sum(Pit, Step)`` always,
         so that every variant has one pytree structure (one compilation).
         ``planning``: the planner's pit, its far edge at
-        :attr:`planning_gap_end`."""
+        :attr:`planning_gap_end` and the ground beyond it ``landing_rise``
+        higher (a step rising along the pit's far wall)."""
         dtype = jnp.result_type(float)
         depth = self.pit_depth if self.has_pit else 0.0
         end = self.planning_gap_end if planning else self.gap_end
         pit = _terrain.Pit(*(jnp.asarray(v, dtype) for v in
                              (self.gap_start, end, scale * depth, self.edge_width)))
+        if self.has_pit:
+            rise = self.landing_rise if planning else 0.0
+            where = end - self.edge_width
+        else:
+            rise, where = self.step_height, self.step_position
         step = _terrain.Step(*(jnp.asarray(v, dtype) for v in
-                               (self.step_position, scale * self.step_height, self.edge_width)))
+                               (where, scale * rise, self.edge_width)))
         return _terrain.combine(pit, step)
 
     def jump_task(self) -> JumpTask:
