@@ -127,6 +127,11 @@ def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
     (["jump", "--step-height", "0.2"], "--contact-implicit"),
     (["jump", "--contact-implicit", "--step-height", "0.2", "--gap-end", "2"], "replaces"),
     (["drive", "--contact-implicit"], "jump task only"),
+    (["jump", "--landing-margin", "0.1"], "--contact-implicit"),
+    (["jump", "--gentle-first"], "--contact-implicit"),
+    (["jump", "--contact-implicit", "--step-height", "0.2", "--landing-rise", "0.02"],
+     "--landing-rise"),
+    (["jump", "--contact-implicit", "--landing-margin", "1.2"], "--landing-margin"),
 ])
 def test_plan_infeasible_request_exits_2_naming_the_value(args, named, tmp_path, capsys):
     out = tmp_path / "out"

@@ -86,6 +86,9 @@ def add(subparsers) -> None:
     p.add_argument("--landing-rise", type=common.non_negative, default=None,
                    help="jump --contact-implicit: plan with the ground past the pit's far edge "
                    f"raised by this [m] (judged on the real pit; default {LANDING_RISE:g})")
+    p.add_argument("--gentle-first", action="store_true",
+                   help="jump --contact-implicit: the walk's first solve with the later "
+                   "solves' gentler penalty growth (measured: makes --step-height 0.2 work)")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         timing_steps=args.timing_steps, theta0=args.theta0, liftoff_window=args.liftoff_window,
         liftoff_time=args.liftoff_time, contact_implicit=args.contact_implicit,
         step_height=args.step_height, landing_margin=args.landing_margin,
-        landing_rise=args.landing_rise,
+        landing_rise=args.landing_rise, gentle_first=args.gentle_first,
         solver=args.solver)
     result = planning.plan_task(args.task, params, options, args.out, gif=not args.no_gif,
                                 fps=args.fps, progress=common.progress)

@@ -77,7 +77,7 @@ class ResimCheck(NamedTuple):
 
 def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, intervals=None,
                  step_height=None, landing_margin=None,
-                 landing_rise=None) -> cj.ContactJumpTask:
+                 landing_rise=None, gentle_first=None) -> cj.ContactJumpTask:
     """The :class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask` with the
     command's overrides; :class:`RequestError` names a bad one."""
     task = cj.ContactJumpTask()
@@ -92,6 +92,9 @@ def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, interv
     if step_height is not None and step_height <= 0:
         raise RequestError(f"--step-height {step_height:g} must be positive")
     task = dataclasses.replace(task, **changes)
+    if gentle_first is not None:
+        task = dataclasses.replace(task, annealing=dataclasses.replace(
+            task.annealing, gentle_first=bool(gentle_first)))
     try:
         return task.validate()
     except ValueError as err:
@@ -202,7 +205,8 @@ def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     """The jump through the contact simulator from the naive guess
     (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
     task = contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon, o.intervals,
-                        o.step_height, o.landing_margin, o.landing_rise)
+                        o.step_height, o.landing_margin, o.landing_rise,
+                        o.gentle_first or None)
     check_reach(task.x_goal, task.horizon, params)
     dtype = jnp.result_type(float)
     s0 = jnp.asarray(task.start_state(params), dtype)

@@ -43,6 +43,8 @@ class PlanOptions(NamedTuple):
         [m] on the far side (``None``: the task's default).
       landing_rise: jump --contact-implicit: ... and its far ground raised by
         this [m] (``None``: the task's default).
+      gentle_first: jump --contact-implicit: the walk's first solve with the
+        warm levels' gentler penalty growth (``ContactAnnealing.gentle_first``).
       solver: jump: ``"shooting"`` (``None`` means it: one multiple-shooting
         solve from the naive knots, the walk if that one does not converge,
         :func:`vlwip_jax.tasks.solve_jump_default`) or ``"continuation"``
@@ -63,6 +65,7 @@ class PlanOptions(NamedTuple):
     step_height: float | None = None
     landing_margin: float | None = None
     landing_rise: float | None = None
+    gentle_first: bool = False
     solver: str | None = None
 
 

@@ -253,6 +253,15 @@ def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOption
     if options.step_height is not None and not options.contact_implicit:
         raise RequestError("--step-height needs --contact-implicit (the scheduled jump "
                            "knows the pit only)")
+    if options.gentle_first and not options.contact_implicit:
+        raise RequestError("--gentle-first needs --contact-implicit")
+    for flag, value in (("--landing-margin", options.landing_margin),
+                        ("--landing-rise", options.landing_rise)):
+        if value is not None and not options.contact_implicit:
+            raise RequestError(f"{flag} needs --contact-implicit (a planning margin of the "
+                               "contact-implicit jump)")
+        if value is not None and options.step_height is not None:
+            raise RequestError(f"{flag} shapes the pit: give it without --step-height")
     if options.solver is not None and options.solver not in JUMP_SOLVERS:
         raise RequestError(f"--solver {options.solver!r}: choose from {', '.join(JUMP_SOLVERS)}")
     if options.solver is not None and (name != "jump" or options.contact_implicit):

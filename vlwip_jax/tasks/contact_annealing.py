@@ -73,6 +73,10 @@ class ContactAnnealing:
     # The last level is accepted at this goal violation (None: the solver's
     # constraint_tol); the open-loop re-simulation judges the plan anyway.
     final_violation: float | None = 0.02
+    # The first solve (from the naive guess) with the warm levels' gentler
+    # penalty growth (x3 where a row's violation did not halve, 30 outer
+    # iterations) instead of the solver options' own.
+    gentle_first: bool = False
 
     def steps(self) -> tuple:
         """``levels`` as ``(terrain_scale, smoothing, assist_price,

@@ -594,9 +594,11 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         # warm-started levels: gentler penalty growth (x3 where a row's
         # violation did not halve; the default x10 where it did not fall to a
         # quarter declared INFEASIBLE within 50-100 iterations)
-        opts = options if best is None else options._replace(
-            penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30,
-            penalty_init=task.annealing.warm_penalty)
+        gentle = dict(penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30)
+        if best is not None:
+            opts = options._replace(**gentle, penalty_init=task.annealing.warm_penalty)
+        else:
+            opts = options._replace(**gentle) if task.annealing.gentle_first else options
         if not final and best is not None:
             opts = opts._replace(max_total_iterations=min(
                 options.max_total_iterations, task.annealing.intermediate_iterations))
