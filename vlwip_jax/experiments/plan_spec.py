@@ -39,6 +39,12 @@ class PlanOptions(NamedTuple):
         schedule (:mod:`vlwip_jax.tasks.contact_jump`).
       step_height: jump --contact-implicit: a step up of this rise [m] at
         x = 1 m instead of the pit.
+      landing_margin: jump --contact-implicit: plan on the pit widened by this
+        [m] on the far side (``None``: the task's default).
+      landing_rise: jump --contact-implicit: ... and its far ground raised by
+        this [m] (``None``: the task's default).
+      gentle_first: jump --contact-implicit: the walk's first solve with the
+        warm levels' gentler penalty growth (``ContactAnnealing.gentle_first``).
       solver: jump: ``"shooting"`` (``None`` means it: one multiple-shooting
         solve from the naive knots, the walk if that one does not converge,
         :func:`vlwip_jax.tasks.solve_jump_default`) or ``"continuation"``
@@ -57,6 +63,9 @@ class PlanOptions(NamedTuple):
     liftoff_time: float | None = None
     contact_implicit: bool = False
     step_height: float | None = None
+    landing_margin: float | None = None
+    landing_rise: float | None = None
+    gentle_first: bool = False
     solver: str | None = None
 
 
