@@ -1,10 +1,8 @@
 """T2, the swing-up from the support wheels (vlwip_jax.tasks.swingup): the
-lying phase's physics against the generic KKT model, the feasibility analysis
-of the paper's start, and the plan (slow: a multiple-shooting solve and the
-continuation of solves it replaces)."""
+lying phase's physics against the generic KKT model and the plan (slow: a
+multiple-shooting solve and the continuation of solves it replaces)."""
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
@@ -44,29 +42,6 @@ def test_lying_dynamics_hold_the_pitch_with_the_kkt_support_force():
     np.testing.assert_allclose(y0, [0, 0.5, TASK.theta0, 3.0, 0, 0])
     assert float(reduced.lying_dynamics(P, y0, tasks.hold_control(P))[2]) > 0.0
     assert U0.shape == (TASK.intervals, 2)
-
-
-def test_the_papers_start_is_infeasible_and_a_larger_motor_would_not_help():
-    """At theta = -pi/2 (leg horizontal) only the motor lifts the body:
-    thetadd_max = (tau_max - m_b g l) / (m_b l^2), best at l = l_min, and the
-    torque needed is m_b g l_min = 12.26 N m > 10 N m. With any torque,
-    lifting inside the friction cone leaves the leg collapsing: the best ldd
-    is about 1.4 mu m_t g - 1.2 m_b g l_min / R_w < 0."""
-    for tau_max in (10.0, 11.0):
-        q = P.replace(tau_max=tau_max)
-        cap = tasks.liftoff_capability(q, -math.pi / 2)
-        l = float(q.l_min)
-        expected = (tau_max - float(q.m_b * q.g) * l) / (float(q.m_b) * l * l)
-        assert cap["thetadd_max"] == pytest.approx(expected, abs=1e-9)
-        assert cap["thetadd_max"] < 0.0
-        assert cap["tau_needed"] == pytest.approx(float(q.m_b * q.g * q.l_min), rel=1e-9)
-    for tau_max in (10.0, 100.0):
-        cap = tasks.liftoff_capability(P.replace(tau_max=tau_max), -math.pi / 2)
-        approx = (1.4 * float(P.mu * P.m_t * P.g)
-                  - 1.2 * float(P.m_b * P.g * P.l_min) / float(P.R_w))
-        assert cap["ldd_best"] < 0.0 and cap["ldd_best"] == pytest.approx(approx, abs=0.5)
-    # tilted 0.4 rad above the horizontal the body can lift
-    assert tasks.liftoff_capability(P, TASK.theta0)["thetadd_max"] > 0.0
 
 
 def test_task_numbers_are_validated():

@@ -187,13 +187,11 @@ def _solve_swingup(spec: PlanSpec):
         if bool(res.solution.converged):
             return res.solution, {"solver": "warm from the lift-off timing's best plan",
                                   "solves": 1, "failures": 0}
-    res = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task, method="shooting"))
-    if bool(res.solution.converged):
-        return res.solution, {"solver": "shooting", "solves": 1, "failures": 0}
-    walk = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task,
-                                                        method="continuation"))
-    return walk.solution, {"solver": "shooting did not converge; continuation",
-                           "solves": 1 + int(walk.solves), "failures": 1 + int(walk.failures)}
+    res = jax.block_until_ready(task_lib.solve_swingup(spec.data, spec.task))  # "auto"
+    solves = int(res.solves)  # 1: the one solve converged; more: it fell back to the walk
+    return res.solution, {"solver": "shooting" if solves == 1 else
+                          "shooting did not converge; continuation",
+                          "solves": solves, "failures": int(res.failures)}
 
 
 def _check_jump_or_drive(spec: PlanSpec, params: VLWIPParams, states, controls):

@@ -38,7 +38,7 @@ from vlwip_jax.tasks.noise import GOAL_WEIGHTS, GoalTracking, NoiseSweep, goal_c
 from vlwip_jax.tasks.rough_terrain import (SPEED_WEIGHTS, SpeedTracking, TerrainSweep, speed_cost,
                                            speed_problem)
 from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpData, SwingUpTask,
-                                     liftoff_capability, liftoff_gradient, optimize_liftoff,
+                                     liftoff_gradient, optimize_liftoff,
                                      solve_swingup, solve_swingup_shooting,
                                      SWINGUP_SHOOTING_OPTIONS, support_forces, swingup_data,
                                      swingup_initial_guess, swingup_interval_dts,
@@ -46,6 +46,7 @@ from vlwip_jax.tasks.swingup import (SUPPORT_PHASE, SwingUpData, SwingUpTask,
                                      SwingUpMPCSettings, SwingUpScheduleData,
                                      swingup_schedule, swingup_schedule_data,
                                      swingup_schedule_problem)
+from vlwip_jax.tasks.swingup_capability import liftoff_capability
 from vlwip_jax.model.reduced import ground_force, ground_ode
 from vlwip_jax.model.state import lift_ground_state, reduce_ground_state
 
