@@ -166,11 +166,14 @@ def memory_mpc(args, out):
 
 
 def mpc_gradients(args, out):
-    """The ``--task`` MPC's per-episode gradient (current weights, first plan
-    held) against central differences (``--fd-steps[0]``) at each of
-    ``--horizons``: ``--seeds`` training episodes (seeds 1000.., the task's
-    levels cycled), one compiled episode of the longest horizon read at the
-    shorter ones (``record_steps``)."""
+    """The ``--task`` MPC's per-episode gradients (current weights, first plan
+    held) at each of ``--horizons``: ``--seeds`` training episodes (seeds
+    1000.., the task's levels cycled), one compiled episode of the longest
+    horizon read at the shorter ones (``record_steps``). Per episode: the
+    gradient against central differences (``--fd-steps[0]``); across seeds:
+    the batch mean's norm, the episodes' median and largest norms, the
+    relative standard error of the mean, and the batch mean against central
+    differences of the batch loss (the tuning's own gradient)."""
     from vlwip_jax.tuning.losses import episode_loss
     from vlwip_jax.tuning.objective import training_batch
     from vlwip_jax.tuning.parameters import tunable
@@ -185,28 +188,49 @@ def mpc_gradients(args, out):
     first = factory(param.reference)
     cfg = EpisodeConfig(duration=horizon, segment_steps=settings.segment_steps)
 
-    def losses(theta, n):
+    def loss(theta, d, n):
         mpc = factory(param.values(theta, settings.log_bound))
         ctrl = mpc._replace(init=first.init)  # the first plan held (the gradient leaves it out)
-        rec = jax.vmap(lambda d: run_episode(ctrl, ROBOT, d, cfg, record_steps=n))(batch)
-        return jax.vmap(lambda r: episode_loss(args.task, r, settings.fall_weight,
-                                               speed_weight=settings.speed_weight))(rec)
+        rec = run_episode(ctrl, ROBOT, d, cfg, record_steps=n)
+        return episode_loss(args.task, rec, settings.fall_weight,
+                            speed_weight=settings.speed_weight), rec.fell
 
-    jac, f = jax.jit(jax.jacrev(losses)), jax.jit(losses)
+    # per episode: vmap of the episode's gradient (not jacrev of the batch,
+    # which would run every episode's reverse pass once per episode)
+    grads = jax.jit(jax.vmap(jax.grad(lambda th, d, n: loss(th, d, n)[0]),
+                             in_axes=(None, 0, None)))
+    f = jax.jit(jax.vmap(loss, in_axes=(None, 0, None)))
     theta, h = param.zero(jnp.float64), args.fd_steps[0]
-    res = {"task": args.task, "seeds": args.seeds, "fd_step": h, "horizons": {}}
+    res = {"task": args.task, "seeds": args.seeds, "fd_step": h, "weights": list(param.names),
+           "horizons": {}}
     for T in sorted(args.horizons):
+        t0 = time.perf_counter()
         n = jnp.asarray(int(round(T / settings.mpc_period)), jnp.int32)
-        J = jac(theta, n)
-        ad = np.stack([np.asarray(J[k]) for k in param.names], 1)
-        fd = np.stack([(np.asarray(f(dict(theta, **{k: theta[k] + h}), n))
-                        - np.asarray(f(dict(theta, **{k: theta[k] - h}), n))) / (2 * h)
+        G = jax.block_until_ready(grads(theta, batch, n))
+        ad = np.stack([np.asarray(G[k]) for k in param.names], 1)  # (B, weights)
+        t_grad = time.perf_counter() - t0
+        fd = np.stack([(np.asarray(f(dict(theta, **{k: theta[k] + h}), batch, n)[0])
+                        - np.asarray(f(dict(theta, **{k: theta[k] - h}), batch, n)[0])) / (2 * h)
                        for k in param.names], 1)
         nf = np.linalg.norm(fd, axis=1)
+        na = np.linalg.norm(ad, axis=1)
+        mean, fd_mean = ad.mean(0), fd.mean(0)
+        se = ad.std(0) / np.sqrt(ad.shape[0])
         res["horizons"][repr(T)] = {
-            "grad_norm": np.linalg.norm(ad, axis=1).tolist(),
+            "falls": int(np.sum(np.asarray(f(theta, batch, n)[1]))),
+            "ad": ad.tolist(), "fd": fd.tolist(),
+            "grad_norm": na.tolist(),
             "rel_error": (np.linalg.norm(ad - fd, axis=1) / nf).tolist(),
-            "cosine": (np.sum(ad * fd, 1) / (np.linalg.norm(ad, axis=1) * nf)).tolist()}
+            "cosine": (np.sum(ad * fd, 1) / (na * nf)).tolist(),
+            "batch_grad_norm": float(np.linalg.norm(mean)),
+            "episode_grad_norm_median": float(np.median(na)),
+            "episode_grad_norm_max": float(np.max(na)),
+            "rel_std_error": float(np.linalg.norm(se) / max(np.linalg.norm(mean), 1e-300)),
+            "batch_rel_error": float(np.linalg.norm(mean - fd_mean)
+                                     / max(np.linalg.norm(fd_mean), 1e-300)),
+            "batch_cosine": float(mean @ fd_mean / max(np.linalg.norm(mean)
+                                                       * np.linalg.norm(fd_mean), 1e-300)),
+            "grad_time_s": t_grad}
         _log(f"mpc gradients {T} s: {res['horizons'][repr(T)]}")
         (out / f"mpc-gradients-{args.task}.json").write_text(json.dumps(res, indent=2) + "\n")
 
@@ -277,10 +301,12 @@ def simgap(args, out):
         res["results"][name] = {}
         for level in levels:
             batch = make_batch(task, ROBOT, range(args.trials), [level])
-            m = batch_metrics(task, run(batch))
+            rec = run(batch)
+            m = batch_metrics(task, rec)
             res["results"][name][repr(float(level))] = {
                 metric: float(np.mean(m[metric])), "std": float(np.std(m[metric])),
-                "falls": int(np.sum(m["fell"]))}
+                "falls": int(np.sum(m["fell"])), "fallbacks": int(np.sum(np.asarray(rec.fallbacks))),
+                "fell_seeds": np.nonzero(m["fell"])[0].tolist()}
             _log(f"{name} {level}: {res['results'][name][repr(float(level))]}")
         suffix = "" if args.controller == "pd" else f"-{args.controller}"
         (out / f"simgap-{task}{suffix}.json").write_text(json.dumps(res, indent=2) + "\n")

@@ -18,6 +18,8 @@ from vlwip_jax.experiments import sweeps  # noqa: F401
     (["tune", "mpc", "--task", "swamp"], "swamp"),
     (["tune", "mpc", "--steps", "0"], "steps"),
     (["tune", "pd", "--episode", "-1"], "episode"),
+    (["tune", "mpc", "--fall-threshold", "-0.2"], "fall_threshold"),
+    (["tune", "pd", "--fall-weight", "nan"], "fall_weight"),
 ])
 def test_bad_input_is_refused_with_one_line(tmp_path, capsys, argv, needle):
     assert main(argv + ["--out", str(tmp_path / "t")]) == 2

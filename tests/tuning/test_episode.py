@@ -65,6 +65,28 @@ def test_record_matches_a_plain_rollout_without_noise(robot):
     assert int(rec.steps) == 200 and not bool(rec.fell)
 
 
+def test_record_counts_the_controllers_fallbacks(robot):
+    """``Record.fallbacks`` sums ``StepInfo.fallback``: a stand-in PD that
+    reports a fallback at every third control step (its step counter in its
+    state); the PD itself reports none."""
+    from vlwip_jax.controller import Controller
+
+    pd = pd_speed_controller(robot, 1.0, gains_lib.gains_from(gains_lib.zero_theta()))
+
+    def step(state, obs, t):
+        k, inner = state
+        inner, u, info = pd.step(inner, obs, t)
+        return (k + 1, inner), u, info._replace(fallback=(k % 3) == 0)
+
+    flaky = Controller(init=lambda obs: (jnp.zeros((), jnp.int32), pd.init(obs)), step=step,
+                       period=pd.period, name="flaky")
+    data = _data(robot)
+    rec = jax.vmap(lambda d: run_episode(flaky, robot, d, CFG))(data)
+    steps = int(rec.steps[0])
+    assert int(rec.fallbacks[0]) == len(range(0, steps, 3)) > 0
+    assert int(jax.vmap(lambda d: run_episode(pd, robot, d, CFG))(data).fallbacks[0]) == 0
+
+
 def test_segments_and_checkpointing_do_not_change_the_gradient(robot):
     theta = gains_lib.zero_theta()
     g1 = _grad(robot)(theta)

@@ -108,7 +108,7 @@ def test_speed_term_prices_the_speed_error():
     z = jnp.zeros(())
     # 10 steps at xd = 1.5 m/s against the 1 m/s target: mean squared error 0.25
     rec = Record(jnp.zeros(10), z, jnp.asarray(15.0), jnp.asarray(22.5), z, z,
-                 jnp.asarray(0), jnp.asarray(False), jnp.zeros(10), jnp.asarray(10))
+                 jnp.asarray(0), jnp.asarray(False), jnp.zeros(10), jnp.asarray(10), jnp.asarray(0))
     assert float(episode_loss("terrain", rec, 20.0)) == pytest.approx(0.0)
     assert float(episode_loss("terrain", rec, 20.0, speed_weight=2.0)) == pytest.approx(0.5)
 
@@ -151,7 +151,7 @@ def _cliff(monkeypatch):
         fell = jnp.full((b,), t > 0.3)
         z = jnp.zeros(b)
         recs = Record(jnp.zeros((b, 10)), z, z, z, z, z, jnp.zeros(b, int), fell,
-                      jnp.zeros((b, 10)), jnp.zeros(b, int))
+                      jnp.zeros((b, 10)), jnp.zeros(b, int), jnp.zeros(b, int))
         grads = {k: (2.0 * (v - 1.0) if k == "kp_theta" else jnp.zeros(())) for k, v in theta.items()}
         return ((t - 1.0) ** 2, recs), grads, jnp.zeros((), jnp.int32)
 

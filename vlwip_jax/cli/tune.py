@@ -71,6 +71,11 @@ def add(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--speed-weight", type=float, default=None, metavar="W",
                    help="terrain: add W * mean (xd - target speed)^2 to the loss (default: "
                    f"{d.speed_weight:g}, the task's loss)")
+    p.add_argument("--fall-weight", type=float, default=None, metavar="W",
+                   help=f"weight of the time-integrated fall cost (default: {d.fall_weight:g})")
+    p.add_argument("--fall-threshold", type=float, default=None, metavar="RAD",
+                   help="|theta| [rad] where the smooth fall cost starts; below the fall "
+                   f"itself it prices near-falls too (default: {d.fall_threshold:g})")
     p.add_argument("--fresh", action="store_true", help="discard a checkpoint in --out")
     p.add_argument("--out", type=Path, default=None, help=f"output folder (default: {DEFAULT_OUT})")
     p.set_defaults(func=run)
@@ -90,7 +95,8 @@ def _settings(args) -> TuneSettings:
         args.task, controller=args.controller, train_seeds=args.train_seeds,
         first_seed=args.first_seed, steps=args.steps, episode=args.episode, levels=args.levels,
         learning_rate=args.lr, truncate_segments=args.truncate_segments,
-        episode_clip=args.episode_clip, speed_weight=args.speed_weight)
+        episode_clip=args.episode_clip, speed_weight=args.speed_weight,
+        fall_weight=args.fall_weight, fall_threshold=args.fall_threshold)
     # 0 switches an option off
     import dataclasses
 

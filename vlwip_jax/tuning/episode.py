@@ -114,6 +114,8 @@ class Record(NamedTuple):
       alive_steps: steps before the first fall (); ``fell``: () bool.
       fall_state: state at the first fall, or the final one if none (10,).
       steps: control steps run ().
+      fallbacks: control steps whose controller fell back (``StepInfo.fallback``:
+        an MPC step that applied its last plan's policy) ().
     """
 
     final_state: jax.Array
@@ -126,6 +128,7 @@ class Record(NamedTuple):
     fell: jax.Array
     fall_state: jax.Array
     steps: jax.Array
+    fallbacks: jax.Array
 
 
 def smooth_abs(x, eps=1e-3):
@@ -164,7 +167,7 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
     def control_step(carry, k):
         state, cstate, rec = carry
         obs = _observe(data.key, k * substeps, data.sigma, state)
-        cstate, u, _ = controller.step(cstate, obs, k * period)
+        cstate, u, info = controller.step(cstate, obs, k * period)
         u = clip_controls(robot, jnp.asarray(u, dtype))
 
         def physics(c, i):
@@ -192,6 +195,7 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
             fell=rec.fell | fell_now,
             fall_state=jnp.where(alive, jax.lax.stop_gradient(state), rec.fall_state),
             steps=rec.steps + 1,
+            fallbacks=rec.fallbacks + jnp.asarray(info.fallback, jnp.int32),
         )
         if record_steps is not None:
             on = k < record_steps
@@ -215,8 +219,9 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
         return segment(carry, ks), None
 
     zero = jnp.zeros((), dtype)
-    rec0 = Record(state0, zero, zero, zero, zero, zero, jnp.zeros((), jnp.int32),
-                  jnp.asarray(False), state0, jnp.zeros((), jnp.int32))
+    none = jnp.zeros((), jnp.int32)
+    rec0 = Record(state0, zero, zero, zero, zero, zero, none, jnp.asarray(False), state0, none,
+                  none)
     cstate0 = controller.init(_observe(data.key, 0, data.sigma, state0))
     (_, _, rec), _ = jax.lax.scan(outer, (state0, cstate0, rec0), jnp.arange(n_seg))
     return rec

@@ -10,8 +10,10 @@ Files in ``out``:
 * ``checkpoint.npz`` -- step, theta, optimiser state, best theta so far, and
   a checksum of them (checked when read back);
 * ``history.csv`` -- one row per step (at the parameters *before* its update):
-  ``step, loss, grad_norm, falls, dropped, refused, metric, wall_s`` and the
-  parameters (the PD's six gains, or the MPC's tracking weights); ``dropped``:
+  ``step, loss, grad_norm, falls, fallbacks, dropped, refused, metric, wall_s``
+  and the parameters (the PD's six gains, or the MPC's tracking weights);
+  ``fallbacks``: control steps of the batch whose controller fell back (an
+  MPC step that applied its last plan's policy; 0 for the PD); ``dropped``:
   episodes whose gradient was not finite and was left out of the batch mean
   (a descent blind to them, e.g. to the falls whose gradients are NaN, shows
   here); ``refused``: 1 where the step was refused (below).
@@ -56,7 +58,8 @@ __all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMN
            "history_columns", "refusal"]
 
 _norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
-_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "dropped", "refused", "metric", "wall_s")
+_STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "fallbacks", "dropped", "refused", "metric",
+                 "wall_s")
 STEP_SHRINK = 0.5  # a refused step's update is scaled by this; an accepted one grows it back
 HISTORY_COLUMNS = _STEP_COLUMNS + gains_lib.GAIN_NAMES  # the PD's
 
@@ -279,12 +282,14 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         step_times.append(wall)
         m = batch_metrics(settings.task, recs)
         falls = int(np.sum(m["fell"]))
+        fallbacks = int(np.sum(np.asarray(recs.fallbacks)))
         gains = param.floats(theta, settings.log_bound)
         why = refusal(loss, gnorm, falls, dropped, accepted)
         if why is not None and accepted is None:
             raise TuningError(f"the loss or its gradient is not finite at the start "
                               f"(loss {loss}, grad norm {gnorm})")
-        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls, dropped=dropped,
+        row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls, fallbacks=fallbacks,
+                   dropped=dropped,
                    refused=int(why is not None), metric=float(np.mean(m[metric])), wall_s=wall,
                    **gains)
         history.append(row)
@@ -301,7 +306,9 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
             theta = jax.tree.map(lambda a, b: b + STEP_SHRINK * (a - b), theta, base_theta)
         if progress is not None:
             print(f"tune {settings.task} step {step + 1}/{settings.steps}: loss {loss:.4f}, "
-                  f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, {metric} "
+                  f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, "
+                  + (f"fallbacks {fallbacks}, " if settings.controller == "mpc" else "")
+                  + f"{metric} "
                   f"{row['metric']:.4f}, {wall:.1f} s"
                   + (f", {dropped} episode gradient(s) not finite, left out" if dropped else "")
                   + ("" if why is None else f" (refused: {why}; step scale now {scale:g})"),
