@@ -104,3 +104,23 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     over = [f for f in check.flights
             if f.takeoff_x < task.gap_start + 0.1 and f.touchdown_x > task.gap_end - 0.2]
     assert over, check.flights
+
+
+def test_a_plan_on_another_grid_is_tracked_on_its_own_grid(tmp_path):
+    """A plan of ``--optimize-time`` has its own ``T`` and ``N`` (whole 1 ms
+    steps per interval): the tracker loads it on that grid; a grid of partial
+    physics steps is refused."""
+    task = contact_planning.contact_task()
+    N = 107  # 2.461 s of 23 ms intervals
+    t = np.arange(N + 1) * 0.023
+    arrays = dict(t=t, states=np.zeros((N + 1, 10)), controls=np.zeros((N, 2)),
+                  gains=np.zeros((N, 2, 10)), phase=np.repeat([0, 1, 2], [40, 20, N - 60]))
+    np.savez(tmp_path / "own.npz", **arrays)
+    plan = contact_planning.load_tracker_plan(tmp_path / "own.npz", task)
+    assert plan.U.shape == (N, 2)
+    grid = contact_planning.plan_task_of(task, t)
+    assert (grid.intervals, grid.substeps, grid.horizon) == (N, 23, round(N * 0.023, 12))
+    arrays["t"] = np.linspace(0.0, 2.4605, N + 1)
+    np.savez(tmp_path / "partial.npz", **arrays)
+    with pytest.raises(ValueError, match="whole number"):
+        contact_planning.load_tracker_plan(tmp_path / "partial.npz", task)

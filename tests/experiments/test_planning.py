@@ -3,7 +3,7 @@
 import pytest
 
 from vlwip_jax import default_params
-from vlwip_jax.experiments import planning
+from vlwip_jax.experiments import contact_planning, planning
 from vlwip_jax.experiments.common import RequestError
 from vlwip_jax.tasks import TASKS
 
@@ -38,8 +38,8 @@ def test_jump_intervals_are_split_in_the_task_proportions():
 @pytest.mark.parametrize("name, options, named", [
     ("drive", planning.PlanOptions(contact_implicit=True), "jump task only"),
     ("jump", planning.PlanOptions(step_height=0.2), "needs --contact-implicit"),
-    ("jump", planning.PlanOptions(contact_implicit=True, optimize_time="total"),
-     "optimize-time"),
+    ("jump", planning.PlanOptions(contact_implicit=True, optimize_time="phases"),
+     "optimize-time phases is not available with --contact-implicit"),
     ("jump", planning.PlanOptions(contact_implicit=True, step_height=0.2, gap_end=2.0),
      "replaces the pit"),
     ("jump", planning.PlanOptions(contact_implicit=True, intervals=99), "whole number"),
@@ -49,6 +49,16 @@ def test_jump_intervals_are_split_in_the_task_proportions():
 def test_bad_contact_implicit_requests_are_refused(name, options, named):
     with pytest.raises(RequestError, match=named):
         planning.build_plan(name, P, options)
+
+
+def test_contact_implicit_jump_takes_optimize_time_total():
+    """``--contact-implicit --optimize-time`` chooses ``T``: the planner's
+    timing is the contact one (the walk first, then the descent), not T3's."""
+    options = planning.PlanOptions(contact_implicit=True, optimize_time="total")
+    spec = planning.build_plan("jump", P, options)
+    planner = planning._planner_of(spec)
+    assert planner is planning.CONTACT_JUMP
+    assert planner.optimize_time is contact_planning.optimize_contact_timing
 
 
 def test_contact_implicit_jump_has_no_schedule_and_shapes_its_terrain():

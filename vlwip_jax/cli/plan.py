@@ -52,7 +52,9 @@ def add(subparsers) -> None:
                    "dJ*/dT, secant steps, warm multiple-shooting re-solves, until its projected "
                    "gradient vanishes): 'total' (the default when given) the total T "
                    f"with the fixed split within [{jump.horizon_bounds[0]:g}, "
-                   f"{jump.horizon_bounds[1]:g}] s, 'phases' each phase's duration. "
+                   f"{jump.horizon_bounds[1]:g}] s, 'phases' each phase's duration; with "
+                   "--contact-implicit 'total' only: the walk, then descent on T at its last "
+                   "level, T snapped to whole 1 ms steps per interval and re-solved. "
                    "Most of a first run is compilation; JAX_COMPILATION_CACHE_DIR=DIR keeps it "
                    "for the next runs")
     p.add_argument("--solver", choices=planning.JUMP_SOLVERS, default=None,

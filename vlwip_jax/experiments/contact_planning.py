@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 from typing import NamedTuple
 
 import jax.numpy as jnp
@@ -23,11 +24,13 @@ from vlwip_jax.experiments.common import Progress, RequestError, quiet
 from vlwip_jax.experiments.plan_spec import PlanOptions, Planner, PlanSpec, check_reach
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
+from vlwip_jax.ocp.problem import Status
 from vlwip_jax.tasks import contact_jump as cj
 from vlwip_jax.tasks.clearance import RIM_MARGIN, pit_clearance
 
 __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
-           "load_tracker_plan", "CONTACT_JUMP",
+           "load_tracker_plan", "plan_task_of", "optimize_contact_timing", "SolvedPlan",
+           "CONTACT_JUMP",
            "GOAL_TOLERANCE", "UPRIGHT_TOLERANCE"]
 
 GOAL_TOLERANCE = 0.05  # m: the open-loop re-simulation must end this close to x_goal
@@ -176,11 +179,20 @@ def tracker_plan(task: cj.ContactJumpTask, result: cj.ContactJumpResult, params:
                     K=np.asarray(sol.gains), phase=phase)
 
 
+def plan_task_of(task: cj.ContactJumpTask, t: np.ndarray) -> cj.ContactJumpTask:
+    """``task`` on the grid of a plan's knot times ``t`` (N+1,) [s] (a plan of
+    ``--optimize-time`` has its own ``T`` and ``N``); ``ValueError`` if its
+    intervals are not whole physics steps."""
+    N = len(t) - 1
+    return dataclasses.replace(task, horizon=round(float(t[-1]), 12), intervals=N).validate()
+
+
 def load_tracker_plan(path, task: cj.ContactJumpTask):
     """The :class:`~vlwip_jax.control.jump.JumpPlan` of a ``plan.npz`` written
     by ``vlwip plan jump --contact-implicit`` (knots, controls, gains, the
     phases from the re-simulation's contact forces); ``ValueError`` if it is
-    not one for ``task``'s grid."""
+    not one for ``task``'s terrain (its grid, ``T`` and ``N``, is the plan's
+    own: :func:`plan_task_of`)."""
     from vlwip_jax.control.jump import JumpPlan
 
     with np.load(path) as z:
@@ -188,10 +200,11 @@ def load_tracker_plan(path, task: cj.ContactJumpTask):
             raise ValueError("not a --contact-implicit plan (no gains)")
         t, X, U, K, phase = (np.asarray(z[k]) for k in ("t", "states", "controls", "gains",
                                                          "phase"))
-    N = task.intervals
+    N = len(U)
     if X.shape != (N + 1, 10) or U.shape != (N, 2) or K.shape != (N, 2, 10):
         raise ValueError(f"expected {N} intervals of [q, qd] (10), got states {X.shape}, "
                          f"controls {U.shape}, gains {K.shape}")
+    plan_task_of(task, t)  # its intervals whole physics steps
     if not ((phase == 1).any() and (phase == 2).any()):
         raise ValueError("the plan has no flight to track")
     if not np.all(np.isfinite(X)) or not np.all(np.isfinite(K)):
@@ -208,6 +221,10 @@ def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
                         o.step_height, o.landing_margin, o.landing_rise,
                         o.gentle_first or None)
     check_reach(task.x_goal, task.horizon, params)
+    return _spec_of(params, task)
+
+
+def _spec_of(params: VLWIPParams, task: cj.ContactJumpTask, warm=None) -> PlanSpec:
     dtype = jnp.result_type(float)
     s0 = jnp.asarray(task.start_state(params), dtype)
     U0 = jnp.broadcast_to(task_lib.hold_control(params), (task.intervals, 2)).astype(dtype)
@@ -217,21 +234,93 @@ def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     problem = cj.contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
     return PlanSpec("jump", problem,
                     s0, U0, data, dts, np.zeros(task.intervals, np.int64), task.x_goal, gap,
-                    np.inf, task.terrain(), False, task)
+                    np.inf, task.terrain(), False, task, warm)
 
 
-def solve_contact_plan(spec: PlanSpec, progress: Progress = quiet):
-    """The annealing walk (:func:`vlwip_jax.tasks.contact_jump.solve_contact_jump`)."""
+class SolvedPlan(NamedTuple):
+    """``PlanSpec.warm`` of a contact plan solved already (by
+    ``--optimize-time``): the solution on the spec's grid and the walk's
+    summary entry."""
+
+    solution: object
+    walk: dict
+
+
+def _walk(spec: PlanSpec, progress: Progress):
     res = cj.solve_contact_jump(spec.data.params, spec.task,
                                 progress=lambda line: progress("  " + line))
-    sol = res.solution if res.solution is not None else res.last_solution
     walk = {"annealing": [r._asdict() for r in res.levels],
             "reached_final_level": res.reached_final,
             "final_level_feasible": bool(res.reached_final and res.levels[-1].accepted),
             # the goal violation the last level was accepted at (None: the
             # solver's own tolerance); the re-simulation judges the plan
             "final_level_tolerance": spec.task.annealing.final_violation}
+    return res, walk
+
+
+def solve_contact_plan(spec: PlanSpec, progress: Progress = quiet):
+    """The annealing walk (:func:`vlwip_jax.tasks.contact_jump.solve_contact_jump`);
+    with ``spec.warm`` a :class:`SolvedPlan`, that plan."""
+    if isinstance(spec.warm, SolvedPlan):
+        return spec.warm.solution, spec.warm.walk
+    res, walk = _walk(spec, progress)
+    sol = res.solution if res.solution is not None else res.last_solution
     return sol, walk
+
+
+def optimize_contact_timing(spec: PlanSpec, params: VLWIPParams, options: PlanOptions,
+                            out, progress: Progress = quiet):
+    """``--contact-implicit --optimize-time``: the walk at ``spec.task``'s
+    horizon, the descent on ``T`` at its last level
+    (:func:`vlwip_jax.tasks.contact_timing.optimize_contact_horizon`), ``T``
+    snapped to whole 1 ms physics steps per interval and the last level
+    re-solved there (:func:`~vlwip_jax.tasks.contact_timing.solve_snapped`).
+    Returns the spec of the snapped task holding that plan
+    (:class:`SolvedPlan`) and the timing summary. If the walk fails, its
+    plan at the start horizon, no descent."""
+    from vlwip_jax.experiments.plan_timing import plot_timing
+    from vlwip_jax.tasks import contact_timing as ct
+
+    task = spec.task
+    progress(f"optimising the horizon: the walk at T = {task.horizon:g} s first")
+    res, walk = _walk(spec, progress)
+    if not walk["final_level_feasible"]:
+        progress("the walk did not reach a feasible last level: no timing descent")
+        sol = res.solution if res.solution is not None else res.last_solution
+        return spec._replace(warm=SolvedPlan(sol, walk)), {
+            "mode": "total", "stop": "walk failed", "converged": False, "history": []}
+
+    def report(step, r):
+        progress(f"  step {step:3d}: T = {r.horizon:.4f} s (physics step "
+                 f"{1e3 * r.physics_step:.4f} ms), cost {r.cost:.6g}, violation "
+                 f"{r.max_violation:.2e}, dJ/dT {r.gradient:+.4g} 1/s, {r.status}"
+                 f"{'' if r.accepted else ' (NOT accepted)'} ({r.seconds:.0f} s)")
+
+    hr = ct.optimize_contact_horizon(params, task, res.solution, steps=options.timing_steps,
+                                     progress=report)
+    best = hr.history[hr.best]
+    snapped, sol, data, seconds = ct.solve_snapped(params, task, best.horizon, hr.solution)
+    tol = cj.final_level_tolerance(task, cj.CONTACT_JUMP_SOLVER_OPTIONS)
+    feasible = bool(np.isfinite(float(sol.max_violation)) and float(sol.max_violation) <= tol)
+    progress(f"best T = {best.horizon:.4f} s ({hr.stop}); snapped to T = {snapped.horizon:g} s "
+             f"= {snapped.intervals} intervals of {snapped.substeps} x "
+             f"{1e3 * snapped.physics_step:g} ms: cost {float(sol.cost):.6g}, violation "
+             f"{float(sol.max_violation):.2e}{'' if feasible else ' (NOT accepted)'} "
+             f"({seconds:.0f} s)")
+    walk = dict(walk, final_level_feasible=feasible)
+    snap = {"horizon_s": snapped.horizon, "intervals": snapped.intervals,
+            "substeps": snapped.substeps, "physics_step_s": snapped.physics_step,
+            "cost": float(sol.cost), "max_violation": float(sol.max_violation),
+            "status": Status(int(sol.status)).name, "accepted": feasible,
+            "seconds": seconds}
+    timing = {"mode": "total", "best_index": hr.best, "stop": hr.stop,
+              "converged": hr.stop in ("gradient", "step", "bound"),
+              "start_horizon_s": task.horizon, "best_horizon_s": best.horizon,
+              "snap": "intervals", "snapped": snap,
+              "history": [r._asdict() for r in hr.history]}
+    if out is not None:
+        progress(f"wrote {plot_timing(Path(out), hr.history, hr.best)}")
+    return _spec_of(params, snapped, SolvedPlan(sol, walk)), timing
 
 
 def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
@@ -260,4 +349,5 @@ def contact_plan_forces(spec: PlanSpec, Y, V, check) -> np.ndarray:
 
 CONTACT_JUMP = Planner("T3 through the contact simulator: no mode schedule, no gap rows "
                        "(--contact-implicit)", contact_jump_spec, solve_contact_plan,
-                       contact_plan_forces, check_contact_plan, solve_twice=False)
+                       contact_plan_forces, check_contact_plan, solve_twice=False,
+                       optimize_time=optimize_contact_timing)

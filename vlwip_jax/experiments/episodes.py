@@ -445,6 +445,8 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         except (OSError, ValueError, KeyError) as err:
             raise RequestError(f"--plan {options.plan_file}: {err}") from None
         plan_cost = None
+        # the plan's own horizon (a plan of --optimize-time chose its T)
+        task = contact_planning.plan_task_of(ctask, plan.t).jump_task()
         progress(f"mpc jump --contact-implicit: tracking the plan in {options.plan_file}")
     else:
         progress("mpc jump --contact-implicit: planning through the contact simulator "

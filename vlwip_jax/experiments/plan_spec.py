@@ -104,6 +104,8 @@ class Planner(NamedTuple):
         timing summary or None)``: what to optimise before the final solve.
       solve_twice: solve once to compile and once more to time the solve
         (``False``: one solve, its time includes the compilation).
+      optimize_time: what ``--optimize-time`` runs, with ``optimize``'s
+        signature (``None``: :func:`~vlwip_jax.experiments.plan_timing.optimize_timing`).
     """
 
     help: str
@@ -113,6 +115,7 @@ class Planner(NamedTuple):
     check: Callable | None = None
     optimize: Callable | None = None
     solve_twice: bool = True
+    optimize_time: Callable | None = None
 
 
 class PlanResult(NamedTuple):

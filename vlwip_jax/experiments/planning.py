@@ -275,8 +275,10 @@ def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOption
     if options.contact_implicit:
         if name != "jump":
             raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
-        if options.optimize_time is not None:
-            raise RequestError("--optimize-time is not available with --contact-implicit")
+        if options.optimize_time is not None and options.optimize_time != "total":
+            raise RequestError(f"--optimize-time {options.optimize_time} is not available with "
+                               "--contact-implicit: it has no phases (no mode schedule) to "
+                               "time; --optimize-time [total] chooses its horizon T")
         return CONTACT_JUMP.build(params, options)
     if name != "jump" and (options.gap_start is not None or options.gap_end is not None):
         raise RequestError(f"--gap-start/--gap-end apply to the jump task only, not {name}")
@@ -307,9 +309,11 @@ def solve_plan(spec: PlanSpec, params: VLWIPParams, options: PlanOptions = PlanO
     progress(f"plan {spec.name}: {N} intervals over {float(np.sum(spec.dts)):g} s, {goal}{gap}")
     timing = None
     if options.optimize_time is not None:
-        spec, timing = plan_timing.optimize_timing(spec, params, options, out, progress)
+        spec, timing = (planner.optimize_time or plan_timing.optimize_timing)(
+            spec, params, options, out, progress)
     elif planner.optimize is not None:
         spec, timing = planner.optimize(spec, params, options, out, progress)
+    N = spec.problem.horizon  # the timing may have changed the grid (--contact-implicit)
 
     first = 0.0
     if planner.solve_twice:

@@ -73,7 +73,8 @@ __all__ = ["ContactAnnealing", "AnnealingWalk", "DEPTH_ANNEALING", "ContactJumpT
            "ContactJumpData", "AssistData", "LevelRecord",
            "ContactJumpResult", "Flight", "contact_jump_problem", "contact_jump_data",
            "annealing_levels", "knot_step", "plan_forces", "contact_phases", "flights",
-           "solve_contact_jump", "solve_level", "plan_gains", "contact_jump_assist_problem",
+           "solve_contact_jump", "solve_level", "solve_warm", "level_options",
+           "final_level_tolerance", "plan_gains", "contact_jump_assist_problem",
            "assist_window", "assist_force", "main_flight_phases",
            "CONTACT_JUMP_SOLVER_OPTIONS", "AIRBORNE_FORCE_FRACTION", "LANDING_MARGIN",
            "LANDING_RISE"]
@@ -277,12 +278,18 @@ def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: i
 
 
 @functools.cache  # one Problem object per shape: one compilation
-def contact_jump_problem(intervals: int, substeps: int, physics_step: float) -> Problem:
+def contact_jump_problem(intervals: int, substeps: int,
+                         physics_step: float | None) -> Problem:
     """The contact-implicit :class:`~vlwip_jax.ocp.problem.Problem` on
     :class:`ContactJumpData`: dynamics :func:`knot_step`, effort cost, the
-    goal as terminal equalities, the actuator box. No other rows."""
+    goal as terminal equalities, the actuator box. No other rows.
+    ``physics_step`` [s] a static float (the simulator's); ``None``: the
+    physics step is data, ``d.dt / substeps``, so the horizon ``N d.dt`` can
+    be differentiated (:mod:`vlwip_jax.tasks.contact_timing`)."""
 
     def dynamics(s, u, k, d):
+        if physics_step is None:
+            return knot_step(d, s, u, substeps, d.dt / substeps)[0]
         return knot_step(d, s, u, substeps, physics_step)[0]
 
     def stage_cost(s, u, k, d):
@@ -495,6 +502,48 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
         assist_stiffness=stiffness)
 
 
+def level_options(task: ContactJumpTask, options: SolverOptions, warm: bool,
+                  final: bool) -> SolverOptions:
+    """The solver options of one level of the walk: ``warm`` (started from
+    an accepted level) with gentler penalty growth and ``task.annealing``'s
+    first penalty, an intermediate warm level within its smaller budget; the
+    first (cold) level with ``options`` (or the gentle growth, with
+    ``gentle_first``)."""
+    # warm-started levels: gentler penalty growth (x3 where a row's violation
+    # did not halve; the default x10 where it did not fall to a quarter
+    # declared INFEASIBLE within 50-100 iterations); the first level starts
+    # from the naive guess: the full budget too
+    gentle = dict(penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30)
+    if warm:
+        opts = options._replace(**gentle, penalty_init=task.annealing.warm_penalty)
+    else:
+        opts = options._replace(**gentle) if task.annealing.gentle_first else options
+    if not final and warm:
+        opts = opts._replace(max_total_iterations=min(
+            options.max_total_iterations, task.annealing.intermediate_iterations))
+    return opts
+
+
+def final_level_tolerance(task: ContactJumpTask, options: SolverOptions) -> float:
+    """The goal violation the walk's last level is accepted at."""
+    return (options.constraint_tol if task.annealing.final_violation is None
+            else task.annealing.final_violation)
+
+
+def solve_warm(problem: Problem, x0: jax.Array, previous: Solution, data: ContactJumpData,
+               task: ContactJumpTask, options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS
+               ) -> Solution:
+    """One last-level solve of ``problem`` on ``data``, warm-started as the
+    walk's last level is (``previous``'s feedback policy rolled out on
+    ``data``, :func:`level_options` ``(warm=True, final=True)``), with its
+    gains recomputed (:func:`plan_gains`). ``previous`` has ``problem``'s
+    number of intervals."""
+    opts = level_options(task, options, warm=True, final=True)
+    sol = _solve_level(problem, x0, _warm(problem, x0, previous, data), data, opts)
+    sol = jax.block_until_ready(sol)
+    return sol._replace(gains=plan_gains(problem, sol, data))
+
+
 def solve_contact_jump(params: VLWIPParams | None = None,
                        task: ContactJumpTask = ContactJumpTask(),
                        options: SolverOptions = CONTACT_JUMP_SOLVER_OPTIONS,
@@ -547,18 +596,7 @@ def solve_contact_jump(params: VLWIPParams | None = None,
                                  assist_stiffness=stiffness or None)
         start = time.perf_counter()
         final = walk.final
-        # the first level starts from the naive guess: the full budget too
-        # warm-started levels: gentler penalty growth (x3 where a row's
-        # violation did not halve; the default x10 where it did not fall to a
-        # quarter declared INFEASIBLE within 50-100 iterations)
-        gentle = dict(penalty_scale=3.0, stall_ratio=0.5, max_outer_iterations=30)
-        if best is not None:
-            opts = options._replace(**gentle, penalty_init=task.annealing.warm_penalty)
-        else:
-            opts = options._replace(**gentle) if task.annealing.gentle_first else options
-        if not final and best is not None:
-            opts = opts._replace(max_total_iterations=min(
-                options.max_total_iterations, task.annealing.intermediate_iterations))
+        opts = level_options(task, options, warm=best is not None, final=final)
         if best is None:
             sol = _solve_level(problem, x0, U, data, opts)
         elif warm == "policy":
@@ -567,8 +605,7 @@ def solve_contact_jump(params: VLWIPParams | None = None,
             sol = _solve_level_from_states(problem, x0, best.controls, best.states, data, opts)
         sol = jax.block_until_ready(sol)
         sol = sol._replace(gains=plan_gains(problem, sol, data))
-        final_tol = (tol if task.annealing.final_violation is None
-                     else task.annealing.final_violation)
+        final_tol = final_level_tolerance(task, options)
         rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
                       final_tol if final else max(tol, task.annealing.accept_violation))
         records.append(rec)
