@@ -98,7 +98,7 @@ def test_horizon_gradient_matches_central_differences_of_re_solves():
     the solve converges, and ``dJ*/dT`` (least-squares multipliers, the
     feedback-policy rollout) agrees with central differences of warm
     re-solves at ``T +- 10 ms`` (the physics step with it); the solver's own
-    multipliers are finite (2-4 min on one core, most of it
+    multipliers are finite (5.3 min on one core, most of it
     compilation)."""
     task = cj.ContactJumpTask(step_height=0.001, step_position=0.015, x_goal=0.03,
                               horizon=0.23, intervals=10)
