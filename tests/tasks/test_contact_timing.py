@@ -3,8 +3,6 @@ the walk's at 1 ms, the snapped horizon is whole physics steps per interval,
 a plan resamples onto another grid, and (slow) ``dJ*/dT`` against central
 differences of re-solved costs on a small contact problem."""
 
-import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
