@@ -53,3 +53,30 @@ def test_the_default_walk_is_the_virtual_floor_and_ends_without_it():
                                  (1.0, ContactParams().smoothing))).validate()
     with pytest.raises(ValueError, match="final_violation"):
         ContactAnnealing(final_violation=0.0).validate()
+
+
+def test_a_failed_first_assisted_level_is_retried_on_a_cheaper_floor():
+    smoothing = ContactParams().smoothing
+    first = (1.0, smoothing, 0.1, 6000.0)
+    floor = ContactAnnealing(levels=(first, (1.0, smoothing, 1.0, 6000.0), (1.0, smoothing)),
+                             first_fallback_prices=(0.03, 0.01))
+    # the first fails: its floor at 0.03 (cold, nothing accepted yet), then the
+    # first level itself, warm, and on
+    walk, seen = walk_pattern(floor, [False])
+    assert [p for _, _, p, _ in seen] == [0.1, 0.03, 0.1, 1.0, float("inf")]
+    assert seen[1][:2] == first[:2] and seen[1][3] == first[3] and walk.reached_final
+    # 0.03 fails too: 0.01 replaces it; then nothing cheaper is left and the walk stops
+    walk, seen = walk_pattern(floor, [False, False])
+    assert [p for _, _, p, _ in seen] == [0.1, 0.03, 0.01, 0.1, 1.0, float("inf")]
+    walk, seen = walk_pattern(floor, [False, False, False])
+    assert [p for _, _, p, _ in seen] == [0.1, 0.03, 0.01] and not walk.reached_final
+    # no fallback prices, or a first level without a floor: a failed first level ends it
+    assert len(walk_pattern(dataclasses.replace(floor, first_fallback_prices=()), [False])[1]) == 1
+    plain = ContactAnnealing(levels=((0.04, smoothing), (1.0, smoothing)))
+    assert len(walk_pattern(plain, [False])[1]) == 1
+    # once a level is accepted, failures bisect as before (no easing)
+    walk, seen = walk_pattern(floor, [True, False])
+    assert seen[2][2] == pytest.approx((0.1 * 1.0) ** 0.5)
+    for bad in ((0.01, 0.03), (0.0,), (float("inf"),)):
+        with pytest.raises(ValueError, match="first_fallback_prices"):
+            dataclasses.replace(floor, first_fallback_prices=bad).validate()

@@ -77,6 +77,10 @@ class ContactAnnealing:
     # penalty growth (x3 where a row's violation did not halve, 30 outer
     # iterations) instead of the solver options' own.
     gentle_first: bool = False
+    # A first level that fails (nothing accepted yet) is retried with its
+    # floor cheaper, at these prices in turn (the walk then climbs from the
+    # cheaper floor to the first level's price and on); () to stop instead.
+    first_fallback_prices: tuple = (0.03, 0.01)
 
     def steps(self) -> tuple:
         """``levels`` as ``(terrain_scale, smoothing, assist_price,
@@ -121,6 +125,11 @@ class ContactAnnealing:
             v = getattr(self, name)
             if not (v > 0 and math.isfinite(v)):
                 raise ValueError(f"{name} must be positive, got {v!r}")
+        prices = tuple(self.first_fallback_prices)
+        if any(not (isinstance(v, (int, float)) and 0 < v < math.inf) for v in prices) or list(
+                prices) != sorted(prices, reverse=True):
+            raise ValueError(f"first_fallback_prices must be positive and decreasing, got "
+                             f"{self.first_fallback_prices!r}")
         if self.final_violation is not None and not (
                 self.final_violation > 0 and math.isfinite(self.final_violation)):
             raise ValueError(f"final_violation must be positive or None, got "
@@ -152,7 +161,9 @@ def midpoint(last: tuple, target: tuple) -> tuple:
 class AnnealingWalk:
     """The order of the walk's solves over ``annealing``'s levels: after a
     failed level, its midpoint toward the last accepted one (:func:`midpoint`),
-    at most ``max_bisections`` in a row; at most ``max_solves`` in all.
+    at most ``max_bisections`` in a row; at most ``max_solves`` in all. Before
+    any level is accepted, a failed assisted level is retried with the floor
+    priced at ``first_fallback_prices`` in turn (where cheaper than its own).
 
     ``next()`` gives the next level ``(scale, smoothing, price, stiffness)`` or ``None``
     (done: the last level accepted, a level failed before any was accepted,
@@ -167,6 +178,8 @@ class AnnealingWalk:
         self.solves = 0
         self.last = None  # the last accepted level
         self.stopped = False
+        self.eased = 0  # first_fallback_prices tried
+        self.eased_level = False  # targets[index] is an eased first level
 
     def next(self):
         if (self.stopped or self.index >= len(self.targets)
@@ -188,8 +201,23 @@ class AnnealingWalk:
         self.solves += 1
         if accepted:
             self.last, self.index, self.bisections = level, self.index + 1, 0
+            self.eased_level = False
             return
-        if self.last is None or self.bisections >= self.annealing.max_bisections:
+        if self.last is None:
+            prices = [p for p in self.annealing.first_fallback_prices[self.eased:]
+                      if p < level[2]] if math.isfinite(level[2]) else []
+            if not prices:
+                self.stopped = True
+                return
+            self.eased = self.annealing.first_fallback_prices.index(prices[0]) + 1
+            eased = (level[0], level[1], float(prices[0]), level[3])
+            if self.eased_level:  # a cheaper floor failed too: cheaper still
+                self.targets[self.index] = eased
+            else:
+                self.targets.insert(self.index, eased)
+                self.eased_level = True
+            return
+        if self.bisections >= self.annealing.max_bisections:
             self.stopped = True
             return
         self.bisections += 1
