@@ -14,6 +14,7 @@ from vlwip_jax.model.state import S  # noqa: E402
 from vlwip_jax.ocp.continuation import warm_start  # noqa: E402
 from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
+from vlwip_jax.tasks import contact_walk as cw  # noqa: E402
 from vlwip_jax.tasks.clearance import RIM_MARGIN  # noqa: E402
 
 P = default_params()
@@ -45,7 +46,7 @@ def test_first_annealing_level_plan_is_physical_when_re_simulated():
     plan's knots and end within 5 cm of the goal, upright."""
     task = contact_planning.contact_task()
     scale, smoothing = cj.DEPTH_ANNEALING.levels[0]
-    sol, data = cj.solve_level(P, task, scale, smoothing)
+    sol, data = cw.solve_level(P, task, scale, smoothing)
     assert float(sol.max_violation) <= task.annealing.accept_violation
     check = contact_planning.resimulate(P, task, np.asarray(sol.states),
                                         np.asarray(sol.controls), terrain_scale=scale)
@@ -92,7 +93,7 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     (``cleared``, :func:`vlwip_jax.tasks.clearance.pit_clearance`; measured
     1.2 mm, docs/planning.md)."""
     task = contact_planning.contact_task()
-    res = cj.solve_contact_jump(P, task)
+    res = cw.solve_contact_jump(P, task)
     if not res.reached_final:
         # the walk's path is rounding-sensitive: on some CPUs (measured: an AMD
         # Zen 3, no AVX-512) it stops short of the last level (docs/planning.md,

@@ -18,6 +18,7 @@ from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
 from vlwip_jax.sim.rollout import SimConfig, rollout  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
+from vlwip_jax.tasks.contact_annealing import AnnealingWalk  # noqa: E402
 
 P = default_params()
 TASK = cj.ContactJumpTask()
@@ -192,7 +193,7 @@ def test_an_assisted_walk_ends_at_the_simulators_settings_without_the_assist():
     assert annealing.steps()[-1] == (1.0, smoothing, np.inf, 0.0)
     assert float(last.contact.smoothing) == smoothing
     # bisecting toward "no assist" raises the price tenfold
-    walk = cj.AnnealingWalk(annealing)
+    walk = AnnealingWalk(annealing)
     for accepted in (True, True, False):
         walk.next()
         walk.report(accepted)

@@ -15,6 +15,8 @@ from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
 from vlwip_jax.ocp.sensitivity import least_squares_multipliers  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
+from vlwip_jax.tasks.common import hold_control  # noqa: E402
+from vlwip_jax.tasks import contact_walk as cw  # noqa: E402
 from vlwip_jax.tasks import contact_timing as ct  # noqa: E402
 
 P = default_params()
@@ -101,21 +103,21 @@ def test_horizon_gradient_matches_central_differences_of_re_solves():
     task = cj.ContactJumpTask(step_height=0.001, step_position=0.015, x_goal=0.03,
                               horizon=0.23, intervals=10)
     N = task.intervals
-    opts = cj.CONTACT_JUMP_SOLVER_OPTIONS._replace(constraint_tol=1e-6, penalty_scale=3.0,
+    opts = cw.CONTACT_JUMP_SOLVER_OPTIONS._replace(constraint_tol=1e-6, penalty_scale=3.0,
                                                    stall_ratio=0.5, max_outer_iterations=30,
                                                    max_total_iterations=2000)
     problem = ct.free_step_problem(N, task.substeps)
     x0 = jnp.asarray(task.start_state(P))
     data = cj.contact_jump_data(P, task)._replace(x_goal=jnp.asarray(0.0))
-    U0 = jnp.broadcast_to(cj.hold_control(data.params), (N, 2))
-    sol = jax.block_until_ready(cj._solve_level(problem, x0, U0, data, opts))
+    U0 = jnp.broadcast_to(hold_control(data.params), (N, 2))
+    sol = jax.block_until_ready(cw._solve_level(problem, x0, U0, data, opts))
     assert bool(sol.converged)
-    sol = sol._replace(gains=cj.plan_gains(problem, sol, data))
+    sol = sol._replace(gains=cw.plan_gains(problem, sol, data))
     g = ct.horizon_gradient(problem, x0, sol, data)
     dT = 0.01
     J = []
     for T in (task.horizon - dT, task.horizon + dT):
-        s = cj.solve_warm(problem, x0, sol, ct.horizon_data(data, T, N), task, opts)
+        s = cw.solve_warm(problem, x0, sol, ct.horizon_data(data, T, N), task, opts)
         assert float(s.max_violation) <= 1e-6
         J.append(float(s.cost))
     fd = (J[1] - J[0]) / (2 * dT)

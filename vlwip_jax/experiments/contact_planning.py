@@ -26,6 +26,7 @@ from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.ocp.problem import Status
 from vlwip_jax.tasks import contact_jump as cj
+from vlwip_jax.tasks import contact_walk as cw
 from vlwip_jax.tasks.clearance import RIM_MARGIN, pit_clearance
 
 __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
@@ -163,7 +164,7 @@ def resim_entries(check: ResimCheck) -> dict:
             "flights": [f._asdict() for f in check.flights]}
 
 
-def tracker_plan(task: cj.ContactJumpTask, result: cj.ContactJumpResult, params: VLWIPParams):
+def tracker_plan(task: cj.ContactJumpTask, result: cw.ContactJumpResult, params: VLWIPParams):
     """The accepted plan as a :class:`~vlwip_jax.control.jump.JumpPlan` for
     the jump tracker: knots, controls, the solver's gains and the phases from
     the plan's wheel force (:func:`~vlwip_jax.tasks.contact_jump.contact_phases`)."""
@@ -247,7 +248,7 @@ class SolvedPlan(NamedTuple):
 
 
 def _walk(spec: PlanSpec, progress: Progress):
-    res = cj.solve_contact_jump(spec.data.params, spec.task,
+    res = cw.solve_contact_jump(spec.data.params, spec.task,
                                 progress=lambda line: progress("  " + line))
     walk = {"annealing": [r._asdict() for r in res.levels],
             "reached_final_level": res.reached_final,
@@ -259,7 +260,7 @@ def _walk(spec: PlanSpec, progress: Progress):
 
 
 def solve_contact_plan(spec: PlanSpec, progress: Progress = quiet):
-    """The annealing walk (:func:`vlwip_jax.tasks.contact_jump.solve_contact_jump`);
+    """The annealing walk (:func:`vlwip_jax.tasks.contact_walk.solve_contact_jump`);
     with ``spec.warm`` a :class:`SolvedPlan`, that plan."""
     if isinstance(spec.warm, SolvedPlan):
         return spec.warm.solution, spec.warm.walk
@@ -300,7 +301,7 @@ def optimize_contact_timing(spec: PlanSpec, params: VLWIPParams, options: PlanOp
                                      progress=report)
     best = hr.history[hr.best]
     snapped, sol, data, seconds = ct.solve_snapped(params, task, best.horizon, hr.solution)
-    tol = cj.final_level_tolerance(task, cj.CONTACT_JUMP_SOLVER_OPTIONS)
+    tol = cw.final_level_tolerance(task, cw.CONTACT_JUMP_SOLVER_OPTIONS)
     feasible = bool(np.isfinite(float(sol.max_violation)) and float(sol.max_violation) <= tol)
     progress(f"best T = {best.horizon:.4f} s ({hr.stop}); snapped to T = {snapped.horizon:g} s "
              f"= {snapped.intervals} intervals of {snapped.substeps} x "

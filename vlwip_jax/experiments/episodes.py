@@ -422,7 +422,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     from vlwip_jax.control.jump import jump_controller, jump_metrics
     from vlwip_jax.experiments import contact_planning
     from vlwip_jax.sim import closed_loop, mujoco_model
-    from vlwip_jax.tasks import contact_jump
+    from vlwip_jax.tasks import contact_walk
 
     if options.controller != "track":
         raise RequestError("jump --contact-implicit: --controller track only (the MPC re-solves "
@@ -451,7 +451,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     else:
         progress("mpc jump --contact-implicit: planning through the contact simulator "
                  "(annealing walk, minutes) ...")
-        result = contact_jump.solve_contact_jump(params, ctask,
+        result = contact_walk.solve_contact_jump(params, ctask,
                                                  progress=lambda line: progress("  " + line))
         if not (result.reached_final and result.levels[-1].accepted):
             raise PlanFailed("the contact-implicit plan did not reach the simulator's "

@@ -22,7 +22,7 @@ walk's own (``2.3 / 100 / 23 == 0.001`` exactly).
 solution (Barzilai-Borwein steps,
 :func:`vlwip_jax.tasks.jump_timing.secant_descent`), every visit one
 last-level solve warm-started from the current plan's policy
-(:func:`~vlwip_jax.tasks.contact_jump.solve_warm`), accepted when its goal
+(:func:`~vlwip_jax.tasks.contact_walk.solve_warm`), accepted when its goal
 violation is within the walk's last-level tolerance and its cost did not
 rise. :func:`snap_task` then puts ``T`` on a grid of whole 1 ms physics steps
 per interval (``"intervals"``: the ``substeps`` kept, ``N`` changed, a grid of
@@ -52,6 +52,7 @@ from vlwip_jax.model.state import S
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions, Status
 from vlwip_jax.ocp.sensitivity import least_squares_multipliers, value_gradient
 from vlwip_jax.tasks import contact_jump as cj
+from vlwip_jax.tasks import contact_walk as cw
 from vlwip_jax.tasks.jump import JumpTask
 from vlwip_jax.tasks.jump_timing import secant_descent
 
@@ -165,7 +166,7 @@ class HorizonResult:
       best: index of the descent's last accepted visit (no accepted step
         raised the cost).
       solution, data: that visit's solution (gains by
-        :func:`~vlwip_jax.tasks.contact_jump.plan_gains`) and data (of
+        :func:`~vlwip_jax.tasks.contact_walk.plan_gains`) and data (of
         :func:`free_step_problem`).
       stop: ``"gradient"`` (``|dJ*/dT|`` below ``grad_tol``), ``"step"`` (a
         step below ``step_tol``), ``"bound"`` (at a bound, pushing out),
@@ -196,7 +197,7 @@ def optimize_contact_horizon(params: VLWIPParams | None, task: cj.ContactJumpTas
                              bounds: Optional[tuple] = None, grad_tol: float = 1e-3,
                              step_tol: Optional[float] = None, backtracks: int = 2,
                              snap: str = "intervals",
-                             options: SolverOptions = cj.CONTACT_JUMP_SOLVER_OPTIONS,
+                             options: SolverOptions = cw.CONTACT_JUMP_SOLVER_OPTIONS,
                              progress: Optional[Callable[[int, HorizonRecord], None]] = None
                              ) -> HorizonResult:
     """Projected gradient descent on ``T`` from ``solution``, the walk's last
@@ -230,9 +231,9 @@ def optimize_contact_horizon(params: VLWIPParams | None, task: cj.ContactJumpTas
     problem = free_step_problem(N, task.substeps)
     x0 = jnp.asarray(task.start_state(params), jnp.result_type(float))
     base = cj.contact_jump_data(params, task)  # the last level: simulator's settings
-    tol = cj.final_level_tolerance(task, options)
+    tol = cw.final_level_tolerance(task, options)
     data = horizon_data(base, T, N)
-    sol = solution._replace(gains=cj.plan_gains(problem, solution, data))
+    sol = solution._replace(gains=cw.plan_gains(problem, solution, data))
     g = horizon_gradient(problem, x0, sol, data)
     history = [_visit(problem, x0, sol, data, task, T, 0.0, True, g)]
     if progress:
@@ -260,7 +261,7 @@ def optimize_contact_horizon(params: VLWIPParams | None, task: cj.ContactJumpTas
             T_new = T + trial
             data = horizon_data(base, T_new, N)
             start = time.perf_counter()
-            new = cj.solve_warm(problem, x0, cur_sol, data, task, options)
+            new = cw.solve_warm(problem, x0, cur_sol, data, task, options)
             seconds = time.perf_counter() - start
             viol = float(new.max_violation)
             ok = (math.isfinite(viol) and viol <= tol
@@ -284,7 +285,7 @@ def optimize_contact_horizon(params: VLWIPParams | None, task: cj.ContactJumpTas
 
 def solve_snapped(params: VLWIPParams | None, task: cj.ContactJumpTask, horizon: float,
                   warm: Solution, snap: str = "intervals",
-                  options: SolverOptions = cj.CONTACT_JUMP_SOLVER_OPTIONS):
+                  options: SolverOptions = cw.CONTACT_JUMP_SOLVER_OPTIONS):
     """The last-level solve at :func:`snap_task` ``(task, horizon, snap)`` on the
     simulator's own step (:func:`~vlwip_jax.tasks.contact_jump.contact_jump_problem`
     at ``physics_step``), warm from ``warm`` resampled to its grid. Returns
@@ -296,5 +297,5 @@ def solve_snapped(params: VLWIPParams | None, task: cj.ContactJumpTask, horizon:
     data = cj.contact_jump_data(params, snapped)
     x0 = jnp.asarray(snapped.start_state(params), jnp.result_type(float))
     start = time.perf_counter()
-    sol = cj.solve_warm(problem, x0, resample(warm, snapped.intervals), data, snapped, options)
+    sol = cw.solve_warm(problem, x0, resample(warm, snapped.intervals), data, snapped, options)
     return snapped, sol, data, time.perf_counter() - start
