@@ -178,8 +178,9 @@ class AnnealingWalk:
         self.solves = 0
         self.last = None  # the last accepted level
         self.stopped = False
-        self.eased = 0  # first_fallback_prices tried
-        self.eased_level = False  # targets[index] is an eased first level
+        # first_fallback_prices tried; while none is accepted, targets[index]
+        # is the eased first level if any was tried
+        self.eased = 0
 
     def next(self):
         if (self.stopped or self.index >= len(self.targets)
@@ -201,7 +202,6 @@ class AnnealingWalk:
         self.solves += 1
         if accepted:
             self.last, self.index, self.bisections = level, self.index + 1, 0
-            self.eased_level = False
             return
         if self.last is None:
             prices = [p for p in self.annealing.first_fallback_prices[self.eased:]
@@ -209,13 +209,12 @@ class AnnealingWalk:
             if not prices:
                 self.stopped = True
                 return
-            self.eased = self.annealing.first_fallback_prices.index(prices[0]) + 1
             eased = (level[0], level[1], float(prices[0]), level[3])
-            if self.eased_level:  # a cheaper floor failed too: cheaper still
+            if self.eased:  # a cheaper floor failed too: cheaper still
                 self.targets[self.index] = eased
             else:
                 self.targets.insert(self.index, eased)
-                self.eased_level = True
+            self.eased = self.annealing.first_fallback_prices.index(prices[0]) + 1
             return
         if self.bisections >= self.annealing.max_bisections:
             self.stopped = True

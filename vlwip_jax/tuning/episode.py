@@ -23,7 +23,6 @@ rad, m/s, rad/s], controls (2,) ``[tau, f]`` [N m, N]; vmap
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any, NamedTuple
 
 import jax
@@ -34,6 +33,7 @@ from vlwip_jax.controller import Controller
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
 from vlwip_jax.sim import SimConfig, clip_controls, step as physics_step
+from vlwip_jax.tasks import PHYSICS_STEP, TerrainSweep
 
 __all__ = ["EpisodeConfig", "EpisodeData", "Record", "run_episode", "smooth_abs", "fall_excess"]
 
@@ -44,20 +44,20 @@ class EpisodeConfig:
 
     Attributes:
       duration: episode length [s].
-      dt: physics step [s].
+      dt: physics step [s] (the closed loops').
       segment_steps: control steps per rematerialised segment.
       truncate_segments: cut the gradient through the state every this many
         segments (``None``: never).
-      fall_angle: ``|theta|`` [rad] counted as a fall (the sweeps' 85 deg).
+      fall_angle: ``|theta|`` [rad] counted as a fall (the sweeps').
       fall_threshold: ``|theta|`` [rad] where the smooth fall cost starts.
       fall_width: softness of the fall cost [rad].
     """
 
     duration: float = 5.0
-    dt: float = 1e-3
+    dt: float = PHYSICS_STEP
     segment_steps: int = 100
     truncate_segments: int | None = None
-    fall_angle: float = math.radians(85.0)
+    fall_angle: float = TerrainSweep.fall_angle
     fall_threshold: float = 0.6
     fall_width: float = 0.05
 

@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 from vlwip_jax.tasks import CONTROL_PERIOD, NoiseSweep, TerrainSweep
+from vlwip_jax.tuning.episode import EpisodeConfig
 
 __all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS",
            "MPC_TASK_DEFAULTS"]
@@ -80,12 +81,12 @@ class TuneSettings:
     log_bound: float = math.log(10.0)
     fall_weight: float = 20.0
     speed_weight: float = 0.0
-    fall_threshold: float = 0.6
-    fall_width: float = 0.05
-    segment_steps: int = 100
+    fall_threshold: float = EpisodeConfig.fall_threshold
+    fall_width: float = EpisodeConfig.fall_width
+    segment_steps: int = EpisodeConfig.segment_steps
     truncate_segments: int | None = None
     episode_clip: float | None = None
-    dt: float = 1e-3
+    dt: float = EpisodeConfig.dt
     pd_period: float = 1e-3
     mpc_period: float = CONTROL_PERIOD["mpc"]
 
