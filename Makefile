@@ -13,10 +13,16 @@ VENV := .venv
 VENV_PY := $(VENV)/bin/python
 STAMP := $(VENV)/.install.stamp
 
+# Test processes (pytest-xdist): most tests are one-threaded solves and
+# compilations, so one process per core nearly halves a suite on 2 cores
+# (TEST_JOBS=0: one process, no xdist). Work stealing keeps both busy past
+# the slow suite's longest tests; --durations lists the slowest.
+TEST_JOBS ?= 2
+
 # pytest on a selection; one that holds no test (pytest's exit status 5, e.g.
 # a renamed marker) fails with a message instead of passing unnoticed.
 define pytest
-	$(VENV_PY) -m pytest -q $(1) || { status=$$?; [ $$status -ne 5 ] || \
+	$(VENV_PY) -m pytest -q -n $(TEST_JOBS) --dist worksteal --durations=20 $(1) || { status=$$?; [ $$status -ne 5 ] || \
 	  echo "error: pytest $(1) selected no tests (exit status 5)" >&2; exit $$status; }
 endef
 
