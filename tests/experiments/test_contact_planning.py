@@ -1,6 +1,8 @@
 """experiments.contact_planning: the independent open-loop re-simulation of a
 contact-implicit plan, and (slow) the whole walk over the real pit judged by it."""
 
+import dataclasses
+import json
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -135,3 +137,36 @@ def test_a_plan_on_another_grid_is_tracked_on_its_own_grid(tmp_path):
     np.savez(tmp_path / "partial.npz", **arrays)
     with pytest.raises(ValueError, match="whole number"):
         contact_planning.load_tracker_plan(tmp_path / "partial.npz", task)
+
+
+def _write_summary(folder, task, **extra):
+    summary = dict(contact_implicit=True, terrain=contact_planning.terrain_entries(task),
+                   x_goal_m=task.x_goal, horizon_s=task.horizon, intervals=task.intervals)
+    summary.update(extra)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    return folder / "plan.npz"
+
+
+@pytest.mark.parametrize("changes", [
+    dict(gap_start=0.9, gap_end=1.6, pit_depth=0.8, x_goal=2.6),
+    dict(gap_end=2.7, x_goal=3.7, horizon=2.53, intervals=110),
+    dict(step_height=0.2, landing_margin=0.0),
+])
+def test_a_plan_files_task_is_read_back_from_the_summary_beside_it(tmp_path, changes):
+    """The tracker takes the pit, goal and grid a plan was made for from the
+    summary the planner writes beside ``plan.npz`` (not the default pit)."""
+    task = dataclasses.replace(contact_planning.contact_task(), **changes).validate()
+    assert contact_planning.plan_file_task(_write_summary(tmp_path, task)) == task
+
+
+def test_a_plan_file_with_no_usable_summary_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="no summary.json"):
+        contact_planning.plan_file_task(tmp_path / "plan.npz")
+    task = contact_planning.contact_task()
+    with pytest.raises(ValueError, match="not that of a --contact-implicit"):
+        contact_planning.plan_file_task(_write_summary(tmp_path, task, contact_implicit=False))
+    with pytest.raises(ValueError, match="no usable task.*x_goal_m"):
+        contact_planning.plan_file_task(_write_summary(tmp_path, task, x_goal_m=None))
+    with pytest.raises(ValueError, match="gap_end"):  # the task's own check
+        bad = contact_planning.terrain_entries(task) | {"pit": [1.5, 1.0]}
+        contact_planning.plan_file_task(_write_summary(tmp_path, task, terrain=bad))

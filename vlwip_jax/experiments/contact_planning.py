@@ -12,6 +12,7 @@ take-off and touchdown off that rollout's wheel force at every 1 ms step.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -188,6 +189,58 @@ def plan_task_of(task: cj.ContactJumpTask, t: np.ndarray) -> cj.ContactJumpTask:
     return dataclasses.replace(task, horizon=round(float(t[-1]), 12), intervals=N).validate()
 
 
+def terrain_entries(task: cj.ContactJumpTask) -> dict:
+    """The summary's ``terrain`` entry of a plan for ``task`` (what
+    :func:`plan_file_task` reads back)."""
+    return {"pit": [task.gap_start, task.gap_end] if task.has_pit else None,
+            "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
+            "step_height_m": task.step_height, "step_position_m": task.step_position,
+            "landing_margin_m": task.landing_margin, "landing_rise_m": task.landing_rise}
+
+
+def plan_file_task(path) -> cj.ContactJumpTask:
+    """The task a ``plan.npz`` of ``vlwip plan jump --contact-implicit`` was
+    planned for (terrain, goal, grid), read from the ``summary.json`` written
+    beside it; ``ValueError`` naming what is missing or wrong."""
+    summary_path = Path(path).with_name("summary.json")
+    try:
+        summary = json.loads(summary_path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"no summary.json beside {path}: the plan's terrain and goal are "
+                         "unknown") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{summary_path} is not JSON: {err}") from None
+    if not summary.get("contact_implicit"):
+        raise ValueError(f"{summary_path} is not that of a --contact-implicit plan")
+
+    def number(entries, key, kind=float):
+        try:
+            return kind(entries[key])
+        except (KeyError, TypeError, ValueError):
+            raise ValueError(f"{summary_path}: no usable task in it ({key!r} is "
+                             f"{entries.get(key, 'missing')!r})") from None
+
+    terrain = summary.get("terrain")
+    if not isinstance(terrain, dict):
+        raise ValueError(f"{summary_path}: no usable task in it ('terrain' is {terrain!r})")
+    if terrain.get("pit") is not None:
+        pit = terrain["pit"]
+        if not (isinstance(pit, list) and len(pit) == 2):
+            raise ValueError(f"{summary_path}: no usable task in it ('pit' is {pit!r})")
+        shape = dict(gap_start=number(dict(enumerate(pit)), 0),
+                     gap_end=number(dict(enumerate(pit)), 1),
+                     pit_depth=number(terrain, "pit_depth_m"), step_height=0.0)
+    else:
+        shape = dict(step_height=number(terrain, "step_height_m"),
+                     step_position=number(terrain, "step_position_m"))
+    task = dataclasses.replace(
+        cj.ContactJumpTask(), **shape, x_goal=number(summary, "x_goal_m"),
+        horizon=number(summary, "horizon_s"), intervals=number(summary, "intervals", int),
+        landing_margin=number(terrain, "landing_margin_m"),
+        landing_rise=number(terrain, "landing_rise_m"))
+    return task.validate()
+
+
 def load_tracker_plan(path, task: cj.ContactJumpTask):
     """The :class:`~vlwip_jax.control.jump.JumpPlan` of a ``plan.npz`` written
     by ``vlwip plan jump --contact-implicit`` (knots, controls, gains, the
@@ -332,13 +385,7 @@ def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
     wheel = check.wheel_force.reshape(task.intervals, task.substeps, 2)
     phase = cj.contact_phases(wheel, params, check.states[::task.substeps, S.x])
     entries = resim_entries(check)
-    entries.update(terrain={"pit": list(spec.gap) if spec.gap else None,
-                            "pit_depth_m": task.pit_depth if task.has_pit else 0.0,
-                            "step_height_m": task.step_height,
-                            "step_position_m": task.step_position,
-                            "landing_margin_m": task.landing_margin,
-                            "landing_rise_m": task.landing_rise},
-                   contact_implicit=True)
+    entries.update(terrain=terrain_entries(task), contact_implicit=True)
     return check, entries, {"phase": phase}
 
 

@@ -428,6 +428,15 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         raise RequestError("jump --contact-implicit: --controller track only (the MPC re-solves "
                            "the scheduled T3 problem)")
     ctask = contact_planning.contact_task()
+    if options.plan_file is not None:  # the plan's own pit and goal
+        try:
+            ctask = contact_planning.plan_file_task(options.plan_file)
+        except (OSError, ValueError) as err:
+            raise RequestError(f"--plan {options.plan_file}: {err}") from None
+        if not ctask.has_pit:
+            raise RequestError(f"--plan {options.plan_file}: a plan onto the "
+                               f"{ctask.step_height:g} m step; the tracker's MuJoCo scene is "
+                               "the pit (a step scene is not built)")
     task = ctask.jump_task()
     period = CONTROL_PERIOD["mpc"] if options.period is None else options.period
     pit = task.terrain()
@@ -447,7 +456,9 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         plan_cost = None
         # the plan's own horizon (a plan of --optimize-time chose its T)
         task = contact_planning.plan_task_of(ctask, plan.t).jump_task()
-        progress(f"mpc jump --contact-implicit: tracking the plan in {options.plan_file}")
+        progress(f"mpc jump --contact-implicit: tracking the plan in {options.plan_file} "
+                 f"(pit [{ctask.gap_start:g}, {ctask.gap_end:g}] m, {ctask.pit_depth:g} m "
+                 f"deep, goal x = {ctask.x_goal:g} m)")
     else:
         progress("mpc jump --contact-implicit: planning through the contact simulator "
                  "(annealing walk, minutes) ...")
