@@ -74,3 +74,46 @@ def test_touchdown_switch_and_nan_safety(plan):
     assert bool(s.landed) and float(s.t_td) == pytest.approx(1.25)
     s2, u, info = step(s, jnp.full(10, jnp.nan), 1.3)
     assert np.all(np.isfinite(np.asarray(u))) and bool(info.fallback)
+
+
+def _plan_with_numbered_gains():
+    """A plan of 60 intervals of 50 ms (take-off at 0.5 s, touchdown at 1.0 s,
+    T = 3 s) whose interval ``k`` feeds ``theta`` back into ``tau`` with gain ``k``."""
+    from vlwip_jax.control.jump import JumpPlan
+
+    N, dt = 60, 0.05
+    K = np.zeros((N, 2, 10))
+    K[:, 0, 4] = np.arange(N)
+    X = np.zeros((N + 1, 10))
+    X[:, 1] = float(P.R_w)
+    return JumpPlan(t=np.arange(N + 1) * dt, X=X, U=np.zeros((N, 2)), K=K,
+                    phase=np.repeat([0, 1, 2], [10, 10, 40]))
+
+
+@pytest.mark.parametrize("impact_intervals", [0, 1, 3])
+def test_a_late_airborne_wheel_holds_the_flight_interval_before_the_impact_ones(
+        impact_intervals):
+    """Past the plan's touchdown and still in the air, the tracker uses the gains of
+    the last flight interval (19 here), or of the one ``impact_intervals`` before it."""
+    plan = _plan_with_numbered_gains()
+    c = jump_controller(P, plan, period=0.01, task=TASK, impact_intervals=impact_intervals)
+    step = jax.jit(c.step)
+    R = float(P.R_w)
+    obs = jnp.asarray(plan.X[0])
+    s = c.init(obs)
+    for t in np.arange(0.0, 0.5, 0.01):  # on the ground: the ground height is learnt
+        s, _, _ = step(s, obs, t)
+    s, _, _ = step(s, obs.at[1].set(R + 0.3), 0.6)
+    assert bool(s.airborne) and not bool(s.landed)
+    theta = 0.01
+    s, u, _ = step(s, obs.at[1].set(R + 0.2).at[4].set(theta), 1.2)  # late: still airborne
+    assert not bool(s.landed)
+    assert float(u[0]) == pytest.approx(theta * (19 - impact_intervals), rel=1e-9)
+
+
+@pytest.mark.parametrize("bad, named", [(-1, "int >= 0"), (1.5, "int >= 0"),
+                                        (10, "leaves none")])
+def test_impact_intervals_that_leave_no_flight_are_refused(bad, named):
+    with pytest.raises(ValueError, match=named):
+        jump_controller(P, _plan_with_numbered_gains(), period=0.01, task=TASK,
+                        impact_intervals=bad)

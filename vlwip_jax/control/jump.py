@@ -13,7 +13,8 @@ switched on the detected contact, an LQR hand-over at the goal; no re-solve.
   airborne, a detected touchdown (:mod:`vlwip_jax.control.touchdown`: the
   height above the ground height learnt from the readings)
   starts the post-touchdown part, ``tau = t_td_plan + (t - t_td_sim)``; a
-  wheel still airborne at the plan's touchdown holds the last flight interval.
+  wheel still airborne at the plan's touchdown holds the last flight interval
+  (or an earlier one, ``impact_intervals``).
 * **Balancing** for the plan's last ``handover`` seconds and after its end
   (the plan's own end brakes hard, which noise makes bounce): an
   infinite-horizon discrete LQR on the reduced ground model at rest upright
@@ -139,7 +140,8 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
                     takeoff_window: float = JumpContact.takeoff_window,
                     min_flight: float = JumpContact.min_flight,
                     handover: float = 0.4,
-                    ground_rate: float = JumpContact.ground_rate) -> Controller:
+                    ground_rate: float = JumpContact.ground_rate,
+                    impact_intervals: int = 0) -> Controller:
     """The T3 plan tracker (see the module docstring).
 
     Args:
@@ -152,6 +154,12 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         :mod:`vlwip_jax.control.touchdown`) [m, m, s, s, 1/reading].
       handover: the balancing LQR takes over ``handover`` [s] before the
         plan's end (plan time ``tau >= T - handover``); 0: at the end.
+      impact_intervals: a wheel still airborne holds the plan time before the
+        last ``impact_intervals`` flight intervals instead of the last one
+        (0). A plan made through the contact model has the touchdown's impact
+        inside its last flight interval, whose gains are then 10-100x the
+        flight's (measured, ``docs/control.md``): applied to a late landing they
+        saturate the wheel torque in the air.
     """
     params = default_params() if params is None else params
     plan = jump_plan(params, task) if plan is None else plan
@@ -164,7 +172,15 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
     N = U.shape[0]
     k_td = int(np.argmax(phase == 2))  # first post-touchdown interval = touchdown knot
     t_td_plan = float(plan.t[k_td])
-    t_to_plan = float(plan.t[int(np.argmax(phase == 1))])
+    k_to = int(np.argmax(phase == 1))
+    if not (isinstance(impact_intervals, (int, np.integer)) and impact_intervals >= 0):
+        raise ValueError(f"impact_intervals must be an int >= 0, got {impact_intervals!r}")
+    if impact_intervals >= k_td - k_to:
+        raise ValueError(f"impact_intervals {impact_intervals} leaves none of the plan's "
+                         f"{k_td - k_to} flight intervals")
+    # the latest plan time an airborne wheel is tracked at
+    t_air_hold = float(plan.t[k_td - impact_intervals]) - 1e-9
+    t_to_plan = float(plan.t[k_to])
     T = float(plan.t[-1])
     R = float(params.R_w)
     x_goal = float(task.x_goal)
@@ -186,7 +202,7 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         track, _, _ = contact_update(contact, state.contact, obs, t, t_to_plan)
         airborne, landed, t_td = track.airborne, track.landed, track.t_land
         tau = jnp.where(landed, t_td_plan + (t - t_td),
-                        jnp.where(airborne, jnp.minimum(t, t_td_plan - 1e-9), t))
+                        jnp.where(airborne, jnp.minimum(t, t_air_hold), t))
         k = jnp.clip(jnp.searchsorted(t_k, tau, side="right") - 1, 0, N - 1)
         ref = jax.vmap(lambda c: jnp.interp(tau, t_k, c), in_axes=1)(X)
         e = obs - ref
