@@ -67,7 +67,8 @@ class LevelRecord(NamedTuple):
       final_x, final_theta: the plan's end [m, rad].
       min_z_over_gap: lowest wheel-centre height over the pit [m] (``nan``
         if no knot lies over it).
-      flights: the plan's airborne stretches (:class:`~vlwip_jax.tasks.contact_phases.Flight` as dicts).
+      flights: the plan's airborne stretches
+        (:class:`~vlwip_jax.tasks.contact_phases.Flight` as dicts).
       assist_price: the level's assist price (``inf``: no assist).
       assist_impulse: the virtual floor's force the plan used, ``sum dt F``
         at the knots [N s] (:func:`~vlwip_jax.tasks.contact_assist.assist_force`).
