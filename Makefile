@@ -3,10 +3,10 @@
 # the package with its dev extras; the install is redone only when
 # pyproject.toml changes (stamp file inside .venv, so deleting .venv resets it).
 #
-# Tests: `make test` is the fast suite (every test not marked `slow`, under 10
-# minutes on 2 cores); `make test-slow` the slow ones (long closed loops, full
-# plan solves, MJX compilations); `make test-all` both in one run. CI
-# (.ci/run) runs `test` and `test-slow`.
+# Tests: `make test` is the fast suite (every test not marked `slow`, 12
+# minutes on 2 cores of the slower AMD EPYC); `make test-slow` the slow ones
+# (long closed loops, full plan solves, MJX compilations); `make test-all` both
+# in one run. CI (.ci/run) runs `test` and `test-slow`.
 
 PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
 VENV := .venv
