@@ -20,6 +20,7 @@ P = default_params()
     ("drive", episodes.EpisodeOptions(contact_implicit=True), "jump task only"),
     ("jump", episodes.EpisodeOptions(contact_implicit=True, controller="mpc"), "track only"),
     ("jump", episodes.EpisodeOptions(plan_file="plan.npz"), "needs jump --contact-implicit"),
+    ("jump", episodes.EpisodeOptions(impact_intervals=2), "needs jump --contact-implicit"),
 ])
 def test_bad_requests_are_refused(name, options, named):
     with pytest.raises(RequestError, match=named):

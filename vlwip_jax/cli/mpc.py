@@ -112,6 +112,11 @@ def add(subparsers) -> None:
     p.add_argument("--plan", default=None, metavar="PLAN_NPZ",
                    help="jump --contact-implicit: track this plan.npz of `vlwip plan jump "
                    "--contact-implicit` instead of planning first")
+    p.add_argument("--impact-intervals", type=int, default=defaults.impact_intervals,
+                   metavar="N",
+                   help="jump --contact-implicit: a wheel still airborne at the plan's "
+                   "touchdown is tracked with the gains of the flight interval N before the "
+                   "last (whose gains carry the impact) (default: %(default)s)")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -125,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
         sigma=args.sigma, seed=args.seed, intervals=args.intervals, iterations=args.iterations,
         design=args.design, estimator=args.estimator, horizon_min=args.horizon_min,
         inertia=args.inertia, gate=not args.no_gate, faults=tuple(args.corrupt_reading),
-        contact_implicit=args.contact_implicit, plan_file=args.plan)
+        contact_implicit=args.contact_implicit, plan_file=args.plan,
+        impact_intervals=args.impact_intervals)
     try:
         result = episodes.episode_task(args.task, params, options, args.out,
                                        gif=not args.no_gif, fps=args.fps,

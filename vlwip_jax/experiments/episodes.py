@@ -72,6 +72,9 @@ class EpisodeOptions(NamedTuple):
         simulator (:mod:`vlwip_jax.tasks.contact_jump`) instead of T3's.
       plan_file: jump --contact-implicit: the ``plan.npz`` of ``vlwip plan
         jump --contact-implicit`` to track (``None``: plan here, minutes).
+      impact_intervals: jump --contact-implicit: flight intervals before the
+        plan's touchdown that a late, still airborne wheel does not enter
+        (:func:`vlwip_jax.control.jump.jump_controller`).
     """
 
     controller: str = "mpc"
@@ -90,6 +93,7 @@ class EpisodeOptions(NamedTuple):
     faults: tuple = ()
     contact_implicit: bool = False
     plan_file: str | None = None
+    impact_intervals: int = 0
 
 
 class EpisodeResult(NamedTuple):
@@ -472,13 +476,18 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     plan_wall = time.perf_counter() - start
     if not ((plan.phase == 1).any() and (plan.phase == 2).any()):
         raise PlanFailed("the contact-implicit plan has no flight to track")
-    controller = jump_controller(params, plan, period=period, task=task)
+    try:
+        controller = jump_controller(params, plan, period=period, task=task,
+                                     impact_intervals=options.impact_intervals)
+    except ValueError as err:
+        raise RequestError(f"--impact-intervals: {err}") from None
     progress(f"plan in {plan_wall:.1f} s; track at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
     ep, wall, summary = _simulate(options, controller, model, task, params)
     metrics = jump_metrics(ep.states, params, task)
     summary.update(metrics, task="jump", contact_implicit=True, wall_time_s=wall,
                    plan_wall_time_s=plan_wall, plan_cost=plan_cost, plan_file=options.plan_file,
+                   impact_intervals=options.impact_intervals,
                    sigma=options.sigma, seed=options.seed, inertia=options.inertia,
                    replanning="none (plan tracking with the contact-implicit plan's LQR gains)",
                    params=params.as_dict())
@@ -513,6 +522,8 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
         raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
     if options.plan_file is not None and not options.contact_implicit:
         raise RequestError("--plan needs jump --contact-implicit")
+    if options.impact_intervals and not options.contact_implicit:
+        raise RequestError("--impact-intervals needs jump --contact-implicit")
     return EPISODES[name](params, options, progress)
 
 
