@@ -14,8 +14,8 @@ VENV_PY := $(VENV)/bin/python
 STAMP := $(VENV)/.install.stamp
 
 # Test processes (pytest-xdist): most tests are one-threaded solves and
-# compilations, so one process per core nearly halves a suite on 2 cores
-# (TEST_JOBS=0: one process, no xdist). Work stealing keeps both busy past
+# compilations, so one process per core shortens the suites on 2 cores
+# (measured: fast 15:50 -> 9:47, slow 57:40 -> 34:20; TEST_JOBS=0: one process). Work stealing keeps both busy past
 # the slow suite's longest tests; --durations lists the slowest.
 TEST_JOBS ?= 2
 

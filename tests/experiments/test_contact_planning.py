@@ -167,6 +167,9 @@ def test_a_plan_file_with_no_usable_summary_is_refused(tmp_path):
         contact_planning.plan_file_task(_write_summary(tmp_path, task, contact_implicit=False))
     with pytest.raises(ValueError, match="no usable task.*x_goal_m"):
         contact_planning.plan_file_task(_write_summary(tmp_path, task, x_goal_m=None))
+    with pytest.raises(ValueError, match="'pit' is \\[1.0\\]"):
+        bad = contact_planning.terrain_entries(task) | {"pit": [1.0]}
+        contact_planning.plan_file_task(_write_summary(tmp_path, task, terrain=bad))
     with pytest.raises(ValueError, match="gap_end"):  # the task's own check
         bad = contact_planning.terrain_entries(task) | {"pit": [1.5, 1.0]}
         contact_planning.plan_file_task(_write_summary(tmp_path, task, terrain=bad))

@@ -225,11 +225,12 @@ def plan_file_task(path) -> cj.ContactJumpTask:
         raise ValueError(f"{summary_path}: no usable task in it ('terrain' is {terrain!r})")
     if terrain.get("pit") is not None:
         pit = terrain["pit"]
-        if not (isinstance(pit, list) and len(pit) == 2):
-            raise ValueError(f"{summary_path}: no usable task in it ('pit' is {pit!r})")
-        shape = dict(gap_start=number(dict(enumerate(pit)), 0),
-                     gap_end=number(dict(enumerate(pit)), 1),
-                     pit_depth=number(terrain, "pit_depth_m"), step_height=0.0)
+        try:
+            start, end = (float(v) for v in pit)
+        except (TypeError, ValueError):
+            raise ValueError(f"{summary_path}: no usable task in it ('pit' is {pit!r})") from None
+        shape = dict(gap_start=start, gap_end=end, pit_depth=number(terrain, "pit_depth_m"),
+                     step_height=0.0)
     else:
         shape = dict(step_height=number(terrain, "step_height_m"),
                      step_position=number(terrain, "step_position_m"))
