@@ -117,3 +117,82 @@ def test_impact_intervals_that_leave_no_flight_are_refused(bad, named):
     with pytest.raises(ValueError, match=named):
         jump_controller(P, _plan_with_numbered_gains(), period=0.01, task=TASK,
                         impact_intervals=bad)
+
+
+def _plan_with_numbered_controls():
+    """A plan of 60 intervals of 50 ms whose run-up rises at 2 m/s from x = 0
+    (take-off at 0.5 s, x = 1 m; touchdown at 1.0 s), no gains, and whose
+    interval ``k`` commands leg force ``k`` [N]: ``u[1]`` says which interval
+    the tracker is in."""
+    from vlwip_jax.control.jump import JumpPlan
+
+    N, dt = 60, 0.05
+    t = np.arange(N + 1) * dt
+    X = np.zeros((N + 1, 10))
+    X[:, 0] = 2.0 * np.minimum(t, 0.5)
+    X[:, 1] = float(P.R_w)
+    U = np.zeros((N, 2))
+    U[:, 1] = np.arange(N)
+    return JumpPlan(t=t, X=X, U=U, K=np.zeros((N, 2, 10)),
+                    phase=np.repeat([0, 1, 2], [10, 10, 40]))
+
+
+@pytest.mark.parametrize("window, clock, x, interval", [
+    (0.0, 0.325, 0.85, 6),   # the clock: interval 6 whatever x
+    (0.3, 0.325, 0.85, 8),   # in the run-up: where the plan is at x = 0.85 m (0.425 s)
+    (0.3, 0.375, 0.55, 5),   # behind: held back to x's interval
+    (0.3, 0.125, 0.55, 5),   # ahead, before the window's clock: x is already in it
+    (0.3, 0.125, 0.25, 2),   # before the window (from 0.2 s, x = 0.4 m): the clock
+])
+def test_the_run_up_is_retimed_by_position(window, clock, x, interval):
+    plan = _plan_with_numbered_controls()
+    c = jump_controller(P, plan, period=0.01, task=TASK, retime_window=window)
+    obs = jnp.asarray(plan.X[0]).at[0].set(x)
+    _, u, _ = jax.jit(c.step)(c.init(obs), obs, clock)
+    assert float(u[1]) == pytest.approx(interval)
+
+
+def test_the_take_off_offset_holds_through_the_flight():
+    """The wheel reaches the plan's take-off position 50 ms early: the plan
+    time stays 50 ms ahead of the clock once it is airborne."""
+    plan = _plan_with_numbered_controls()
+    c = jump_controller(P, plan, period=0.01, task=TASK, retime_window=0.3)
+    step = jax.jit(c.step)
+    R = float(P.R_w)
+    obs = jnp.asarray(plan.X[0])
+    s = c.init(obs)
+    for t in np.arange(0.0, 0.3, 0.01):  # on the ground, on time: the ground height is learnt
+        s, _, _ = step(s, obs.at[0].set(2.0 * t), t)
+    s, _, _ = step(s, obs.at[0].set(1.0), 0.45)  # at the take-off x, 50 ms early
+    assert bool(s.passed) and float(s.offset) == pytest.approx(0.05)
+    s, u, _ = step(s, obs.at[0].set(1.05).at[1].set(R + 0.3), 0.48)  # airborne
+    assert bool(s.airborne)
+    assert float(u[1]) == pytest.approx(10)  # plan time 0.53 s: flight interval 10
+    s, u, _ = step(s, obs.at[0].set(1.6).at[1].set(R + 0.3), 0.72)
+    assert float(u[1]) == pytest.approx(15)  # 0.77 s
+
+
+@pytest.mark.parametrize("field, bad", [("retime_window", -0.1), ("retime_window", float("nan")),
+                                        ("landing_rise", float("inf"))])
+def test_a_bad_retime_window_or_landing_rise_is_refused(field, bad):
+    with pytest.raises(ValueError, match=field):
+        jump_controller(P, _plan_with_numbered_controls(), period=0.01, task=TASK,
+                        **{field: bad})
+
+
+@pytest.mark.parametrize("rise, lands", [(0.2, True), (0.0, False)])
+def test_a_touchdown_on_a_step_is_seen_against_its_rise(rise, lands):
+    """A wheel 0.2 m above the take-off ground, 1 mm over a 0.2 m step's top,
+    has landed when the tracker knows the rise, and is still airborne when it
+    does not."""
+    plan = _plan_with_numbered_controls()
+    c = jump_controller(P, plan, period=0.01, task=TASK, landing_rise=rise)
+    step = jax.jit(c.step)
+    R = float(P.R_w)
+    obs = jnp.asarray(plan.X[0])
+    s = c.init(obs)
+    for t in np.arange(0.0, 0.3, 0.01):
+        s, _, _ = step(s, obs, t)
+    s, _, _ = step(s, obs.at[1].set(R + 0.3), 0.5)
+    s, _, _ = step(s, obs.at[1].set(R + 0.2 + 0.001), 0.9)
+    assert bool(s.airborne) and bool(s.landed) == lands

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from vlwip_jax.cli import common
+from vlwip_jax.control.jump import CONTACT_PLAN_TRACKING
 from vlwip_jax.control.jump_mpc import JumpMPCSettings
 from vlwip_jax.control.mpc import MPCSettings
 from vlwip_jax.experiments import episodes
@@ -75,7 +76,7 @@ def add(subparsers) -> None:
     p.add_argument("--period", type=common.positive, default=None,
                    help="control period [s], a multiple of the 1 ms MuJoCo step (default: "
                    + ", ".join(f"{k} {v:g}" for k, v in CONTROL_PERIOD.items())
-                   + "; track as mpc)")
+                   + f"; track as mpc; jump --contact-implicit {CONTACT_PLAN_TRACKING.period:g})")
     p.add_argument("--sigma", type=common.non_negative, default=defaults.sigma,
                    help="observation noise standard deviation (default: %(default)g)")
     p.add_argument("--seed", type=int, default=defaults.seed,
@@ -112,11 +113,16 @@ def add(subparsers) -> None:
     p.add_argument("--plan", default=None, metavar="PLAN_NPZ",
                    help="jump --contact-implicit: track this plan.npz of `vlwip plan jump "
                    "--contact-implicit` instead of planning first")
-    p.add_argument("--impact-intervals", type=int, default=defaults.impact_intervals,
-                   metavar="N",
+    p.add_argument("--impact-intervals", type=int, default=None, metavar="N",
                    help="jump --contact-implicit: a wheel still airborne at the plan's "
                    "touchdown is tracked with the gains of the flight interval N before the "
-                   "last (whose gains carry the impact) (default: %(default)s)")
+                   "last (whose gains carry the impact) (default: "
+                   f"{CONTACT_PLAN_TRACKING.impact_intervals})")
+    p.add_argument("--retime-window", type=common.non_negative, default=None, metavar="S",
+                   help="jump --contact-implicit: for the last S seconds of the run-up the "
+                   "plan's clock follows the wheel's position, so that the push comes where "
+                   "the plan pushes; 0: the clock (default: "
+                   f"{CONTACT_PLAN_TRACKING.retime_window:g})")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -131,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         design=args.design, estimator=args.estimator, horizon_min=args.horizon_min,
         inertia=args.inertia, gate=not args.no_gate, faults=tuple(args.corrupt_reading),
         contact_implicit=args.contact_implicit, plan_file=args.plan,
-        impact_intervals=args.impact_intervals)
+        impact_intervals=args.impact_intervals, retime_window=args.retime_window)
     try:
         result = episodes.episode_task(args.task, params, options, args.out,
                                        gif=not args.no_gif, fps=args.fps,

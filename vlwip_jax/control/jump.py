@@ -40,12 +40,36 @@ from vlwip_jax.model.state import S, Y, reduce_ground_state
 from vlwip_jax.ocp.integrators import rk4
 from vlwip_jax.ocp.problem import Status
 from vlwip_jax import tasks
-from vlwip_jax.tasks.clearance import pit_clearance
-from vlwip_jax.tasks.common import CONTROL_PERIOD, hold_control_value
+from vlwip_jax.tasks.clearance import on_step_top, pit_clearance
+from vlwip_jax.tasks.common import CONTROL_PERIOD, PHYSICS_STEP, hold_control_value
 from vlwip_jax.tasks.jump import JumpTask, jump_data, jump_interval_dts, jump_phase_labels
 from vlwip_jax.tasks.jump_closed_loop import JumpContact
 
-__all__ = ["JumpPlan", "JumpState", "jump_plan", "jump_controller", "balance_gain", "jump_metrics"]
+__all__ = ["JumpPlan", "JumpState", "ContactPlanTracking", "CONTACT_PLAN_TRACKING", "jump_plan",
+           "jump_controller", "balance_gain", "jump_metrics", "step_jump_metrics"]
+
+
+class ContactPlanTracking(NamedTuple):
+    """The tracker's clock on a plan made through the contact model
+    (``vlwip mpc jump --contact-implicit``), chosen on two plans (the default
+    pit's and a 0.7 m pit's, ``docs/control.md``).
+
+    Attributes:
+      period: control period [s]: the plan's physics step. Such a plan pushes
+        off the pit's edge and lands on its far corner within a few ms; a
+        10 ms hold misses both in MuJoCo (the step costs microseconds).
+      impact_intervals: see :func:`jump_controller` (the touchdown's impact is
+        inside the last flight interval).
+      retime_window: see :func:`jump_controller` [s] (the push is placed by
+        position: a 2 cm run-up error, 8 ms, drops the wheel into the pit).
+    """
+
+    period: float = PHYSICS_STEP
+    impact_intervals: int = 1
+    retime_window: float = 0.3
+
+
+CONTACT_PLAN_TRACKING = ContactPlanTracking()
 
 
 class JumpPlan(NamedTuple):
@@ -74,9 +98,14 @@ class JumpPlan(NamedTuple):
 class JumpState(NamedTuple):
     """The controller's state: the lift/touchdown detector's
     :class:`~vlwip_jax.control.touchdown.ContactTrack` (``airborne``,
-    ``t_air``, ``landed``, ``t_td`` read through it)."""
+    ``t_air``, ``landed``, ``t_td`` read through it); ``offset`` () [s], the
+    plan time minus the clock set by the run-up's position (0 without
+    ``retime_window``); ``passed`` (), the wheel reached the plan's take-off
+    position or was seen airborne (``offset`` then stays)."""
 
     contact: ContactTrack
+    offset: jax.Array
+    passed: jax.Array
 
     airborne = property(lambda self: self.contact.airborne, doc="() seen in the air")
     t_air = property(lambda self: self.contact.t_air, doc="() when [s], inf before")
@@ -96,7 +125,8 @@ def jump_plan(params: VLWIPParams | None = None, task: JumpTask = JumpTask()) ->
     sol = res.solution
     if not bool(sol.converged):
         raise RuntimeError(f"the T3 plan did not converge ({res.method}: "
-                           f"{Status(int(sol.status)).name}, violation {float(sol.max_violation):.3g})")
+                           f"{Status(int(sol.status)).name}, "
+                           f"violation {float(sol.max_violation):.3g})")
     dts = np.asarray(jump_interval_dts(d, task))
     return JumpPlan(t=np.concatenate([[0.0], np.cumsum(dts)]), X=np.asarray(sol.states),
                     U=np.asarray(sol.controls), K=np.asarray(sol.gains),
@@ -141,7 +171,9 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
                     min_flight: float = JumpContact.min_flight,
                     handover: float = 0.4,
                     ground_rate: float = JumpContact.ground_rate,
-                    impact_intervals: int = 0) -> Controller:
+                    impact_intervals: int = 0,
+                    retime_window: float = 0.0,
+                    landing_rise: float = 0.0) -> Controller:
     """The T3 plan tracker (see the module docstring).
 
     Args:
@@ -160,6 +192,14 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         inside its last flight interval, whose gains are then 10-100x the
         flight's (measured, ``docs/control.md``): applied to a late landing they
         saturate the wheel torque in the air.
+      retime_window: for up to this long [s] before the plan's take-off
+        (within the run-up over which the plan's ``x`` rises), the plan time
+        is the time at which the plan passes the wheel's observed ``x``, not
+        the clock: the push comes where the plan pushes, whatever the run-up's
+        timing error; the offset then holds through the flight. 0: the clock.
+      landing_rise: the ground at the plan's touchdown is this much higher
+        than at its take-off [m] (a jump onto a step; the touchdown is detected
+        against it).
     """
     params = default_params() if params is None else params
     plan = jump_plan(params, task) if plan is None else plan
@@ -181,6 +221,19 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
     # the latest plan time an airborne wheel is tracked at
     t_air_hold = float(plan.t[k_td - impact_intervals]) - 1e-9
     t_to_plan = float(plan.t[k_to])
+    if not (np.isfinite(retime_window) and retime_window >= 0):
+        raise ValueError(f"retime_window must be >= 0 s, got {retime_window!r}")
+    if not np.isfinite(landing_rise):
+        raise ValueError(f"landing_rise must be finite, got {landing_rise!r}")
+    # the run-up: knots before take-off over which the plan's x rises
+    x_plan = np.asarray(plan.X)[:, S.x]
+    k_run = k_to
+    while (k_run > 0 and x_plan[k_run - 1] < x_plan[k_run]
+           and float(plan.t[k_to] - plan.t[k_run - 1]) <= retime_window + 1e-12):
+        k_run -= 1
+    retime = k_run < k_to
+    t_run = jnp.asarray(plan.t[k_run:k_to + 1], dtype)
+    x_run = jnp.asarray(x_plan[k_run:k_to + 1], dtype)
     T = float(plan.t[-1])
     R = float(params.R_w)
     x_goal = float(task.x_goal)
@@ -193,16 +246,26 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
                           ground_rate)
 
     def init(obs0):
-        return JumpState(contact_start(R, dtype))
+        zero = jnp.asarray(0.0, dtype)
+        return JumpState(contact_start(R, dtype), zero, jnp.asarray(False))
 
     def step(state: JumpState, obs, t):
         obs = jnp.asarray(obs, dtype)
         t = jnp.asarray(t, dtype)
         ok = jnp.all(jnp.isfinite(obs))
-        track, _, _ = contact_update(contact, state.contact, obs, t, t_to_plan)
+        # the take-off window in clock time: the retimed plan's take-off
+        track, _, _ = contact_update(contact, state.contact, obs, t, t_to_plan - state.offset,
+                                     landing_rise)
         airborne, landed, t_td = track.airborne, track.landed, track.t_land
+        offset, passed = state.offset, state.passed
+        if retime:
+            x = obs[S.x]
+            in_run = ok & ~passed & ~airborne & ((t >= t_run[0]) | (x >= x_run[0]))
+            offset = jnp.where(in_run, jnp.interp(x, x_run, t_run) - t, offset)
+            passed = passed | airborne | (ok & (x >= x_run[-1]))
+        t_plan = t + offset
         tau = jnp.where(landed, t_td_plan + (t - t_td),
-                        jnp.where(airborne, jnp.minimum(t, t_air_hold), t))
+                        jnp.where(airborne, jnp.minimum(t_plan, t_air_hold), t_plan))
         k = jnp.clip(jnp.searchsorted(t_k, tau, side="right") - 1, 0, N - 1)
         ref = jax.vmap(lambda c: jnp.interp(tau, t_k, c), in_axes=1)(X)
         e = obs - ref
@@ -219,7 +282,7 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         u = clip_to_limits(params, jnp.where(fin, u, u_eq))
         info = StepInfo(converged=jnp.asarray(True), fallback=~(ok & fin),
                         iterations=jnp.asarray(0, jnp.int32))
-        return JumpState(track), u, info
+        return JumpState(track, offset, passed), u, info
 
     return Controller(init=init, step=step, period=float(period), name="jump")
 
@@ -255,3 +318,26 @@ def jump_metrics(states, params: VLWIPParams, task: JumpTask = JumpTask()) -> di
             "final_theta": float(final[S.theta]), "max_abs_theta": float(np.max(np.abs(theta))),
             "final_speed": float(abs(final[S.xd])), "airborne_steps": int(air.sum()),
             "x_goal": float(task.x_goal), "gap": [float(task.gap_start), float(task.gap_end)]}
+
+
+def step_jump_metrics(states, params: VLWIPParams, step_position: float, step_height: float,
+                      x_goal: float) -> dict:
+    """Outcome of a jump onto a step up of ``step_height`` [m] at
+    ``step_position`` [m] from its true states ``(steps+1, 10)``: the keys of
+    :func:`jump_metrics`, ``cleared`` meaning on the step's top at the end
+    (:func:`vlwip_jax.tasks.clearance.on_step_top`); no pit (``nan`` depths)."""
+    s = np.asarray(states, float)
+    R = float(params.R_w)
+    final = s[-1]
+    cleared = on_step_top(final, R, step_position, step_height)
+    x_err = float(abs(final[S.x] - x_goal))
+    ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= 0.1
+              and abs(final[S.theta]) <= 0.3)
+    ground = np.where(s[:, S.x] > step_position, step_height, 0.0)
+    air = s[:, S.z] - ground > R + 0.01
+    return {"success": ok, "cleared": cleared, "min_z_over_gap": float("nan"),
+            "pit_contact_depth": float("nan"), "x_error": x_err,
+            "final_theta": float(final[S.theta]),
+            "max_abs_theta": float(np.max(np.abs(s[:, S.theta]))),
+            "final_speed": float(abs(final[S.xd])), "airborne_steps": int(air.sum()),
+            "x_goal": float(x_goal), "step": [float(step_position), float(step_height)]}

@@ -64,10 +64,12 @@ def contact_start(R_w, dtype=None) -> ContactTrack:
 
 
 def contact_update(contact: JumpContact, track: ContactTrack, obs, t,
-                   t_takeoff) -> tuple[ContactTrack, jax.Array, jax.Array]:
+                   t_takeoff, rise=0.0) -> tuple[ContactTrack, jax.Array, jax.Array]:
     """One reading ``obs`` (10,) at ``t`` [s]; ``t_takeoff`` [s] the plan's
-    take-off. Returns ``(track, lift, touch)``: the new state and whether
-    this reading is the lift (the first seen in the air) or the touchdown."""
+    take-off; ``rise`` [m] the landing ground's height above the take-off
+    ground (a step up). Returns ``(track, lift, touch)``: the new state and
+    whether this reading is the lift (the first seen in the air) or the
+    touchdown."""
     ok = all_finite(obs)
     z = obs[S.z]
     # on the ground for sure only until the take-off window opens
@@ -79,7 +81,7 @@ def contact_update(contact: JumpContact, track: ContactTrack, obs, t,
             & (t >= t_takeoff - contact.takeoff_window))
     airborne = track.airborne | lift
     t_air = jnp.where(lift, t, track.t_air)
-    touch = (airborne & ~track.landed & ok & (h < contact.contact_height)
+    touch = (airborne & ~track.landed & ok & (h - rise < contact.contact_height)
              & (t >= t_air + contact.min_flight))
     landed = track.landed | touch
     t_land = jnp.where(touch, t, track.t_land)

@@ -28,7 +28,7 @@ from vlwip_jax.model.state import S
 from vlwip_jax.ocp.problem import Status
 from vlwip_jax.tasks import contact_jump as cj
 from vlwip_jax.tasks import contact_walk as cw
-from vlwip_jax.tasks.clearance import RIM_MARGIN, pit_clearance
+from vlwip_jax.tasks.clearance import on_step_top, pit_clearance
 
 __all__ = ["ResimCheck", "contact_task", "resimulate", "resim_entries", "tracker_plan",
            "load_tracker_plan", "plan_task_of", "optimize_contact_timing", "SolvedPlan",
@@ -137,8 +137,7 @@ def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray
         min_z, cleared, depth = judge.min_z_over_gap, judge.cleared, judge.contact_depth
     else:
         min_z, depth = math.nan, math.nan
-        top = R + task.step_height - RIM_MARGIN
-        cleared = bool(final[S.x] > task.step_position and final[S.z] >= top)
+        cleared = on_step_top(final, R, task.step_position, task.step_height)
     x_err = float(abs(final[S.x] - task.x_goal))
     ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= GOAL_TOLERANCE
               and abs(final[S.theta]) <= UPRIGHT_TOLERANCE)

@@ -41,6 +41,9 @@ SIMULATORS = ("mujoco", "mjx")
 DESIGNS = ("energy", "goal")
 ESTIMATORS = ("kalman", "observer")
 INERTIAS = ("box", "point")
+# m: the heightfield's column spacing of the MuJoCo step scene (the step's
+# edge is smoothed over 2 cm; MuJoCo interpolates linearly between columns)
+STEP_HFIELD_SPACING = 0.005
 
 
 class EpisodeOptions(NamedTuple):
@@ -74,7 +77,11 @@ class EpisodeOptions(NamedTuple):
         jump --contact-implicit`` to track (``None``: plan here, minutes).
       impact_intervals: jump --contact-implicit: flight intervals before the
         plan's touchdown that a late, still airborne wheel does not enter
-        (:func:`vlwip_jax.control.jump.jump_controller`).
+        (:func:`vlwip_jax.control.jump.jump_controller`; ``None``:
+        :data:`~vlwip_jax.control.jump.CONTACT_PLAN_TRACKING`'s, as are the
+        period and ``retime_window``).
+      retime_window: jump --contact-implicit: how long before the plan's
+        take-off [s] the plan's clock follows the wheel's position.
     """
 
     controller: str = "mpc"
@@ -93,7 +100,8 @@ class EpisodeOptions(NamedTuple):
     faults: tuple = ()
     contact_implicit: bool = False
     plan_file: str | None = None
-    impact_intervals: int = 0
+    impact_intervals: int | None = None
+    retime_window: float | None = None
 
 
 class EpisodeResult(NamedTuple):
@@ -416,6 +424,25 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
     return EpisodeResult("swingup", ep, summary, None, _title("swingup", options), failure,
                          support)
 
+def contact_jump_scene(params: VLWIPParams, ctask, inertia: str = "box"):
+    """The C MuJoCo scene of a contact-implicit jump task ``ctask``
+    (:class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask`) and the ground
+    drawn under it: ``(MjModel, terrain)``. The pit is the T3 scene (box
+    floors); a step up is a heightfield of the task's profile, its columns
+    :data:`STEP_HFIELD_SPACING` apart."""
+    from vlwip_jax.sim import mujoco_model
+
+    geometry = mujoco_model.RobotGeometry(body_inertia=inertia)
+    if ctask.has_pit:
+        ground = ctask.jump_task().terrain()
+        return mujoco_model.make_scene(params, "pit", terrain=ground, geometry=geometry), ground
+    ground = ctask.terrain()
+    model = mujoco_model.make_scene(
+        params, "perlin", terrain=ground, geometry=geometry,
+        hfield=mujoco_model.HFieldSpec(spacing=STEP_HFIELD_SPACING), elevation=ctask.step_height)
+    return model, ground
+
+
 def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
                   progress: Progress) -> EpisodeResult:
     """The jump planned through the contact simulator (no mode schedule),
@@ -423,7 +450,8 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     the phases read off the plan's contact forces) in the pit scene.
     Success as for T3. Raises :class:`PlanFailed` if the annealing walk does
     not reach the simulator's own settings with a feasible plan."""
-    from vlwip_jax.control.jump import jump_controller, jump_metrics
+    from vlwip_jax.control.jump import (CONTACT_PLAN_TRACKING, jump_controller, jump_metrics,
+                                        step_jump_metrics)
     from vlwip_jax.experiments import contact_planning
     from vlwip_jax.sim import closed_loop, mujoco_model
     from vlwip_jax.tasks import contact_walk
@@ -437,16 +465,13 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
             ctask = contact_planning.plan_file_task(options.plan_file)
         except (OSError, ValueError) as err:
             raise RequestError(f"--plan {options.plan_file}: {err}") from None
-        if not ctask.has_pit:
-            raise RequestError(f"--plan {options.plan_file}: a plan onto the "
-                               f"{ctask.step_height:g} m step; the tracker's MuJoCo scene is "
-                               "the pit (a step scene is not built)")
     task = ctask.jump_task()
-    period = CONTROL_PERIOD["mpc"] if options.period is None else options.period
-    pit = task.terrain()
-    model = mujoco_model.make_scene(
-        params, "pit", terrain=pit,
-        geometry=mujoco_model.RobotGeometry(body_inertia=options.inertia))
+    tracking = CONTACT_PLAN_TRACKING._replace(**{
+        k: v for k, v in (("period", options.period),
+                          ("impact_intervals", options.impact_intervals),
+                          ("retime_window", options.retime_window)) if v is not None})
+    period = tracking.period
+    model, ground = contact_jump_scene(params, ctask, options.inertia)
     try:
         closed_loop.substeps_of(model, period)
     except ValueError as err:
@@ -478,16 +503,26 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         raise PlanFailed("the contact-implicit plan has no flight to track")
     try:
         controller = jump_controller(params, plan, period=period, task=task,
-                                     impact_intervals=options.impact_intervals)
+                                     impact_intervals=tracking.impact_intervals,
+                                     retime_window=tracking.retime_window,
+                                     landing_rise=0.0 if ctask.has_pit else ctask.step_height)
     except ValueError as err:
-        raise RequestError(f"--impact-intervals: {err}") from None
+        text = str(err)
+        for field in ("impact_intervals", "retime_window"):
+            text = text.replace(field, "--" + field.replace("_", "-"))
+        raise RequestError(text) from None
     progress(f"plan in {plan_wall:.1f} s; track at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
     ep, wall, summary = _simulate(options, controller, model, task, params)
-    metrics = jump_metrics(ep.states, params, task)
+    if ctask.has_pit:
+        metrics = jump_metrics(ep.states, params, task)
+    else:
+        metrics = step_jump_metrics(ep.states, params, ctask.step_position, ctask.step_height,
+                                    ctask.x_goal)
     summary.update(metrics, task="jump", contact_implicit=True, wall_time_s=wall,
                    plan_wall_time_s=plan_wall, plan_cost=plan_cost, plan_file=options.plan_file,
-                   impact_intervals=options.impact_intervals,
+                   impact_intervals=tracking.impact_intervals,
+                   retime_window_s=tracking.retime_window,
                    sigma=options.sigma, seed=options.seed, inertia=options.inertia,
                    replanning="none (plan tracking with the contact-implicit plan's LQR gains)",
                    params=params.as_dict())
@@ -496,7 +531,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
              f"max |theta| {metrics['max_abs_theta']:.3g} rad" + _rate(summary))
     failure = "" if summary["success"] else (
         f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
-    return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
+    return EpisodeResult("jump", ep, summary, ground, _title("jump", options), failure)
 
 
 EpisodeRunner = Callable[[VLWIPParams, EpisodeOptions, Progress], EpisodeResult]
@@ -522,8 +557,9 @@ def run_episode(name: str, params: VLWIPParams, options: EpisodeOptions = Episod
         raise RequestError(f"--contact-implicit applies to the jump task only, not {name}")
     if options.plan_file is not None and not options.contact_implicit:
         raise RequestError("--plan needs jump --contact-implicit")
-    if options.impact_intervals and not options.contact_implicit:
-        raise RequestError("--impact-intervals needs jump --contact-implicit")
+    for field in ("impact_intervals", "retime_window"):
+        if getattr(options, field) is not None and not options.contact_implicit:
+            raise RequestError(f"--{field.replace('_', '-')} needs jump --contact-implicit")
     return EPISODES[name](params, options, progress)
 
 

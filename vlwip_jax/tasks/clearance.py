@@ -24,7 +24,7 @@ import numpy as np
 from vlwip_jax.model.state import S
 
 __all__ = ["RIM_MARGIN", "CONTACT_TOLERANCE", "PROFILE_STEP", "PitClearance",
-           "pit_clearance"]
+           "pit_clearance", "on_step_top"]
 
 # m: terrain deeper than this below the rim is the pit's wall or floor (the
 # rim's rounding of the 2 cm smoothed edges and the contact model's
@@ -100,3 +100,13 @@ def pit_clearance(states, R_w: float, terrain, gap_start: float, gap_end: float,
     final_beyond = bool(finite[-1] and x[-1] > gap_end)
     ok = bool(final_beyond and not (depth > RIM_MARGIN))
     return PitClearance(cleared=ok, contact_depth=depth, contact_x=at, min_z_over_gap=min_z)
+
+
+def on_step_top(state, R_w: float, step_position: float, step_height: float) -> bool:
+    """Whether ``state`` (>= 2 entries, ``S.x``, ``S.z``: the wheel centre
+    [m]) stands on a step up of ``step_height`` at ``step_position`` [m]:
+    beyond its face and the wheel centre no lower than ``R_w + step_height``
+    minus :data:`RIM_MARGIN`."""
+    s = np.asarray(state, float)
+    return bool(np.isfinite(s[S.x]) and np.isfinite(s[S.z]) and s[S.x] > step_position
+                and s[S.z] >= R_w + step_height - RIM_MARGIN)
