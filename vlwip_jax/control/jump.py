@@ -51,20 +51,22 @@ __all__ = ["JumpPlan", "JumpState", "ContactPlanTracking", "CONTACT_PLAN_TRACKIN
 
 class ContactPlanTracking(NamedTuple):
     """The tracker's clock on a plan made through the contact model
-    (``vlwip mpc jump --contact-implicit``), chosen on two plans (the default
-    pit's and a 0.7 m pit's, ``docs/control.md``).
+    (``vlwip mpc jump --contact-implicit``), chosen in C MuJoCo on the three
+    plans there are (the default pit's, a 0.7 m pit's, the 0.2 m step's;
+    ``docs/control.md``).
 
     Attributes:
-      period: control period [s]: the plan's physics step. Such a plan pushes
-        off the pit's edge and lands on its far corner within a few ms; a
-        10 ms hold misses both in MuJoCo (the step costs microseconds).
+      period: control period [s], 2 physics steps. Such a plan pushes off the
+        pit's edge and lands on its far corner within a few ms; a 10 ms hold
+        misses both in MuJoCo (the step costs microseconds); 1 ms drops the
+        step's plan, 3 ms does worse under noise.
       impact_intervals: see :func:`jump_controller` (the touchdown's impact is
         inside the last flight interval).
       retime_window: see :func:`jump_controller` [s] (the push is placed by
         position: a 2 cm run-up error, 8 ms, drops the wheel into the pit).
     """
 
-    period: float = PHYSICS_STEP
+    period: float = 2 * PHYSICS_STEP
     impact_intervals: int = 1
     retime_window: float = 0.3
 

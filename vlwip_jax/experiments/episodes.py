@@ -453,7 +453,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     from vlwip_jax.control.jump import (CONTACT_PLAN_TRACKING, jump_controller, jump_metrics,
                                         step_jump_metrics)
     from vlwip_jax.experiments import contact_planning
-    from vlwip_jax.sim import closed_loop, mujoco_model
+    from vlwip_jax.sim import closed_loop
     from vlwip_jax.tasks import contact_walk
 
     if options.controller != "track":
