@@ -137,36 +137,64 @@ def _plan_with_numbered_controls():
                     phase=np.repeat([0, 1, 2], [10, 10, 40]))
 
 
-@pytest.mark.parametrize("window, clock, x, interval", [
-    (0.0, 0.325, 0.85, 6),   # the clock: interval 6 whatever x
-    (0.3, 0.325, 0.85, 8),   # in the run-up: where the plan is at x = 0.85 m (0.425 s)
-    (0.3, 0.375, 0.55, 5),   # behind: held back to x's interval
-    (0.3, 0.125, 0.55, 5),   # ahead, before the window's clock: x is already in it
-    (0.3, 0.125, 0.25, 2),   # before the window (from 0.2 s, x = 0.4 m): the clock
+def _run_up(c, lead, until, period=0.01):
+    """Step ``c`` on the plan's run-up with the wheel ``lead`` [s] ahead of
+    the plan (x = 2 (t + lead)), the clock from 0 to ``until``; the last
+    ``(state, u)``."""
+    step = jax.jit(c.step)
+    obs = jnp.asarray(_plan_with_numbered_controls().X[0])
+    s = c.init(obs)
+    for t in [*np.arange(0.0, until - 1e-9, period), until]:
+        s, u, _ = step(s, obs.at[0].set(2.0 * (t + lead)), t)
+    return s, u
+
+
+@pytest.mark.parametrize("window, lead, interval", [
+    (0.0, 0.03, 6),     # the clock (0.325 s): interval 6 whatever x
+    (0.3, 0.03, 7),     # 30 ms ahead: where the plan is at that x (0.355 s)
+    (0.3, -0.03, 5),    # 30 ms behind (0.295 s)
 ])
-def test_the_run_up_is_retimed_by_position(window, clock, x, interval):
+def test_the_run_up_is_retimed_by_position(window, lead, interval):
     plan = _plan_with_numbered_controls()
     c = jump_controller(P, plan, period=0.01, task=TASK, retime_window=window)
-    obs = jnp.asarray(plan.X[0]).at[0].set(x)
-    _, u, _ = jax.jit(c.step)(c.init(obs), obs, clock)
+    s, u = _run_up(c, lead, 0.325)
     assert float(u[1]) == pytest.approx(interval)
+    assert float(s.offset) == pytest.approx(lead if window else 0.0, abs=1e-9)
+
+
+def test_before_the_window_the_clock_rules():
+    """The window is the run-up's last 0.3 s (from 0.2 s, x = 0.4 m): at
+    0.125 s with the wheel 30 ms ahead, still interval 2."""
+    c = jump_controller(P, _plan_with_numbered_controls(), period=0.01, task=TASK,
+                        retime_window=0.3)
+    s, u = _run_up(c, 0.03, 0.125)
+    assert float(u[1]) == pytest.approx(2) and float(s.offset) == 0.0
+
+
+def test_an_absurd_position_moves_the_plan_by_one_period_at_most():
+    """In the run-up, one reading of x = 1e6 m (the plan's take-off is at 1 m)
+    moves the plan time by one period, not to the take-off."""
+    c = jump_controller(P, _plan_with_numbered_controls(), period=0.01, task=TASK,
+                        retime_window=0.3)
+    s, _ = _run_up(c, 0.0, 0.3)
+    obs = jnp.asarray(_plan_with_numbered_controls().X[0]).at[0].set(1e6)
+    s, u, _ = jax.jit(c.step)(s, obs, 0.31)
+    assert float(s.offset) == pytest.approx(0.01) and not bool(s.passed)
+    assert float(u[1]) == pytest.approx(6)  # plan time 0.32 s
 
 
 def test_the_take_off_offset_holds_through_the_flight():
-    """The wheel reaches the plan's take-off position 50 ms early: the plan
-    time stays 50 ms ahead of the clock once it is airborne."""
+    """The wheel runs 50 ms ahead of the plan: once it is airborne the plan
+    time stays 50 ms ahead of the clock."""
     plan = _plan_with_numbered_controls()
     c = jump_controller(P, plan, period=0.01, task=TASK, retime_window=0.3)
+    s, _ = _run_up(c, 0.05, 0.44)
+    assert float(s.offset) == pytest.approx(0.05)
     step = jax.jit(c.step)
     R = float(P.R_w)
     obs = jnp.asarray(plan.X[0])
-    s = c.init(obs)
-    for t in np.arange(0.0, 0.3, 0.01):  # on the ground, on time: the ground height is learnt
-        s, _, _ = step(s, obs.at[0].set(2.0 * t), t)
-    s, _, _ = step(s, obs.at[0].set(1.0), 0.45)  # at the take-off x, 50 ms early
-    assert bool(s.passed) and float(s.offset) == pytest.approx(0.05)
     s, u, _ = step(s, obs.at[0].set(1.05).at[1].set(R + 0.3), 0.48)  # airborne
-    assert bool(s.airborne)
+    assert bool(s.airborne) and bool(s.passed)
     assert float(u[1]) == pytest.approx(10)  # plan time 0.53 s: flight interval 10
     s, u, _ = step(s, obs.at[0].set(1.6).at[1].set(R + 0.3), 0.72)
     assert float(u[1]) == pytest.approx(15)  # 0.77 s

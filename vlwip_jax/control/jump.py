@@ -102,8 +102,8 @@ class JumpState(NamedTuple):
     :class:`~vlwip_jax.control.touchdown.ContactTrack` (``airborne``,
     ``t_air``, ``landed``, ``t_td`` read through it); ``offset`` () [s], the
     plan time minus the clock set by the run-up's position (0 without
-    ``retime_window``); ``passed`` (), the wheel reached the plan's take-off
-    position or was seen airborne (``offset`` then stays)."""
+    ``retime_window``); ``passed`` (), the plan time reached the take-off or
+    the wheel was seen airborne (``offset`` then stays)."""
 
     contact: ContactTrack
     offset: jax.Array
@@ -196,9 +196,10 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         saturate the wheel torque in the air.
       retime_window: for up to this long [s] before the plan's take-off
         (within the run-up over which the plan's ``x`` rises), the plan time
-        is the time at which the plan passes the wheel's observed ``x``, not
-        the clock: the push comes where the plan pushes, whatever the run-up's
-        timing error; the offset then holds through the flight. 0: the clock.
+        moves towards the time at which the plan passes the wheel's observed
+        ``x``, by at most ``period`` per step, not with the clock: the push
+        comes where the plan pushes, whatever the run-up's timing error; the
+        offset then holds through the flight. 0: the clock.
       landing_rise: the ground at the plan's touchdown is this much higher
         than at its take-off [m] (a jump onto a step; the touchdown is detected
         against it).
@@ -263,8 +264,11 @@ def jump_controller(params: VLWIPParams | None = None, plan: JumpPlan | None = N
         if retime:
             x = obs[S.x]
             in_run = ok & ~passed & ~airborne & ((t >= t_run[0]) | (x >= x_run[0]))
-            offset = jnp.where(in_run, jnp.interp(x, x_run, t_run) - t, offset)
-            passed = passed | airborne | (ok & (x >= x_run[-1]))
+            # one period per step at most: the plan's clock runs at 0-2x, and a
+            # reading it cannot explain moves it by one period, not to take-off
+            move = jnp.clip(jnp.interp(x, x_run, t_run) - t - offset, -period, period)
+            offset = jnp.where(in_run, offset + move, offset)
+            passed = passed | airborne | (t + offset >= t_run[-1])
         t_plan = t + offset
         tau = jnp.where(landed, t_td_plan + (t - t_td),
                         jnp.where(airborne, jnp.minimum(t_plan, t_air_hold), t_plan))
