@@ -424,6 +424,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
     return EpisodeResult("swingup", ep, summary, None, _title("swingup", options), failure,
                          support)
 
+
 def contact_jump_scene(params: VLWIPParams, ctask, inertia: str = "box"):
     """The C MuJoCo scene of a contact-implicit jump task ``ctask``
     (:class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask`) and the ground
@@ -447,8 +448,9 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
                   progress: Progress) -> EpisodeResult:
     """The jump planned through the contact simulator (no mode schedule),
     tracked by the plan's time-varying LQR (:mod:`vlwip_jax.control.jump`,
-    the phases read off the plan's contact forces) in the pit scene.
-    Success as for T3. Raises :class:`PlanFailed` if the annealing walk does
+    the phases read off the plan's contact forces, its clock
+    :data:`~vlwip_jax.control.jump.CONTACT_PLAN_TRACKING`) in the task's scene
+    (:func:`contact_jump_scene`). Success as for T3 (on a step: on its top). Raises :class:`PlanFailed` if the annealing walk does
     not reach the simulator's own settings with a feasible plan."""
     from vlwip_jax.control.jump import (CONTACT_PLAN_TRACKING, jump_controller, jump_metrics,
                                         step_jump_metrics)
