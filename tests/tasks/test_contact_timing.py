@@ -13,6 +13,7 @@ jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax.model.params import default_params  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
+from vlwip_jax.ocp import augmented_lagrangian as al  # noqa: E402
 from vlwip_jax.ocp.sensitivity import least_squares_multipliers  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
 from vlwip_jax.tasks.common import hold_control  # noqa: E402
@@ -110,7 +111,8 @@ def test_horizon_gradient_matches_central_differences_of_re_solves():
     x0 = jnp.asarray(task.start_state(P))
     data = cj.contact_jump_data(P, task)._replace(x_goal=jnp.asarray(0.0))
     U0 = jnp.broadcast_to(hold_control(data.params), (N, 2))
-    sol = jax.block_until_ready(cw._solve_level(problem, x0, U0, data, opts))
+    solve = jax.jit(al.solve, static_argnames=("problem", "options"))
+    sol = jax.block_until_ready(solve(problem, x0, U0, data, options=opts))
     assert bool(sol.converged)
     sol = sol._replace(gains=cw.plan_gains(problem, sol, data))
     g = ct.horizon_gradient(problem, x0, sol, data)
