@@ -90,6 +90,19 @@ def _plan_with_numbered_gains():
                     phase=np.repeat([0, 1, 2], [10, 10, 40]))
 
 
+def _lifted(c, plan, ground_until, lift_at):
+    """``c`` stepped at the plan's start on the ground every 10 ms until
+    ``ground_until`` [s] (the ground height is learnt), then one reading 0.3 m
+    up at ``lift_at``: ``(jitted step, state, the start reading)``."""
+    step = jax.jit(c.step)
+    obs = jnp.asarray(plan.X[0])
+    s = c.init(obs)
+    for t in np.arange(0.0, ground_until - 1e-9, 0.01):
+        s, _, _ = step(s, obs, t)
+    s, _, _ = step(s, obs.at[1].set(float(P.R_w) + 0.3), lift_at)
+    return step, s, obs
+
+
 @pytest.mark.parametrize("impact_intervals", [0, 1, 3])
 def test_a_late_airborne_wheel_holds_the_flight_interval_before_the_impact_ones(
         impact_intervals):
@@ -97,13 +110,8 @@ def test_a_late_airborne_wheel_holds_the_flight_interval_before_the_impact_ones(
     the last flight interval (19 here), or of the one ``impact_intervals`` before it."""
     plan = _plan_with_numbered_gains()
     c = jump_controller(P, plan, period=0.01, task=TASK, impact_intervals=impact_intervals)
-    step = jax.jit(c.step)
+    step, s, obs = _lifted(c, plan, ground_until=0.5, lift_at=0.6)
     R = float(P.R_w)
-    obs = jnp.asarray(plan.X[0])
-    s = c.init(obs)
-    for t in np.arange(0.0, 0.5, 0.01):  # on the ground: the ground height is learnt
-        s, _, _ = step(s, obs, t)
-    s, _, _ = step(s, obs.at[1].set(R + 0.3), 0.6)
     assert bool(s.airborne) and not bool(s.landed)
     theta = 0.01
     s, u, _ = step(s, obs.at[1].set(R + 0.2).at[4].set(theta), 1.2)  # late: still airborne
@@ -215,12 +223,7 @@ def test_a_touchdown_on_a_step_is_seen_against_its_rise(rise, lands):
     does not."""
     plan = _plan_with_numbered_controls()
     c = jump_controller(P, plan, period=0.01, task=TASK, landing_rise=rise)
-    step = jax.jit(c.step)
+    step, s, obs = _lifted(c, plan, ground_until=0.3, lift_at=0.5)
     R = float(P.R_w)
-    obs = jnp.asarray(plan.X[0])
-    s = c.init(obs)
-    for t in np.arange(0.0, 0.3, 0.01):
-        s, _, _ = step(s, obs, t)
-    s, _, _ = step(s, obs.at[1].set(R + 0.3), 0.5)
     s, _, _ = step(s, obs.at[1].set(R + 0.2 + 0.001), 0.9)
     assert bool(s.airborne) and bool(s.landed) == lands
