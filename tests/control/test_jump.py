@@ -227,3 +227,29 @@ def test_a_touchdown_on_a_step_is_seen_against_its_rise(rise, lands):
     R = float(P.R_w)
     s, _, _ = step(s, obs.at[1].set(R + 0.2 + 0.001), 0.9)
     assert bool(s.airborne) and bool(s.landed) == lands
+
+
+def test_the_step_judge_shares_the_pit_judges_rule():
+    """A synthetic episode: run to the step, 3 steps in the air, land on top at
+    the goal, upright. On the top it succeeds; the same states 5 cm lower (the
+    wheel in the step's face) or tipped past 0.3 rad do not."""
+    from vlwip_jax.control.jump import step_jump_metrics
+    from vlwip_jax.model.state import S
+
+    P = default_params()
+    R, H, x_step, x_goal = float(P.R_w), 0.2, 1.0, 2.5
+    x = np.array([0.0, 0.5, 0.95, 1.2, 1.6, 2.0, 2.5])
+    z = np.array([R, R, R + 0.15, R + 0.3, R + 0.25, R + H, R + H])
+    s = np.zeros((len(x), len(S)))
+    s[:, S.x], s[:, S.z] = x, z
+    m = step_jump_metrics(s, P, x_step, H, x_goal)
+    assert m["success"] and m["cleared"] and m["x_error"] == 0.0
+    assert m["airborne_steps"] == 3  # 0.95 over the floor; 1.2 and 1.6 over the top
+    assert set(m) >= set(jump_metrics(s, P, JumpTask())) - {"gap"}
+    low = s.copy()
+    low[-2:, S.z] -= 0.05
+    assert not step_jump_metrics(low, P, x_step, H, x_goal)["cleared"]
+    tipped = s.copy()
+    tipped[-1, S.theta] = 0.31
+    t = step_jump_metrics(tipped, P, x_step, H, x_goal)
+    assert t["cleared"] and not t["success"]

@@ -310,20 +310,27 @@ def jump_metrics(states, params: VLWIPParams, task: JumpTask = JumpTask()) -> di
       and upright, ``|theta_end| <= 0.3`` rad.
     """
     s = np.asarray(states, float)
-    R = float(params.R_w)
-    z, theta = s[:, S.z], s[:, S.theta]
-    judge = pit_clearance(s, R, task.terrain(), task.gap_start, task.gap_end)
-    min_z, cleared = judge.min_z_over_gap, judge.cleared
+    judge = pit_clearance(s, float(params.R_w), task.terrain(), task.gap_start, task.gap_end)
+    return {**_outcome(s, params, judge.cleared, task.x_goal, np.zeros(len(s))),
+            "min_z_over_gap": judge.min_z_over_gap, "pit_contact_depth": judge.contact_depth,
+            "gap": [float(task.gap_start), float(task.gap_end)]}
+
+
+def _outcome(s: np.ndarray, params: VLWIPParams, cleared: bool, x_goal: float,
+             ground: np.ndarray) -> dict:
+    """The keys every jump judge shares, from the states ``s (steps+1, 10)``,
+    whether the obstacle was ``cleared`` and the ground height [m] under the
+    wheel at each step (for ``airborne_steps``: 1 cm above it)."""
     final = s[-1]
-    x_err = float(abs(final[S.x] - task.x_goal))
+    x_err = float(abs(final[S.x] - x_goal))
     ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= 0.1
               and abs(final[S.theta]) <= 0.3)
-    air = z > R + 0.01
-    return {"success": ok, "cleared": cleared, "min_z_over_gap": min_z,
-            "pit_contact_depth": judge.contact_depth, "x_error": x_err,
-            "final_theta": float(final[S.theta]), "max_abs_theta": float(np.max(np.abs(theta))),
+    air = s[:, S.z] - ground > float(params.R_w) + 0.01
+    return {"success": ok, "cleared": bool(cleared), "x_error": x_err,
+            "final_theta": float(final[S.theta]),
+            "max_abs_theta": float(np.max(np.abs(s[:, S.theta]))),
             "final_speed": float(abs(final[S.xd])), "airborne_steps": int(air.sum()),
-            "x_goal": float(task.x_goal), "gap": [float(task.gap_start), float(task.gap_end)]}
+            "x_goal": float(x_goal)}
 
 
 def step_jump_metrics(states, params: VLWIPParams, step_position: float, step_height: float,
@@ -333,17 +340,8 @@ def step_jump_metrics(states, params: VLWIPParams, step_position: float, step_he
     :func:`jump_metrics`, ``cleared`` meaning on the step's top at the end
     (:func:`vlwip_jax.tasks.clearance.on_step_top`); no pit (``nan`` depths)."""
     s = np.asarray(states, float)
-    R = float(params.R_w)
-    final = s[-1]
-    cleared = on_step_top(final, R, step_position, step_height)
-    x_err = float(abs(final[S.x] - x_goal))
-    ok = bool(np.all(np.isfinite(final)) and cleared and x_err <= 0.1
-              and abs(final[S.theta]) <= 0.3)
+    cleared = on_step_top(s[-1], float(params.R_w), step_position, step_height)
     ground = np.where(s[:, S.x] > step_position, step_height, 0.0)
-    air = s[:, S.z] - ground > R + 0.01
-    return {"success": ok, "cleared": cleared, "min_z_over_gap": float("nan"),
-            "pit_contact_depth": float("nan"), "x_error": x_err,
-            "final_theta": float(final[S.theta]),
-            "max_abs_theta": float(np.max(np.abs(s[:, S.theta]))),
-            "final_speed": float(abs(final[S.xd])), "airborne_steps": int(air.sum()),
-            "x_goal": float(x_goal), "step": [float(step_position), float(step_height)]}
+    return {**_outcome(s, params, cleared, x_goal, ground), "min_z_over_gap": float("nan"),
+            "pit_contact_depth": float("nan"),
+            "step": [float(step_position), float(step_height)]}
