@@ -20,6 +20,12 @@ from vlwip_jax.experiments import sweeps  # noqa: F401
     (["tune", "pd", "--episode", "-1"], "episode"),
     (["tune", "mpc", "--fall-threshold", "-0.2"], "fall_threshold"),
     (["tune", "pd", "--fall-weight", "nan"], "fall_weight"),
+    (["tune", "pd", "--validate-seeds", "0"], "--validate-seeds"),
+    (["tune", "pd", "--validate-seeds", "5", "--validate-first-seed", "1010"],
+     "overlap the training seeds 1000..1031"),
+    (["tune", "pd", "--validate-seeds", "30", "--validate-first-seed", "0"],
+     "overlap the sweeps' test seeds 0..19"),
+    (["tune", "pd", "--validate-seeds", "5", "--validate-levels", "0.1,-0.2"], "-0.2"),
 ])
 def test_bad_input_is_refused_with_one_line(tmp_path, capsys, argv, needle):
     assert main(argv + ["--out", str(tmp_path / "t")]) == 2

@@ -183,6 +183,25 @@ def test_real_box_inertia_mismatch(capsys):
             print(f"\n{key}: max |err| [x z phi l theta | xd zd phid ld thetad] = {np.array2string(err, precision=4)}")
 
 
+
+def test_the_contact_simulator_with_the_box_inertia_flies_as_the_box_scene():
+    """The JAX contact simulator's ``body_inertia`` is the body's pitch inertia:
+    with the box's (``mm.body_pitch_inertia``) it follows MuJoCo's box scene
+    (both semi-implicit Euler at 1 ms, no contact in flight) to rounding
+    (measured 1.8e-9), where the point mass is off by 1.2e-2 rad in theta."""
+    box = mm.make_scene(P, "flat", geometry=mm.RobotGeometry(box_collision=False))
+    ref = mj_rollout(box, FLIGHT_START, FLIGHT_CONTROLS)
+    errs = {}
+    for name, inertia in (("box", mm.body_pitch_inertia(P)), ("point", 0.0)):
+        config = SimConfig(dt=1e-3, substeps=10, model="contact", body_inertia=inertia)
+        ours = rollout(P, terrain.flat(), jnp.asarray(FLIGHT_START), jnp.asarray(FLIGHT_CONTROLS),
+                       config).states
+        errs[name] = max_errors(ours, ref)
+    assert mm.body_pitch_inertia(P) == pytest.approx(P.m_b * (0.1**2 + 0.3**2) / 12)
+    assert np.all(errs["box"] < 1e-8), errs["box"]
+    assert errs["point"][4] > 1e-3  # theta: the 3 % of the pitch inertia the template lacks
+
+
 # -- scenes ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("scene", mm.SCENES)

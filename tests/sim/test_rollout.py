@@ -115,6 +115,9 @@ def test_policy_rollout_holds_the_control_for_its_period():
     (dict(config=SimConfig(dt=-1e-3)), "dt"),
     (dict(config=SimConfig(model="pogo")), "model"),
     (dict(config=SimConfig(substeps=0)), "substeps"),
+    (dict(config=SimConfig(body_inertia=-1.0)), "body_inertia"),
+    (dict(config=SimConfig(body_inertia=float("nan"))), "body_inertia"),
+    (dict(config=SimConfig(model="flight", body_inertia=0.1)), "needs model='contact'"),
 ])
 def test_bad_input_is_named(kwargs, match):
     args = dict(params=P, terrain=None, state0=state(), controls=jnp.zeros((5, 2)))

@@ -65,6 +65,21 @@ def test_record_matches_a_plain_rollout_without_noise(robot):
     assert int(rec.steps) == 200 and not bool(rec.fell)
 
 
+def test_a_body_inertia_reaches_the_simulated_plant(robot):
+    """With ``body_inertia`` the episode is the plain rollout with the same
+    ``SimConfig.body_inertia`` (and differs from the point mass's)."""
+    ctrl = pd_speed_controller(robot, 1.0, gains_lib.gains_from(gains_lib.zero_theta()))
+    data = jax.tree.map(lambda a: a[0], _data(robot, sigma=0.0))
+    x0 = float(data.state0[0])
+    cfg = EpisodeConfig(duration=0.2, segment_steps=20, body_inertia=0.2)
+    rec = run_episode(ctrl, robot, data, cfg)
+    traj = rollout_policy(robot, terrain_lib.flat(), data.state0,
+                          lambda s, t: ctrl.step(x0, s, t)[1], 200, SimConfig(body_inertia=0.2))
+    np.testing.assert_allclose(rec.final_state, traj.states[-1], atol=1e-10)
+    point = run_episode(ctrl, robot, data, CFG)
+    assert abs(float(rec.final_state[9] - point.final_state[9])) > 1e-4  # thetad
+
+
 def test_record_counts_the_controllers_fallbacks(robot):
     """``Record.fallbacks`` sums ``StepInfo.fallback``: a stand-in PD that
     reports a fallback at every third control step (its step counter in its
@@ -107,6 +122,7 @@ def test_truncation_cuts_the_gradient_through_the_state(robot):
     (dict(segment_steps=0), "segment_steps"),
     (dict(duration=-1.0), "duration"),
     (dict(truncate_segments=0), "truncate_segments"),
+    (dict(body_inertia=-0.1), "body_inertia"),
 ])
 def test_bad_config_is_named(robot, kwargs, match):
     ctrl = pd_speed_controller(robot, 1.0)

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.loop import load_checkpoint, optimizer, tune
 from vlwip_jax.tuning.settings import TuneSettings, TuningError
@@ -73,13 +74,23 @@ def test_gains_stay_positive_and_inside_the_box():
 @pytest.mark.parametrize("change, match", [
     (dict(steps=-1), "steps"), (dict(task="swamp"), "task"), (dict(train_seeds=0), "train_seeds"),
     (dict(learning_rate=float("nan")), "learning_rate"), (dict(controller="lqr"), "controller"),
-    (dict(levels=(-0.1,)), "levels"),
+    (dict(levels=(-0.1,)), "levels"), (dict(plant_inertia="rod"), "plant_inertia"),
 ])
 def test_bad_settings_are_named(change, match):
     import dataclasses
 
     with pytest.raises(TuningError, match=match):
         dataclasses.replace(SETTINGS, **change).validate()
+
+
+def test_the_box_plant_is_the_mujoco_scenes_body_and_reaches_the_episode():
+    from vlwip_jax.sim.mujoco_model import body_pitch_inertia
+    from vlwip_jax.tuning.objective import episode_config
+
+    robot = VLWIPParams()
+    assert episode_config(SETTINGS, robot=robot).body_inertia == 0.0  # the default: the template
+    box = TuneSettings(plant_inertia="box").validate()
+    assert episode_config(box, robot=robot).body_inertia == body_pitch_inertia(robot) > 0
 
 
 def test_task_defaults_and_overrides():

@@ -5,9 +5,13 @@ tracking weights) by gradient descent through closed-loop episodes in the JAX
 contact simulator (:mod:`vlwip_jax.tuning.loop`) and writes to ``DIR``:
 ``params.json`` (tuned parameters beside the defaults), ``history.csv``,
 ``loss.png``, ``summary.json`` (and ``settings.json``, ``checkpoint.npz``; a
-rerun resumes). Validate with ``vlwip sweep terrain --controllers pd,pd-tuned
---tuned DIR`` (``mpc,mpc-tuned`` likewise; C MuJoCo, the sweeps' seeds 0-19).
-Bad input: a one-line message, exit status 2.
+rerun resumes). With ``--validate-seeds N`` every accepted step then runs the
+task's sweep in C MuJoCo on N validation seeds (from ``--validate-first-seed``,
+clear of the training and test seeds), and ``params.json`` takes the one with
+the fewest falls, then the lowest mean metric (``validation.json``;
+:mod:`vlwip_jax.experiments.tune_selection`). Test with ``vlwip sweep terrain
+--controllers pd,pd-tuned --tuned DIR`` (``mpc,mpc-tuned`` likewise; C MuJoCo,
+the sweeps' seeds 0-19). Bad input: a one-line message, exit status 2.
 """
 
 from __future__ import annotations
@@ -18,11 +22,13 @@ import sys
 import time
 from pathlib import Path
 
-
+from vlwip_jax.experiments.sweep_store import SweepError
+from vlwip_jax.experiments.tune_selection import (VALIDATION_FILE, VALIDATION_FIRST_SEED,
+                                                  check_request, validate_tuning)
 from vlwip_jax.tuning import outputs
 from vlwip_jax.tuning.controllers import PARAMS_FILE
-from vlwip_jax.tuning.settings import (CONTROLLER_DEFAULTS, MPC_TASK_DEFAULTS, TASK_DEFAULTS,
-                                      TuneSettings, TuningError)
+from vlwip_jax.tuning.settings import (CONTROLLER_DEFAULTS, MPC_TASK_DEFAULTS, PLANT_INERTIAS,
+                                      TASK_DEFAULTS, TuneSettings, TuningError)
 
 __all__ = ["add", "run", "DEFAULT_OUT"]
 
@@ -76,6 +82,19 @@ def add(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--fall-threshold", type=float, default=None, metavar="RAD",
                    help="|theta| [rad] where the smooth fall cost starts; below the fall "
                    f"itself it prices near-falls too (default: {d.fall_threshold:g})")
+    p.add_argument("--plant-inertia", choices=PLANT_INERTIAS, default=None,
+                   help="the training simulator's body: point (the template's point mass, "
+                   "the controllers' model) or box (the C MuJoCo scene's box inertia) "
+                   f"(default: {d.plant_inertia})")
+    p.add_argument("--validate-seeds", type=int, default=None, metavar="N",
+                   help="after the steps, choose among the accepted steps in C MuJoCo on N "
+                   "validation seeds per level (the task's sweep; default: off, the lowest "
+                   "training loss)")
+    p.add_argument("--validate-first-seed", type=int, default=VALIDATION_FIRST_SEED,
+                   metavar="SEED", help="first validation seed (default: "
+                   f"{VALIDATION_FIRST_SEED}; must miss the training and test seeds)")
+    p.add_argument("--validate-levels", type=_levels, default=None, metavar="VALUES",
+                   help="validation levels (default: the sweep's)")
     p.add_argument("--fresh", action="store_true", help="discard a checkpoint in --out")
     p.add_argument("--out", type=Path, default=None, help=f"output folder (default: {DEFAULT_OUT})")
     p.set_defaults(func=run)
@@ -96,7 +115,8 @@ def _settings(args) -> TuneSettings:
         first_seed=args.first_seed, steps=args.steps, episode=args.episode, levels=args.levels,
         learning_rate=args.lr, truncate_segments=args.truncate_segments,
         episode_clip=args.episode_clip, speed_weight=args.speed_weight,
-        fall_weight=args.fall_weight, fall_threshold=args.fall_threshold)
+        fall_weight=args.fall_weight, fall_threshold=args.fall_threshold,
+        plant_inertia=args.plant_inertia)
     # 0 switches an option off
     import dataclasses
 
@@ -115,6 +135,12 @@ def run(args) -> int:
 
     try:
         settings = _settings(args)
+        if args.validate_seeds is not None and args.validate_seeds < 1:
+            raise TuningError(f"--validate-seeds must be a positive integer, got "
+                              f"{args.validate_seeds}")
+        if args.validate_seeds is not None:  # seeds and levels refused before the tuning
+            check_request(settings, args.validate_first_seed, args.validate_seeds,
+                          args.validate_levels)
         out = args.out or Path(DEFAULT_OUT.format(controller=settings.controller, task=settings.task))
         robot = VLWIPParams()
         plan = None
@@ -132,7 +158,7 @@ def run(args) -> int:
                   file=sys.stderr, flush=True)
             result = tune(settings, out, robot, plan, fresh=args.fresh)
         wall = time.perf_counter() - wall0
-    except (TuningError, OSError) as err:
+    except (TuningError, SweepError, OSError) as err:
         print(f"{PROG}: error: {err}", file=sys.stderr)
         return 2
     outputs.write_outputs(out, settings, result, wall)
@@ -140,4 +166,18 @@ def run(args) -> int:
     print(f"{PROG}: wrote {out / PARAMS_FILE}, history.csv, loss.png, summary.json: loss "
           f"{hist[0]['loss']:.4g} -> {result.best_loss:.4g} (step {result.best_step}) in "
           f"{wall:.0f} s", file=sys.stderr, flush=True)
+    if args.validate_seeds is None:
+        return 0
+    try:
+        v = validate_tuning(out, settings, hist, seeds=args.validate_seeds,
+                            first_seed=args.validate_first_seed, levels=args.validate_levels,
+                            robot=robot)
+    except (SweepError, OSError) as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    c = next(c for c in v["candidates"] if c["step"] == v["chosen_step"])
+    print(f"{PROG}: validation chose step {v['chosen_step']} (training's best: step "
+          f"{result.best_step}): falls {c['falls']}/{c['episodes']}, mean {v['metric']} "
+          f"{c['mean']:.4g}; wrote {out / VALIDATION_FILE}, {out / PARAMS_FILE}",
+          file=sys.stderr, flush=True)
     return 0

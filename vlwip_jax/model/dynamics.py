@@ -246,6 +246,7 @@ def contact_step(
     dt: float,
     contact_params: _contact.ContactParams | None = None,
     generalized_force: jax.Array | None = None,
+    body_inertia: float = 0.0,
 ) -> ContactStep:
     """Advance the state by ``dt`` [s] with contact on ``terrain``.
 
@@ -264,9 +265,17 @@ def contact_step(
     ``generalized_force`` (5,) [N, N, N m, N, N m], optional: an external
     force on ``q`` added to the actuators' (e.g. a planner's virtual force; a
     vertical force ``F`` on the wheel centre is ``F e_z``).
+
+    ``body_inertia`` [kg m^2]: the simulated body's own pitch inertia about its
+    centre of mass (the body turns with ``theta``, so it adds to ``M[theta,
+    theta]``). 0: the template's point mass, the model every planner and
+    controller uses; a positive value simulates a real body, e.g. the MuJoCo
+    scene's box (:func:`vlwip_jax.sim.mujoco_model.body_pitch_inertia`).
     """
     cp = _contact.ContactParams() if contact_params is None else contact_params
     M = mass_matrix(params, q)
+    if not (isinstance(body_inertia, (int, float)) and body_inertia == 0):
+        M = M.at[4, 4].add(body_inertia)
     force = selection_matrix(params).T @ u - bias_forces(params, q, qd)
     if generalized_force is not None:
         force = force + generalized_force

@@ -127,7 +127,7 @@ from vlwip_jax.tasks.common import PHYSICS_STEP
 __all__ = [
     "RobotGeometry", "SolverSettings", "HFieldSpec", "SCENES",
     "robot_xml", "make_scene_xml", "make_scene", "hfield_data", "set_hfield_terrain",
-    "tube_support_position", "template_from_mj", "mj_from_template", "qpos_to_state", "state_from_template",
+    "tube_support_position", "body_pitch_inertia", "template_from_mj", "mj_from_template", "qpos_to_state", "state_from_template",
     "apply_control", "check_layout", "JOINTS", "ACTUATORS",
     "FRAME_MASS", "FRAME_INERTIA", "POINT_INERTIA",
 ]
@@ -300,6 +300,13 @@ def _base_inertia(params: VLWIPParams, geometry: RobotGeometry) -> tuple[float, 
     m = float(params.m_b)
     a, b, c = geometry.base_size
     return m * (b**2 + c**2) / 12.0, m * (a**2 + c**2) / 12.0, m * (a**2 + b**2) / 12.0
+
+
+def body_pitch_inertia(params: VLWIPParams, geometry: RobotGeometry | None = None) -> float:
+    """The scene's body pitch inertia about its centre [kg m^2] (``I_yy`` of the
+    base; the box's ``m_b (a^2 + c^2) / 12`` by default), e.g. for the JAX
+    simulator's ``SimConfig.body_inertia``."""
+    return float(_base_inertia(params, RobotGeometry() if geometry is None else geometry)[1])
 
 
 def tube_support_position(params: VLWIPParams, radius: float, pitch: float) -> tuple[float, float]:

@@ -21,6 +21,7 @@ Controls are clipped to the actuator limits and held (zero-order hold) for
 from __future__ import annotations
 
 import functools
+import math
 from typing import Callable, NamedTuple
 
 import jax
@@ -44,11 +45,15 @@ class SimConfig(NamedTuple):
       dt: physics step [s].
       substeps: physics steps per control interval (control period ``dt * substeps``).
       model: ``"contact"``, ``"flight"`` or ``"ground"`` (see module docstring).
+      body_inertia: the body's own pitch inertia [kg m^2] (``"contact"`` only;
+        0: the template's point mass; see
+        :func:`vlwip_jax.model.dynamics.contact_step`).
     """
 
     dt: float = 1e-3
     substeps: int = 1
     model: str = "contact"
+    body_inertia: float = 0.0
 
     def validate(self) -> "SimConfig":
         if not (isinstance(self.dt, (int, float)) and self.dt > 0):
@@ -57,6 +62,13 @@ class SimConfig(NamedTuple):
             raise ValueError(f"SimConfig.substeps must be an int >= 1, got {self.substeps!r}")
         if self.model not in MODELS:
             raise ValueError(f"SimConfig.model must be one of {MODELS}, got {self.model!r}")
+        b = self.body_inertia
+        if not (isinstance(b, (int, float)) and math.isfinite(b) and b >= 0):
+            raise ValueError(f"SimConfig.body_inertia must be a non-negative number of kg m^2, "
+                             f"got {b!r}")
+        if b > 0 and self.model != "contact":
+            raise ValueError(f"SimConfig.body_inertia {b!r} needs model='contact', "
+                             f"got {self.model!r}")
         return self
 
     @property
@@ -98,7 +110,8 @@ def step(params, terrain, state, u, config: SimConfig, contact_params=None):
     zero2 = jnp.zeros(2, state.dtype)
     if config.model == "contact":
         q, qd = dynamics.split_state(state)
-        out = dynamics.contact_step(params, terrain, q, qd, u, config.dt, contact_params)
+        out = dynamics.contact_step(params, terrain, q, qd, u, config.dt, contact_params,
+                                    body_inertia=config.body_inertia)
         new = jnp.concatenate([out.q, out.qd])
         return new, out.wheel_force, out.support_force, out.wheel_gap
     if config.model == "flight":

@@ -51,6 +51,9 @@ class EpisodeConfig:
       fall_angle: ``|theta|`` [rad] counted as a fall (the sweeps').
       fall_threshold: ``|theta|`` [rad] where the smooth fall cost starts.
       fall_width: softness of the fall cost [rad].
+      body_inertia: the simulated body's own pitch inertia [kg m^2] (0: the
+        template's point mass, the controllers' model; the C MuJoCo scene's
+        box is :func:`vlwip_jax.sim.mujoco_model.body_pitch_inertia`).
     """
 
     duration: float = 5.0
@@ -60,6 +63,7 @@ class EpisodeConfig:
     fall_angle: float = TerrainSweep.fall_angle
     fall_threshold: float = 0.6
     fall_width: float = 0.05
+    body_inertia: float = 0.0
 
     def substeps(self, controller: Controller) -> int:
         n = int(round(controller.period / self.dt))
@@ -156,7 +160,8 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
     (a shorter horizon without recompiling; the rest is still simulated)."""
     config = config.validate()
     contact = ContactParams() if contact is None else contact
-    sim = SimConfig(dt=config.dt, substeps=1, model="contact")
+    sim = SimConfig(dt=config.dt, substeps=1, model="contact",
+                    body_inertia=config.body_inertia).validate()
     substeps = config.substeps(controller)
     n_steps = config.control_steps(controller)
     n_seg = n_steps // config.segment_steps

@@ -24,11 +24,14 @@ from vlwip_jax.tuning.tasks import controller_factory, make_batch
 __all__ = ["episode_config", "objective", "training_batch", "loss_and_grad"]
 
 
-def episode_config(settings: TuneSettings, duration: float | None = None) -> EpisodeConfig:
+def episode_config(settings: TuneSettings, duration: float | None = None,
+                   robot: VLWIPParams | None = None) -> EpisodeConfig:
+    robot = VLWIPParams() if robot is None else robot
     return EpisodeConfig(duration=settings.episode if duration is None else duration,
                          dt=settings.dt, segment_steps=settings.segment_steps,
                          truncate_segments=settings.truncate_segments,
-                         fall_threshold=settings.fall_threshold, fall_width=settings.fall_width)
+                         fall_threshold=settings.fall_threshold, fall_width=settings.fall_width,
+                         body_inertia=settings.plant_body_inertia(robot))
 
 
 def _factory(settings: TuneSettings, robot: VLWIPParams, plan):
@@ -46,7 +49,7 @@ def objective(settings: TuneSettings, robot: VLWIPParams, plan=None,
               config: EpisodeConfig | None = None) -> Callable:
     """``f(theta, batch) -> (loss, records)`` (pure; jit and grad it)."""
     factory, param = _factory(settings, robot, plan)
-    config = episode_config(settings) if config is None else config
+    config = episode_config(settings, robot=robot) if config is None else config
 
     def f(theta, batch: EpisodeData):
         controller = factory(param.values(theta, settings.log_bound))
@@ -73,7 +76,7 @@ def loss_and_grad(settings: TuneSettings, robot: VLWIPParams, plan=None,
             return out, grads, jnp.zeros((), jnp.int32)
         return whole
     factory, param = _factory(settings, robot, plan)
-    config = episode_config(settings) if config is None else config
+    config = episode_config(settings, robot=robot) if config is None else config
     clip = settings.episode_clip
 
     def one(theta, d):

@@ -8,10 +8,11 @@ import math
 from vlwip_jax.tasks import CONTROL_PERIOD, NoiseSweep, TerrainSweep
 from vlwip_jax.tuning.episode import EpisodeConfig
 
-__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS",
+__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "PLANT_INERTIAS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS",
            "MPC_TASK_DEFAULTS"]
 
 CONTROLLERS = ("pd", "mpc")
+PLANT_INERTIAS = ("point", "box")
 # Per-task defaults over the dataclass's (docs/tuning.md says why): T5 on rough
 # terrain explodes beyond ~0.5 s and is trained with truncated backprop over
 # 3 s episodes; T4's loss is the final state only (5 s, the sweep's horizon),
@@ -67,6 +68,10 @@ class TuneSettings:
       dt: physics step [s].
       pd_period: the PD's control period [s] (the sweeps': every physics step).
       mpc_period: the MPC's control period [s] (the sweeps').
+      plant_inertia: the training simulator's body: ``"point"`` (the
+        template's point mass, which the controllers model) or ``"box"`` (the
+        pitch inertia of the C MuJoCo scene's box, in which the results are
+        judged).
     """
 
     controller: str = "pd"
@@ -89,6 +94,7 @@ class TuneSettings:
     dt: float = EpisodeConfig.dt
     pd_period: float = 1e-3
     mpc_period: float = CONTROL_PERIOD["mpc"]
+    plant_inertia: str = "point"
 
     @classmethod
     def for_task(cls, task: str, **overrides) -> "TuneSettings":
@@ -138,10 +144,21 @@ class TuneSettings:
         if not (isinstance(self.speed_weight, (int, float)) and math.isfinite(self.speed_weight)
                 and self.speed_weight >= 0):
             raise TuningError(f"speed_weight must be a non-negative number, got {self.speed_weight!r}")
+        if self.plant_inertia not in PLANT_INERTIAS:
+            raise TuningError(f"plant_inertia must be one of {PLANT_INERTIAS}, "
+                              f"got {self.plant_inertia!r}")
         levels = self.resolved_levels()
         if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
             raise TuningError(f"levels must be finite and non-negative, got {list(levels)}")
         return self
+
+    def plant_body_inertia(self, robot) -> float:
+        """The training simulator's body pitch inertia [kg m^2] (``plant_inertia``)."""
+        if self.plant_inertia == "point":
+            return 0.0
+        from vlwip_jax.sim.mujoco_model import body_pitch_inertia
+
+        return body_pitch_inertia(robot)
 
     def to_json(self) -> dict:
         d = dataclasses.asdict(self)
