@@ -76,3 +76,8 @@ def test_a_step_that_falls_in_mujoco_is_not_chosen(tmp_path):
     assert written["tuned"] == paper and written["selected_step"] == 0
     assert all(written["log_ratio"][n] == pytest.approx(0.0) for n in GAIN_NAMES)
     assert json.loads((tmp_path / sel.VALIDATION_FILE).read_text()) == json.loads(json.dumps(v))
+    # another tuning in the same folder (--fresh): step 3 now holds other gains,
+    # and its sweep is run again, not resumed from the limp gains' chunks
+    history[2] = dict(history[2], **dict(paper, kp_x=1.0))
+    again = sel.validate_tuning(tmp_path, settings, history, seeds=2, levels=(0.1,), progress=None)
+    assert {c["step"]: c["falls"] for c in again["candidates"]} == {0: 0, 3: 0}

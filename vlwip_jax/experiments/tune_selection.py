@@ -13,7 +13,8 @@ controller does.
 
 Files in the tuning folder ``out``:
 
-* ``validation/step-KKKK/`` -- one sweep folder per candidate (chunks resume);
+* ``validation/step-KKKK/`` -- one sweep folder per candidate (chunks resume
+  while the step's parameters are the same);
 * ``validation.json`` -- the seeds, levels, every candidate's falls and means,
   the chosen step;
 * ``params.json`` -- rewritten with the chosen step's parameters as
@@ -134,6 +135,10 @@ def validate_tuning(out: Path | str, settings: TuneSettings, history: Sequence[d
     for i, (step, values) in enumerate(steps):
         folder = out / "validation" / f"step-{step:04d}"
         folder.mkdir(parents=True, exist_ok=True)
+        # a sweep's chunks resume by controller name: another tuning's step in
+        # this folder (after `vlwip tune --fresh`) must not be reused
+        old = folder / PARAMS_FILE
+        stale = old.exists() and json.loads(old.read_text()).get("tuned") != values
         store.write_atomic(folder / PARAMS_FILE, json.dumps(
             {"controller": settings.controller, "task": kind, "step": step, "tuned": values},
             indent=2) + "\n")
@@ -144,7 +149,7 @@ def validate_tuning(out: Path | str, settings: TuneSettings, history: Sequence[d
                   f"{first_seed + seeds - 1}, levels {list(config.levels)}", file=progress,
                   flush=True)
         summary = run_sweep(config, [controller], folder, tuned=folder, progress=progress,
-                            figures=False)
+                            figures=False, fresh=stale)
         if kind == "noise" and not plan_cache.exists() and (folder / "plan_t1.npz").exists():
             shutil.copyfile(folder / "plan_t1.npz", plan_cache)
         falls, n, mean, per_level = score(summary, controller, metric)
