@@ -115,4 +115,9 @@ def test_tune_writes_params_history_plot_summary_and_resumes(tmp_path, capsys):
     assert err.count("tune terrain step") == 2  # one progress line per step
     assert main(argv[:7] + ["3", "--episode", "0.1", "--out", str(out)]) == 0
     assert "resuming at step 2" in capsys.readouterr().err
-    assert json.loads((out / "summary.json").read_text())["steps"] == 3
+    third = json.loads((out / "summary.json").read_text())
+    assert third["steps"] == 3 and third["steps_run_here"] == 1
+    # a rerun with nothing left to do keeps the timing of the run that did the step
+    assert main(argv[:7] + ["3", "--episode", "0.1", "--out", str(out)]) == 0
+    again = json.loads((out / "summary.json").read_text())
+    assert again["steps_run_here"] == 1 and again["wall_time_s"] == third["wall_time_s"]

@@ -15,6 +15,8 @@ from vlwip_jax.tuning.settings import TuneSettings
 
 __all__ = ["write_outputs", "plot_history"]
 
+_TIMING = ("wall_time_s", "steps_run_here", "first_step_s", "median_step_s")
+
 
 def plot_history(history: list, path: Path, title: str) -> None:
     import matplotlib
@@ -70,5 +72,9 @@ def write_outputs(out: Path, settings: TuneSettings, result, wall: float) -> Non
         "median_step_s": float(np.median(times[1:])) if len(times) > 1 else None,
         "backend": jax.default_backend(), "settings": settings.to_json(),
     }
+    earlier = out / "summary.json"
+    if not times and earlier.exists():  # a rerun that ran no step keeps the run's timing
+        old = json.loads(earlier.read_text())
+        summary.update({k: old[k] for k in _TIMING if k in old})
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     plot_history(hist, out / "loss.png", f"tune {settings.controller} ({settings.task})")
