@@ -33,7 +33,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 
 from vlwip_jax.experiments import sweep_store as store
-from vlwip_jax.experiments.sweeps import make_config, run_sweep
+from vlwip_jax.experiments.sweeps import drive_plan, make_config, run_sweep
 from vlwip_jax.experiments.sweep_store import SweepError
 from vlwip_jax.tasks import TASKS
 from vlwip_jax.tuning.controllers import PARAMS_FILE
@@ -127,9 +127,8 @@ def validate_tuning(out: Path | str, settings: TuneSettings, history: Sequence[d
     base = json.loads(params_path.read_text())
     losses = {int(r["step"]): (float(r["loss"]), int(r["falls"])) for r in history}
     plan_cache = out / "validation" / "plan_t1.npz"
-    if kind == "noise" and (out / "plan_t1.npz").exists() and not plan_cache.exists():
-        plan_cache.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out / "plan_t1.npz", plan_cache)  # the PD tuning's own T1 plan
+    if kind == "noise":  # one T1 solve (or the cached one) for every candidate's sweep
+        drive_plan(config.params, cache=plan_cache)
     candidates = []
     steps = accepted_steps(history, param.names)
     for i, (step, values) in enumerate(steps):
@@ -142,16 +141,14 @@ def validate_tuning(out: Path | str, settings: TuneSettings, history: Sequence[d
         store.write_atomic(folder / PARAMS_FILE, json.dumps(
             {"controller": settings.controller, "task": kind, "step": step, "tuned": values},
             indent=2) + "\n")
-        if kind == "noise" and plan_cache.exists() and not (folder / "plan_t1.npz").exists():
-            shutil.copyfile(plan_cache, folder / "plan_t1.npz")  # one T1 solve for all
+        if kind == "noise":
+            shutil.copyfile(plan_cache, folder / "plan_t1.npz")
         if progress is not None:
             print(f"validate {kind}: step {step} ({i + 1}/{len(steps)}), seeds {first_seed}.."
                   f"{first_seed + seeds - 1}, levels {list(config.levels)}", file=progress,
                   flush=True)
         summary = run_sweep(config, [controller], folder, tuned=folder, progress=progress,
                             figures=False, fresh=stale)
-        if kind == "noise" and not plan_cache.exists() and (folder / "plan_t1.npz").exists():
-            shutil.copyfile(folder / "plan_t1.npz", plan_cache)
         falls, n, mean, per_level = score(summary, controller, metric)
         candidates.append(Candidate(step, values, falls, n, mean, per_level))
         if progress is not None:

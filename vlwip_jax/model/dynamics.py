@@ -274,8 +274,8 @@ def contact_step(
     """
     cp = _contact.ContactParams() if contact_params is None else contact_params
     M = mass_matrix(params, q)
-    if not (isinstance(body_inertia, (int, float)) and body_inertia == 0):
-        M = M.at[4, 4].add(body_inertia)
+    if not (isinstance(body_inertia, (int, float)) and body_inertia == 0):  # 0: the
+        M = M.at[4, 4].add(body_inertia)  # template's program, unchanged to the last bit
     force = selection_matrix(params).T @ u - bias_forces(params, q, qd)
     if generalized_force is not None:
         force = force + generalized_force

@@ -8,8 +8,8 @@ import math
 from vlwip_jax.tasks import CONTROL_PERIOD, NoiseSweep, TerrainSweep
 from vlwip_jax.tuning.episode import EpisodeConfig
 
-__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "PLANT_INERTIAS", "TASK_DEFAULTS", "CONTROLLER_DEFAULTS",
-           "MPC_TASK_DEFAULTS"]
+__all__ = ["TuneSettings", "TuningError", "CONTROLLERS", "PLANT_INERTIAS", "TASK_DEFAULTS",
+           "CONTROLLER_DEFAULTS", "MPC_TASK_DEFAULTS"]
 
 CONTROLLERS = ("pd", "mpc")
 PLANT_INERTIAS = ("point", "box")
