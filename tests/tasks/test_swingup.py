@@ -108,6 +108,34 @@ def test_one_shooting_solve_reaches_the_continuations_optimum(plan):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("changes, liftoff", [({}, 0.0), ({}, 0.5),
+                                              (dict(theta0=-1.3), 0.25),
+                                              (dict(speed=4.0, horizon=4.0), 0.4)])
+def test_one_solve_converges_across_the_window_and_variants(changes, liftoff):
+    """The one solve from the naive knots, at the lift-off window's ends and on
+    variants of the task (lower start pitch; faster and shorter), converges
+    without the walk, and its plan passes the independent check. (With trial
+    gaps allowed at 10x the naive knots' it failed at 0.5 s where a
+    rounding-level change of the model's code flipped it: docs/planning.md.)"""
+    task = dataclasses.replace(TASK, **changes)
+    with jax.enable_x64(True):
+        data = tasks.swingup_data(P, task, liftoff)
+        sol = tasks.solve_swingup_shooting(data, task)
+    assert bool(sol.converged) and float(sol.max_violation) <= 1e-5, (
+        int(sol.status), float(sol.max_violation))
+    states = np.asarray(lift_ground_state(data.params, sol.states))
+    lying = tasks.swingup_phase_labels(task) == tasks.SUPPORT_PHASE
+    dts = np.asarray(tasks.swingup_interval_dts(data, task))
+    check = check_swingup_plan(P, states, np.asarray(sol.controls), lying, dts, task.theta0)
+    # one RK4 step per interval against the fine integration: the free phase's
+    # 50-63 ms steps fit the faster swings less well (0.03 at lift-off 0.5 s,
+    # 0.23 at 0.0 s)
+    assert check.defect_max < 0.3, check.defect_max
+    assert check.support_min >= 0.0 and check.theta_drop <= 1e-6, check
+    assert check.goal_error <= 1e-4 and check.limit_violation <= 1e-4, check
+
+
+@pytest.mark.slow
 def test_liftoff_gradient_matches_central_differences_of_resolves(plan):
     """dJ*/dt_liftoff by the envelope theorem against central differences of
     full re-solves at t_liftoff +- 0.01 s."""

@@ -42,7 +42,7 @@ from vlwip_jax.model.state import S, Y, reduce_ground_state, upright_at_rest
 from vlwip_jax.ocp.augmented_lagrangian import solve
 from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
                                         solve_continuation, warm_start)
-from vlwip_jax.ocp.integrators import rk4
+from vlwip_jax.ocp.integrators import rk4, rk4_scan
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions
 from vlwip_jax.ocp.realtime import RTISettings
 from vlwip_jax.ocp.sensitivity import value_gradient
@@ -162,6 +162,11 @@ def swingup_data(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpT
 
 _lying_step = rk4(reduced.lying_ode)
 _free_step = rk4(reduced.reduced_ode)
+# The planner's steps: the RK4 stages in a scan, so that each model appears
+# once in the solve's program (XLA compile 9.9 -> 7.2 s on T2's one solve);
+# the MPC keeps the unrolled steps, which run faster at its sizes.
+_PLANNER_STEPS = (rk4_scan(reduced.lying_ode), rk4_scan(reduced.reduced_ode))
+_MPC_STEPS = (_lying_step, _free_step)
 
 
 def _scaled_support(p, y, u):
@@ -169,10 +174,13 @@ def _scaled_support(p, y, u):
     return reduced.lying_dynamics(p, y, u)[2] / (p.m_t * p.g)
 
 
-def _build_problem(horizon: int, lying: Callable, dt_of: Callable) -> Problem:
+def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
+                   steps: tuple[Callable, Callable]) -> Problem:
     """T2's rows and dynamics on ``horizon`` intervals; ``lying(k, d)`` (bool)
     says whether interval ``k`` lies on the support, ``dt_of(k, d)`` its step
-    [s]. The lift-off knot is the first free one after a lying interval."""
+    [s]; ``steps``: the lying and free models' discrete steps ``(p, y, u, dt)
+    -> y+``. The lift-off knot is the first free one after a lying interval."""
+    lying_step, free_step = steps
 
     def liftoff(k, d):
         return (k > 0) & lying(jnp.maximum(k - 1, 0), d) & ~lying(k, d)
@@ -185,8 +193,8 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable) -> Problem:
     def dynamics(y, u, k, d):
         dt = dt_of(k, d)
         return jax.lax.cond(lying(k, d),
-                            lambda y: _lying_step(d.params, on_support(y, k, d), u, dt),
-                            lambda y: _free_step(d.params, y, u, dt), y)
+                            lambda y: lying_step(d.params, on_support(y, k, d), u, dt),
+                            lambda y: free_step(d.params, y, u, dt), y)
 
     def stage_cost(y, u, k, d):
         return dt_of(k, d) * u @ d.W @ u
@@ -196,7 +204,7 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable) -> Problem:
         is_lying = lying(k, d)
         y_s = on_support(y, k, d)
         lam_start = _scaled_support(p, y_s, u)
-        lam_end = _scaled_support(p, _lying_step(p, y_s, u, dt_of(k, d)), u)
+        lam_end = _scaled_support(p, lying_step(p, y_s, u, dt_of(k, d)), u)
         support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
         _, lam_lying, _ = reduced.lying_dynamics(p, y_s, u)
         _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
@@ -238,7 +246,7 @@ def _problem(n_lying: int, n_free: int) -> Problem:
         dts = d.durations / jnp.asarray(counts, d.durations.dtype)
         return jnp.where(lying(k, d), dts[0], dts[1])
 
-    return _build_problem(n_lying + n_free, lying, dt_of)
+    return _build_problem(n_lying + n_free, lying, dt_of, _PLANNER_STEPS)
 
 
 def swingup_problem(task: SwingUpTask = SwingUpTask()) -> Problem:
@@ -268,7 +276,8 @@ def swingup_schedule_problem(intervals: int) -> Problem:
     """T2's problem on ``intervals`` knots whose phases and steps are data
     (:class:`SwingUpScheduleData`): the same rows, in the same order, as
     :func:`swingup_problem`, so a plan's multipliers carry over."""
-    return _build_problem(int(intervals), lambda k, d: d.lying[k], lambda k, d: d.dt[k])
+    return _build_problem(int(intervals), lambda k, d: d.lying[k], lambda k, d: d.dt[k],
+                          _MPC_STEPS)
 
 
 def swingup_schedule_data(data: SwingUpData, lying, dt) -> SwingUpScheduleData:
@@ -398,11 +407,14 @@ GUESS_FREE_TIME = 0.75  # s: the free phase of the first, short solve (converges
 
 # One multiple-shooting solve from the naive knots: T3's settings with the LQ
 # direction unclipped (clipped, the linear rollout of the falling body
-# diverges and every trial is rejected) and a larger budget (lift-off 0.5 s:
-# 521 iterations; 0.25 s and other variants: 1100-2100, the tail of the
-# multiplier updates at violations 1e-4: docs/planning.md).
+# diverges and every trial is rejected), no trial point with larger gaps than
+# the naive knots' (with 10x allowed, the first inner solve traded a 20-fold
+# growth of the gaps for small drops of L_A and ended far off the dynamics;
+# whether the next one recovered was a matter of rounding), and a larger
+# budget (the tail of the multiplier updates at violations 1e-4; 100-2500
+# iterations over lift-off times and variants: docs/planning.md).
 SWINGUP_SHOOTING_OPTIONS = JUMP_SHOOTING_OPTIONS._replace(
-    clip_direction=False, solver=JUMP_SHOOTING_OPTIONS.solver._replace(
+    clip_direction=False, theta_max_factor=1.0, solver=JUMP_SHOOTING_OPTIONS.solver._replace(
         max_outer_iterations=40, max_total_iterations=4000))
 SWINGUP_METHODS = ("auto", "shooting", "continuation")
 
