@@ -11,7 +11,7 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax import default_params  # noqa: E402
-from vlwip_jax.experiments import contact_planning  # noqa: E402
+from vlwip_jax.experiments import contact_planning, episodes  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
 from vlwip_jax.ocp.continuation import warm_start  # noqa: E402
 from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
@@ -93,7 +93,8 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     told about, end within 5 cm of the goal, upright, and clear the pit: the
     wheel's disc touches nothing deeper than the rim's first millimetres
     (``cleared``, :func:`vlwip_jax.tasks.clearance.pit_clearance`; measured
-    1.2 mm, docs/planning.md)."""
+    1.2 mm, docs/planning.md); tracked in C MuJoCo it clears the pit and comes
+    to rest near the goal."""
     task = contact_planning.contact_task()
     res = cw.solve_contact_jump(P, task)
     if not res.reached_final:
@@ -117,6 +118,15 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     over = [f for f in check.flights
             if f.takeoff_x < task.gap_start + 0.1 and f.touchdown_x > task.gap_end - 0.2]
     assert over, check.flights
+    # the same plan tracked by its LQR in C MuJoCo's pit scene (the box's
+    # inertia, the tracker's own clock): it clears the real pit and comes to
+    # rest within 10 cm of the goal (`vlwip mpc jump --contact-implicit`)
+    plan = contact_planning.tracker_plan(task, res, P)
+    episode = episodes.track_contact_plan(P, task, plan)
+    summary = episode.summary
+    assert summary["success"], episode.failure
+    assert summary["cleared"] and summary["x_error"] <= 0.10
+    assert summary["final_speed"] <= 0.05 and abs(summary["final_theta"]) <= 0.05
 
 
 def test_a_plan_on_another_grid_is_tracked_on_its_own_grid(tmp_path):

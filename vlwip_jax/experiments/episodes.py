@@ -31,7 +31,7 @@ from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE, SETTLE_START
 __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
            "EPISODE_DURATION", "swingup_start",
            "DESIGNS", "ESTIMATORS", "INERTIAS", "run_episode", "write_episode",
-           "episode_task", "gate_readings"]
+           "episode_task", "gate_readings", "track_contact_plan"]
 
 CONTROLLERS = ("mpc", "pd", "track")
 # episode lengths [s] when none is asked for (T2 must reach T + 1 s and hold)
@@ -452,10 +452,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
     :data:`~vlwip_jax.control.jump.CONTACT_PLAN_TRACKING`) in the task's scene
     (:func:`contact_jump_scene`). Success as for T3 (on a step: on its top). Raises :class:`PlanFailed` if the annealing walk does
     not reach the simulator's own settings with a feasible plan."""
-    from vlwip_jax.control.jump import (CONTACT_PLAN_TRACKING, jump_controller, jump_metrics,
-                                        step_jump_metrics)
     from vlwip_jax.experiments import contact_planning
-    from vlwip_jax.sim import closed_loop
     from vlwip_jax.tasks import contact_walk
 
     if options.controller != "track":
@@ -467,17 +464,8 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
             ctask = contact_planning.plan_file_task(options.plan_file)
         except (OSError, ValueError) as err:
             raise RequestError(f"--plan {options.plan_file}: {err}") from None
-    task = ctask.jump_task()
-    tracking = CONTACT_PLAN_TRACKING._replace(**{
-        k: v for k, v in (("period", options.period),
-                          ("impact_intervals", options.impact_intervals),
-                          ("retime_window", options.retime_window)) if v is not None})
-    period = tracking.period
-    model, ground = contact_jump_scene(params, ctask, options.inertia)
-    try:
-        closed_loop.substeps_of(model, period)
-    except ValueError as err:
-        raise RequestError(str(err)) from None
+    # the scene and the clock are checked before minutes of planning
+    _contact_tracking_setup(params, ctask, options)
     start = time.perf_counter()
     if options.plan_file is not None:
         try:
@@ -485,8 +473,6 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         except (OSError, ValueError, KeyError) as err:
             raise RequestError(f"--plan {options.plan_file}: {err}") from None
         plan_cost = None
-        # the plan's own horizon (a plan of --optimize-time chose its T)
-        task = contact_planning.plan_task_of(ctask, plan.t).jump_task()
         progress(f"mpc jump --contact-implicit: tracking the plan in {options.plan_file} "
                  f"(pit [{ctask.gap_start:g}, {ctask.gap_end:g}] m, {ctask.pit_depth:g} m "
                  f"deep, goal x = {ctask.x_goal:g} m)")
@@ -500,7 +486,50 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
                              "settings with a feasible plan")
         plan = contact_planning.tracker_plan(ctask, result, params)
         plan_cost = result.levels[-1].cost
-    plan_wall = time.perf_counter() - start
+    return track_contact_plan(params, ctask, plan, options, progress=progress,
+                              plan_wall_time=time.perf_counter() - start, plan_cost=plan_cost)
+
+
+def _contact_tracking_setup(params: VLWIPParams, ctask, options: EpisodeOptions):
+    """The tracker's settings (``options``' over :data:`CONTACT_PLAN_TRACKING`)
+    and the task's scene ``(tracking, model, ground)``; :class:`RequestError`
+    if the period is no whole number of the scene's steps."""
+    from vlwip_jax.control.jump import CONTACT_PLAN_TRACKING
+    from vlwip_jax.sim import closed_loop
+
+    tracking = CONTACT_PLAN_TRACKING._replace(**{
+        k: v for k, v in (("period", options.period),
+                          ("impact_intervals", options.impact_intervals),
+                          ("retime_window", options.retime_window)) if v is not None})
+    model, ground = contact_jump_scene(params, ctask, options.inertia)
+    try:
+        closed_loop.substeps_of(model, tracking.period)
+    except ValueError as err:
+        raise RequestError(str(err)) from None
+    return tracking, model, ground
+
+
+def track_contact_plan(params: VLWIPParams, ctask, plan, options: EpisodeOptions | None = None,
+                       *, progress: Progress = quiet, plan_wall_time: float = 0.0,
+                       plan_cost: float | None = None) -> EpisodeResult:
+    """Track a contact-implicit plan (a :class:`~vlwip_jax.control.jump.JumpPlan`
+    of :func:`~vlwip_jax.experiments.contact_planning.tracker_plan` or
+    :func:`~vlwip_jax.experiments.contact_planning.load_tracker_plan`, on its own
+    grid) for ``ctask`` (:class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask`:
+    its terrain and goal) with the plan's LQR in ``options.sim``; success as for
+    T3 (on a step: on its top). ``options.duration`` ``None``: the jump's
+    episode length; ``options`` ``None``: C MuJoCo, the defaults."""
+    from vlwip_jax.control.jump import jump_controller, jump_metrics, step_jump_metrics
+    from vlwip_jax.experiments import contact_planning
+
+    if options is None:
+        options = EpisodeOptions(controller="track", contact_implicit=True)
+    if options.duration is None:
+        options = options._replace(duration=EPISODE_DURATION["jump"])
+    tracking, model, ground = _contact_tracking_setup(params, ctask, options)
+    period = tracking.period
+    # the plan's own horizon (a plan of --optimize-time chose its T)
+    task = contact_planning.plan_task_of(ctask, plan.t).jump_task()
     if not ((plan.phase == 1).any() and (plan.phase == 2).any()):
         raise PlanFailed("the contact-implicit plan has no flight to track")
     try:
@@ -513,7 +542,7 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         for field in ("impact_intervals", "retime_window"):
             text = text.replace(field, "--" + field.replace("_", "-"))
         raise RequestError(text) from None
-    progress(f"plan in {plan_wall:.1f} s; track at {1 / period:g} Hz in {options.sim}, "
+    progress(f"plan in {plan_wall_time:.1f} s; track at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
     ep, wall, summary = _simulate(options, controller, model, task, params)
     if ctask.has_pit:
@@ -522,7 +551,8 @@ def _contact_jump(params: VLWIPParams, options: EpisodeOptions,
         metrics = step_jump_metrics(ep.states, params, ctask.step_position, ctask.step_height,
                                     ctask.x_goal)
     summary.update(metrics, task="jump", contact_implicit=True, wall_time_s=wall,
-                   plan_wall_time_s=plan_wall, plan_cost=plan_cost, plan_file=options.plan_file,
+                   plan_wall_time_s=plan_wall_time, plan_cost=plan_cost,
+                   plan_file=options.plan_file,
                    impact_intervals=tracking.impact_intervals,
                    retime_window_s=tracking.retime_window,
                    sigma=options.sigma, seed=options.seed, inertia=options.inertia,
