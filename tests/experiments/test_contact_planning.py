@@ -11,7 +11,7 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from vlwip_jax import default_params  # noqa: E402
-from vlwip_jax.experiments import contact_planning, episodes  # noqa: E402
+from vlwip_jax.experiments import contact_episodes, contact_planning  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
 from vlwip_jax.ocp.continuation import warm_start  # noqa: E402
 from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
@@ -122,7 +122,7 @@ def test_the_default_walk_jumps_the_real_pit_when_re_simulated():
     # inertia, the tracker's own clock): it clears the real pit and comes to
     # rest within 10 cm of the goal (`vlwip mpc jump --contact-implicit`)
     plan = contact_planning.tracker_plan(task, res, P)
-    episode = episodes.track_contact_plan(P, task, plan)
+    episode = contact_episodes.track_contact_plan(P, task, plan)
     summary = episode.summary
     assert summary["success"], episode.failure
     assert summary["cleared"] and summary["x_error"] <= 0.10
