@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from vlwip_jax.cli import main
+from vlwip_jax.cli import enable_compilation_cache, main
 
 DEMO_OUT = Path("out/demo")
 
@@ -42,4 +42,5 @@ def run(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    enable_compilation_cache()  # reruns read their compiled solvers back
     sys.exit(run())

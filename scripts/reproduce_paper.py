@@ -43,6 +43,7 @@ from typing import Callable
 
 import jax
 
+from vlwip_jax.cli import enable_compilation_cache
 from vlwip_jax.cli.common import BAD_INPUT, EXIT_FAILED, EXIT_OK, EXIT_USAGE
 from vlwip_jax.experiments import episodes, planning, sweeps
 from vlwip_jax.experiments.common import PlanFailed
@@ -193,4 +194,5 @@ def _write(out: Path, done: dict) -> None:
 
 
 if __name__ == "__main__":
+    enable_compilation_cache()  # reruns read their compiled solvers back
     sys.exit(run())

@@ -18,7 +18,9 @@ episode that missed its goal, with exit status 3.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from pathlib import Path
 from typing import Sequence
 
 import jax
@@ -27,7 +29,8 @@ from vlwip_jax import __version__
 from vlwip_jax.cli import mpc, plan, simulate, sweep, tune
 from vlwip_jax.cli.common import BAD_INPUT, EXIT_USAGE
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["main", "console_main", "enable_compilation_cache", "compilation_cache_dir",
+           "build_parser", "COMMANDS"]
 
 COMMANDS = (simulate, plan, sweep, mpc, tune)
 
@@ -69,3 +72,43 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BAD_INPUT as err:
         print(f"{parser.prog} {args.command}: error: {err}", file=sys.stderr)
         return EXIT_USAGE
+
+
+def compilation_cache_dir(environ=os.environ) -> Path | None:
+    """Where the ``vlwip`` console script keeps JAX's persistent compilation
+    cache: ``$VLWIP_COMPILATION_CACHE`` (``0`` or ``off``: none), else
+    ``$XDG_CACHE_HOME/vlwip_jax/jax`` (default ``~/.cache``); ``None`` when
+    ``JAX_COMPILATION_CACHE_DIR`` is set (JAX then uses that) or the cache
+    is off. Most of a first run of a command is XLA compilation (10-30 s per
+    solver on a CPU core); a later run reads it back in about a second."""
+    if environ.get("JAX_COMPILATION_CACHE_DIR"):
+        return None
+    own = environ.get("VLWIP_COMPILATION_CACHE")
+    if own is not None:
+        return None if own.strip().lower() in ("", "0", "off", "no", "false") else Path(own)
+    base = environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "vlwip_jax" / "jax"
+
+
+def enable_compilation_cache() -> Path | None:
+    """Turn on JAX's persistent compilation cache in
+    :func:`compilation_cache_dir` for this process (the console script and
+    ``scripts/``; a library call of :func:`main` leaves the caller's JAX
+    configuration alone). Returns the directory, or ``None`` (off, JAX's own
+    ``JAX_COMPILATION_CACHE_DIR``, or not writable)."""
+    where = compilation_cache_dir()
+    if where is None:
+        return None
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError:  # a read-only home: run without the cache
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(where))
+    return where
+
+
+def console_main() -> int:
+    """The ``vlwip`` console script: :func:`main` with the persistent
+    compilation cache on (:func:`enable_compilation_cache`)."""
+    enable_compilation_cache()
+    return main()

@@ -55,8 +55,9 @@ def add(subparsers) -> None:
                    f"{jump.horizon_bounds[1]:g}] s, 'phases' each phase's duration; with "
                    "--contact-implicit 'total' only: the walk, then descent on T at its last "
                    "level, T snapped to whole 1 ms steps per interval and re-solved. "
-                   "Most of a first run is compilation; JAX_COMPILATION_CACHE_DIR=DIR keeps it "
-                   "for the next runs")
+                   "Most of a first run is compilation; the vlwip command keeps it in JAX's "
+                   "persistent cache (~/.cache/vlwip_jax/jax; VLWIP_COMPILATION_CACHE=DIR or "
+                   "off) for the next runs")
     p.add_argument("--solver", choices=planning.JUMP_SOLVERS, default=None,
                    help="jump: 'shooting' (the default: one multiple-shooting solve from the "
                    "start state at every knot; the walk if it does not converge) or "
