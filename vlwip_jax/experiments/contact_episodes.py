@@ -8,7 +8,7 @@ import time
 
 from vlwip_jax.experiments.common import PlanFailed, Progress, RequestError, quiet
 from vlwip_jax.experiments.episodes import (EPISODE_DURATION, EpisodeOptions, EpisodeResult,
-                                            _rate, _simulate, _title)
+                                            episode_title, rate_text, simulate_episode)
 from vlwip_jax.model.params import VLWIPParams
 
 __all__ = ["contact_jump_episode", "contact_jump_scene", "track_contact_plan",
@@ -44,8 +44,9 @@ def contact_jump_episode(params: VLWIPParams, options: EpisodeOptions,
     tracked by the plan's time-varying LQR (:mod:`vlwip_jax.control.jump`,
     the phases read off the plan's contact forces, its clock
     :data:`~vlwip_jax.control.jump.CONTACT_PLAN_TRACKING`) in the task's scene
-    (:func:`contact_jump_scene`). Success as for T3 (on a step: on its top). Raises :class:`PlanFailed` if the annealing walk does
-    not reach the simulator's own settings with a feasible plan."""
+    (:func:`contact_jump_scene`). Success as for T3 (on a step: on its
+    top). Raises :class:`PlanFailed` if the annealing walk does not reach
+    the simulator's own settings with a feasible plan."""
     from vlwip_jax.experiments import contact_planning
     from vlwip_jax.tasks import contact_walk
 
@@ -138,7 +139,7 @@ def track_contact_plan(params: VLWIPParams, ctask, plan, options: EpisodeOptions
         raise RequestError(text) from None
     progress(f"plan in {plan_wall_time:.1f} s; track at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
-    ep, wall, summary = _simulate(options, controller, model, task, params)
+    ep, wall, summary = simulate_episode(options, controller, model, task, params)
     if ctask.has_pit:
         metrics = jump_metrics(ep.states, params, task)
     else:
@@ -154,7 +155,7 @@ def track_contact_plan(params: VLWIPParams, ctask, plan, options: EpisodeOptions
                    params=params.as_dict())
     progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
              f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
-             f"max |theta| {metrics['max_abs_theta']:.3g} rad" + _rate(summary))
+             f"max |theta| {metrics['max_abs_theta']:.3g} rad" + rate_text(summary))
     failure = "" if summary["success"] else (
         f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
-    return EpisodeResult("jump", ep, summary, ground, _title("jump", options), failure)
+    return EpisodeResult("jump", ep, summary, ground, episode_title("jump", options), failure)

@@ -31,7 +31,7 @@ from vlwip_jax.tasks.swingup import EPISODE as SWINGUP_EPISODE, SETTLE_START
 __all__ = ["EpisodeOptions", "EpisodeResult", "EPISODES", "CONTROLLERS", "SIMULATORS",
            "EPISODE_DURATION", "swingup_start",
            "DESIGNS", "ESTIMATORS", "INERTIAS", "run_episode", "write_episode",
-           "episode_task", "gate_readings"]
+           "episode_task", "gate_readings", "simulate_episode", "episode_title", "rate_text"]
 
 CONTROLLERS = ("mpc", "pd", "track")
 # episode lengths [s] when none is asked for (T2 must reach T + 1 s and hold)
@@ -128,7 +128,8 @@ class EpisodeResult(NamedTuple):
         return bool(self.summary["success"])
 
 
-def _simulate(options: EpisodeOptions, controller, model, task, params, start_state=None):
+def simulate_episode(options: EpisodeOptions, controller, model, task, params,
+                     start_state=None):
     """The episode from ``start_state`` (default the task's start), the
     controller behind the reading gate: ``(episode, wall time [s], summary)``.
     A task without ``x_goal`` (T2: x is free) is scored at its final ``x``."""
@@ -189,11 +190,12 @@ def _iterations(settings) -> str:
             f"{rti.iterations}; else the last converged plan's policy, a fallback)")
 
 
-def _title(name: str, options: EpisodeOptions) -> str:
+def episode_title(name: str, options: EpisodeOptions) -> str:
+    """The figure title of an episode: the command that reproduces it."""
     return f"vlwip mpc {name} --controller {options.controller} --sim {options.sim}"
 
 
-def _rate(summary: dict) -> str:
+def rate_text(summary: dict) -> str:
     """The controller's step rate for a progress line (none on MJX)."""
     if summary["rate_hz_mean"] is None:
         return ""
@@ -253,17 +255,17 @@ def _drive(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> 
         raise RequestError(str(err)) from None
     progress(f"mpc drive: {options.controller} at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
-    ep, wall, summary = _simulate(options, controller, model, task, params)
+    ep, wall, summary = simulate_episode(options, controller, model, task, params)
     summary.update(task="drive", wall_time_s=wall, sigma=options.sigma, seed=options.seed,
                    inertia=options.inertia, params=params.as_dict())
     if options.controller == "mpc":
         summary.update(design=options.design, estimator=options.estimator)
     progress(f"episode in {wall:.1f} s: goal error {summary['goal_error']:.4g}, "
              f"fallbacks {summary['fallbacks']}, rejected readings "
-             f"{summary['rejected_readings']}{_rate(summary)}")
+             f"{summary['rejected_readings']}{rate_text(summary)}")
     failure = "" if summary["success"] else (
         f"goal not reached: goal error {summary['goal_error']:.3g}")
-    return EpisodeResult("drive", ep, summary, None, _title("drive", options), failure)
+    return EpisodeResult("drive", ep, summary, None, episode_title("drive", options), failure)
 
 
 # -- jump (T3) -----------------------------------------------------------------------
@@ -318,7 +320,7 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
         replanning = "none (plan tracking with the plan's LQR gains)"
     progress(f"plan in {plan_wall:.1f} s; {options.controller} at {1 / period:g} Hz in "
              f"{options.sim}, {options.duration:g} s, sigma {options.sigma:g}")
-    ep, wall, summary = _simulate(options, controller, model, task, params)
+    ep, wall, summary = simulate_episode(options, controller, model, task, params)
     metrics = jump_metrics(ep.states, params, task)
     summary.update(metrics, task="jump", wall_time_s=wall, plan_wall_time_s=plan_wall,
                    sigma=options.sigma, seed=options.seed, inertia=options.inertia,
@@ -326,10 +328,10 @@ def _jump(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -> E
     progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
              f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
              f"max |theta| {metrics['max_abs_theta']:.3g} rad, fallbacks {summary['fallbacks']}"
-             f", rejected readings {summary['rejected_readings']}" + _rate(summary))
+             f", rejected readings {summary['rejected_readings']}" + rate_text(summary))
     failure = "" if summary["success"] else (
         f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
-    return EpisodeResult("jump", ep, summary, pit, _title("jump", options), failure)
+    return EpisodeResult("jump", ep, summary, pit, episode_title("jump", options), failure)
 
 
 # -- swing-up (T2) -------------------------------------------------------------------
@@ -401,7 +403,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
              f"{plan.cost:.4f}); {options.controller} at {1 / period:g} Hz in {options.sim}, "
              f"{options.duration:g} s, sigma {options.sigma:g}")
     # x is free in T2: the goal error is that of [theta, xd, ld, thetad]
-    ep, wall, summary = _simulate(options, controller, model, task, params,
+    ep, wall, summary = simulate_episode(options, controller, model, task, params,
                                   start_state=swingup_start(model, params, task))
     metrics = su.swingup_metrics(ep.t, ep.states, params, task, ep.support_force,
                                  plan.liftoff_time, settings.liftoff_pitch)
@@ -412,7 +414,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
     progress(f"episode in {wall:.1f} s: lift-off {metrics['liftoff_time_s']} s (plan "
              f"{plan.liftoff_time:.3f} s), final theta {metrics['final_theta']:.3g} rad, xd "
              f"{metrics['final_xd']:.3g} m/s, fell back {metrics['fell_back']}, fallbacks "
-             f"{summary['fallbacks']}, unconverged {summary['unconverged']}" + _rate(summary))
+             f"{summary['fallbacks']}, unconverged {summary['unconverged']}" + rate_text(summary))
     failure = "" if summary["success"] else (
         f"goal not reached: lifted off {metrics['lifted_off']}, fell back "
         f"{metrics['fell_back']}, theta - theta0 >= {metrics['min_theta_minus_theta0']:.3g}, "
@@ -420,7 +422,7 @@ def _swingup(params: VLWIPParams, options: EpisodeOptions, progress: Progress) -
         f"{metrics['final_xd']:.3g} m/s)")
     r_s = geometry.support_radius
     support = (*mujoco_model.tube_support_position(params, r_s, task.theta0), r_s)
-    return EpisodeResult("swingup", ep, summary, None, _title("swingup", options), failure,
+    return EpisodeResult("swingup", ep, summary, None, episode_title("swingup", options), failure,
                          support)
 
 
