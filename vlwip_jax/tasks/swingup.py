@@ -160,13 +160,11 @@ def swingup_data(params: VLWIPParams | None = None, task: SwingUpTask = SwingUpT
                        W=jnp.asarray(weights.matrix(), dtype))
 
 
-_lying_step = rk4(reduced.lying_ode)
-_free_step = rk4(reduced.reduced_ode)
-# The planner's steps: the RK4 stages in a scan, so that each model appears
-# once in the solve's program (XLA compile 9.9 -> 7.2 s on T2's one solve);
-# the MPC keeps the unrolled steps its rates were measured with.
+# (lying, free) steps. The planner's: the RK4 stages in a scan, so that each
+# model appears once in the solve's program (XLA compile 9.9 -> 7.2 s on T2's
+# one solve); the MPC keeps the unrolled steps its rates were measured with.
 _PLANNER_STEPS = (rk4_scan(reduced.lying_ode), rk4_scan(reduced.reduced_ode))
-_MPC_STEPS = (_lying_step, _free_step)
+_MPC_STEPS = (rk4(reduced.lying_ode), rk4(reduced.reduced_ode))
 
 
 def _scaled_support(p, y, u):
