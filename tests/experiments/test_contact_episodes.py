@@ -40,3 +40,11 @@ def test_a_step_task_gets_a_heightfield_of_its_profile_and_the_pit_its_box_floor
         apply_control(data, [0.0, float(P.m_b * P.g)])
         mujoco.mj_step(model, data)
     assert qpos_to_state(model, data)[S.z] == pytest.approx(0.2 + float(P.R_w), abs=3e-3)
+
+
+def test_progress_lines_name_the_plans_own_terrain():
+    from vlwip_jax.tasks.contact_jump import ContactJumpTask
+    assert contact_episodes.terrain_text(ContactJumpTask(gap_end=1.7)) == (
+        "pit [1, 1.7] m, 1 m deep")
+    step = ContactJumpTask(step_height=0.2, step_position=1.2)
+    assert contact_episodes.terrain_text(step) == "a 0.2 m step up at x = 1.2 m"

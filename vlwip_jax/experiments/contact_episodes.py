@@ -11,7 +11,7 @@ from vlwip_jax.experiments.episodes import (EPISODE_DURATION, EpisodeOptions, Ep
                                             episode_title, rate_text, simulate_episode)
 from vlwip_jax.model.params import VLWIPParams
 
-__all__ = ["contact_jump_episode", "contact_jump_scene", "track_contact_plan",
+__all__ = ["contact_jump_episode", "contact_jump_scene", "track_contact_plan", "terrain_text",
            "STEP_HFIELD_SPACING"]
 
 # m: the heightfield's column spacing of the MuJoCo step scene (the step's
@@ -69,8 +69,7 @@ def contact_jump_episode(params: VLWIPParams, options: EpisodeOptions,
             raise RequestError(f"--plan {options.plan_file}: {err}") from None
         plan_cost = None
         progress(f"mpc jump --contact-implicit: tracking the plan in {options.plan_file} "
-                 f"(pit [{ctask.gap_start:g}, {ctask.gap_end:g}] m, {ctask.pit_depth:g} m "
-                 f"deep, goal x = {ctask.x_goal:g} m)")
+                 f"({terrain_text(ctask)}, goal x = {ctask.x_goal:g} m)")
     else:
         progress("mpc jump --contact-implicit: planning through the contact simulator "
                  "(annealing walk, minutes) ...")
@@ -83,6 +82,13 @@ def contact_jump_episode(params: VLWIPParams, options: EpisodeOptions,
         plan_cost = result.levels[-1].cost
     return track_contact_plan(params, ctask, plan, options, progress=progress,
                               plan_wall_time=time.perf_counter() - start, plan_cost=plan_cost)
+
+
+def terrain_text(ctask) -> str:
+    """``ctask``'s terrain in words, for progress lines: its pit or its step."""
+    if ctask.has_pit:
+        return f"pit [{ctask.gap_start:g}, {ctask.gap_end:g}] m, {ctask.pit_depth:g} m deep"
+    return f"a {ctask.step_height:g} m step up at x = {ctask.step_position:g} m"
 
 
 def _contact_tracking_setup(params: VLWIPParams, ctask, options: EpisodeOptions):
@@ -153,9 +159,11 @@ def track_contact_plan(params: VLWIPParams, ctask, plan, options: EpisodeOptions
                    sigma=options.sigma, seed=options.seed, inertia=options.inertia,
                    replanning="none (plan tracking with the contact-implicit plan's LQR gains)",
                    params=params.as_dict())
-    progress(f"episode in {wall:.1f} s: cleared {metrics['cleared']}, x error "
+    # a step's "cleared" is its top reached (step_jump_metrics)
+    passed = "cleared" if ctask.has_pit else "on the top"
+    progress(f"episode in {wall:.1f} s: {passed} {metrics['cleared']}, x error "
              f"{metrics['x_error']:.3g} m, final theta {metrics['final_theta']:.3g} rad, "
              f"max |theta| {metrics['max_abs_theta']:.3g} rad" + rate_text(summary))
     failure = "" if summary["success"] else (
-        f"goal not reached: cleared {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
+        f"goal not reached: {passed} {metrics['cleared']}, x error {metrics['x_error']:.3g} m")
     return EpisodeResult("jump", ep, summary, ground, episode_title("jump", options), failure)
