@@ -13,6 +13,7 @@ jax.config.update("jax_enable_x64", True)
 from vlwip_jax import default_params  # noqa: E402
 from vlwip_jax.experiments import contact_episodes, contact_planning  # noqa: E402
 from vlwip_jax.model.state import S  # noqa: E402
+from vlwip_jax.ocp.augmented_lagrangian import max_violation  # noqa: E402
 from vlwip_jax.ocp.continuation import warm_start  # noqa: E402
 from vlwip_jax.ocp.ilqr import rollout as ocp_rollout  # noqa: E402
 from vlwip_jax.tasks import contact_jump as cj  # noqa: E402
@@ -64,6 +65,23 @@ def test_first_annealing_level_plan_is_physical_when_re_simulated():
     prob = cj.contact_jump_problem(task.intervals, task.substeps, task.physics_step)
     U = jax.jit(lambda d: warm_start(prob, sol.states[0], sol, d))(data)
     np.testing.assert_allclose(U, sol.controls, atol=1e-9)
+    # the walk's last resort (ContactAnnealing.final_rollout): that policy
+    # rolled out with no solve, judged on the level it is rolled out on. On
+    # its own level it is the plan again; on the real pit (the last level)
+    # it runs into the pit, and its violation says so
+    x0 = sol.states[0]
+    same = cw._rolled_out(prob, x0, sol, data)
+    np.testing.assert_allclose(same.states, sol.states, atol=1e-9)
+    assert float(same.max_violation) == pytest.approx(float(sol.max_violation), abs=1e-9)
+    assert int(same.inner_iterations) == 0 and not bool(same.converged)
+    real = cj.contact_jump_data(P, task, *task.annealing.steps()[-1][:2])
+    deep = cw._rolled_out(prob, x0, sol, real)
+    np.testing.assert_allclose(deep.states, ocp_rollout(prob.dynamics, x0, deep.controls, real),
+                               atol=1e-12)
+    assert float(deep.max_violation) == pytest.approx(
+        float(max_violation(prob, deep.states, deep.controls, real)), rel=1e-12)
+    assert float(deep.max_violation) > cw.final_level_tolerance(task, cw.CONTACT_JUMP_SOLVER_OPTIONS)
+    assert float(np.min(np.asarray(deep.states)[:, S.z])) < float(P.R_w) - 0.1  # in the pit
 
 
 def test_a_plan_file_without_gains_or_flight_is_refused(tmp_path):

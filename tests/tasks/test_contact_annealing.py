@@ -59,7 +59,7 @@ def test_a_failed_first_assisted_level_is_retried_on_a_cheaper_floor():
     smoothing = ContactParams().smoothing
     first = (1.0, smoothing, 0.1, 6000.0)
     floor = ContactAnnealing(levels=(first, (1.0, smoothing, 1.0, 6000.0), (1.0, smoothing)),
-                             first_fallback_prices=(0.03, 0.01))
+                             first_fallback_prices=(0.03, 0.01), first_fallback_stiffness=())
     # the first fails: its floor at 0.03 (cold, nothing accepted yet), then the
     # first level itself, warm, and on
     walk, seen = walk_pattern(floor, [False])
@@ -80,3 +80,24 @@ def test_a_failed_first_assisted_level_is_retried_on_a_cheaper_floor():
     for bad in ((0.01, 0.03), (0.0,), (float("inf"),)):
         with pytest.raises(ValueError, match="first_fallback_prices"):
             dataclasses.replace(floor, first_fallback_prices=bad).validate()
+
+
+def test_then_on_a_stiffer_floor_at_the_first_levels_own_price():
+    smoothing = ContactParams().smoothing
+    first = (1.0, smoothing, 0.1, 6000.0)
+    floor = ContactAnnealing(levels=(first, (1.0, smoothing, 1.0, 6000.0), (1.0, smoothing)),
+                             first_fallback_prices=(0.03,),
+                             first_fallback_stiffness=(3000.0, 30000.0, 60000.0))
+    # the cheaper floor fails: the stiffer ones (not the softer 3000) at 0.1 in turn;
+    # the first accepted, the first level itself next
+    walk, seen = walk_pattern(floor, [False, False])
+    assert seen[:4] == [first, (1.0, smoothing, 0.03, 6000.0), (1.0, smoothing, 0.1, 30000.0),
+                        first] and walk.reached_final
+    walk, seen = walk_pattern(floor, [False, False, False])
+    assert seen[3] == (1.0, smoothing, 0.1, 60000.0) and seen[4] == first
+    walk, seen = walk_pattern(floor, [False] * 4)
+    assert len(seen) == 4 and walk.last is None and not walk.reached_final
+    assert ContactAnnealing().first_fallback_stiffness  # on by default
+    for bad in ((30000.0, 6000.0), (0.0,), (float("inf"),)):
+        with pytest.raises(ValueError, match="first_fallback_stiffness"):
+            dataclasses.replace(floor, first_fallback_stiffness=bad).validate()

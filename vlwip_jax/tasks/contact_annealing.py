@@ -81,6 +81,15 @@ class ContactAnnealing:
     # floor cheaper, at these prices in turn (the walk then climbs from the
     # cheaper floor to the first level's price and on); () to stop instead.
     first_fallback_prices: tuple = (0.03, 0.01)
+    # ... and when those fail too, at its own price on a stiffer floor, these
+    # stiffnesses [N/m] in turn (a wide pit's first level: docs/planning.md).
+    first_fallback_stiffness: tuple = (30000.0,)
+    # A walk that stops short of the last level ends with the last accepted
+    # level's feedback policy rolled out on the last one (the simulator's own
+    # settings, no floor), accepted if it meets the last level's tolerance:
+    # a floor priced out to nothing leaves a plan that the last level's solve,
+    # its multipliers started at 0, can lose (docs/planning.md).
+    final_rollout: bool = True
 
     def steps(self) -> tuple:
         """``levels`` as ``(terrain_scale, smoothing, assist_price,
@@ -130,6 +139,13 @@ class ContactAnnealing:
                 prices) != sorted(prices, reverse=True):
             raise ValueError(f"first_fallback_prices must be positive and decreasing, got "
                              f"{self.first_fallback_prices!r}")
+        if not isinstance(self.final_rollout, bool):
+            raise ValueError(f"final_rollout must be a bool, got {self.final_rollout!r}")
+        stiff = tuple(self.first_fallback_stiffness)
+        if any(not (isinstance(v, (int, float)) and 0 < v < math.inf) for v in stiff) or list(
+                stiff) != sorted(stiff):
+            raise ValueError(f"first_fallback_stiffness must be positive and increasing, got "
+                             f"{self.first_fallback_stiffness!r}")
         if self.final_violation is not None and not (
                 self.final_violation > 0 and math.isfinite(self.final_violation)):
             raise ValueError(f"final_violation must be positive or None, got "
@@ -162,8 +178,11 @@ class AnnealingWalk:
     """The order of the walk's solves over ``annealing``'s levels: after a
     failed level, its midpoint toward the last accepted one (:func:`midpoint`),
     at most ``max_bisections`` in a row; at most ``max_solves`` in all. Before
-    any level is accepted, a failed assisted level is retried with the floor
-    priced at ``first_fallback_prices`` in turn (where cheaper than its own).
+    any level is accepted, a failed assisted first level is retried with the
+    floor priced at ``first_fallback_prices`` in turn (where cheaper than its
+    own), then at its own price on the floors of ``first_fallback_stiffness``
+    (where stiffer than its own); once one of these is accepted, the walk goes
+    on to the first level itself.
 
     ``next()`` gives the next level ``(scale, smoothing, price, stiffness)`` or ``None``
     (done: the last level accepted, a level failed before any was accepted,
@@ -178,9 +197,15 @@ class AnnealingWalk:
         self.solves = 0
         self.last = None  # the last accepted level
         self.stopped = False
-        # first_fallback_prices tried; while none is accepted, targets[index]
-        # is the eased first level if any was tried
-        self.eased = 0
+        # the first level's easier variants, in the order they are tried
+        # while nothing is accepted; `tried` of them so far
+        scale, smoothing, price, stiffness = self.targets[0]
+        self.first_fallbacks = [] if not math.isfinite(price) else (
+            [(scale, smoothing, float(p), stiffness)
+             for p in annealing.first_fallback_prices if p < price]
+            + [(scale, smoothing, price, float(k))
+               for k in annealing.first_fallback_stiffness if k > stiffness])
+        self.tried = 0
 
     def next(self):
         if (self.stopped or self.index >= len(self.targets)
@@ -204,17 +229,15 @@ class AnnealingWalk:
             self.last, self.index, self.bisections = level, self.index + 1, 0
             return
         if self.last is None:
-            prices = [p for p in self.annealing.first_fallback_prices[self.eased:]
-                      if p < level[2]] if math.isfinite(level[2]) else []
-            if not prices:
+            if self.tried >= len(self.first_fallbacks):
                 self.stopped = True
                 return
-            eased = (level[0], level[1], float(prices[0]), level[3])
-            if self.eased:  # a cheaper floor failed too: cheaper still
+            eased = self.first_fallbacks[self.tried]
+            if self.tried:  # an easier variant failed too: the next one instead
                 self.targets[self.index] = eased
             else:
                 self.targets.insert(self.index, eased)
-            self.eased = self.annealing.first_fallback_prices.index(prices[0]) + 1
+            self.tried += 1
             return
         if self.bisections >= self.annealing.max_bisections:
             self.stopped = True

@@ -28,10 +28,10 @@ import numpy as np
 
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S
-from vlwip_jax.ocp.augmented_lagrangian import augmented_problem
+from vlwip_jax.ocp.augmented_lagrangian import augmented_problem, max_violation
 from vlwip_jax.ocp.augmented_lagrangian import solve as _al_solve
 from vlwip_jax.ocp.continuation import warm_start
-from vlwip_jax.ocp.ilqr import backward_pass, linearize
+from vlwip_jax.ocp.ilqr import backward_pass, linearize, rollout, trajectory_cost
 from vlwip_jax.ocp.problem import (ILQROptions, Problem, Solution, SolverOptions, Status,
                                    control_limits)
 from vlwip_jax.tasks.common import as_data_params, hold_control
@@ -74,6 +74,8 @@ class LevelRecord(NamedTuple):
         at the knots [N s] (:func:`~vlwip_jax.tasks.contact_assist.assist_force`).
       assist_peak: its largest force at a knot [N].
       assist_stiffness: the floor's stiffness [N/m] (0: none).
+      rolled_out: no solve: the last accepted level's feedback policy
+        rolled out on this level (``ContactAnnealing.final_rollout``).
     """
 
     terrain_scale: float
@@ -93,6 +95,7 @@ class LevelRecord(NamedTuple):
     assist_impulse: float = 0.0
     assist_peak: float = 0.0
     assist_stiffness: float = 0.0
+    rolled_out: bool = False
 
 
 class ContactJumpResult(NamedTuple):
@@ -179,7 +182,8 @@ def _warm(problem, x0, previous, data):
     return warm_start(problem, x0, previous, data)
 
 
-def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRecord:
+def _record(task, params, scale, smoothing, data, sol, seconds, tol,
+            rolled_out: bool = False) -> LevelRecord:
     X = np.asarray(sol.states)
     wheel, _ = plan_forces(data, sol.states, sol.controls, task.substeps,
                            float(task.physics_step), assist=bool(float(data.assist.gain) > 0))
@@ -205,7 +209,24 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol) -> LevelRec
         min_z_over_gap=float(X[over, S.z].min()) if over.any() else math.nan,
         flights=[f._asdict() for f in flights(t_fine, X_fine, wheel, params)],
         assist_price=price, assist_impulse=impulse, assist_peak=peak,
-        assist_stiffness=stiffness)
+        assist_stiffness=stiffness, rolled_out=bool(rolled_out))
+
+
+@functools.partial(jax.jit, static_argnames=("problem",))
+def _rolled_out(problem, x0, previous, data):
+    """``previous``'s feedback policy rolled out on ``data`` as a
+    :class:`Solution` (no solve: 0 iterations, status MAX_ITERATIONS, its
+    multipliers at 0), its cost and violation those of ``problem``."""
+    U = warm_start(problem, x0, previous, data)
+    X = rollout(problem.dynamics, x0, U, data)
+    zero = jnp.zeros((), jnp.int32)
+    return previous._replace(
+        states=X, controls=U,
+        multipliers=jax.tree_util.tree_map(jnp.zeros_like, previous.multipliers),
+        cost=trajectory_cost(problem.stage_cost, problem.terminal_cost, X, U, data),
+        max_violation=max_violation(problem, X, U, data), outer_iterations=zero,
+        inner_iterations=zero, converged=jnp.asarray(False),
+        status=jnp.asarray(Status.MAX_ITERATIONS, jnp.int32))
 
 
 def level_options(task: ContactJumpTask, options: SolverOptions, warm: bool,
@@ -270,7 +291,10 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     stiffness) between it and the last accepted one, up to
     ``task.annealing.max_bisections`` times in a row; the walk stops there,
     or after ``task.annealing.max_solves`` solves (:class:`AnnealingWalk`).
-    ``progress`` gets one line per solve.
+    A walk that stops short of the last level ends, with
+    ``task.annealing.final_rollout``, with the last accepted level's policy
+    rolled out on the last level (no solve), kept if it meets that level's
+    tolerance. ``progress`` gets one line per solve.
 
     ``warm``: how a level starts from the previous one: ``"policy"`` (its
     feedback policy rolled out on the new level) or ``"states"`` (its knots as
@@ -322,6 +346,20 @@ def solve_contact_jump(params: VLWIPParams | None = None,
             best, best_data = sol, data
         walk.report(rec.accepted)
     reached = walk.reached_final
+    if not reached and best is not None and task.annealing.final_rollout:
+        scale, smoothing, _, _ = task.annealing.steps()[-1]
+        data = contact_jump_data(params, task, scale, smoothing)
+        start = time.perf_counter()
+        sol = jax.block_until_ready(_rolled_out(plain, x0, best, data))
+        sol = sol._replace(gains=plan_gains(plain, sol, data))
+        rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
+                      final_level_tolerance(task, options), rolled_out=True)
+        records.append(rec)
+        last_sol = sol
+        if progress:
+            progress(_describe(rec))
+        if rec.accepted:
+            best, best_data, reached = sol, data, True
     return ContactJumpResult(solution=best, data=best_data, reached_final=bool(reached),
                              levels=records, last_solution=last_sol)
 
@@ -330,7 +368,9 @@ def _describe(r: LevelRecord) -> str:
     fl = "; ".join(f"flight {f['takeoff_time']:.3f}-{f['touchdown_time']:.3f} s, "
                    f"x {f['takeoff_x']:.3f}->{f['touchdown_x']:.3f} m" for f in r.flights)
     return (f"level scale {r.terrain_scale:.3g} smoothing {r.smoothing:.3g} m/s: {r.status}"
-            f"{' (accepted)' if r.accepted else ' (NOT accepted)'}, cost {r.cost:.4f}, "
+            f"{' (accepted)' if r.accepted else ' (NOT accepted)'}"
+            f"{', the last accepted policy rolled out, no solve' if r.rolled_out else ''}"
+            f", cost {r.cost:.4f}, "
             f"violation {r.max_violation:.2e}, {r.outer_iterations}/{r.inner_iterations} "
             f"iterations, {r.seconds:.0f} s, final x {r.final_x:.4f} m theta "
             f"{r.final_theta:.4f} rad; {fl or 'no flight'}"
