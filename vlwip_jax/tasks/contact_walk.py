@@ -317,6 +317,21 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     tol = options.constraint_tol
     records: list[LevelRecord] = []
     best, best_data, last_sol = None, None, None  # the last accepted solve, the last solve
+    final_tol = final_level_tolerance(task, options)
+
+    def settle(problem, sol, data, scale, smoothing, start, level_tol, rolled_out=False):
+        """A level's solution with its plan gains, recorded and reported."""
+        nonlocal last_sol
+        sol = jax.block_until_ready(sol)
+        sol = sol._replace(gains=plan_gains(problem, sol, data))
+        rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
+                      level_tol, rolled_out=rolled_out)
+        records.append(rec)
+        last_sol = sol
+        if progress:
+            progress(_describe(rec))
+        return sol, rec
+
     walk = AnnealingWalk(task.annealing)
     while (level := walk.next()) is not None:
         scale, smoothing, price, stiffness = level
@@ -333,15 +348,8 @@ def solve_contact_jump(params: VLWIPParams | None = None,
             sol = _solve_level(problem, x0, _warm(problem, x0, best, data), data, opts)
         else:
             sol = _solve_level_from_states(problem, x0, best.controls, best.states, data, opts)
-        sol = jax.block_until_ready(sol)
-        sol = sol._replace(gains=plan_gains(problem, sol, data))
-        final_tol = final_level_tolerance(task, options)
-        rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
-                      final_tol if final else max(tol, task.annealing.accept_violation))
-        records.append(rec)
-        last_sol = sol
-        if progress:
-            progress(_describe(rec))
+        sol, rec = settle(problem, sol, data, scale, smoothing, start,
+                          final_tol if final else max(tol, task.annealing.accept_violation))
         if rec.accepted:
             best, best_data = sol, data
         walk.report(rec.accepted)
@@ -350,14 +358,8 @@ def solve_contact_jump(params: VLWIPParams | None = None,
         scale, smoothing, _, _ = task.annealing.steps()[-1]
         data = contact_jump_data(params, task, scale, smoothing)
         start = time.perf_counter()
-        sol = jax.block_until_ready(_rolled_out(plain, x0, best, data))
-        sol = sol._replace(gains=plan_gains(plain, sol, data))
-        rec = _record(task, params, scale, smoothing, data, sol, time.perf_counter() - start,
-                      final_level_tolerance(task, options), rolled_out=True)
-        records.append(rec)
-        last_sol = sol
-        if progress:
-            progress(_describe(rec))
+        sol, rec = settle(plain, _rolled_out(plain, x0, best, data), data, scale, smoothing,
+                          start, final_tol, rolled_out=True)
         if rec.accepted:
             best, best_data, reached = sol, data, True
     return ContactJumpResult(solution=best, data=best_data, reached_final=bool(reached),
