@@ -1,11 +1,12 @@
 """Augmented-Lagrangian solve: a torque-limited pendulum swing-up with a
 terminal equality goal and a state inequality (|thetad| <= vmax), from zero
 controls and from an infeasible state guess; vmap over start states/goals;
-non-finite and impossible problems."""
+non-finite and impossible problems; warm multipliers."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 jax.config.update("jax_enable_x64", True)
 
@@ -184,3 +185,50 @@ def test_multiplier_update_clips_at_the_bound():
     np.testing.assert_array_equal(capped.stage_eq, [[5.0]])
     np.testing.assert_array_equal(capped.terminal_ineq, [1.5])
     np.testing.assert_array_equal(capped.terminal_eq, [-5.0])
+
+
+def test_warm_multipliers_start_at_the_last_solution():
+    """Started from a solution's controls *and* multipliers, the solve of the
+    same problem ends in its first outer iteration, on that solution; from
+    the same controls with the multipliers at 0 its first inner solve trades
+    the goal for effort and needs more outer iterations. Multipliers of the
+    wrong shape are refused by name; an infeasible start takes them too."""
+    x0, d = jnp.zeros(2), data()
+    first = ocp.solve(PROBLEM, x0, U0, d)
+    check_solution(first, x0, d)
+    cold = ocp.solve(PROBLEM, x0, first.controls, d)
+    warm = ocp.solve(PROBLEM, x0, first.controls, d, multipliers=first.multipliers)
+    check_solution(cold, x0, d)
+    check_solution(warm, x0, d)
+    assert int(warm.outer_iterations) == 1
+    assert int(cold.outer_iterations) > 1
+    np.testing.assert_allclose(warm.cost, first.cost, rtol=1e-4)
+    np.testing.assert_allclose(warm.multipliers.terminal_eq, first.multipliers.terminal_eq,
+                               rtol=1e-2, atol=1e-6)
+    slack = ocp.solve(PROBLEM, x0, first.controls, d, X_init=first.states,
+                      multipliers=first.multipliers)
+    check_solution(slack, x0, d)
+    assert slack.multipliers.stage_eq.shape == (N, 0)
+    bad = first.multipliers._replace(terminal_eq=jnp.zeros(3))
+    with pytest.raises(ValueError, match="multipliers.terminal_eq"):
+        ocp.solve(PROBLEM, x0, U0, d, multipliers=bad)
+
+
+def test_warm_penalties_are_clipped_and_checked():
+    """Start penalties below ``penalty_init`` are raised to it; a solve started
+    from a converged solution's multipliers and penalties ends at once."""
+    x0, d = jnp.zeros(2), data()
+    first = ocp.solve(PROBLEM, x0, U0, d)
+    low = jax.tree_util.tree_map(lambda a: jnp.full_like(a, 1e-3), first.penalties)
+    sol = ocp.solve(PROBLEM, x0, first.controls, d, multipliers=first.multipliers,
+                    penalties=low)
+    check_solution(sol, x0, d)
+    rows = [np.asarray(a) for a in sol.penalties if np.size(a)]
+    assert min(a.min() for a in rows) >= ocp.SolverOptions().penalty_init
+    same = ocp.solve(PROBLEM, x0, first.controls, d, multipliers=first.multipliers,
+                     penalties=first.penalties)
+    check_solution(same, x0, d)
+    assert int(same.outer_iterations) == 1
+    with pytest.raises(ValueError, match="penalties.stage_ineq"):
+        ocp.solve(PROBLEM, x0, U0, d, penalties=first.penalties._replace(
+            stage_ineq=jnp.ones((N, 3))))

@@ -245,6 +245,22 @@ def _augmented(fns: _Funcs) -> AugmentedLagrangian:
     return AugmentedLagrangian(dynamics, stage_cost, terminal_cost, quadratize_fn)
 
 
+def _start_values(given: Multipliers, default: Multipliers, infeasible_start: bool, n: int,
+                 what: str, clip: Callable, pad_value: float) -> Multipliers:
+    """``given`` checked against the rows' shapes and clipped row group by row
+    group (``clip(field_name, values)``); an infeasible start's defect rows,
+    appended to ``stage_eq``, start at ``pad_value``."""
+    given = Multipliers(*(jnp.asarray(a, z.dtype) for a, z in zip(given, default)))
+    if infeasible_start:
+        pad = jnp.full((given.stage_eq.shape[0], n), pad_value, default.stage_eq.dtype)
+        given = given._replace(stage_eq=jnp.concatenate([given.stage_eq, pad], axis=-1))
+    for name, a, z in zip(Multipliers._fields, given, default):
+        if a.shape != z.shape:
+            raise ValueError(f"{what}.{name} has shape {a.shape}, the problem's rows "
+                             f"{z.shape}")
+    return Multipliers(*(clip(name, a) for name, a in zip(Multipliers._fields, given)))
+
+
 class _Outer(NamedTuple):
     X: jax.Array
     U: jax.Array
@@ -266,7 +282,9 @@ class _Outer(NamedTuple):
 @functools.partial(jax.jit, static_argnames=("problem", "options"))
 def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
           X_init: Optional[jax.Array] = None,
-          options: SolverOptions = SolverOptions()) -> Solution:
+          options: SolverOptions = SolverOptions(),
+          multipliers: Optional[Multipliers] = None,
+          penalties: Optional[Multipliers] = None) -> Solution:
     """Solve ``problem`` by augmented Lagrangian + box-constrained iLQR.
 
     Args:
@@ -278,6 +296,14 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
         is replaced by ``x0``); ``None``: start from the rollout of ``U_init``.
         Whether it is given is static (two compilations).
       options: :class:`SolverOptions` (static).
+      multipliers: optional start multipliers (:class:`Multipliers` of the
+        problem's rows, e.g. a previous solve's ``Solution.multipliers``),
+        clipped into ``[0, multiplier_max]`` (inequalities) and
+        ``[-multiplier_max, multiplier_max]`` (equalities); ``None``: zeros.
+        Whether they are given is static.
+      penalties: optional start penalties (a previous solve's
+        ``Solution.penalties``), clipped into ``[penalty_init, penalty_max]``;
+        ``None``: ``penalty_init`` on every row.
 
     Returns:
       :class:`Solution`. ``converged`` is True only if the last inner iLQR
@@ -338,7 +364,16 @@ def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
                          jax.ShapeDtypeStruct((rows[2],), dtype),
                          jax.ShapeDtypeStruct((rows[3],), dtype))
     lam0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, dtype), shapes)
+    if multipliers is not None:
+        cap = o.multiplier_max
+        lam0 = _start_values(multipliers, lam0, infeasible_start, n, "multipliers",
+                             lambda name, a: jnp.clip(a, 0.0 if "ineq" in name else -cap, cap),
+                             0.0)
     mu0 = jax.tree_util.tree_map(lambda a: jnp.full(a.shape, o.penalty_init, dtype), shapes)
+    if penalties is not None:
+        mu0 = _start_values(penalties, mu0, infeasible_start, n, "penalties",
+                            lambda name, a: jnp.clip(a, o.penalty_init, o.penalty_max),
+                            o.penalty_init)
     inf_viol = jax.tree_util.tree_map(lambda a: jnp.full(a.shape, jnp.inf, dtype), shapes)
     m_aug = U0.shape[1]
 
