@@ -129,6 +129,8 @@ def test_plan_drive_converges_and_writes_npz_json_png(drive_plan):
     (["drive", "--contact-implicit"], "jump task only"),
     (["jump", "--landing-margin", "0.1"], "--contact-implicit"),
     (["jump", "--gentle-first"], "--contact-implicit"),
+    (["jump", "--contact-sweeps", "4"], "--contact-implicit"),
+    (["jump", "--contact-implicit", "--contact-sweeps", "0"], "0"),
     (["jump", "--contact-implicit", "--step-height", "0.2", "--landing-rise", "0.02"],
      "--landing-rise"),
     (["jump", "--contact-implicit", "--landing-margin", "1.2"], "--landing-margin"),

@@ -170,6 +170,8 @@ def test_a_plan_on_another_grid_is_tracked_on_its_own_grid(tmp_path):
 def _write_summary(folder, task, **extra):
     summary = dict(contact_implicit=True, terrain=contact_planning.terrain_entries(task),
                    x_goal_m=task.x_goal, horizon_s=task.horizon, intervals=task.intervals)
+    if task.contact_sweeps != 1:  # older summaries do not have it: 1
+        summary["contact_sweeps"] = task.contact_sweeps
     summary.update(extra)
     (folder / "summary.json").write_text(json.dumps(summary))
     return folder / "plan.npz"
@@ -179,6 +181,7 @@ def _write_summary(folder, task, **extra):
     dict(gap_start=0.9, gap_end=1.6, pit_depth=0.8, x_goal=2.6),
     dict(gap_end=2.7, x_goal=3.7, horizon=2.53, intervals=110),
     dict(step_height=0.2, landing_margin=0.0),
+    dict(gap_end=2.0, x_goal=3.0, contact_sweeps=4),
 ])
 def test_a_plan_files_task_is_read_back_from_the_summary_beside_it(tmp_path, changes):
     """The tracker takes the pit, goal and grid a plan was made for from the
@@ -201,3 +204,7 @@ def test_a_plan_file_with_no_usable_summary_is_refused(tmp_path):
     with pytest.raises(ValueError, match="gap_end"):  # the task's own check
         bad = contact_planning.terrain_entries(task) | {"pit": [1.5, 1.0]}
         contact_planning.plan_file_task(_write_summary(tmp_path, task, terrain=bad))
+    with pytest.raises(ValueError, match="contact_sweeps must be an int >= 1, got 0"):
+        contact_planning.plan_file_task(_write_summary(tmp_path, task, contact_sweeps=0))
+    with pytest.raises(ValueError, match="'contact_sweeps' is 'four'"):
+        contact_planning.plan_file_task(_write_summary(tmp_path, task, contact_sweeps="four"))

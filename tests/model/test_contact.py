@@ -183,3 +183,54 @@ def test_the_contact_frame_does_not_depend_on_when_float64_was_enabled():
     early, late = run("early"), run("late")
     assert len(early) == 20
     assert late == early
+
+
+def _drop_onto_end_stop(sweeps, steps=400):
+    """Upright at rest on flat ground, no leg force: the body falls 0.25 m onto
+    the leg's lower end stop. Returns the leg's ``(l, ld)`` per 1 ms step."""
+    from vlwip_jax.model import dynamics
+    flat = terrain.flat()
+    u = jnp.zeros(2)
+
+    def body(c, _):
+        r = dynamics.contact_step(P, flat, c[0], c[1], u, 1e-3, sweeps=sweeps)
+        return (r.q, r.qd), jnp.stack([r.q[3], r.qd[3]])
+
+    s0 = upright()
+    return np.asarray(jax.jit(lambda q, qd: jax.lax.scan(body, (q, qd), None, length=steps)[1])(
+        s0[:5], s0[5:]))
+
+
+def test_more_sweeps_stop_the_end_stop_bounce():
+    """The end stop in series with the ground: after one Gauss-Seidel sweep the
+    body still closes on the stop (each visit undoes part of the other's), the
+    penetration correction turns that into a rebound; more sweeps converge to
+    the plastic impact (an exact two-contact solution: both stop, no rebound)."""
+    hit = {}
+    for sweeps in (1, 4, 16):
+        a = _drop_onto_end_stop(sweeps)
+        i = int(np.argmax(a[:, 0] < P.l_min + 5e-4))
+        assert 0.2 < i * 1e-3 < 0.25  # free fall of 0.25 m: 0.226 s
+        after = a[i:i + 150]
+        hit[sweeps] = (after[:, 0].max() - P.l_min, after[:, 1].max(), P.l_min - a[:, 0].min())
+        np.testing.assert_allclose(a[-1, 0], P.l_min, atol=5e-4)  # at rest on the stop
+    bounce1, rebound1, _ = hit[1]
+    assert bounce1 > 0.01 and rebound1 > 0.4  # the one-sweep artefact, 1.6 cm at 0.6 m/s
+    assert hit[4][1] < 0.5 * rebound1 and hit[4][0] < 0.2 * bounce1
+    assert hit[16][1] < 0.05 and hit[16][0] < 2e-4 and hit[16][2] < 2e-4
+
+
+def test_sweeps_do_not_change_a_single_contact():
+    """One active contact (the wheel driven on flat ground, leg mid-range):
+    its block is solved exactly in the first sweep, later sweeps change nothing."""
+    from vlwip_jax.model import dynamics
+    s = upright(speed=0.5)
+    u = jnp.array([1.0, float(P.m_b * P.g) + 3.0])
+    one = dynamics.contact_step(P, terrain.flat(), s[:5], s[5:], u, 1e-3)
+    four = dynamics.contact_step(P, terrain.flat(), s[:5], s[5:], u, 1e-3, sweeps=4)
+    np.testing.assert_allclose(four.qd, one.qd, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(four.wheel_force, one.wheel_force, rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="sweeps must be an int >= 1, got 0"):
+        dynamics.contact_step(P, terrain.flat(), s[:5], s[5:], u, 1e-3, sweeps=0)
+    with pytest.raises(ValueError, match="contact_sweeps"):
+        SimConfig(contact_sweeps=0).validate()

@@ -274,3 +274,18 @@ def test_the_virtual_floor_pushes_the_wheel_up_and_its_derivatives_match_fd():
     np.testing.assert_allclose(B, fd_B, rtol=1e-4, atol=1e-7)
     # the floor acts: the end height depends on the start height less than in free fall
     assert float(A[S.z, S.z]) < 0.99
+
+
+def test_one_problem_object_per_shape_however_it_is_asked_for():
+    """The solvers are jitted with the problem static, hashed by identity: the
+    same shape asked for with or without the default sweeps is one object
+    (one compilation); another sweep count is another problem."""
+    t = TASK
+    plain = cj.task_problem(t)
+    assert cj.contact_jump_problem(t.intervals, t.substeps, t.physics_step) is plain
+    assert cj.contact_jump_problem(t.intervals, t.substeps, t.physics_step, 1) is plain
+    assert cj.contact_jump_problem(t.intervals, t.substeps, t.physics_step, 4) is not plain
+    assert (cj.contact_jump_assist_problem(t.intervals, t.substeps, t.physics_step)
+            is cj.contact_jump_assist_problem(t.intervals, t.substeps, t.physics_step, 1))
+    with pytest.raises(ValueError, match="contact_sweeps must be an int >= 1, got 0"):
+        dataclasses.replace(t, contact_sweeps=0).validate()

@@ -92,6 +92,10 @@ def add(subparsers) -> None:
     p.add_argument("--gentle-first", action="store_true",
                    help="jump --contact-implicit: the walk's first solve with the later "
                    "solves' gentler penalty growth (measured: makes --step-height 0.2 work)")
+    p.add_argument("--contact-sweeps", type=common.positive_int, default=None,
+                   help="jump --contact-implicit: Gauss-Seidel sweeps of the contact model in "
+                   "the planner and its check (default 1; 4 stops a body dropped onto the "
+                   "leg's end stop from bouncing off it)")
     common.add_params_option(p)
     common.add_output_options(p, DEFAULT_OUT)
     p.set_defaults(func=run)
@@ -107,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         liftoff_time=args.liftoff_time, contact_implicit=args.contact_implicit,
         step_height=args.step_height, landing_margin=args.landing_margin,
         landing_rise=args.landing_rise, gentle_first=args.gentle_first,
-        solver=args.solver)
+        contact_sweeps=args.contact_sweeps, solver=args.solver)
     result = planning.plan_task(args.task, params, options, args.out, gif=not args.no_gif,
                                 fps=args.fps, progress=common.progress)
     if not result.converged:

@@ -82,7 +82,8 @@ class ResimCheck(NamedTuple):
 
 def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, intervals=None,
                  step_height=None, landing_margin=None,
-                 landing_rise=None, gentle_first=None) -> cj.ContactJumpTask:
+                 landing_rise=None, gentle_first=None,
+                 contact_sweeps=None) -> cj.ContactJumpTask:
     """The :class:`~vlwip_jax.tasks.contact_jump.ContactJumpTask` with the
     command's overrides; :class:`RequestError` names a bad one."""
     task = cj.ContactJumpTask()
@@ -90,7 +91,8 @@ def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, interv
                                      horizon=horizon, intervals=intervals,
                                      step_height=step_height,
                                      landing_margin=landing_margin,
-                                     landing_rise=landing_rise).items() if v is not None}
+                                     landing_rise=landing_rise,
+                                     contact_sweeps=contact_sweeps).items() if v is not None}
     if step_height is not None and (gap_start is not None or gap_end is not None):
         raise RequestError(f"--step-height {step_height:g} replaces the pit: give it without "
                            "--gap-start/--gap-end")
@@ -106,7 +108,8 @@ def contact_task(gap_start=None, gap_end=None, x_goal=None, horizon=None, interv
         flags = {"gap_end": "--gap-end", "gap_start": "--gap-start", "x_goal": "--x-goal",
                  "horizon": "--horizon", "intervals": "--intervals",
                  "step_position": "--step-height", "step_height": "--step-height",
-                 "landing_margin": "--landing-margin", "landing_rise": "--landing-rise"}
+                 "landing_margin": "--landing-margin", "landing_rise": "--landing-rise",
+                 "contact_sweeps": "--contact-sweeps"}
         text = str(err)
         for field, flag in flags.items():
             text = text.replace(field, flag)
@@ -117,11 +120,11 @@ def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray
                controls: np.ndarray, terrain_scale: float = 1.0) -> ResimCheck:
     """Roll ``controls`` (N, 2) out open loop from ``task``'s start in the JAX
     simulator at its own settings (``SimConfig()``: 1 ms steps; the contact
-    model's defaults) on ``task``'s terrain (its features scaled by
+    model's defaults, ``task.contact_sweeps`` sweeps) on ``task``'s terrain (its features scaled by
     ``terrain_scale``: an annealing level's), and judge the outcome."""
     from vlwip_jax.sim.rollout import SimConfig, rollout
 
-    config = SimConfig()
+    config = SimConfig(contact_sweeps=task.contact_sweeps)
     U = np.repeat(np.asarray(controls, float), task.substeps, axis=0)
     if not math.isclose(config.dt, task.physics_step):
         raise ValueError(f"the task's physics step {task.physics_step} s is not the "
@@ -172,7 +175,7 @@ def tracker_plan(task: cj.ContactJumpTask, result: cw.ContactJumpResult, params:
 
     sol, data = result.solution, result.data
     wheel, _ = cj.plan_forces(data, sol.states, sol.controls, task.substeps,
-                              float(task.physics_step))
+                              float(task.physics_step), sweeps=task.contact_sweeps)
     x = np.asarray(sol.states)[:, S.x]
     phase = cj.main_flight_phases(cj.contact_phases(np.asarray(wheel), params, x), x)
     t = np.arange(task.intervals + 1) * (task.horizon / task.intervals)
@@ -237,7 +240,9 @@ def plan_file_task(path) -> cj.ContactJumpTask:
         cj.ContactJumpTask(), **shape, x_goal=number(summary, "x_goal_m"),
         horizon=number(summary, "horizon_s"), intervals=number(summary, "intervals", int),
         landing_margin=number(terrain, "landing_margin_m"),
-        landing_rise=number(terrain, "landing_rise_m"))
+        landing_rise=number(terrain, "landing_rise_m"),
+        contact_sweeps=(number(summary, "contact_sweeps", int) if "contact_sweeps" in summary
+                        else 1))
     return task.validate()
 
 
@@ -273,7 +278,7 @@ def contact_jump_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     (:mod:`vlwip_jax.tasks.contact_jump`); the phases come after the solve."""
     task = contact_task(o.gap_start, o.gap_end, o.x_goal, o.horizon, o.intervals,
                         o.step_height, o.landing_margin, o.landing_rise,
-                        o.gentle_first or None)
+                        o.gentle_first or None, o.contact_sweeps)
     check_reach(task.x_goal, task.horizon, params)
     return _spec_of(params, task)
 
@@ -285,7 +290,7 @@ def _spec_of(params: VLWIPParams, task: cj.ContactJumpTask, warm=None) -> PlanSp
     data = cj.contact_jump_data(params, task)
     dts = np.full(task.intervals, task.horizon / task.intervals)
     gap = (task.gap_start, task.gap_end) if task.has_pit else None
-    problem = cj.contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
+    problem = cj.task_problem(task)
     return PlanSpec("jump", problem,
                     s0, U0, data, dts, np.zeros(task.intervals, np.int64), task.x_goal, gap,
                     np.inf, task.terrain(), False, task, warm)
@@ -385,7 +390,8 @@ def check_contact_plan(spec: PlanSpec, params: VLWIPParams, states, controls):
     wheel = check.wheel_force.reshape(task.intervals, task.substeps, 2)
     phase = cj.contact_phases(wheel, params, check.states[::task.substeps, S.x])
     entries = resim_entries(check)
-    entries.update(terrain=terrain_entries(task), contact_implicit=True)
+    entries.update(terrain=terrain_entries(task), contact_implicit=True,
+                   contact_sweeps=task.contact_sweeps)
     return check, entries, {"phase": phase}
 
 

@@ -45,6 +45,8 @@ class PlanOptions(NamedTuple):
         this [m] (``None``: the task's default).
       gentle_first: jump --contact-implicit: the walk's first solve with the
         warm levels' gentler penalty growth (``ContactAnnealing.gentle_first``).
+      contact_sweeps: jump --contact-implicit: the contact model's Gauss-Seidel
+        sweeps in the planner and its check (``None``: the task's default, 1).
       solver: jump: ``"shooting"`` (``None`` means it: one multiple-shooting
         solve from the naive knots, the walk if that one does not converge,
         :func:`vlwip_jax.tasks.solve_jump_default`) or ``"continuation"``
@@ -66,6 +68,7 @@ class PlanOptions(NamedTuple):
     landing_margin: float | None = None
     landing_rise: float | None = None
     gentle_first: bool = False
+    contact_sweeps: int | None = None
     solver: str | None = None
 
 

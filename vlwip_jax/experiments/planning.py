@@ -261,6 +261,8 @@ def build_plan(name: str, params: VLWIPParams, options: PlanOptions = PlanOption
                            "knows the pit only)")
     if options.gentle_first and not options.contact_implicit:
         raise RequestError("--gentle-first needs --contact-implicit")
+    if options.contact_sweeps is not None and not options.contact_implicit:
+        raise RequestError("--contact-sweeps needs --contact-implicit")
     for flag, value in (("--landing-margin", options.landing_margin),
                         ("--landing-rise", options.landing_rise)):
         if value is not None and not options.contact_implicit:

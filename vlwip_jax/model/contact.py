@@ -209,9 +209,10 @@ def impulses(
     mus: jax.Array,
     dt,
     params: ContactParams,
+    sweeps: int = 1,
 ) -> Impulses:
-    """Closed-form contact impulses for ``K`` contacts, one block Gauss-Seidel
-    sweep in the order given.
+    """Closed-form contact impulses for ``K`` contacts, ``sweeps`` block
+    Gauss-Seidel sweeps in the order given.
 
     Args:
       M: mass matrix, (nv, nv).
@@ -223,19 +224,44 @@ def impulses(
       mus: friction coefficients, (K,).
       dt: time step [s].
       params: :class:`ContactParams`.
+      sweeps: number of sweeps (static int >= 1). One sweep leaves a residual
+        where contacts act in series (the body on the leg's end stop on the
+        wheel on the ground: each visit undoes part of the other's), which the
+        next step's penetration correction returns as a bounce; every further
+        sweep revisits each contact with the others' impulses held and
+        shrinks that residual (by about ``m_b / m_t`` per sweep for the end
+        stop in series with the ground).
     """
+    if not (isinstance(sweeps, int) and sweeps >= 1):
+        raise ValueError(f"sweeps must be an int >= 1, got {sweeps!r}")
     K = gaps.shape[0]
     J = jnp.stack([normals, tangents], axis=1)  # K, 2, nv
     Minv_JT = jnp.linalg.solve(M, J.reshape(2 * K, -1).T).T.reshape(K, 2, -1)
     # A frictionless contact has a zero tangent row: keep its block invertible.
     blocks = jnp.einsum("kiv,kjv->kij", J, Minv_JT) + jnp.diag(jnp.array([0.0, 1e-12]))
     v = v_free
-    lam_n, lam_t = [], []
+    lam_n, lam_t, bias = [], [], []
     for k in range(K):  # static and short: the contacts of one robot
         gap = jnp.maximum(gaps[k], 0.0) + params.erp * jnp.minimum(gaps[k], 0.0)
-        b = J[k] @ v + jnp.stack([gap / dt, 0.0])
+        bias.append(jnp.stack([gap / dt, 0.0]))
+        b = J[k] @ v + bias[k]
         n_k, t_k = _block_impulse(blocks[k], b, mus[k], params.smoothing)
         v = v + Minv_JT[k].T @ jnp.stack([n_k, t_k])
         lam_n.append(n_k)
         lam_t.append(t_k)
-    return Impulses(velocity=v, normal=jnp.stack(lam_n), tangential=jnp.stack(lam_t))
+    if sweeps == 1:
+        return Impulses(velocity=v, normal=jnp.stack(lam_n), tangential=jnp.stack(lam_t))
+
+    def sweep(_, carry):  # a rolled loop: one sweep's program, whatever the count
+        v, lam = carry
+        for k in range(K):
+            v = v - Minv_JT[k].T @ lam[k]  # the others' impulses held
+            lam_k = jnp.stack(_block_impulse(blocks[k], J[k] @ v + bias[k], mus[k],
+                                             params.smoothing))
+            v = v + Minv_JT[k].T @ lam_k
+            lam = lam.at[k].set(lam_k)
+        return v, lam
+
+    lam = jnp.stack([jnp.stack(lam_n), jnp.stack(lam_t)], axis=1)  # K, 2
+    v, lam = jax.lax.fori_loop(1, sweeps, sweep, (v, lam))
+    return Impulses(velocity=v, normal=lam[:, 0], tangential=lam[:, 1])

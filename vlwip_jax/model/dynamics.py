@@ -247,6 +247,7 @@ def contact_step(
     contact_params: _contact.ContactParams | None = None,
     generalized_force: jax.Array | None = None,
     body_inertia: float = 0.0,
+    sweeps: int = 1,
 ) -> ContactStep:
     """Advance the state by ``dt`` [s] with contact on ``terrain``.
 
@@ -271,6 +272,10 @@ def contact_step(
     theta]``). 0: the template's point mass, the model every planner and
     controller uses; a positive value simulates a real body, e.g. the MuJoCo
     scene's box (:func:`vlwip_jax.sim.mujoco_model.body_pitch_inertia`).
+
+    ``sweeps`` (static int): Gauss-Seidel sweeps of the contact impulses
+    (:func:`vlwip_jax.model.contact.impulses`); 1 leaves a body dropped onto
+    the leg's end stop bouncing off it (``docs/simulation.md``).
     """
     cp = _contact.ContactParams() if contact_params is None else contact_params
     M = mass_matrix(params, q)
@@ -306,7 +311,7 @@ def contact_step(
     tangents = jnp.stack([zeros, zeros, zeros, wheel_t[0], wheel_t[1]])
     mus = jnp.stack([zero, zero, zero, params.mu + zero, params.mu + zero])
 
-    impulse = _contact.impulses(M, v_free, gaps, normals, tangents, mus, dt, cp)
+    impulse = _contact.impulses(M, v_free, gaps, normals, tangents, mus, dt, cp, sweeps=sweeps)
     qd_next = impulse.velocity
     q_next = q + dt * qd_next
     wheel_force = (impulse.normal[3:] @ wn + impulse.tangential[3:] @ wt) / dt

@@ -48,12 +48,15 @@ class SimConfig(NamedTuple):
       body_inertia: the body's own pitch inertia [kg m^2] (``"contact"`` only;
         0: the template's point mass; see
         :func:`vlwip_jax.model.dynamics.contact_step`).
+      contact_sweeps: Gauss-Seidel sweeps of the contact impulses
+        (``"contact"`` only; :func:`vlwip_jax.model.contact.impulses`).
     """
 
     dt: float = 1e-3
     substeps: int = 1
     model: str = "contact"
     body_inertia: float = 0.0
+    contact_sweeps: int = 1
 
     def validate(self) -> "SimConfig":
         if not (isinstance(self.dt, (int, float)) and self.dt > 0):
@@ -66,6 +69,9 @@ class SimConfig(NamedTuple):
         if not (isinstance(b, (int, float)) and math.isfinite(b) and b >= 0):
             raise ValueError(f"SimConfig.body_inertia must be a non-negative number of kg m^2, "
                              f"got {b!r}")
+        c = self.contact_sweeps
+        if not (isinstance(c, int) and not isinstance(c, bool) and c >= 1):
+            raise ValueError(f"SimConfig.contact_sweeps must be an int >= 1, got {c!r}")
         if b > 0 and self.model != "contact":
             raise ValueError(f"SimConfig.body_inertia {b!r} needs model='contact', "
                              f"got {self.model!r}")
@@ -111,7 +117,8 @@ def step(params, terrain, state, u, config: SimConfig, contact_params=None):
     if config.model == "contact":
         q, qd = dynamics.split_state(state)
         out = dynamics.contact_step(params, terrain, q, qd, u, config.dt, contact_params,
-                                    body_inertia=config.body_inertia)
+                                    body_inertia=config.body_inertia,
+                                    sweeps=config.contact_sweeps)
         new = jnp.concatenate([out.q, out.qd])
         return new, out.wheel_force, out.support_force, out.wheel_gap
     if config.model == "flight":

@@ -107,8 +107,14 @@ class ContactJumpTask:
     landing_margin: float = LANDING_MARGIN  # m
     landing_rise: float = LANDING_RISE  # m
     annealing: ContactAnnealing = ContactAnnealing()
+    # Gauss-Seidel sweeps of the contact impulses, in the planner and in the
+    # judge alike (model.contact.impulses; 1: the simulator's default)
+    contact_sweeps: int = 1
 
     def validate(self) -> "ContactJumpTask":
+        c = self.contact_sweeps
+        if not (isinstance(c, int) and not isinstance(c, bool) and c >= 1):
+            raise ValueError(f"contact_sweeps must be an int >= 1, got {c!r}")
         if not (isinstance(self.intervals, int) and self.intervals >= 2):
             raise ValueError(f"intervals must be an int >= 2, got {self.intervals!r}")
         if not (self.horizon > 0 and math.isfinite(self.horizon)):
@@ -247,10 +253,11 @@ def annealing_levels(params: VLWIPParams | None, task: ContactJumpTask
 
 
 def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: int,
-              physics_step: float, assist: bool = False):
+              physics_step: float, assist: bool = False, sweeps: int = 1):
     """One interval: ``substeps`` contact steps of ``physics_step`` [s] under
     the held control ``u`` (2,) (with ``assist``, also ``data.assist``'s
-    virtual floor, :func:`assist_force`). Returns ``(state (10,), wheel force
+    virtual floor, :func:`assist_force`; ``sweeps``: the contact model's
+    Gauss-Seidel sweeps). Returns ``(state (10,), wheel force
     (substeps, 2), support force (substeps, 2))`` [N], world frame, per
     physics step."""
 
@@ -259,27 +266,31 @@ def knot_step(data: ContactJumpData, state: jax.Array, u: jax.Array, substeps: i
         extra = (jnp.zeros_like(q).at[S.z].set(assist_force(data.assist, q, qd)) if assist
                  else None)
         out = _dyn.contact_step(data.params, data.terrain, q, qd, u, physics_step,
-                                data.contact, generalized_force=extra)
+                                data.contact, generalized_force=extra, sweeps=sweeps)
         return jnp.concatenate([out.q, out.qd]), (out.wheel_force, out.support_force)
 
     state, (wheel, support) = jax.lax.scan(body, state, None, length=substeps)
     return state, wheel, support
 
 
-@functools.cache  # one Problem object per shape: one compilation
 def contact_jump_problem(intervals: int, substeps: int,
-                         physics_step: float | None) -> Problem:
+                         physics_step: float | None, sweeps: int = 1) -> Problem:
     """The contact-implicit :class:`~vlwip_jax.ocp.problem.Problem` on
     :class:`ContactJumpData`: dynamics :func:`knot_step`, effort cost, the
     goal as terminal equalities, the actuator box. No other rows.
     ``physics_step`` [s] a static float (the simulator's); ``None``: the
     physics step is data, ``d.dt / substeps``, so the horizon ``N d.dt`` can
-    be differentiated (:mod:`vlwip_jax.tasks.contact_timing`)."""
+    be differentiated (:mod:`vlwip_jax.tasks.contact_timing`). ``sweeps``:
+    the contact model's Gauss-Seidel sweeps (static)."""
+    return _contact_jump_problem(intervals, substeps, physics_step, sweeps)
 
+
+@functools.cache  # one Problem object per shape, however it is asked for: one compilation
+def _contact_jump_problem(intervals, substeps, physics_step, sweeps) -> Problem:
     def dynamics(s, u, k, d):
         if physics_step is None:
-            return knot_step(d, s, u, substeps, d.dt / substeps)[0]
-        return knot_step(d, s, u, substeps, physics_step)[0]
+            return knot_step(d, s, u, substeps, d.dt / substeps, sweeps=sweeps)[0]
+        return knot_step(d, s, u, substeps, physics_step, sweeps=sweeps)[0]
 
     def stage_cost(s, u, k, d):
         return d.dt * u @ d.W @ u
@@ -295,16 +306,21 @@ def contact_jump_problem(intervals: int, substeps: int,
                    terminal_eq=terminal_eq, control_bounds=control_bounds)
 
 
-@functools.cache
-def contact_jump_assist_problem(intervals: int, substeps: int, physics_step: float) -> Problem:
+def contact_jump_assist_problem(intervals: int, substeps: int, physics_step: float,
+                                sweeps: int = 1) -> Problem:
     """:func:`contact_jump_problem` with the planning-only assist
     (:class:`AssistData`, a virtual floor over the terrain's feature, its force
     priced in the stage cost). With ``data.assist.gain = 0`` its dynamics and
     cost are :func:`contact_jump_problem`'s."""
-    plain = contact_jump_problem(intervals, substeps, physics_step)
+    return _contact_jump_assist_problem(intervals, substeps, physics_step, sweeps)
+
+
+@functools.cache
+def _contact_jump_assist_problem(intervals, substeps, physics_step, sweeps) -> Problem:
+    plain = contact_jump_problem(intervals, substeps, physics_step, sweeps)
 
     def dynamics(s, u, k, d):
-        return knot_step(d, s, u, substeps, physics_step, assist=True)[0]
+        return knot_step(d, s, u, substeps, physics_step, assist=True, sweeps=sweeps)[0]
 
     def stage_cost(s, u, k, d):
         q, qd = _dyn.split_state(s)
@@ -316,17 +332,18 @@ def contact_jump_assist_problem(intervals: int, substeps: int, physics_step: flo
 
 def task_problem(task: ContactJumpTask) -> Problem:
     """``task``'s :func:`contact_jump_problem` at the simulator's step."""
-    return contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
+    return contact_jump_problem(task.intervals, task.substeps, float(task.physics_step),
+                                task.contact_sweeps)
 
 
-@functools.partial(jax.jit, static_argnames=("substeps", "physics_step", "assist"))
+@functools.partial(jax.jit, static_argnames=("substeps", "physics_step", "assist", "sweeps"))
 def plan_forces(data: ContactJumpData, states: jax.Array, controls: jax.Array, substeps: int,
-                physics_step: float, assist: bool = False):
+                physics_step: float, assist: bool = False, sweeps: int = 1):
     """The wheel and support forces of a plan, re-simulated from every knot:
     ``(wheel (N, substeps, 2), support (N, substeps, 2))`` [N] (``assist``:
     with the virtual floor, :func:`contact_jump_assist_problem`)."""
     def interval(s, u):
-        return knot_step(data, s, u, substeps, physics_step, assist=assist)
+        return knot_step(data, s, u, substeps, physics_step, assist=assist, sweeps=sweeps)
 
     _, wheel, support = jax.vmap(interval)(states[:-1], controls)
     return wheel, support

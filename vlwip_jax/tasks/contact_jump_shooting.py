@@ -20,7 +20,7 @@ from vlwip_jax.ocp.problem import ILQROptions, Solution, SolverOptions
 from vlwip_jax.ocp.shooting import ShootingOptions, solve_shooting
 from vlwip_jax.tasks.common import hold_control
 from vlwip_jax.tasks.contact_jump import (ContactJumpData, ContactJumpTask, contact_jump_data,
-                                          contact_jump_problem)
+                                          task_problem)
 
 __all__ = ["straight_line_guess", "solve_level_shooting", "CONTACT_JUMP_SHOOTING_OPTIONS"]
 
@@ -74,6 +74,6 @@ def solve_level_shooting(params: VLWIPParams | None, task: ContactJumpTask,
     U0 = (jnp.broadcast_to(hold_control(data.params), (task.intervals, 2)) if U_init is None
           else jnp.asarray(U_init, dtype))
     x0 = jnp.asarray(task.start_state(params), dtype)
-    problem = contact_jump_problem(task.intervals, task.substeps, float(task.physics_step))
+    problem = task_problem(task)
     sol = jax.block_until_ready(solve_shooting(problem, x0, U0, data, X0, options=options))
     return sol, data

@@ -63,10 +63,10 @@ __all__ = ["SNAP_MODES", "HorizonRecord", "HorizonResult", "free_step_problem", 
 SNAP_MODES = ("intervals", "substeps")
 
 
-def free_step_problem(intervals: int, substeps: int) -> Problem:
+def free_step_problem(intervals: int, substeps: int, sweeps: int = 1) -> Problem:
     """:func:`~vlwip_jax.tasks.contact_jump.contact_jump_problem` with the
     physics step ``d.dt / substeps`` as data (one compilation for every ``T``)."""
-    return cj.contact_jump_problem(intervals, substeps, None)
+    return cj.contact_jump_problem(intervals, substeps, None, sweeps)
 
 
 def horizon_data(data: cj.ContactJumpData, horizon: float, intervals: int
@@ -228,7 +228,7 @@ def optimize_contact_horizon(params: VLWIPParams | None, task: cj.ContactJumpTas
     grid = task.physics_step * (task.substeps if snap == "intervals" else task.intervals)
     step_tol = 0.5 * grid if step_tol is None else step_tol
     N = task.intervals
-    problem = free_step_problem(N, task.substeps)
+    problem = free_step_problem(N, task.substeps, task.contact_sweeps)
     x0 = jnp.asarray(task.start_state(params), jnp.result_type(float))
     base = cj.contact_jump_data(params, task)  # the last level: simulator's settings
     tol = cw.final_level_tolerance(task, options)
@@ -292,8 +292,7 @@ def solve_snapped(params: VLWIPParams | None, task: cj.ContactJumpTask, horizon:
     ``(snapped task, solution, data, seconds)``."""
     params = default_params() if params is None else params
     snapped = snap_task(task, horizon, snap)
-    problem = cj.contact_jump_problem(snapped.intervals, snapped.substeps,
-                                      float(snapped.physics_step))
+    problem = cj.task_problem(snapped)
     data = cj.contact_jump_data(params, snapped)
     x0 = jnp.asarray(snapped.start_state(params), jnp.result_type(float))
     start = time.perf_counter()

@@ -186,7 +186,8 @@ def _record(task, params, scale, smoothing, data, sol, seconds, tol,
             rolled_out: bool = False) -> LevelRecord:
     X = np.asarray(sol.states)
     wheel, _ = plan_forces(data, sol.states, sol.controls, task.substeps,
-                           float(task.physics_step), assist=bool(float(data.assist.gain) > 0))
+                           float(task.physics_step), assist=bool(float(data.assist.gain) > 0),
+                           sweeps=task.contact_sweeps)
     wheel = np.asarray(wheel).reshape(-1, 2)
     t_fine = np.arange(wheel.shape[0] + 1) * task.physics_step
     # knot states at the fine grid's knots (x at take-off to the interval)
@@ -308,7 +309,7 @@ def solve_contact_jump(params: VLWIPParams | None = None,
     params = default_params() if params is None else params
     plain = task_problem(task)
     assisted = contact_jump_assist_problem(task.intervals, task.substeps,
-                                           float(task.physics_step))
+                                           float(task.physics_step), task.contact_sweeps)
     dtype = jnp.result_type(float)
     x0 = jnp.asarray(task.start_state(params), dtype)
     p = as_data_params(params)

@@ -54,6 +54,8 @@ class EpisodeConfig:
       body_inertia: the simulated body's own pitch inertia [kg m^2] (0: the
         template's point mass, the controllers' model; the C MuJoCo scene's
         box is :func:`vlwip_jax.sim.mujoco_model.body_pitch_inertia`).
+      contact_sweeps: Gauss-Seidel sweeps of the contact impulses
+        (:func:`vlwip_jax.model.contact.impulses`).
     """
 
     duration: float = 5.0
@@ -64,6 +66,7 @@ class EpisodeConfig:
     fall_threshold: float = 0.6
     fall_width: float = 0.05
     body_inertia: float = 0.0
+    contact_sweeps: int = 1
 
     def substeps(self, controller: Controller) -> int:
         n = int(round(controller.period / self.dt))
@@ -161,7 +164,8 @@ def run_episode(controller: Controller, robot: VLWIPParams, data: EpisodeData,
     config = config.validate()
     contact = ContactParams() if contact is None else contact
     sim = SimConfig(dt=config.dt, substeps=1, model="contact",
-                    body_inertia=config.body_inertia).validate()
+                    body_inertia=config.body_inertia,
+                    contact_sweeps=config.contact_sweeps).validate()
     substeps = config.substeps(controller)
     n_steps = config.control_steps(controller)
     n_seg = n_steps // config.segment_steps
