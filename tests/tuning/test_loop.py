@@ -75,6 +75,9 @@ def test_gains_stay_positive_and_inside_the_box():
     (dict(steps=-1), "steps"), (dict(task="swamp"), "task"), (dict(train_seeds=0), "train_seeds"),
     (dict(learning_rate=float("nan")), "learning_rate"), (dict(controller="lqr"), "controller"),
     (dict(levels=(-0.1,)), "levels"), (dict(plant_inertia="rod"), "plant_inertia"),
+    (dict(check_seeds=-1), "check_seeds"),
+    (dict(check_seeds=10, check_first_seed=995), "check seeds 995..1004 overlap the training"),
+    (dict(check_seeds=5, check_first_seed=18), "overlap the sweeps' test seeds 0..19"),
 ])
 def test_bad_settings_are_named(change, match):
     import dataclasses
@@ -220,3 +223,63 @@ def test_refusal_rule():
     assert "not finite" in refusal(float("nan"), 0.1, 0, 0, base)
     assert "not finite" in refusal(0.5, float("inf"), 0, 0, base)
     assert refusal(0.5, 0.1, 5, 2, None) is None  # the start is the reference
+    held = Accepted(falls=1, dropped=0, check_falls=2)
+    assert refusal(0.4, 0.1, 1, 0, held, check_falls=2) is None
+    assert "check falls 2 -> 3" in refusal(0.4, 0.1, 0, 0, held, check_falls=3)
+
+
+def test_a_step_that_adds_falls_on_the_held_out_batch_is_refused(tmp_path, robot, plan,
+                                                                   monkeypatch):
+    """The training batch never falls; the held-out batch (run forward) falls
+    past kp_theta's log-ratio 0.3: the check alone refuses those steps, and
+    history.csv has its column."""
+    import csv
+    import dataclasses
+    import io
+
+    import jax.numpy as jnp
+
+    from vlwip_jax.tuning import loop
+    from vlwip_jax.tuning.episode import Record
+
+    def records(t, b, fell):
+        z = jnp.zeros(b)
+        return Record(jnp.zeros((b, 10)), z, z, z, z, z, jnp.zeros(b, int),
+                      jnp.full((b,), fell), jnp.zeros((b, 10)), jnp.zeros(b, int),
+                      jnp.zeros(b, int))
+
+    def grad_fn(theta, batch):
+        t = theta["kp_theta"]
+        grads = {k: (2.0 * (v - 1.0) if k == "kp_theta" else jnp.zeros(()))
+                 for k, v in theta.items()}
+        return ((t - 1.0) ** 2, records(t, 2, False)), grads, jnp.zeros((), jnp.int32)
+
+    def objective(settings, robot, plan=None, config=None):
+        def f(theta, batch):
+            t = theta["kp_theta"]
+            return (t - 1.0) ** 2, records(t, settings.check_seeds, t > 0.3)
+        return f
+
+    monkeypatch.setattr(loop, "_grad_fn", lambda settings, robot, plan: grad_fn)
+    monkeypatch.setattr(loop, "objective", objective)
+    settings = dataclasses.replace(SETTINGS, controller="pd", steps=8, learning_rate=0.2,
+                                   check_seeds=3)
+    lines = io.StringIO()
+    r = tune(settings, tmp_path, robot, plan, progress=lines)
+    refused = [h for h in r.history if h["refused"]]
+    assert refused and all(h["check_falls"] == 3 and h["falls"] == 0 for h in refused)
+    assert all(h["check_falls"] == 0 for h in r.history if not h["refused"])
+    assert 0.2 < float(r.best_theta["kp_theta"]) <= 0.3
+    assert "refused: check falls 0 -> 3" in lines.getvalue()
+    assert "check falls 0/3" in lines.getvalue()
+    with open(tmp_path / "history.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(float(row["check_falls"])) for row in rows] == [h["check_falls"]
+                                                                 for h in r.history]
+    # a resume keeps the held-out batch's reference
+    whole = r.history
+    first = next(i for i, h in enumerate(whole) if h["refused"])
+    tune(dataclasses.replace(settings, steps=first + 1), tmp_path / "split", robot, plan,
+         progress=None)
+    resumed = tune(settings, tmp_path / "split", robot, plan, progress=None)
+    assert [h["refused"] for h in resumed.history] == [h["refused"] for h in whole]

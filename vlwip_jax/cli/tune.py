@@ -86,6 +86,11 @@ def add(subparsers) -> argparse.ArgumentParser:
                    help="the training simulator's body: point (the template's point mass, "
                    "the controllers' model) or box (the C MuJoCo scene's box inertia) "
                    f"(default: {d.plant_inertia})")
+    p.add_argument("--check-seeds", type=int, default=None, metavar="N",
+                   help="a held-out batch of N episodes in the training simulator, run forward "
+                   "at every step: a step that adds falls there is refused (default: none)")
+    p.add_argument("--check-first-seed", type=int, default=None, metavar="S",
+                   help=f"its first seed (default: {d.check_first_seed})")
     p.add_argument("--validate-seeds", type=int, default=None, metavar="N",
                    help="after the steps, choose among the accepted steps in C MuJoCo on N "
                    "validation seeds per level (the task's sweep; default: off, the lowest "
@@ -116,7 +121,8 @@ def _settings(args) -> TuneSettings:
         learning_rate=args.lr, truncate_segments=args.truncate_segments,
         episode_clip=args.episode_clip, speed_weight=args.speed_weight,
         fall_weight=args.fall_weight, fall_threshold=args.fall_threshold,
-        plant_inertia=args.plant_inertia)
+        plant_inertia=args.plant_inertia, check_seeds=args.check_seeds,
+        check_first_seed=args.check_first_seed)
     # 0 switches an option off
     import dataclasses
 

@@ -97,6 +97,8 @@ def check_request(settings: TuneSettings, first_seed: int, seeds: int,
     val = range(first_seed, first_seed + seeds)
     for name, other in (("training", range(settings.first_seed,
                                            settings.first_seed + settings.train_seeds)),
+                        ("check", range(settings.check_first_seed,
+                                        settings.check_first_seed + settings.check_seeds)),
                         ("sweeps' test", range(0, TASKS[settings.task]().trials))):
         lo, hi = max(val.start, other.start), min(val.stop, other.stop)
         if lo < hi:

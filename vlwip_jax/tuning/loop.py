@@ -20,8 +20,9 @@ Files in ``out``:
 
 A step is *refused* when the parameters it reached are worse in a way the
 loss may not show: more training episodes fall than at the last accepted
-parameters, more episode gradients are not finite, or the loss or gradient is
-not finite (:func:`refusal`). The next evaluation is then back on the way
+parameters, more episode gradients are not finite, more episodes of the
+held-out batch fall (``TuneSettings.check_seeds``, run forward; column
+``check_falls``), or the loss or gradient is not finite (:func:`refusal`). The next evaluation is then back on the way
 from the last accepted parameters with the update halved, and the next
 accepted update is scaled likewise (the scale doubles again, up to 1, after
 each accepted step); the best parameters are the lowest loss among accepted
@@ -50,7 +51,7 @@ import optax
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.tuning import gains as gains_lib
 from vlwip_jax.tuning.losses import batch_metrics
-from vlwip_jax.tuning.objective import loss_and_grad, training_batch
+from vlwip_jax.tuning.objective import check_batch, loss_and_grad, objective, training_batch
 from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.settings import TuneSettings, TuningError
 
@@ -65,8 +66,10 @@ HISTORY_COLUMNS = _STEP_COLUMNS + gains_lib.GAIN_NAMES  # the PD's
 
 
 def history_columns(settings: TuneSettings) -> tuple[str, ...]:
-    """The columns of ``history.csv``: the step's numbers, then the parameters."""
-    return _STEP_COLUMNS + tunable(settings.controller, settings.task).names
+    """The columns of ``history.csv``: the step's numbers (``check_falls`` with
+    a held-out batch), then the parameters."""
+    check = ("check_falls",) if settings.check_seeds else ()
+    return _STEP_COLUMNS + check + tunable(settings.controller, settings.task).names
 
 
 class TuneResult(NamedTuple):
@@ -85,14 +88,16 @@ class TuneResult(NamedTuple):
 
 class Accepted(NamedTuple):
     """What a step is compared with: the last accepted evaluation's training
-    ``falls`` and ``dropped`` (non-finite) episode gradients."""
+    ``falls``, ``dropped`` (non-finite) episode gradients and falls of the
+    held-out batch (``check_falls``, 0 without one)."""
 
     falls: int
     dropped: int
+    check_falls: int = 0
 
 
 def refusal(loss: float, grad_norm: float, falls: int, dropped: int,
-            accepted: Accepted | None) -> str | None:
+            accepted: Accepted | None, check_falls: int = 0) -> str | None:
     """Why the step that reached these numbers is refused, or ``None`` (the
     first evaluation, ``accepted=None``, is only refused when not finite)."""
     if not (math.isfinite(loss) and math.isfinite(grad_norm)):
@@ -103,6 +108,8 @@ def refusal(loss: float, grad_norm: float, falls: int, dropped: int,
         return f"falls {accepted.falls} -> {falls}"
     if dropped > accepted.dropped:
         return f"non-finite episode gradients {accepted.dropped} -> {dropped}"
+    if check_falls > accepted.check_falls:
+        return f"check falls {accepted.check_falls} -> {check_falls}"
     return None
 
 
@@ -270,6 +277,9 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
                   f"(best loss {best_loss:.4g} at step {best_step})", file=progress, flush=True)
     batch = training_batch(settings, robot)
     grad_fn = _grad_fn(settings, robot, plan)
+    if settings.check_seeds:  # forward only: the held-out batch's falls
+        held_out = check_batch(settings, robot)
+        forward = jax.jit(objective(settings, robot, plan))
     metric = "mean_abs_thetad" if settings.task == "terrain" else "final_error"
     step_times = []
     for step in range(start, settings.steps):
@@ -284,19 +294,24 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         falls = int(np.sum(m["fell"]))
         fallbacks = int(np.sum(np.asarray(recs.fallbacks)))
         gains = param.floats(theta, settings.log_bound)
-        why = refusal(loss, gnorm, falls, dropped, accepted)
+        check = {}
+        if settings.check_seeds:
+            _, check_recs = forward(theta, held_out)
+            check = dict(check_falls=int(np.sum(batch_metrics(settings.task,
+                                                              check_recs)["fell"])))
+        why = refusal(loss, gnorm, falls, dropped, accepted, **check)
         if why is not None and accepted is None:
             raise TuningError(f"the loss or its gradient is not finite at the start "
                               f"(loss {loss}, grad norm {gnorm})")
         row = dict(step=step, loss=loss, grad_norm=gnorm, falls=falls, fallbacks=fallbacks,
                    dropped=dropped,
                    refused=int(why is not None), metric=float(np.mean(m[metric])), wall_s=wall,
-                   **gains)
+                   **check, **gains)
         history.append(row)
         if why is None:
             if loss < best_loss:
                 best_theta, best_loss, best_step = theta, loss, step
-            base_theta, accepted = theta, Accepted(falls, dropped)
+            base_theta, accepted = theta, Accepted(falls, dropped, **check)
             updates, opt_state = opt.update(grads, opt_state, theta)
             updates = jax.tree.map(lambda u: scale * u, updates)
             theta = gains_lib.project(optax.apply_updates(theta, updates), settings.log_bound)
@@ -307,6 +322,8 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         if progress is not None:
             print(f"tune {settings.task} step {step + 1}/{settings.steps}: loss {loss:.4f}, "
                   f"grad norm {gnorm:.3g}, falls {falls}/{settings.train_seeds}, "
+                  + (f"check falls {check['check_falls']}/{settings.check_seeds}, "
+                     if check else "")
                   + (f"fallbacks {fallbacks}, " if settings.controller == "mpc" else "")
                   + f"{metric} "
                   f"{row['metric']:.4f}, {wall:.1f} s"

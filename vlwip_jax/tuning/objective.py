@@ -21,7 +21,7 @@ from vlwip_jax.tuning.settings import TuneSettings
 from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.tasks import controller_factory, make_batch
 
-__all__ = ["episode_config", "objective", "training_batch", "loss_and_grad"]
+__all__ = ["episode_config", "objective", "training_batch", "check_batch", "loss_and_grad"]
 
 
 def episode_config(settings: TuneSettings, duration: float | None = None,
@@ -42,6 +42,13 @@ def _factory(settings: TuneSettings, robot: VLWIPParams, plan):
 
 def training_batch(settings: TuneSettings, robot: VLWIPParams) -> EpisodeData:
     seeds = range(settings.first_seed, settings.first_seed + settings.train_seeds)
+    return make_batch(settings.task, robot, seeds, settings.resolved_levels())
+
+
+def check_batch(settings: TuneSettings, robot: VLWIPParams) -> EpisodeData:
+    """The held-out batch (``settings.check_seeds`` episodes from
+    ``check_first_seed``, the training levels cycled)."""
+    seeds = range(settings.check_first_seed, settings.check_first_seed + settings.check_seeds)
     return make_batch(settings.task, robot, seeds, settings.resolved_levels())
 
 

@@ -72,6 +72,14 @@ class TuneSettings:
         template's point mass, which the controllers model) or ``"box"`` (the
         pitch inertia of the C MuJoCo scene's box, in which the results are
         judged).
+      check_seeds: episodes of a held-out batch in the training simulator
+        (seeds ``check_first_seed ..``, the training levels cycled), run
+        forward at every step: a step whose parameters fall there more often
+        than the last accepted ones is refused (0: no such batch). A few
+        hundred see the fall rates of 1-10 % that a training batch of tens
+        does not (``docs/tuning.md``).
+      check_first_seed: its first seed (apart from the training seeds and
+        the sweeps' test seeds).
     """
 
     controller: str = "pd"
@@ -95,6 +103,8 @@ class TuneSettings:
     pd_period: float = 1e-3
     mpc_period: float = CONTROL_PERIOD["mpc"]
     plant_inertia: str = "point"
+    check_seeds: int = 0
+    check_first_seed: int = 5000
 
     @classmethod
     def for_task(cls, task: str, **overrides) -> "TuneSettings":
@@ -147,6 +157,19 @@ class TuneSettings:
         if self.plant_inertia not in PLANT_INERTIAS:
             raise TuningError(f"plant_inertia must be one of {PLANT_INERTIAS}, "
                               f"got {self.plant_inertia!r}")
+        for name in ("check_seeds", "check_first_seed"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise TuningError(f"{name} must be a non-negative integer, got {v!r}")
+        if self.check_seeds:
+            check = range(self.check_first_seed, self.check_first_seed + self.check_seeds)
+            trials = (TerrainSweep() if self.task == "terrain" else NoiseSweep()).trials
+            for name, other in (("training", range(self.first_seed,
+                                                   self.first_seed + self.train_seeds)),
+                                ("sweeps' test", range(0, trials))):
+                if max(check.start, other.start) < min(check.stop, other.stop):
+                    raise TuningError(f"check seeds {check.start}..{check.stop - 1} overlap the "
+                                      f"{name} seeds {other.start}..{other.stop - 1}")
         levels = self.resolved_levels()
         if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
             raise TuningError(f"levels must be finite and non-negative, got {list(levels)}")
