@@ -120,8 +120,9 @@ def resimulate(params: VLWIPParams, task: cj.ContactJumpTask, states: np.ndarray
                controls: np.ndarray, terrain_scale: float = 1.0) -> ResimCheck:
     """Roll ``controls`` (N, 2) out open loop from ``task``'s start in the JAX
     simulator at its own settings (``SimConfig()``: 1 ms steps; the contact
-    model's defaults, ``task.contact_sweeps`` sweeps) on ``task``'s terrain (its features scaled by
-    ``terrain_scale``: an annealing level's), and judge the outcome."""
+    model's defaults, ``task.contact_sweeps`` sweeps) on ``task``'s terrain
+    (its features scaled by ``terrain_scale``: an annealing level's), and
+    judge the outcome."""
     from vlwip_jax.sim.rollout import SimConfig, rollout
 
     config = SimConfig(contact_sweeps=task.contact_sweeps)

@@ -22,7 +22,8 @@ A step is *refused* when the parameters it reached are worse in a way the
 loss may not show: more training episodes fall than at the last accepted
 parameters, more episode gradients are not finite, more episodes of the
 held-out batch fall (``TuneSettings.check_seeds``, run forward; column
-``check_falls``), or the loss or gradient is not finite (:func:`refusal`). The next evaluation is then back on the way
+``check_falls``), or the loss or gradient is not finite (:func:`refusal`).
+The next evaluation is then back on the way
 from the last accepted parameters with the update halved, and the next
 accepted update is scaled likewise (the scale doubles again, up to 1, after
 each accepted step); the best parameters are the lowest loss among accepted
