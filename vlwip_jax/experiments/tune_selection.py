@@ -35,7 +35,6 @@ import numpy as np
 from vlwip_jax.experiments import sweep_store as store
 from vlwip_jax.experiments.sweeps import drive_plan, make_config, run_sweep
 from vlwip_jax.experiments.sweep_store import SweepError
-from vlwip_jax.tasks import TASKS
 from vlwip_jax.tuning.controllers import PARAMS_FILE
 from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.settings import TuneSettings
@@ -94,16 +93,10 @@ def check_request(settings: TuneSettings, first_seed: int, seeds: int,
     if isinstance(first_seed, bool) or not isinstance(first_seed, int) or first_seed < 0:
         raise SweepError(f"the first validation seed must be a non-negative integer, "
                          f"got {first_seed!r}")
-    val = range(first_seed, first_seed + seeds)
-    for name, other in (("training", range(settings.first_seed,
-                                           settings.first_seed + settings.train_seeds)),
-                        ("check", range(settings.check_first_seed,
-                                        settings.check_first_seed + settings.check_seeds)),
-                        ("sweeps' test", range(0, TASKS[settings.task]().trials))):
-        lo, hi = max(val.start, other.start), min(val.stop, other.stop)
-        if lo < hi:
-            raise SweepError(f"validation seeds {val.start}..{val.stop - 1} overlap the {name} "
-                             f"seeds {other.start}..{other.stop - 1}; pick another first seed")
+    clash = settings.seed_overlap(range(first_seed, first_seed + seeds),
+                                  ("training", "check", "sweeps' test"))
+    if clash:
+        raise SweepError(f"validation seeds {clash}; pick another first seed")
     make_config(settings.task, levels=levels, trials=seeds, seed=first_seed)
 
 

@@ -275,7 +275,7 @@ def contact_step(
 
     ``sweeps`` (static int): Gauss-Seidel sweeps of the contact impulses
     (:func:`vlwip_jax.model.contact.impulses`); 1 leaves a body dropped onto
-    the leg's end stop bouncing off it (``docs/simulation.md``).
+    the leg's end stop bouncing off it (``docs/contact.md``).
     """
     cp = _contact.ContactParams() if contact_params is None else contact_params
     M = mass_matrix(params, q)

@@ -163,17 +163,31 @@ class TuneSettings:
                 raise TuningError(f"{name} must be a non-negative integer, got {v!r}")
         if self.check_seeds:
             check = range(self.check_first_seed, self.check_first_seed + self.check_seeds)
-            trials = (TerrainSweep() if self.task == "terrain" else NoiseSweep()).trials
-            for name, other in (("training", range(self.first_seed,
-                                                   self.first_seed + self.train_seeds)),
-                                ("sweeps' test", range(0, trials))):
-                if max(check.start, other.start) < min(check.stop, other.stop):
-                    raise TuningError(f"check seeds {check.start}..{check.stop - 1} overlap the "
-                                      f"{name} seeds {other.start}..{other.stop - 1}")
+            clash = self.seed_overlap(check, ("training", "sweeps' test"))
+            if clash:
+                raise TuningError(f"check seeds {clash}")
         levels = self.resolved_levels()
         if not levels or any(not (math.isfinite(v) and v >= 0) for v in levels):
             raise TuningError(f"levels must be finite and non-negative, got {list(levels)}")
         return self
+
+    def seed_ranges(self) -> dict:
+        """The seed ranges in use: ``training``, ``check`` (empty without a
+        held-out batch) and the sweeps' ``sweeps' test`` seeds."""
+        trials = (TerrainSweep() if self.task == "terrain" else NoiseSweep()).trials
+        return {"training": range(self.first_seed, self.first_seed + self.train_seeds),
+                "check": range(self.check_first_seed, self.check_first_seed + self.check_seeds),
+                "sweeps' test": range(0, trials)}
+
+    def seed_overlap(self, seeds: range, names) -> str | None:
+        """``"a..b overlap the NAME seeds c..d"`` for the first of the named
+        :meth:`seed_ranges` that ``seeds`` overlaps, or ``None``."""
+        for name in names:
+            other = self.seed_ranges()[name]
+            if max(seeds.start, other.start) < min(seeds.stop, other.stop):
+                return (f"{seeds.start}..{seeds.stop - 1} overlap the {name} seeds "
+                        f"{other.start}..{other.stop - 1}")
+        return None
 
     def plant_body_inertia(self, robot) -> float:
         """The training simulator's body pitch inertia [kg m^2] (``plant_inertia``)."""
