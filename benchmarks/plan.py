@@ -28,6 +28,10 @@ same physics to rounding; its violation is measured on the KKT model's rollout).
 T2 twice too: ``swingup`` (``solve_swingup``'s default, one multiple-shooting solve
 from the naive knots, the walk only if it fails) and ``swingup_cont`` (the walk).
 
+T1 on the closed-form model the planner uses (``fast_drive_problem``); its violation is
+measured on the KKT model's rollout. Every solve and the "trace + XLA compile" columns
+use the solvers' compile options (``vlwip_jax.ocp.compilation``).
+
     python benchmarks/plan.py [--repeats 5]
                               [--tasks drive,swingup,swingup_cont,jump,jump_ms,jump_ms_cf]
                               [--no-write]
@@ -54,6 +58,7 @@ import numpy as np  # noqa: E402
 from jax import lax  # noqa: E402
 
 from vlwip_jax.ocp import augmented_lagrangian as al  # noqa: E402
+from vlwip_jax.ocp.compilation import PLANNER_COMPILER_OPTIONS  # noqa: E402
 from vlwip_jax import tasks as ot  # noqa: E402
 from vlwip_jax.model.params import default_params  # noqa: E402
 
@@ -116,7 +121,7 @@ def _compile_times(task: str, d):
     closed over as constants there."""
     p = default_params()
     if task == "drive":
-        prob = ot.drive_problem()
+        prob = ot.fast_drive_problem(ot.DriveTask().intervals)  # the planner's (vlwip plan drive)
         x0, U0 = ot.drive_initial_guess(p)
 
         def f(d):
@@ -138,9 +143,9 @@ def _compile_times(task: str, d):
             return ot.solve_jump(d)
     t0 = time.perf_counter()
     if task in ("swingup", "swingup_cont"):  # solve_swingup reads its data in Python
-        lowered = jax.jit(lambda: f(d)).lower()
+        lowered = jax.jit(lambda: f(d), compiler_options=PLANNER_COMPILER_OPTIONS).lower()
     else:
-        lowered = jax.jit(f).lower(d)
+        lowered = jax.jit(f, compiler_options=PLANNER_COMPILER_OPTIONS).lower(d)
     t1 = time.perf_counter()
     lowered.compile()
     return t1 - t0, time.perf_counter() - t1
@@ -149,11 +154,12 @@ def _compile_times(task: str, d):
 def bench_ours(task: str, repeats: int):
     p = default_params()
     if task == "drive":
-        prob, d = ot.drive_problem(), ot.drive_data(p)
+        prob, d = ot.drive_problem(), ot.drive_data(p)  # the violation on the KKT model's rows
+        fast = ot.fast_drive_problem(ot.DriveTask().intervals)  # the planner's model
         x0, U0 = ot.drive_initial_guess(p)
 
         def run():
-            return al.solve(prob, x0, U0, d)
+            return al.solve(fast, x0, U0, d)
     elif task in ("swingup", "swingup_cont"):
         swing = ot.SwingUpTask()
         d = ot.swingup_data(p, swing, swing.liftoff_window[1])
@@ -319,7 +325,7 @@ def main() -> None:
                        else "the same minimum."))
     load_after = _load()
 
-    name = {"drive": "T1 drive (N = 50, T = 3 s)",
+    name = {"drive": "T1 drive (N = 50, T = 3 s, the closed-form model: `fast_drive_problem`)",
             "swingup": "T2 swing-up (20 + 80 intervals, T = 5 s, lift-off 0.5 s, `solve_swingup` "
                        "default: one multiple-shooting solve from the naive knots)",
             "swingup_cont": "T2 swing-up (the same, continuation in the free phase's duration)",

@@ -65,7 +65,9 @@ def _drive_spec(params: VLWIPParams, o: PlanOptions) -> PlanSpec:
     check_reach(task.x_goal, task.horizon, params)
     y0, U0 = task_lib.drive_initial_guess(params, task)
     dts, phase = _uniform(task)
-    return PlanSpec("drive", task_lib.drive_problem(task.intervals), y0, U0,
+    # the closed-form ground model: the KKT model to rounding, a third of its solve
+    # and compile time (the MPC plans on it too)
+    return PlanSpec("drive", task_lib.fast_drive_problem(task.intervals), y0, U0,
                     task_lib.drive_data(params, task), dts, phase, task.x_goal, None, np.inf,
                     terrain_lib.flat(), True, task)
 

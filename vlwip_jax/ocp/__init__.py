@@ -23,14 +23,17 @@ Small pure functions in the style of trajax/optax, every one jittable and
 * :mod:`~vlwip_jax.ocp.continuation`, :mod:`~vlwip_jax.ocp.sensitivity`,
   :mod:`~vlwip_jax.ocp.integrators` -- homotopy in the data, derivatives of
   the optimal cost, fixed-step integrators as combinators.
+* :mod:`~vlwip_jax.ocp.compilation` -- the XLA options the solvers are
+  jitted with (compiled once per plan: compile time before run time).
 
 Use float64 (``jax.config.update("jax_enable_x64", True)``): in float32 the
 augmented-Lagrangian penalties (up to 1e8) swamp the cost and feasible
 problems end INFEASIBLE.
 """
 
-from vlwip_jax.ocp import (augmented_lagrangian, box_qp, continuation, ilqr, integrators, lqr,
-                           parallel_lqr, problem, realtime, sensitivity, shooting)
+from vlwip_jax.ocp import (augmented_lagrangian, box_qp, compilation, continuation, ilqr,
+                           integrators, lqr, parallel_lqr, problem, realtime, sensitivity,
+                           shooting)
 from vlwip_jax.ocp.augmented_lagrangian import constraint_values, max_violation, solve
 from vlwip_jax.ocp.ilqr import (backward_pass, forward_pass, linearize, quadratize, rollout,
                                 trajectory_cost)
@@ -47,7 +50,7 @@ __all__ = [
     "rti_solve", "RTIResult", "DEFAULT_ALPHAS", "solve_shooting", "ShootingOptions",
     "rollout", "trajectory_cost", "linearize", "quadratize", "backward_pass", "forward_pass",
     "LinearModel", "QuadraticModel", "BackwardPassResult",
-    "augmented_lagrangian", "box_qp", "continuation", "ilqr", "integrators", "lqr",
+    "augmented_lagrangian", "box_qp", "compilation", "continuation", "ilqr", "integrators", "lqr",
     "parallel_lqr", "problem",
     "realtime", "sensitivity", "shooting",
 ]

@@ -33,7 +33,6 @@ iteration): :func:`augmented_problem`, :func:`constraint_values`,
 
 from __future__ import annotations
 
-import functools
 
 from typing import Callable, NamedTuple, Optional
 
@@ -41,6 +40,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from vlwip_jax.ocp.compilation import planner_jit
 from vlwip_jax.ocp.ilqr import ilqr_core, quadratize, trajectory_cost
 from vlwip_jax.ocp.lqr import QuadraticModel
 from vlwip_jax.ocp.problem import (Multipliers, Problem, SolverOptions, Solution, Status,
@@ -279,7 +279,7 @@ class _Outer(NamedTuple):
     status: jax.Array
 
 
-@functools.partial(jax.jit, static_argnames=("problem", "options"))
+@planner_jit(static_argnames=("problem", "options"))
 def solve(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
           X_init: Optional[jax.Array] = None,
           options: SolverOptions = SolverOptions(),

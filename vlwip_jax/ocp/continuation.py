@@ -19,7 +19,6 @@ walks in lock-step, each member with its own step).
 
 from __future__ import annotations
 
-import functools
 from typing import NamedTuple
 
 import jax
@@ -27,6 +26,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from vlwip_jax.ocp.augmented_lagrangian import max_violation, solve
+from vlwip_jax.ocp.compilation import planner_jit
 from vlwip_jax.ocp.ilqr import forward_pass
 from vlwip_jax.ocp.problem import Problem, Solution, SolverOptions, Status, control_limits
 from vlwip_jax.ocp.pytree import all_finite
@@ -101,7 +101,7 @@ class _Walk(NamedTuple):
     done: jax.Array
 
 
-@functools.partial(jax.jit, static_argnames=("problem", "options", "continuation"))
+@planner_jit(static_argnames=("problem", "options", "continuation"))
 def solve_continuation(problem: Problem, x0: jax.Array, U_init: jax.Array, data_start,
                        data_end, options: SolverOptions = SolverOptions(),
                        continuation: ContinuationOptions = ContinuationOptions()

@@ -37,6 +37,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from vlwip_jax.ocp.box_qp import box_qp, unconstrained_qp
+from vlwip_jax.ocp.compilation import planner_jit
 from vlwip_jax.ocp.lqr import BackwardPassResult, LinearModel, QuadraticModel, riccati_recursion
 from vlwip_jax.ocp.problem import ILQROptions, ILQRSolution, Status
 from vlwip_jax.ocp.pytree import all_finite, tie
@@ -303,7 +304,7 @@ def ilqr_core(dynamics, stage_cost, terminal_cost, x0, U, data, lower, upper, *,
         converged=s.status == Status.CONVERGED, status=s.status, reg=s.reg)
 
 
-@functools.partial(jax.jit, static_argnames=(
+@planner_jit(static_argnames=(
     "dynamics", "stage_cost", "terminal_cost", "options", "quadratize_fn"))
 def ilqr(dynamics: Callable, stage_cost: Callable, terminal_cost: Callable,
          x0: jax.Array, U: jax.Array, data=None, lower: Optional[jax.Array] = None,

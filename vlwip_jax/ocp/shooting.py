@@ -47,6 +47,7 @@ from jax import lax
 from vlwip_jax.ocp.augmented_lagrangian import (augmented_problem, update_multipliers,
                                                 violations)
 from vlwip_jax.ocp.box_qp import box_qp, unconstrained_qp
+from vlwip_jax.ocp.compilation import planner_jit
 # the iLQR's regularisation schedule and forward pass, shared
 from vlwip_jax.ocp.ilqr import _decrease, _increase, forward_pass, linearize
 from vlwip_jax.ocp.lqr import BackwardPassResult, ValueFunction, riccati_step
@@ -404,7 +405,7 @@ class _Outer(NamedTuple):
     status: jax.Array
 
 
-@functools.partial(jax.jit, static_argnames=("problem", "options"))
+@planner_jit(static_argnames=("problem", "options"))
 def solve_shooting(problem: Problem, x0: jax.Array, U_init: jax.Array, data=None,
                    X_init: Optional[jax.Array] = None,
                    options: ShootingOptions = ShootingOptions(),

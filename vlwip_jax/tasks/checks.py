@@ -37,6 +37,7 @@ import numpy as np
 from vlwip_jax.model import dynamics as _dyn
 from vlwip_jax.model.params import VLWIPParams
 from vlwip_jax.model.state import S
+from vlwip_jax.ocp.compilation import planner_jit
 from vlwip_jax.ocp.integrators import rk4_scan_step, rk4_step
 
 __all__ = ["PlanCheck", "check_plan", "integrate_interval", "com_flight_error",
@@ -48,7 +49,7 @@ def _ode(params, s, u, flight):
     return jnp.where(flight, _dyn.flight_ode(params, s, u), _dyn.ground_ode(params, s, u))
 
 
-@jax.jit
+@planner_jit
 def _integrate(params, s, u, dt, flight, impact, substeps_arr):
     substeps = substeps_arr.shape[0]
     s = jnp.where(impact, _dyn.touchdown_impact(params, s)[0], s)
@@ -61,13 +62,13 @@ def _integrate(params, s, u, dt, flight, impact, substeps_arr):
     return jax.lax.scan(step, s, None, length=substeps)[0]
 
 
-@jax.jit  # one compiled call for all intervals (eager vmap dispatches op by op)
+@planner_jit  # one compiled call for all intervals (eager vmap dispatches op by op)
 def _integrate_all(params, S, U, dts, flight, impact, substeps_arr):
     return jax.vmap(lambda s, u, dt, f, i: _integrate(params, s, u, dt, f, i, substeps_arr))(
         S, U, dts, flight, impact)
 
 
-@jax.jit
+@planner_jit
 def _knot_quantities(params, X, U, td):
     """CoM velocity at every knot, the ground force at every interval start
     (after the impact where ``td``)."""
@@ -86,7 +87,7 @@ def integrate_interval(params: VLWIPParams, s, u, dt, flight: bool, impact: bool
                       jnp.asarray(flight), jnp.asarray(impact), jnp.zeros(substeps))
 
 
-@jax.jit
+@planner_jit
 def _com_and_velocity(params, X):
     return (jax.vmap(lambda s: _dyn.center_of_mass(params, s[:5]))(X),
             jax.vmap(lambda s: _dyn.center_of_mass_velocity(params, s[:5], s[5:]))(X))
@@ -234,7 +235,7 @@ def _support_force_kkt(params, s, u):
     return lam_s, sol.qdd, sol.lam
 
 
-@jax.jit
+@planner_jit
 def _integrate_swingup(params, s, u, dt, lying, substeps_arr):
     """Fine RK4 of one interval (full state): lying (support force solved at
     every stage) or free (no support); returns the end state and the lowest

@@ -42,6 +42,7 @@ import optax
 
 from vlwip_jax.tasks import checks as _checks
 from vlwip_jax.tasks import jump as _tasks
+from vlwip_jax.ocp.compilation import planner_jit
 from vlwip_jax.ocp.sensitivity import value_gradient
 from vlwip_jax.tasks import JumpTask
 
@@ -142,7 +143,7 @@ def jump_duration_gradient(data: _tasks.JumpData, solution, task: JumpTask = Jum
     return g.durations
 
 
-_gradient_jit = jax.jit(jump_duration_gradient, static_argnames=("task", "closed_form"))
+_gradient_jit = planner_jit(jump_duration_gradient, static_argnames=("task", "closed_form"))
 
 
 def _record(params, task, data, sol, seconds, accepted=True, closed_form=False) -> TimingRecord:

@@ -40,6 +40,7 @@ from vlwip_jax.model import reduced
 from vlwip_jax.model.params import VLWIPParams, default_params
 from vlwip_jax.model.state import S, Y, reduce_ground_state, upright_at_rest
 from vlwip_jax.ocp.augmented_lagrangian import solve
+from vlwip_jax.ocp.compilation import planner_jit
 from vlwip_jax.ocp.continuation import (ContinuationOptions, ContinuationSolution,
                                         solve_continuation, warm_start)
 from vlwip_jax.ocp.integrators import rk4, rk4_scan
@@ -201,10 +202,10 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
         p, off = d.params, -1.0
         is_lying = lying(k, d)
         y_s = on_support(y, k, d)
-        lam_start = _scaled_support(p, y_s, u)
+        _, lam_lying, support_start = reduced.lying_dynamics(p, y_s, u)  # once: rows and cone
+        lam_start = support_start / (p.m_t * p.g)
         lam_end = _scaled_support(p, lying_step(p, y_s, u, dt_of(k, d)), u)
         support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
-        _, lam_lying, _ = reduced.lying_dynamics(p, y_s, u)
         _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
         cone = friction_cone_rows(p, jnp.where(is_lying, lam_lying, lam_free))
         # the first free interval starts at the lift-off: the body must rise
@@ -429,7 +430,7 @@ def solve_swingup_shooting(data: SwingUpData, task: SwingUpTask = SwingUpTask(),
     return _solve_shooting(problem, y0, data, options)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 3))
+@planner_jit(static_argnums=(0, 3))
 def _solve_shooting(problem, y0, data, options):
     U = _guess_rollout(problem, y0, data)
     X = jnp.broadcast_to(y0, (problem.horizon + 1, y0.shape[0]))
@@ -481,7 +482,7 @@ def solve_swingup(data: SwingUpData, task: SwingUpTask = SwingUpTask(),
                         inner_iterations=res.inner_iterations + shot.inner_iterations)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 4))
+@planner_jit(static_argnums=(0, 4))
 def _solve_warm(problem, y0, U, data, options):
     sol = solve(problem, y0, U, data, options=options)
     one = jnp.asarray(1, jnp.int32)
@@ -489,7 +490,7 @@ def _solve_warm(problem, y0, U, data, options):
                                 one, (~sol.converged).astype(jnp.int32), sol.inner_iterations)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 5, 6))
+@planner_jit(static_argnums=(0, 5, 6))
 def _solve_walk(problem, y0, U, start, data, options, continuation):
     return solve_continuation(problem, y0, U, start, data, options=options,
                               continuation=continuation)
