@@ -161,7 +161,7 @@ def _cliff(monkeypatch):
 
     def grad_fn(theta, batch):
         t = theta["kp_theta"]
-        b = 2
+        b = 4  # all four falling is beyond a fall count's noise (more than 0 + 2)
         fell = jnp.full((b,), t > 0.3)
         z = jnp.zeros(b)
         recs = Record(jnp.zeros((b, 10)), z, z, z, z, z, jnp.zeros(b, int), fell,
@@ -190,7 +190,7 @@ def test_a_step_that_adds_falls_is_refused_and_shrunk(tmp_path, robot, plan, mon
             last = max(j for j in range(i) if not r.history[j]["refused"])
             assert kp[i + 1] == pytest.approx(0.5 * (kp[i] + kp[last]), abs=1e-9)
     assert 0.2 < float(r.best_theta["kp_theta"]) <= 0.3  # the best never falls
-    assert "refused: falls 0 -> 2" in lines.getvalue()
+    assert "refused: falls 0 -> 4" in lines.getvalue()
     import csv  # history.csv says so too
 
     with open(tmp_path / "history.csv") as f:
@@ -218,14 +218,27 @@ def test_refusal_rule():
     base = Accepted(falls=1, dropped=0)
     assert refusal(0.5, 0.1, 1, 0, base) is None
     assert refusal(0.5, 0.1, 0, 0, base) is None  # fewer falls: fine
-    assert "falls 1 -> 2" in refusal(0.4, 0.1, 2, 0, base)  # a lower loss does not excuse it
-    assert "non-finite" in refusal(0.5, 0.1, 1, 3, base)
+    assert refusal(0.5, 0.1, 3, 0, base) is None  # 1 -> 3: within a count's noise (1 + 2)
+    assert "falls 1 -> 4" in refusal(0.4, 0.1, 4, 0, base)  # a lower loss does not excuse it
+    assert "non-finite" in refusal(0.5, 0.1, 1, 3, base)  # non-finite gradients: strict
     assert "not finite" in refusal(float("nan"), 0.1, 0, 0, base)
     assert "not finite" in refusal(0.5, float("inf"), 0, 0, base)
     assert refusal(0.5, 0.1, 5, 2, None) is None  # the start is the reference
-    held = Accepted(falls=1, dropped=0, check_falls=2)
-    assert refusal(0.4, 0.1, 1, 0, held, check_falls=2) is None
-    assert "check falls 2 -> 3" in refusal(0.4, 0.1, 0, 0, held, check_falls=3)
+    held = Accepted(falls=1, dropped=0, check_falls=9)
+    assert refusal(0.4, 0.1, 1, 0, held, check_falls=15) is None  # 9 + 2 * 3
+    assert "check falls 9 -> 16" in refusal(0.4, 0.1, 0, 0, held, check_falls=16)
+
+
+def test_the_fall_margin_is_poisson_noise_and_does_not_ratchet():
+    from vlwip_jax.tuning.loop import Accepted, more_falls
+
+    assert [more_falls(k, 0) for k in range(4)] == [False, False, False, True]
+    assert not more_falls(8, 4) and more_falls(9, 4)  # 4 + 2 * 2
+    assert not more_falls(120, 100) and more_falls(121, 100)
+    # accepted steps within the noise of each other keep the fewest as the bar
+    acc = Accepted(falls=0, dropped=0, check_falls=1).after(2, 0, check_falls=3)
+    assert acc == Accepted(falls=0, dropped=0, check_falls=1)
+    assert Accepted(3, 1, 5).after(1, 0, 7) == Accepted(1, 0, 5)
 
 
 def test_a_step_that_adds_falls_on_the_held_out_batch_is_refused(tmp_path, robot, plan,

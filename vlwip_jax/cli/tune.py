@@ -88,7 +88,8 @@ def add(subparsers) -> argparse.ArgumentParser:
                    f"(default: {d.plant_inertia})")
     p.add_argument("--check-seeds", type=int, default=None, metavar="N",
                    help="a held-out batch of N episodes in the training simulator, run forward "
-                   "at every step: a step that adds falls there is refused (default: none)")
+                   "at every step: a step that adds falls there beyond a count's noise is "
+                   "refused (default: none)")
     p.add_argument("--check-first-seed", type=int, default=None, metavar="S",
                    help=f"its first seed (default: {d.check_first_seed})")
     p.add_argument("--validate-seeds", type=int, default=None, metavar="N",

@@ -19,10 +19,12 @@ Files in ``out``:
   here); ``refused``: 1 where the step was refused (below).
 
 A step is *refused* when the parameters it reached are worse in a way the
-loss may not show: more training episodes fall than at the last accepted
-parameters, more episode gradients are not finite, more episodes of the
-held-out batch fall (``TuneSettings.check_seeds``, run forward; column
-``check_falls``), or the loss or gradient is not finite (:func:`refusal`).
+loss may not show: more training episodes fall than at any accepted
+parameters by more than a fall count's noise (:func:`more_falls`), more
+episode gradients are not finite than at the last accepted parameters, more
+episodes of the held-out batch fall (``TuneSettings.check_seeds``, run
+forward; column ``check_falls``; the same noise margin), or the loss or
+gradient is not finite (:func:`refusal`).
 The next evaluation is then back on the way
 from the last accepted parameters with the update halved, and the next
 accepted update is scaled likewise (the scale doubles again, up to 1, after
@@ -57,12 +59,13 @@ from vlwip_jax.tuning.parameters import tunable
 from vlwip_jax.tuning.settings import TuneSettings, TuningError
 
 __all__ = ["TuneResult", "optimizer", "tune", "load_checkpoint", "HISTORY_COLUMNS",
-           "history_columns", "refusal"]
+           "history_columns", "refusal", "more_falls"]
 
 _norm = getattr(getattr(optax, "tree", None), "norm", None) or optax.global_norm
 _STEP_COLUMNS = ("step", "loss", "grad_norm", "falls", "fallbacks", "dropped", "refused", "metric",
                  "wall_s")
 STEP_SHRINK = 0.5  # a refused step's update is scaled by this; an accepted one grows it back
+FALL_NOISE_SIGMAS = 2.0  # a fall count is refused beyond this many Poisson standard deviations
 HISTORY_COLUMNS = _STEP_COLUMNS + gains_lib.GAIN_NAMES  # the PD's
 
 
@@ -88,13 +91,30 @@ class TuneResult(NamedTuple):
 
 
 class Accepted(NamedTuple):
-    """What a step is compared with: the last accepted evaluation's training
-    ``falls``, ``dropped`` (non-finite) episode gradients and falls of the
-    held-out batch (``check_falls``, 0 without one)."""
+    """What a step is compared with: the fewest training ``falls`` of any
+    accepted evaluation, the last accepted one's ``dropped`` (non-finite)
+    episode gradients, and the fewest falls of the held-out batch
+    (``check_falls``, 0 without one). The fewest, not the last: steps each
+    within the noise of the one before must not add up to many more falls."""
 
     falls: int
     dropped: int
     check_falls: int = 0
+
+    def after(self, falls: int, dropped: int, check_falls: int = 0) -> "Accepted":
+        """The comparison after accepting an evaluation with these numbers."""
+        return Accepted(min(self.falls, falls), dropped, min(self.check_falls, check_falls))
+
+
+def more_falls(falls: int, fewest: int) -> bool:
+    """Whether ``falls`` exceeds ``fewest`` by more than a fall count's noise:
+    ``falls > fewest + 2 sqrt(max(fewest, 1))`` (two standard deviations of a
+    Poisson count, at least 2 falls). Which episodes of a fixed batch fall
+    changes with small moves of the parameters (moves of 0.03-1 % changed a
+    200-episode count by 0-4, `docs/tuning.md`): compared strictly, a step
+    is refused by luck, and after one step that fell 0 times every later
+    step that falls once is refused."""
+    return falls > fewest + FALL_NOISE_SIGMAS * math.sqrt(max(fewest, 1))
 
 
 def refusal(loss: float, grad_norm: float, falls: int, dropped: int,
@@ -105,11 +125,11 @@ def refusal(loss: float, grad_norm: float, falls: int, dropped: int,
         return f"loss or gradient not finite (loss {loss}, grad norm {grad_norm})"
     if accepted is None:
         return None
-    if falls > accepted.falls:
+    if more_falls(falls, accepted.falls):
         return f"falls {accepted.falls} -> {falls}"
     if dropped > accepted.dropped:
         return f"non-finite episode gradients {accepted.dropped} -> {dropped}"
-    if check_falls > accepted.check_falls:
+    if more_falls(check_falls, accepted.check_falls):
         return f"check falls {accepted.check_falls} -> {check_falls}"
     return None
 
@@ -261,8 +281,8 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
     theta = {k: jnp.asarray(v, jnp.result_type(float)) for k, v in theta.items()}
     opt_state = opt.init(theta)
     best_theta, best_loss, best_step, start = theta, math.inf, -1, 0
-    # the last accepted evaluation: its theta (a refused step goes back towards
-    # it), its falls and dropped gradients (what a step is compared with)
+    # the last accepted evaluation's theta (a refused step goes back towards
+    # it), and what a step is compared with (Accepted)
     base_theta, accepted, scale = theta, None, 1.0
     history = []
     if resume:
@@ -312,7 +332,9 @@ def tune(settings: TuneSettings, out: Path | str, robot: VLWIPParams | None = No
         if why is None:
             if loss < best_loss:
                 best_theta, best_loss, best_step = theta, loss, step
-            base_theta, accepted = theta, Accepted(falls, dropped, **check)
+            base_theta = theta
+            accepted = (Accepted(falls, dropped, **check) if accepted is None
+                        else accepted.after(falls, dropped, **check))
             updates, opt_state = opt.update(grads, opt_state, theta)
             updates = jax.tree.map(lambda u: scale * u, updates)
             theta = gains_lib.project(optax.apply_updates(theta, updates), settings.log_bound)

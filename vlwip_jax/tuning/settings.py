@@ -75,7 +75,8 @@ class TuneSettings:
       check_seeds: episodes of a held-out batch in the training simulator
         (seeds ``check_first_seed ..``, the training levels cycled), run
         forward at every step: a step whose parameters fall there more often
-        than the last accepted ones is refused (0: no such batch). A few
+        than any accepted ones, beyond a count's noise, is refused (0: no
+        such batch; ``tuning.loop.more_falls``). A few
         hundred see the fall rates of 1-10 % that a training batch of tens
         does not (``docs/tuning.md``).
       check_first_seed: its first seed (apart from the training seeds and
