@@ -7,8 +7,10 @@ solvers' programs in about 1.5-2x the time of the older elemental emitters,
 for solves 2-8 % faster (T1, T2, T3: `docs/benchmarks.md`). The solvers
 (:func:`~vlwip_jax.ocp.solve`, :func:`~vlwip_jax.ocp.solve_shooting`, the
 continuation, :func:`~vlwip_jax.ocp.ilqr.ilqr`) are therefore jitted with
-:func:`planner_jit`. The MPC steps and the simulators, compiled once and run
-thousands of times, keep XLA's defaults. Other backends ignore the option.
+:func:`planner_jit`. It is no general gain (a tuning's episode gradient
+compiled and ran slower with it), so the MPC steps, the simulators and the
+tunings keep XLA's defaults. The option is XLA:CPU's; other backends are
+not meant to act on it (not checked on a GPU).
 """
 
 from __future__ import annotations
