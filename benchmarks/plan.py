@@ -112,6 +112,11 @@ def _knot_violation(problem, X, U, data) -> float:
     return max(float(al.max_violation(problem, X, U, data)), defect)
 
 
+def _t1_planner_problem():
+    """T1 on the closed-form model, as `vlwip plan drive` and the MPC plan it."""
+    return ot.fast_drive_problem(ot.DriveTask().intervals)
+
+
 def _compile_times(task: str, d):
     """``(lower, compile)`` [s] of the task's solve as one jitted function of
     its data: ``jax.jit(f).lower(d)`` (tracing to StableHLO) and ``.compile()``
@@ -121,7 +126,7 @@ def _compile_times(task: str, d):
     closed over as constants there."""
     p = default_params()
     if task == "drive":
-        prob = ot.fast_drive_problem(ot.DriveTask().intervals)  # the planner's (vlwip plan drive)
+        prob = _t1_planner_problem()
         x0, U0 = ot.drive_initial_guess(p)
 
         def f(d):
@@ -155,7 +160,7 @@ def bench_ours(task: str, repeats: int):
     p = default_params()
     if task == "drive":
         prob, d = ot.drive_problem(), ot.drive_data(p)  # the violation on the KKT model's rows
-        fast = ot.fast_drive_problem(ot.DriveTask().intervals)  # the planner's model
+        fast = _t1_planner_problem()
         x0, U0 = ot.drive_initial_guess(p)
 
         def run():

@@ -168,9 +168,14 @@ _PLANNER_STEPS = (rk4_scan(reduced.lying_ode), rk4_scan(reduced.reduced_ode))
 _MPC_STEPS = (rk4(reduced.lying_ode), rk4(reduced.reduced_ode))
 
 
+def _weight_fraction(p, force):
+    """``force / (m_t g)``: a support force as a fraction of the weight."""
+    return force / (p.m_t * p.g)
+
+
 def _scaled_support(p, y, u):
     """``lambda_s / (m_t g)`` (): the support force as a fraction of the weight."""
-    return reduced.lying_dynamics(p, y, u)[2] / (p.m_t * p.g)
+    return _weight_fraction(p, reduced.lying_dynamics(p, y, u)[2])
 
 
 def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
@@ -203,7 +208,7 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
         is_lying = lying(k, d)
         y_s = on_support(y, k, d)
         _, lam_lying, support_start = reduced.lying_dynamics(p, y_s, u)  # once: rows and cone
-        lam_start = support_start / (p.m_t * p.g)
+        lam_start = _weight_fraction(p, support_start)
         lam_end = _scaled_support(p, lying_step(p, y_s, u, dt_of(k, d)), u)
         support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
         _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
