@@ -211,12 +211,12 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
         lam_start = _weight_fraction(p, support_start)
         lam_end = _scaled_support(p, lying_step(p, y_s, u, dt_of(k, d)), u)
         support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
-        _, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
+        acc_free, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
         cone = friction_cone_rows(p, jnp.where(is_lying, lam_lying, lam_free))
         # the first free interval starts at the lift-off: the body must rise
+        # (lifted_pitch_acceleration, from the free model evaluated above)
         at_liftoff = liftoff(k, d)
-        rise = jnp.where(at_liftoff, -reduced.lifted_pitch_acceleration(p, y, u)
-                         / (p.g / p.l_nominal), off)
+        rise = jnp.where(at_liftoff, -acc_free[2] / (p.g / p.l_nominal), off)  # thetadd
         # state rows at knots k >= 1 (knot 0 is the given start)
         limits = jnp.where(k > 0, state_limit_rows(p, y[Y.l], y[Y.theta]), off)
         above = jnp.where(~is_lying & ~at_liftoff & (k > 0), d.theta0 - y[Y.theta], off)
