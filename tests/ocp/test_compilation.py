@@ -47,3 +47,27 @@ def test_the_options_are_ones_xla_accepts():
     # an unknown option would fail here, at compile time
     compiled = jax.jit(lambda x: x * 2, compiler_options=PLANNER_COMPILER_OPTIONS).lower(X).compile()
     np.testing.assert_allclose(compiled(X), 2 * X)
+
+
+def test_ahead_of_time_compile_and_eval_shape_are_reused_by_the_call():
+    traces, compiles = [], []
+
+    @planner_jit
+    def g(x):
+        traces.append(1)
+        return jnp.cos(x) * 3.0
+
+    def listener(event, duration, **kwargs):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(duration)
+
+    x = jnp.linspace(0.0, 2.0, 7)
+    jax.monitoring.register_event_duration_secs_listener(listener)
+    try:
+        assert g.eval_shape(x).shape == (7,)
+        g.lower(jax.ShapeDtypeStruct(x.shape, x.dtype)).compile()
+        assert len(traces) == 1 and len(compiles) == 1
+        np.testing.assert_allclose(g(x), 3.0 * np.cos(np.asarray(x)), rtol=1e-6)
+        assert len(traces) == 1 and len(compiles) == 1  # neither traced nor compiled again
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listener)

@@ -236,8 +236,11 @@ def test_jump_in_one_multiple_shooting_solve_from_the_naive_guess():
     optimum the continuation reaches (the same cost)."""
     p, task = default_params(), JumpTask()
     d = tasks.jump_data(p, task)
+    shape = tasks.solve_jump_shooting_shape(d)  # traced, not solved: what the solve returns
     sol = jax.device_get(tasks.solve_jump_shooting(d))
     assert bool(sol.converged), sol.status
+    avals = jax.tree_util.tree_map(lambda a: (a.shape, np.dtype(a.dtype)), (shape, sol))
+    assert avals[0] == avals[1]
     assert float(sol.max_violation) <= tasks.JUMP_SHOOTING_OPTIONS.solver.constraint_tol
     labels = tasks.jump_phase_labels(task)
     c = checks.check_plan(p, sol.states, sol.controls, labels == 1,

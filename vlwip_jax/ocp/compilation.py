@@ -41,7 +41,12 @@ def planner_jit(fun: Callable | None = None, **jit_kwargs) -> Callable:
     when called outside any transformation. Inside one (another ``jit``, a
     ``vmap``, a ``grad``) it is the plain ``jit``: JAX accepts compiler
     options on the outermost ``jit`` only, whose options then apply.
-    ``planner_jit(**jit_kwargs)`` is the decorator form."""
+    ``planner_jit(**jit_kwargs)`` is the decorator form.
+
+    ``.lower`` and ``.eval_shape`` are the top-level ``jit``'s: a
+    ``f.lower(*args).compile()`` (e.g. on another thread: XLA compiles
+    without the GIL) or a ``f.eval_shape(*args)`` is reused by the call
+    ``f(*args)`` that follows it."""
     if fun is None:
         return functools.partial(planner_jit, **jit_kwargs)
     top = jax.jit(fun, compiler_options=PLANNER_COMPILER_OPTIONS, **jit_kwargs)
@@ -51,4 +56,5 @@ def planner_jit(fun: Callable | None = None, **jit_kwargs) -> Callable:
     def call(*args, **kwargs):
         return (nested if _under_transformation(args, kwargs) else top)(*args, **kwargs)
 
+    call.lower, call.eval_shape = top.lower, top.eval_shape
     return call

@@ -31,7 +31,7 @@ from vlwip_jax.tasks.jump import (JUMP_CONTINUATION, JUMP_SOLVER_OPTIONS,
                                   jump_problem,
                                   jump_schedule_data, jump_schedule_problem, solve_jump,
                                   JUMP_SHOOTING_OPTIONS, JumpSolve, solve_jump_default,
-                                  solve_jump_shooting)
+                                  solve_jump_shooting, solve_jump_shooting_shape)
 from vlwip_jax.tasks.drive import DriveMPC, linearize, lqr_cost_to_go, reduced_step
 from vlwip_jax.tasks.drive import TrackingCost, tracking_cost
 from vlwip_jax.tasks.noise import GOAL_WEIGHTS, GoalTracking, NoiseSweep, goal_cost, goal_problem
@@ -67,7 +67,8 @@ __all__ = [
     "JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_schedule_problem",
     "fast_jump_schedule_problem", "jump_schedule_data", "jump_data", "jump_initial_guess",
     "jump_phase_labels", "jump_interval_dts", "jump_homotopy_start", "solve_jump",
-    "solve_jump_shooting", "JUMP_SHOOTING_OPTIONS", "solve_jump_default", "JumpSolve",
+    "solve_jump_shooting", "solve_jump_shooting_shape", "JUMP_SHOOTING_OPTIONS",
+    "solve_jump_default", "JumpSolve",
     "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION", "JumpContact", "JumpMPCSettings",
     "DriveMPC", "reduced_step", "linearize", "lqr_cost_to_go",
     "TrackingCost", "tracking_cost",

@@ -42,7 +42,7 @@ __all__ = ["JumpTask", "JumpData", "JumpScheduleData", "jump_problem", "jump_sch
            "fast_jump_schedule_problem", "jump_schedule_data", "jump_data",
            "jump_initial_guess", "jump_phase_labels", "jump_interval_dts",
            "jump_homotopy_start", "solve_jump", "solve_jump_default", "JumpSolve", "JUMP_SOLVER_OPTIONS", "JUMP_CONTINUATION",
-           "solve_jump_shooting", "JUMP_SHOOTING_OPTIONS"]
+           "solve_jump_shooting", "solve_jump_shooting_shape", "JUMP_SHOOTING_OPTIONS"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -409,6 +409,23 @@ def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
     variants trace (``jit`` over ``data``). ``closed_form``: the problem of
     :func:`jump_problem` ``(closed_form=True)``.
     """
+    args, kwargs = _shooting_arguments(data, task, options, guess, warm, closed_form)
+    return solve_shooting(*args, **kwargs)
+
+
+def solve_jump_shooting_shape(data: JumpData, task: JumpTask = JumpTask(),
+                              options: ShootingOptions = JUMP_SHOOTING_OPTIONS,
+                              guess: str = "naive", warm: Solution | None = None,
+                              closed_form: bool = False) -> Solution:
+    """The :class:`~vlwip_jax.ocp.Solution` of :func:`solve_jump_shooting`
+    (same arguments) as ``jax.ShapeDtypeStruct`` leaves, without solving: so
+    that a program taking the solution can be compiled while the solve
+    compiles. It traces the solve, and the solve that follows reuses that."""
+    args, kwargs = _shooting_arguments(data, task, options, guess, warm, closed_form)
+    return solve_shooting.eval_shape(*args, **kwargs)
+
+
+def _shooting_arguments(data, task, options, guess, warm, closed_form):
     if guess not in ("naive", "ballistic"):
         raise ValueError(f"guess must be 'naive' or 'ballistic', got {guess!r}")
     p = data.params
@@ -428,8 +445,7 @@ def solve_jump_shooting(data: JumpData, task: JumpTask = JumpTask(),
         lam = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), shapes)
         mu = jax.tree_util.tree_map(
             lambda a: jnp.full(a.shape, options.solver.penalty_init, a.dtype), shapes)
-    return solve_shooting(problem, s0, U, data, X, options=options, multipliers=lam,
-                          penalties=mu)
+    return (problem, s0, U, data, X), dict(options=options, multipliers=lam, penalties=mu)
 
 
 class JumpSolve(NamedTuple):

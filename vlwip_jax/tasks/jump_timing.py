@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Callable, NamedTuple, Optional
 
 import jax
@@ -146,16 +147,47 @@ def jump_duration_gradient(data: _tasks.JumpData, solution, task: JumpTask = Jum
 _gradient_jit = planner_jit(jump_duration_gradient, static_argnames=("task", "closed_form"))
 
 
+def _check(params, task, data, states, controls) -> _checks.PlanCheck:
+    return _checks.check_plan(params, np.asarray(states), np.asarray(controls),
+                              _tasks.jump_phase_labels(task) == 1,
+                              np.asarray(_tasks.jump_interval_dts(data, task)),
+                              x_goal=float(data.x_goal), gap=tuple(np.asarray(data.gap)),
+                              z_max=float(data.z_max))
+
+
+def _compile_ahead(params, task, data, closed_form) -> list[Future]:
+    """Compile, on another thread, the two programs that the first record
+    needs after the first solve (the envelope gradient and the independent
+    check, the latter by checking the naive knots) while the solve compiles:
+    XLA compiles without the GIL, so on two cores the first step ends about
+    3 s sooner. The solution's shape traces the solve, which reuses that."""
+    shape = _tasks.solve_jump_shooting_shape(data, task, closed_form=closed_form)
+    N = sum(_tasks._jump_intervals(task))
+    s0 = np.asarray(_tasks._start_state10(params))
+    knots = np.broadcast_to(s0, (N + 1, s0.shape[0]))
+    hold = np.broadcast_to(np.asarray(_tasks.hold_control(params)), (N, 2))
+    x64 = bool(jax.config.jax_enable_x64)  # a scoped setting: the thread's own is the default
+
+    def gradient():
+        with jax.enable_x64(x64):
+            _gradient_jit.lower(data, shape, task=task, closed_form=closed_form).compile()
+
+    def check():
+        with jax.enable_x64(x64):
+            _check(params, task, data, knots, hold)
+
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vlwip-compile")
+    futures = [pool.submit(gradient), pool.submit(check)]
+    pool.shutdown(wait=False)
+    return futures
+
+
 def _record(params, task, data, sol, seconds, accepted=True, closed_form=False) -> TimingRecord:
     ok = bool(sol.converged)
     dur = np.asarray(data.durations, float)
     grad = (np.asarray(_gradient_jit(data, sol, task=task, closed_form=closed_form)) if ok
             else np.full(3, np.nan))
-    check = _checks.check_plan(params, np.asarray(sol.states), np.asarray(sol.controls),
-                               _tasks.jump_phase_labels(task) == 1,
-                               np.asarray(_tasks.jump_interval_dts(data, task)),
-                               x_goal=float(data.x_goal), gap=tuple(np.asarray(data.gap)),
-                               z_max=float(data.z_max))
+    check = _check(params, task, data, sol.states, sol.controls)
     return TimingRecord(durations=tuple(dur.tolist()), horizon=float(dur.sum()),
                         cost=float(sol.cost) if ok else float("nan"),
                         gradient=tuple(grad.tolist()), converged=ok,
@@ -284,7 +316,10 @@ def optimize_jump_timing(params=None, task: JumpTask = JumpTask(), mode: str = "
         return float(np.linalg.norm(project(D - g) - D))
 
     data = base._replace(durations=jnp.asarray(D))
+    ahead = _compile_ahead(params, task, data, closed_form)
     sol, sec = _solve(data, task, None, closed_form)
+    for future in ahead:
+        future.result()  # done, or raises what went wrong there
     history = [_record(params, task, data, sol, sec, closed_form=closed_form)]
     if progress:
         progress(0, history[-1])
