@@ -23,7 +23,7 @@ from vlwip_jax.model.state import REDUCED_OF_FULL, S, Y, lift_ground_state
 __all__ = ["reduced_ground_dynamics", "flight_accelerations", "ground_accelerations_full",
            "touchdown_impact", "guard_length", "reduced_ode", "flight_ode_full",
            "ground_ode_full", "ground_force_full", "ground_ode", "ground_force",
-           "lying_dynamics", "lying_ode", "lifted_pitch_acceleration", "L_FLOOR_FRACTION"]
+           "lying_dynamics", "lying_ode", "L_FLOOR_FRACTION"]
 
 
 def reduced_ground_dynamics(params: VLWIPParams, y: jax.Array, u: jax.Array):
@@ -169,13 +169,6 @@ def lying_ode(params: VLWIPParams, y: jax.Array, u: jax.Array) -> jax.Array:
     """``dy/dt`` (6,) while lying on the support (``thetad`` stays 0)."""
     acc, _, _ = lying_dynamics(params, y, u)
     return jnp.concatenate([y[Y.xd:], acc]).at[Y.theta].set(0.0)
-
-
-def lifted_pitch_acceleration(params: VLWIPParams, y: jax.Array, u: jax.Array) -> jax.Array:
-    """``thetadd`` () of the free robot at ``y`` under ``u``: at the lift-off
-    from the support it must be ``>= 0``, else the body falls back on it."""
-    acc, _ = reduced_ground_dynamics(params, guard_length(params, y), u)
-    return acc[2]
 
 
 L_FLOOR_FRACTION = 0.5  # the planner's dynamics see ``l >= L_FLOOR_FRACTION * l_min``

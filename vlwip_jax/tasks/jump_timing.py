@@ -159,8 +159,8 @@ def _compile_ahead(params, task, data, closed_form) -> list[Future]:
     """Compile, on another thread, the two programs that the first record
     needs after the first solve (the envelope gradient and the independent
     check, the latter by checking the naive knots) while the solve compiles:
-    XLA compiles without the GIL, so on two cores the first step ends about
-    3 s sooner. The solution's shape traces the solve, which reuses that."""
+    XLA compiles without the GIL, so on two cores the first step ends
+    sooner. The solution's shape traces the solve, which reuses that."""
     shape = _tasks.solve_jump_shooting_shape(data, task, closed_form=closed_form)
     N = sum(_tasks._jump_intervals(task))
     s0 = np.asarray(_tasks._start_state10(params))

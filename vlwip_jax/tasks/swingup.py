@@ -213,8 +213,8 @@ def _build_problem(horizon: int, lying: Callable, dt_of: Callable,
         support = jnp.where(is_lying, -jnp.stack([lam_start, lam_end]), off)
         acc_free, lam_free = reduced.reduced_ground_dynamics(p, reduced.guard_length(p, y), u)
         cone = friction_cone_rows(p, jnp.where(is_lying, lam_lying, lam_free))
-        # the first free interval starts at the lift-off: the body must rise
-        # (lifted_pitch_acceleration, from the free model evaluated above)
+        # the first free interval starts at the lift-off: the body must rise (the
+        # free robot's thetadd >= 0 there, else it falls back on the support)
         at_liftoff = liftoff(k, d)
         rise = jnp.where(at_liftoff, -acc_free[2] / (p.g / p.l_nominal), off)  # thetadd
         # state rows at knots k >= 1 (knot 0 is the given start)
