@@ -162,10 +162,8 @@ def _compile_ahead(params, task, data, closed_form) -> list[Future]:
     XLA compiles without the GIL, so on two cores the first step ends
     sooner. The solution's shape traces the solve, which reuses that."""
     shape = _tasks.solve_jump_shooting_shape(data, task, closed_form=closed_form)
-    N = sum(_tasks._jump_intervals(task))
-    s0 = np.asarray(_tasks._start_state10(params))
-    knots = np.broadcast_to(s0, (N + 1, s0.shape[0]))
-    hold = np.broadcast_to(np.asarray(_tasks.hold_control(params)), (N, 2))
+    s0, hold = _tasks.jump_initial_guess(params, task, data)  # the naive guess
+    knots = np.broadcast_to(np.asarray(s0), (hold.shape[0] + 1, s0.shape[0]))
     x64 = bool(jax.config.jax_enable_x64)  # a scoped setting: the thread's own is the default
 
     def gradient():
